@@ -1,0 +1,59 @@
+"""The ``fcoord`` command line.
+
+Argument parsing lives here and only here; every sub-command module exposes
+``register(subparsers, bench_subparsers)`` and does its work in plain functions
+that take validated values (``main(config)`` separate from parsing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# Each module owns a group of sub-commands.  Order is the order of ``--help``.
+COMMAND_MODULES: tuple[str, ...] = (
+    "deploy.cmd_runtime",  # agent, deploy, status, inject, demo, bench detection
+    "deploy.cmd_allocate",  # allocate, bench allocation
+    "deploy.cmd_world",  # world generate/info, bench world
+    "deploy.cmd_path",  # path, bench astar
+)
+
+
+class CliError(Exception):
+    """A user-facing error: printed without a traceback, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fcoord",
+        description=(
+            "Feedback coordination of limited-capability mobile robots: a team of robot "
+            "agents over Zenoh, a world simulator, and the paper's experiments."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    bench = sub.add_parser("bench", help="benchmarks; each prints one JSON object")
+    bench_sub = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    for name in COMMAND_MODULES:
+        module = importlib.import_module(name)
+        module.register(sub, bench_sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = args.func(args)
+    except CliError as exc:
+        print(f"fcoord: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
