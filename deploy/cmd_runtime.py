@@ -1,10 +1,472 @@
-"""Sub-commands (not yet written)."""
+"""Runtime sub-commands: agent, deploy, status, inject, demo, bench detection."""
 
 from __future__ import annotations
 
+import argparse
+import asyncio
+import json
+import os
+import signal
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
+
+from deploy.cli import CliError
+from deploy.launcher import DeployError, Deployment, DeployOptions, load_run, pid_alive
+from protocol.messages import Event, HealthTable
+
+
+def _positive(kind: type[float] | type[int]) -> Any:
+    def parse(text: str) -> float | int:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+
+    return parse
+
+
+def _cfg(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition(":")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY:VALUE (JSON5 value), got {text!r}")
+    return key, value
+
+
+def _add_timing(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--pulse-period",
+        type=_positive(float),
+        default=0.1,
+        metavar="S",
+        help="pulse period in wall seconds (default 0.1)",
+    )
+    p.add_argument(
+        "--miss-limit",
+        type=_positive(int),
+        default=3,
+        metavar="N",
+        help="missed pulses before complete failure (default 3)",
+    )
+    p.add_argument(
+        "--lease-ms",
+        type=_positive(int),
+        default=1000,
+        metavar="MS",
+        help="Zenoh transport lease of every agent (default 1000)",
+    )
 
 
 def register(sub: Any, bench_sub: Any) -> None:
-    """Add this module's sub-commands to ``sub`` and benchmarks to ``bench_sub``."""
-    del sub, bench_sub
+    p = sub.add_parser(
+        "agent",
+        help="run one agent (a robot, 'base' or 'world')",
+        description="Run one agent process. NAME is a robot of the team file, "
+        "'base' (the base station) or 'world' (the world simulator).",
+    )
+    p.add_argument("--robot", required=True, metavar="NAME")
+    p.add_argument("--team", required=True, type=Path, metavar="FILE", help="team file (TOML)")
+    p.add_argument(
+        "--team-id", default="default", help="key-space name of the team (default: default)"
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, repeatable (default tcp/127.0.0.1:7447)",
+    )
+    p.add_argument("--mode", choices=("client", "peer"), default="client")
+    p.add_argument(
+        "--events", type=Path, metavar="FILE", help="manager: append events here (JSON lines)"
+    )
+    p.add_argument(
+        "--speed", type=_positive(float), default=1.0, help="world: sim seconds per wall second"
+    )
+    p.add_argument(
+        "--cfg",
+        type=_cfg,
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="extra Zenoh config entry, e.g. transport/link/tx/lease:500",
+    )
+    p.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
+    p.add_argument("--log-level", default="INFO")
+    _add_timing(p)
+    p.set_defaults(func=cmd_agent)
+
+    p = sub.add_parser(
+        "deploy",
+        help="start a whole team as local processes and stay in the foreground",
+        description="Start the Zenoh router, the world simulator, every robot of the team "
+        "and the base station as separate processes on 127.0.0.1; stop them all on "
+        "Ctrl-C or SIGTERM.",
+    )
+    p.add_argument(
+        "team", nargs="?", type=Path, help="team file (default: the embedded default team)"
+    )
+    p.add_argument(
+        "--run-dir",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="where agents.json, logs/ and events.jsonl go",
+    )
+    p.add_argument("--team-id", default="default")
+    p.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
+    p.add_argument(
+        "--speed", type=_positive(float), default=1.0, help="sim seconds per wall second"
+    )
+    p.add_argument("--duration", type=_positive(float), help="stop after this many wall seconds")
+    _add_timing(p)
+    p.set_defaults(func=cmd_deploy)
+
+    p = sub.add_parser(
+        "status", help="list a deployment's agents and their health as the manager sees it"
+    )
+    p.add_argument("--run-dir", type=Path, required=True, metavar="DIR")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_status)
+
+    p = sub.add_parser("inject", help="inject a fault into a running deployment")
+    isub = p.add_subparsers(dest="fault", metavar="FAULT", required=True)
+    for name, what in (
+        ("kill", "SIGKILL: complete failure"),
+        ("hang", "SIGSTOP: the process freezes"),
+        ("resume", "SIGCONT: a hung process goes on"),
+    ):
+        q = isub.add_parser(name, help=what)
+        q.add_argument("robot", metavar="ROBOT")
+        q.add_argument("--run-dir", type=Path, required=True, metavar="DIR")
+        q.set_defaults(func=cmd_inject)
+    q = isub.add_parser("stall", help="block the agent's event loop (pulses stop, token stays)")
+    q.add_argument("robot", metavar="ROBOT")
+    q.add_argument("--run-dir", type=Path, required=True, metavar="DIR")
+    q.add_argument("--seconds", type=_positive(float), default=2.0)
+    q.set_defaults(func=cmd_inject)
+
+    p = sub.add_parser(
+        "demo", help="run the embedded default team for a while and report what the manager saw"
+    )
+    p.add_argument(
+        "--duration", type=_positive(float), default=8.0, help="wall seconds (default 8)"
+    )
+    p.add_argument("--run-dir", type=Path, help="default: a new temporary directory")
+    p.set_defaults(func=cmd_demo)
+
+    b = bench_sub.add_parser("detection", help="kill→CF and hang→CF latency over real processes")
+    b.add_argument(
+        "--kills", type=_positive(int), default=5, help="workers to kill and to hang, each"
+    )
+    b.add_argument(
+        "--json", action="store_true", help="print JSON (the default; kept for symmetry)"
+    )
+    _add_timing(b)
+    b.set_defaults(func=cmd_bench_detection)
+
+
+# --- agent ---------------------------------------------------------------------------------
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agents.coordination.team import TeamConfigError
+    from agents.main import AgentOptions, run_agent
+
+    try:
+        options = AgentOptions(
+            robot=args.robot,
+            team=args.team,
+            team_id=args.team_id,
+            connect=tuple(args.connect or ("tcp/127.0.0.1:7447",)),
+            mode=args.mode,
+            pulse_period=args.pulse_period,
+            miss_limit=args.miss_limit,
+            lease_ms=args.lease_ms,
+            events=args.events,
+            speed=args.speed,
+            zenoh_cfg=tuple(args.cfg),
+            exit_with_parent=args.exit_with_parent,
+            log_level=args.log_level,
+        )
+        return run_agent(options)
+    except (TeamConfigError, ValueError) as exc:
+        raise CliError(str(exc)) from exc
+
+
+# --- deploy ----------------------------------------------------------------------------------
+def _print_event(ev: Event) -> None:
+    cause = f" ({ev.cause})" if ev.cause else ""
+    print(f"[sim {ev.sim_time:8.2f} s] {ev.robot}: {ev.event}{cause}", flush=True)
+
+
+def _options(args: argparse.Namespace, run_dir: Path, team: Path | None) -> DeployOptions:
+    return DeployOptions(
+        run_dir=run_dir,
+        team_path=team,
+        team_id=getattr(args, "team_id", "default"),
+        port=getattr(args, "port", None),
+        pulse_period=getattr(args, "pulse_period", 0.1),
+        miss_limit=getattr(args, "miss_limit", 3),
+        lease_ms=getattr(args, "lease_ms", 1000),
+        speed=getattr(args, "speed", 1.0),
+    )
+
+
+async def _deploy_foreground(options: DeployOptions, duration: float | None) -> None:
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    async with Deployment(options) as d:
+        d.on_event = _print_event
+        for ev in d.events:
+            _print_event(ev)
+        names = ", ".join(sorted(c.name for c in d.children.values()))
+        print(f"deployed {len(d.children)} processes ({names}); router {d.endpoint}", flush=True)
+        print(f"run directory: {options.run_dir}  (Ctrl-C stops everything)", flush=True)
+        try:
+            async with asyncio.timeout(duration):
+                await stop.wait()
+        except TimeoutError:
+            pass
+        print("stopping…", flush=True)
+
+
+def cmd_deploy(args: argparse.Namespace) -> int:
+    try:
+        asyncio.run(_deploy_foreground(_options(args, args.run_dir, args.team), args.duration))
+    except* DeployError as group:
+        raise CliError(str(group.exceptions[0])) from None
+    return 0
+
+
+# --- status ------------------------------------------------------------------------------------
+def status_rows(
+    run_dir: Path, timeout: float = 3.0
+) -> tuple[list[dict[str, Any]], HealthTable | None]:
+    import zenoh
+
+    from agents.runtime import zenoh_config
+    from deploy.launcher import query_health
+    from protocol.keys import Keys
+
+    doc = load_run(run_dir)
+    keys = Keys(doc["team_id"])
+    with zenoh.open(zenoh_config("client", connect=(doc["router"],))) as session:
+        try:
+            table: HealthTable | None = query_health(session, keys, doc["team_id"], timeout)
+        except DeployError:
+            table = None
+    seen = {e.robot: e for e in table.entries} if table else {}
+    rows = []
+    for name, info in doc["agents"].items():
+        entry = seen.get(name)
+        rows.append(
+            {
+                "robot": name,
+                "pid": info["pid"],
+                "tier": info["tier"],
+                "role": entry.role if entry and entry.role else info["role"],
+                "health": entry.health
+                if entry
+                else ("n/a" if name in ("router", "world", "base") else "unknown"),
+                "process": "running" if pid_alive(int(info["pid"])) else "gone",
+            }
+        )
+    return rows, table
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    try:
+        rows, table = status_rows(args.run_dir)
+    except DeployError as exc:
+        raise CliError(str(exc)) from exc
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "agents": rows,
+                    "manager_answered": table is not None,
+                    "sim_time_s": table.sim_time if table else None,
+                },
+                indent=2,
+            )
+        )
+        return 0
+    if table is None:
+        print("warning: the manager did not answer; health unknown", file=sys.stderr)
+    print(f"{'robot':<10} {'pid':>8} {'tier':<12} {'role':<12} {'health':<8} process")
+    for r in rows:
+        print(
+            f"{r['robot']:<10} {r['pid']:>8} {r['tier']:<12} {r['role']:<12} "
+            f"{r['health']:<8} {r['process']}"
+        )
+    return 0
+
+
+# --- inject ------------------------------------------------------------------------------------
+SIGNALS = {"kill": signal.SIGKILL, "hang": signal.SIGSTOP, "resume": signal.SIGCONT}
+
+
+def inject(run_dir: Path, fault: str, robot: str, seconds: float = 2.0) -> str:
+    doc = load_run(run_dir)
+    info = doc["agents"].get(robot)
+    if info is None:
+        raise DeployError(
+            f"no agent {robot!r} in {run_dir} (agents: {', '.join(sorted(doc['agents']))})"
+        )
+    pid = int(info["pid"])
+    if not pid_alive(pid):
+        raise DeployError(f"{robot} (pid {pid}) is not running")
+    if fault == "stall":
+        import zenoh
+
+        from agents.runtime import zenoh_config
+        from protocol.codec import encode
+        from protocol.keys import Keys
+        from protocol.messages import Command
+
+        keys = Keys(doc["team_id"])
+        with zenoh.open(zenoh_config("client", connect=(doc["router"],))) as session:
+            cmd = Command(sender="operator", target=robot, action="stall", seconds=seconds)
+            session.put(keys.operator_cmd(robot), encode(cmd, doc["team_id"]))
+            time.sleep(0.2)  # let the put leave before the session closes
+        return f"{robot}: event loop stalled for {seconds} s"
+    os.kill(pid, SIGNALS[fault])
+    return f"{robot} (pid {pid}): {SIGNALS[fault].name} sent"
+
+
+def cmd_inject(args: argparse.Namespace) -> int:
+    try:
+        print(inject(args.run_dir, args.fault, args.robot, getattr(args, "seconds", 2.0)))
+    except DeployError as exc:
+        raise CliError(str(exc)) from exc
+    return 0
+
+
+# --- demo -----------------------------------------------------------------------------------------
+async def _demo(run_dir: Path, duration: float) -> None:
+    options = DeployOptions(run_dir=run_dir)
+    async with Deployment(options) as d:
+        d.on_event = _print_event
+        for ev in d.events:
+            _print_event(ev)
+        print(
+            f"default team deployed ({len(d.children)} processes); running {duration:.0f} s",
+            flush=True,
+        )
+        await asyncio.sleep(duration / 2)
+        victim = sorted(c.name for c in d.children.values() if c.tier == "daughter")[-1]
+        print(f"demo: killing {victim} (SIGKILL)", flush=True)
+        d.signal(victim, signal.SIGKILL)
+        await asyncio.sleep(duration / 2)
+        table = await d.health()
+        print("\nwhat the manager saw:")
+        for e in table.entries:
+            print(f"  {e.robot:<6} {e.tier:<12} {e.role:<10} {e.health}")
+    print(f"\nrun directory: {run_dir} (agents.json, events.jsonl, logs/)")
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix="fcoord-demo-"))
+    try:
+        asyncio.run(_demo(run_dir, args.duration))
+    except* DeployError as group:
+        raise CliError(str(group.exceptions[0])) from None
+    return 0
+
+
+# --- bench detection -------------------------------------------------------------------------
+def _bench_team(workers: int) -> str:
+    lines = [
+        "[manager]",
+        "requires.proc = { benchmark = 50 }",
+        "weights.proc = { benchmark = 1.0 }",
+        "",
+        "[[tasks]]",
+        'name = "explorer"',
+        "quantity = 1",
+        "requires.sense = { laser = 1.0 }",
+        "",
+        "[[robots]]",
+        'name = "gm"',
+        'tier = "grandmother"',
+        "capabilities.proc = { benchmark = 100 }",
+        "",
+    ]
+    for i in range(workers):
+        lines += [
+            "[[robots]]",
+            f'name = "w{i:02d}"',
+            'tier = "daughter"',
+            "capabilities.sense = { laser = 4.0 }",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def _pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    if not s:
+        return float("nan")
+    k = (len(s) - 1) * q
+    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (k - lo)
+
+
+def _cf_of(robot: str) -> Callable[[Event], bool]:
+    return lambda e: e.event == "complete_failure" and e.robot == robot
+
+
+async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="fcoord-bench-") as tmp:
+        run = Path(tmp)
+        team = run / "bench_team.toml"
+        team.write_text(_bench_team(2 * n), encoding="utf-8")
+        opts = _options(args, run, team)
+        kill_ms: list[float] = []
+        hang_ms: list[float] = []
+        async with Deployment(opts) as d:
+            workers = sorted(c.name for c in d.children.values() if c.tier == "daughter")
+            touched: set[str] = set()
+            await asyncio.sleep(1.0)
+            for i, robot in enumerate(workers):
+                sig = signal.SIGKILL if i < n else signal.SIGSTOP
+                touched.add(robot)
+                t0 = time.time()
+                d.signal(robot, sig)
+                ev = await d.wait_event(_cf_of(robot), within=15.0)
+                (kill_ms if sig == signal.SIGKILL else hang_ms).append((ev.wall_time - t0) * 1000)
+                await asyncio.sleep(0.3)
+            await asyncio.sleep(1.0)
+            false_cf = sum(
+                1 for e in d.events if e.event == "complete_failure" and e.robot not in touched
+            )
+            causes = sorted({e.cause for e in d.events if e.event == "complete_failure"})
+    return {
+        "kills": n,
+        "hangs": n,
+        "pulse_period_s": args.pulse_period,
+        "miss_limit": args.miss_limit,
+        "kill_to_cf_ms_p50": round(_pct(kill_ms, 0.5), 2),
+        "kill_to_cf_ms_p95": round(_pct(kill_ms, 0.95), 2),
+        "hang_to_cf_ms_p50": round(_pct(hang_ms, 0.5), 2),
+        "hang_to_cf_ms_p95": round(_pct(hang_ms, 0.95), 2),
+        "false_cf": false_cf,
+        "cf_causes": causes,
+        "goal_kill_p95_ms": 50,
+        "goal_hang_p95_ms": round(args.pulse_period * args.miss_limit * 1000 + 100, 1),
+    }
+
+
+def cmd_bench_detection(args: argparse.Namespace) -> int:
+    try:
+        result = asyncio.run(_bench_detection(args.kills, args))
+    except* DeployError as group:
+        raise CliError(str(group.exceptions[0])) from None
+    print(json.dumps(result))
+    return 0

@@ -1,0 +1,160 @@
+"""Robot health as a lifecycle table: ``UNKNOWN → ALIVE ⇄ SUSPECT → FAILED → ALIVE``.
+
+Pure: no Zenoh, no asyncio, no clock.  The manager feeds it facts with the wall time at
+which it saw them (pulses and liveliness are wall-clock mechanisms, DESIGN.md principle
+5) and the sim time at which to record any event.
+
+* A pulse or a liveliness PUT makes an unseen robot ``ALIVE``.
+* ``check(now)``: no pulse for more than ``suspect_after`` periods → ``SUSPECT``; for
+  more than ``miss_limit`` periods → ``FAILED`` with cause ``pulse-timeout``.
+* A liveliness DELETE → ``FAILED`` with cause ``liveliness`` at once.
+* A pulse from a ``FAILED`` robot (it was hung and resumed, SIGCONT) → ``ALIVE`` again,
+  recorded as ``readmitted``; the coordination layer takes it back as a spare.
+
+Every move goes through :data:`TRANSITIONS`; a move not in the table raises
+:class:`IllegalTransition` instead of being fixed up silently.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+
+class Health(enum.Enum):
+    UNKNOWN = "unknown"
+    ALIVE = "alive"
+    SUSPECT = "suspect"
+    FAILED = "failed"
+
+
+class Fact(enum.Enum):
+    PULSE = "pulse"
+    TOKEN_PUT = "token-put"
+    TOKEN_DELETE = "token-delete"
+    PULSE_LATE = "pulse-late"  # more than suspect_after periods without a pulse
+    PULSE_TIMEOUT = "pulse-timeout"  # more than miss_limit periods without a pulse
+
+
+class IllegalTransition(RuntimeError):
+    pass
+
+
+# (state, fact) -> (new state, event name or "" for none).
+TRANSITIONS: dict[tuple[Health, Fact], tuple[Health, str]] = {
+    (Health.UNKNOWN, Fact.PULSE): (Health.ALIVE, "alive"),
+    (Health.UNKNOWN, Fact.TOKEN_PUT): (Health.ALIVE, "alive"),
+    (Health.UNKNOWN, Fact.TOKEN_DELETE): (Health.UNKNOWN, ""),
+    (Health.ALIVE, Fact.PULSE): (Health.ALIVE, ""),
+    (Health.ALIVE, Fact.TOKEN_PUT): (Health.ALIVE, ""),
+    (Health.ALIVE, Fact.PULSE_LATE): (Health.SUSPECT, "suspect"),
+    (Health.ALIVE, Fact.PULSE_TIMEOUT): (Health.FAILED, "complete_failure"),
+    (Health.ALIVE, Fact.TOKEN_DELETE): (Health.FAILED, "complete_failure"),
+    (Health.SUSPECT, Fact.PULSE): (Health.ALIVE, "recovered"),
+    (Health.SUSPECT, Fact.TOKEN_PUT): (Health.SUSPECT, ""),
+    (Health.SUSPECT, Fact.PULSE_LATE): (Health.SUSPECT, ""),
+    (Health.SUSPECT, Fact.PULSE_TIMEOUT): (Health.FAILED, "complete_failure"),
+    (Health.SUSPECT, Fact.TOKEN_DELETE): (Health.FAILED, "complete_failure"),
+    (Health.FAILED, Fact.PULSE): (Health.ALIVE, "readmitted"),
+    (Health.FAILED, Fact.TOKEN_PUT): (Health.FAILED, ""),
+    (Health.FAILED, Fact.TOKEN_DELETE): (Health.FAILED, ""),
+}
+
+CAUSES = {Fact.TOKEN_DELETE: "liveliness", Fact.PULSE_TIMEOUT: "pulse-timeout"}
+
+
+@dataclass(frozen=True, slots=True)
+class HealthEvent:
+    """One recorded change: ``event`` is ``alive``/``suspect``/``recovered``/
+    ``complete_failure``/``readmitted``; ``cause`` is ``liveliness`` or ``pulse-timeout``
+    for complete failures, else the fact's name."""
+
+    robot: str
+    event: str
+    cause: str
+    wall_time: float
+    sim_time: float
+
+
+@dataclass(slots=True)
+class _Entry:
+    health: Health = Health.UNKNOWN
+    last_pulse_wall: float = -1.0
+    token: bool = False
+
+
+@dataclass(slots=True)
+class HealthTracker:
+    """Health of a set of robots.  ``pulse_period`` in wall seconds."""
+
+    robots: tuple[str, ...]
+    pulse_period: float = 0.1
+    miss_limit: int = 3
+    suspect_after: float = 1.5
+    _entries: dict[str, _Entry] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.pulse_period <= 0:
+            raise ValueError(f"pulse_period must be > 0, got {self.pulse_period}")
+        if self.miss_limit < 1:
+            raise ValueError(f"miss_limit must be >= 1, got {self.miss_limit}")
+        if not 0 < self.suspect_after <= self.miss_limit:
+            raise ValueError(f"suspect_after must be in (0, miss_limit], got {self.suspect_after}")
+        self._entries = {r: _Entry() for r in self.robots}
+
+    def health(self, robot: str) -> Health:
+        return self._entries[robot].health
+
+    def last_pulse(self, robot: str) -> float:
+        return self._entries[robot].last_pulse_wall
+
+    def snapshot(self) -> dict[str, Health]:
+        return {r: e.health for r, e in self._entries.items()}
+
+    def _apply(self, robot: str, fact: Fact, wall: float, sim: float) -> HealthEvent | None:
+        entry = self._entries.get(robot)
+        if entry is None:
+            return None  # not a robot of this team (e.g. the world or the base station)
+        try:
+            new, event = TRANSITIONS[(entry.health, fact)]
+        except KeyError:
+            raise IllegalTransition(
+                f"{robot}: {fact.value} in state {entry.health.value}"
+            ) from None
+        entry.health = new
+        if not event:
+            return None
+        return HealthEvent(robot, event, CAUSES.get(fact, fact.value), wall, sim)
+
+    def on_pulse(self, robot: str, wall: float, sim: float) -> HealthEvent | None:
+        entry = self._entries.get(robot)
+        if entry is not None:
+            entry.last_pulse_wall = wall
+        return self._apply(robot, Fact.PULSE, wall, sim)
+
+    def on_token(self, robot: str, present: bool, wall: float, sim: float) -> HealthEvent | None:
+        entry = self._entries.get(robot)
+        if entry is not None:
+            entry.token = present
+            if present and entry.health is Health.UNKNOWN:
+                entry.last_pulse_wall = wall  # start the pulse clock at first sight
+        return self._apply(robot, Fact.TOKEN_PUT if present else Fact.TOKEN_DELETE, wall, sim)
+
+    def check(self, wall: float, sim: float) -> list[HealthEvent]:
+        """Judge pulse deadlines at wall time ``wall``; return the events, robots by name."""
+        out: list[HealthEvent] = []
+        for robot in sorted(self._entries):
+            entry = self._entries[robot]
+            if entry.health not in (Health.ALIVE, Health.SUSPECT) or entry.last_pulse_wall < 0:
+                continue
+            silent = wall - entry.last_pulse_wall
+            if silent > self.miss_limit * self.pulse_period:
+                fact = Fact.PULSE_TIMEOUT
+            elif silent > self.suspect_after * self.pulse_period:
+                fact = Fact.PULSE_LATE
+            else:
+                continue
+            ev = self._apply(robot, fact, wall, sim)
+            if ev is not None:
+                out.append(ev)
+        return out

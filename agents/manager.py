@@ -1,0 +1,170 @@
+"""Level B: the grandmother manager.
+
+A grandmother waits for the base station's handover (the group task and the team).  The
+one it names becomes the manager: it tracks every other robot's health through
+:class:`agents.health.HealthTracker`, fed by pulses and liveliness PUT/DELETE, records
+events (complete failure with cause ``liveliness`` or ``pulse-timeout``, re-admission as
+a spare, …) as JSON lines and on ``manager/events``, and answers ``manager/status``
+queries with its health table.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+from agents.coordination.team import TeamConfig, TeamConfigError, parse_team
+from agents.health import Health, HealthEvent, HealthTracker
+from agents.runtime import Runtime
+from protocol.errors import RemoteProtocolError
+from protocol.messages import (
+    Event,
+    Handover,
+    HandoverAck,
+    HealthEntry,
+    HealthTable,
+    Message,
+    Pulse,
+    Status,
+)
+
+log = logging.getLogger("fcoord.manager")
+
+
+@dataclass(slots=True)
+class Manager:
+    events_path: Path | None = None
+    pulse_period: float = 0.1
+    miss_limit: int = 3
+    check_period: float = 0.01  # wall seconds between pulse-deadline checks
+    team: TeamConfig | None = None
+    tracker: HealthTracker | None = None
+    roles: dict[str, str] = field(default_factory=dict)
+    reported_rejects: dict[str, int] = field(default_factory=dict)
+    _handed: asyncio.Event = field(default_factory=asyncio.Event)
+    _events_file: IO[str] | None = None
+    _rt: Runtime | None = None
+
+    async def run(self, rt: Runtime) -> None:
+        self._rt = rt
+        rt.subscribe(rt.keys.handover, self.on_handover)
+        rt.serve_queries(rt.keys.status, self.on_status_query)
+        await self._handed.wait()
+        assert self.team is not None
+        workers = tuple(r.name for r in self.team.robots if r.name != rt.name)
+        self.tracker = HealthTracker(workers, self.pulse_period, self.miss_limit)
+        for r in self.team.robots:
+            self.roles[r.name] = "manager" if r.name == rt.name else "worker"
+        if self.events_path is not None:
+            self.events_path.parent.mkdir(parents=True, exist_ok=True)
+            self._events_file = self.events_path.open("a", encoding="utf-8")
+        self.record(HealthEvent(rt.name, "manager", "handover", time.time(), rt.sim_time))
+        rt.subscribe(rt.keys.all_pulses, self.on_pulse)
+        rt.watch_liveliness(rt.keys.all_alive, self.on_token)
+        rt.subscribe(rt.keys.all_reports, self.on_report)
+        try:
+            while True:
+                for ev in self.tracker.check(time.time(), rt.sim_time):
+                    self.record(ev)
+                await asyncio.sleep(self.check_period)
+        finally:
+            if self._events_file is not None:
+                self._events_file.close()
+
+    # --- handlers ----------------------------------------------------------------------
+    def on_handover(self, key: str, message: Message) -> None:
+        rt = self._rt
+        if rt is None or not isinstance(message, Handover) or message.manager != rt.name:
+            return
+        if self.team is None:
+            try:
+                self.team = parse_team(message.team_toml, source="handover")
+            except TeamConfigError as exc:
+                raise RemoteProtocolError(
+                    f"handover team invalid: {exc}", key=key, sender="base"
+                ) from None
+            log.info(
+                "handover accepted: %d robots, group task %s",
+                len(self.team.robots),
+                message.group_task,
+            )
+            self._handed.set()
+        rt.publish(rt.keys.ack(rt.name), HandoverAck(sender=rt.name, seq=message.seq))
+
+    def on_pulse(self, key: str, message: Message) -> None:
+        if self.tracker is None or self._rt is None or not isinstance(message, Pulse):
+            return
+        ev = self.tracker.on_pulse(message.sender, time.time(), self._rt.sim_time)
+        if ev is not None:
+            self.record(ev)
+
+    def on_token(self, key: str, present: bool) -> None:
+        if self.tracker is None or self._rt is None:
+            return
+        robot = self._rt.keys.sender_of(key)
+        ev = self.tracker.on_token(robot, present, time.time(), self._rt.sim_time)
+        if ev is not None:
+            self.record(ev)
+
+    def on_report(self, key: str, message: Message) -> None:
+        if isinstance(message, Status):
+            self.reported_rejects[message.sender] = message.rejected
+
+    def on_status_query(self, key: str, payload: bytes) -> HealthTable:
+        rt = self._rt
+        assert rt is not None
+        entries: list[HealthEntry] = []
+        now = time.time()
+        if self.team is not None and self.tracker is not None:
+            for robot in self.team.robots:
+                if robot.name == rt.name:
+                    health, age = "alive", 0.0
+                else:
+                    health = self.tracker.health(robot.name).value
+                    last = self.tracker.last_pulse(robot.name)
+                    age = now - last if last >= 0 else -1.0
+                entries.append(
+                    HealthEntry(
+                        robot=robot.name,
+                        tier=robot.tier,
+                        health=health,  # type: ignore[arg-type]
+                        role=self.roles.get(robot.name, ""),
+                        last_pulse_age_s=round(age, 4),
+                        rejected=rt.rejected_total
+                        if robot.name == rt.name
+                        else self.reported_rejects.get(robot.name, 0),
+                    )
+                )
+        return HealthTable(
+            sender=rt.name, sim_time=rt.sim_time, entries=tuple(entries), rejected=dict(rt.rejected)
+        )
+
+    # --- events --------------------------------------------------------------------------
+    def record(self, ev: HealthEvent) -> None:
+        rt = self._rt
+        assert rt is not None
+        if ev.event == "readmitted":
+            self.roles[ev.robot] = "spare"
+        level = logging.WARNING if ev.event in ("complete_failure", "suspect") else logging.INFO
+        log.log(level, "%s %s (%s) at sim %.2f s", ev.robot, ev.event, ev.cause, ev.sim_time)
+        message = Event(
+            sender=rt.name,
+            event=ev.event,
+            robot=ev.robot,
+            cause=ev.cause,
+            wall_time=ev.wall_time,
+            sim_time=ev.sim_time,
+        )
+        if self._events_file is not None:
+            self._events_file.write(json.dumps(message.model_dump(exclude={"kind"})) + "\n")
+            self._events_file.flush()
+        rt.publish(rt.keys.events, message)
+
+    @property
+    def health(self) -> dict[str, Health]:
+        return self.tracker.snapshot() if self.tracker is not None else {}

@@ -1,0 +1,344 @@
+"""The agent runtime every tier uses: session, liveliness, pulse, inbox, shutdown.
+
+One :class:`Runtime` per robot.  It opens a Zenoh session from :class:`AgentConfig`
+(client to a router on 127.0.0.1 by default, multicast scouting off, the lease
+configurable), declares the liveliness token ``fcoord/<team>/<robot>/alive`` and keeps
+a reference to it, publishes a :class:`~protocol.messages.Pulse` every ``pulse_period``
+of wall time, and routes every received sample through one inbox into handlers on the
+event loop.  Invalid messages are counted per key, logged with key and sender, and
+dropped (:class:`~protocol.errors.RemoteProtocolError`).
+
+:func:`serve` runs one role under one root ``asyncio.TaskGroup`` and shuts down on
+SIGTERM/SIGINT (token withdrawn, session closed); SIGKILL needs nothing from us.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import signal
+import time
+from collections import Counter
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import zenoh
+
+from agents.bridge import Inbox, Received
+from protocol.codec import decode, encode
+from protocol.errors import RemoteProtocolError
+from protocol.keys import Keys
+from protocol.messages import Clock, Message, Pulse, Tier
+
+log = logging.getLogger("fcoord.runtime")
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+MessageHandler = Callable[[str, Message], Awaitable[None] | None]
+TokenHandler = Callable[[str, bool], Awaitable[None] | None]
+QueryHandler = Callable[[str, bytes], Awaitable[Message] | Message]
+
+
+@dataclass(frozen=True, slots=True)
+class AgentConfig:
+    """How one agent joins the team.  Times in wall seconds."""
+
+    robot: str
+    tier: Tier
+    team_id: str = "default"
+    mode: str = "client"
+    connect: tuple[str, ...] = (DEFAULT_ROUTER,)
+    listen: tuple[str, ...] = ()
+    pulse_period: float = 0.1
+    lease_ms: int | None = 1000
+    zenoh_cfg: tuple[tuple[str, str], ...] = ()  # extra (KEY, JSON5 VALUE) pairs
+    exit_with_parent: int | None = None  # stop if this parent pid goes away
+
+    def __post_init__(self) -> None:
+        if self.pulse_period <= 0:
+            raise ValueError(f"pulse_period must be > 0 s, got {self.pulse_period}")
+        if self.lease_ms is not None and self.lease_ms < 100:
+            raise ValueError(f"lease_ms must be >= 100, got {self.lease_ms}")
+        if self.mode not in ("client", "peer", "router"):
+            raise ValueError(f"mode must be client, peer or router, got {self.mode!r}")
+
+    def zenoh_config(self) -> zenoh.Config:
+        return zenoh_config(self.mode, self.connect, self.listen, self.lease_ms, self.zenoh_cfg)
+
+
+def zenoh_config(
+    mode: str,
+    connect: tuple[str, ...] = (),
+    listen: tuple[str, ...] = (),
+    lease_ms: int | None = None,
+    extra: tuple[tuple[str, str], ...] = (),
+) -> zenoh.Config:
+    """A Zenoh config with explicit endpoints and multicast scouting off."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        # Reconnect fast after a router restart or a partition (DESIGN.md, measured).
+        conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 500}')
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    for key, value in extra:
+        try:
+            conf.insert_json5(key, value)
+        except Exception as exc:
+            raise ValueError(f"zenoh config {key}={value!r}: {exc}") from exc
+    return conf
+
+
+class Role(Protocol):
+    """What a tier plugs into the runtime."""
+
+    async def run(self, rt: Runtime) -> None: ...
+
+
+@dataclass(slots=True)
+class _Route:
+    kind: str  # "message" | "token" | "query"
+    handler: Any
+    entity: Any = None  # the zenoh Subscriber / Queryable, kept referenced
+
+
+class ShutdownRequested(Exception):
+    """Raised inside the root task group to end it in order."""
+
+
+@dataclass(slots=True)
+class Runtime:
+    """A robot's live connection to its team (use via :func:`serve` or ``async with``)."""
+
+    config: AgentConfig
+    keys: Keys = field(init=False)
+    sim_time: float = 0.0
+    rejected: Counter[str] = field(default_factory=Counter)
+    sent: int = 0
+    _session: Any = None
+    _token: Any = None
+    _pulse_pub: Any = None
+    _publishers: dict[str, Any] = field(default_factory=dict)
+    _routes: list[_Route] = field(default_factory=list)
+    _inbox: Inbox | None = None
+    _stop: asyncio.Event = field(default_factory=asyncio.Event)
+    _pulse_seq: int = 0
+
+    def __post_init__(self) -> None:
+        self.keys = Keys(self.config.team_id)
+
+    @property
+    def name(self) -> str:
+        return self.config.robot
+
+    @property
+    def inbox(self) -> Inbox:
+        assert self._inbox is not None, "runtime not started"
+        return self._inbox
+
+    # --- lifecycle ---------------------------------------------------------------------
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._inbox = Inbox(loop)
+        self._session = await asyncio.to_thread(zenoh.open, self.config.zenoh_config())
+        self._token = self._session.liveliness().declare_token(self.keys.alive(self.name))
+        self._pulse_pub = self._session.declare_publisher(self.keys.pulse(self.name))
+        self.subscribe(self.keys.clock, self._on_clock)
+
+    async def close(self) -> None:
+        for route in self._routes:
+            if route.entity is not None:
+                with contextlib.suppress(Exception):
+                    route.entity.undeclare()
+        self._routes.clear()
+        if self._token is not None:
+            with contextlib.suppress(Exception):
+                self._token.undeclare()
+            self._token = None
+        if self._session is not None:
+            session, self._session = self._session, None
+            with contextlib.suppress(Exception):
+                session.close()
+
+    async def __aenter__(self) -> Runtime:
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    # --- subscriptions -------------------------------------------------------------------
+    def subscribe(self, key_expr: str, handler: MessageHandler) -> None:
+        """Deliver every valid message published on ``key_expr`` to ``handler(key, msg)``."""
+        route = len(self._routes)
+        sub = self._session.declare_subscriber(key_expr, self.inbox.sample_callback(route))
+        self._routes.append(_Route("message", handler, sub))
+
+    def watch_liveliness(self, key_expr: str, handler: TokenHandler) -> None:
+        """Call ``handler(key, present)`` for tokens now present and on every PUT/DELETE."""
+        route = len(self._routes)
+        sub = self._session.liveliness().declare_subscriber(
+            key_expr, self.inbox.sample_callback(route), history=True
+        )
+        self._routes.append(_Route("token", handler, sub))
+
+    def serve_queries(self, key_expr: str, handler: QueryHandler) -> None:
+        """Answer queries on ``key_expr`` with the message ``handler(key, payload)`` returns."""
+        route = len(self._routes)
+        q = self._session.declare_queryable(key_expr, self.inbox.query_callback(route))
+        self._routes.append(_Route("query", handler, q))
+
+    # --- publishing ------------------------------------------------------------------------
+    def publish(self, key: str, message: Message) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._session.declare_publisher(key)
+            self._publishers[key] = pub
+        pub.put(encode(message, self.config.team_id))
+        self.sent += 1
+
+    def put_raw(self, key: str, payload: bytes) -> None:
+        """Publish raw bytes (fault-injection tools and tests only)."""
+        self._session.put(key, payload)
+
+    # --- loops -------------------------------------------------------------------------------
+    async def pulse_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = self.config.pulse_period
+        next_at = loop.time()
+        parent = self.config.exit_with_parent
+        while True:
+            self._pulse_pub.put(
+                encode(
+                    Pulse(
+                        sender=self.name,
+                        tier=self.config.tier,
+                        seq=self._pulse_seq,
+                        sim_time=self.sim_time,
+                    ),
+                    self.config.team_id,
+                )
+            )
+            self._pulse_seq += 1
+            if parent is not None and os.getppid() != parent:
+                log.warning("%s: parent %d is gone; stopping", self.name, parent)
+                self.request_stop()
+            next_at += period
+            now = loop.time()
+            if next_at < now:  # we were blocked: do not burst, restart the schedule
+                next_at = now + period
+            await asyncio.sleep(next_at - now)
+
+    async def dispatch_loop(self) -> None:
+        while True:
+            item = await self.inbox.get()
+            await self.dispatch(item)
+
+    async def dispatch(self, item: Received) -> None:
+        route = self._routes[item.route]
+        if route.kind == "token":
+            result = route.handler(item.key, item.present)
+        elif route.kind == "query":
+            result = None
+            await self._answer(route, item)
+        else:
+            if not item.present:
+                return  # a DELETE on a data key carries no message
+            try:
+                message = decode(
+                    item.payload,
+                    team=self.config.team_id,
+                    key=item.key,
+                    key_sender=self.keys.sender_of(item.key),
+                )
+            except RemoteProtocolError as exc:
+                self.reject(exc)
+                return
+            result = route.handler(item.key, message)
+        if result is not None:
+            await result
+
+    async def _answer(self, route: _Route, item: Received) -> None:
+        query = item.query
+        try:
+            reply = route.handler(item.key, item.payload)
+            if asyncio.iscoroutine(reply):
+                reply = await reply
+            query.reply(item.key, encode(reply, self.config.team_id))
+        except RemoteProtocolError as exc:
+            self.reject(exc)
+            with contextlib.suppress(Exception):
+                query.reply_err(str(exc).encode())
+        finally:
+            with contextlib.suppress(Exception):
+                query.drop()
+
+    def reject(self, exc: RemoteProtocolError) -> None:
+        self.rejected[exc.key] += 1
+        log.warning(
+            "%s: dropped message on %s from %s: %s", self.name, exc.key, exc.sender, exc.reason
+        )
+
+    def _on_clock(self, key: str, message: Message) -> None:
+        if isinstance(message, Clock) and message.sim_time >= self.sim_time:
+            self.sim_time = message.sim_time
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+    async def wait_stop(self) -> None:
+        await self._stop.wait()
+        raise ShutdownRequested
+
+
+async def serve(config: AgentConfig, role: Role, *, handle_signals: bool = True) -> None:
+    """Run ``role`` until SIGTERM/SIGINT, the role returns, or ``request_stop``.
+
+    One root task group holds the pulse, the inbox dispatcher, the role and the stop
+    watcher.  On the way out the token is withdrawn and the session closed.
+    """
+    loop = asyncio.get_running_loop()
+    rt = Runtime(config)
+    installed: list[signal.Signals] = []
+    if handle_signals:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, rt.request_stop)
+            installed.append(sig)
+    started = time.monotonic()
+    try:
+        await rt.open()
+        log.info("%s (%s) joined team %s", config.robot, config.tier, config.team_id)
+
+        async def run_role() -> None:
+            await role.run(rt)
+            rt.request_stop()
+
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(rt.pulse_loop(), name=f"{config.robot}-pulse")
+                tg.create_task(rt.dispatch_loop(), name=f"{config.robot}-inbox")
+                tg.create_task(run_role(), name=f"{config.robot}-role")
+                tg.create_task(rt.wait_stop(), name=f"{config.robot}-stop")
+        except* ShutdownRequested:
+            pass
+    finally:
+        await rt.close()
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+        log.info("%s left after %.1f s", config.robot, time.monotonic() - started)

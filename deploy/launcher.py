@@ -1,0 +1,379 @@
+"""The multi-process local deployment: router, world-sim, agents, base station.
+
+Every process is a fresh interpreter (``subprocess``, i.e. fork+exec: no process that
+holds a Zenoh session is ever forked — the launcher opens its own session only after it
+has started every child).  Each child's stdout and stderr go to ``RUN/logs/<name>.log``;
+``RUN/agents.json`` maps each name to pid, tier and role; the manager writes its events
+to ``RUN/events.jsonl``.
+
+Stopping is ordered: workers, then managers, then the world, then the router; each gets
+SIGTERM (and SIGCONT, in case it was hung with SIGSTOP), then SIGKILL after a grace
+period.  Children also watch the launcher's pid and leave by themselves if it vanishes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from agents.coordination.team import TeamConfig, default_team_path, load_team
+from agents.runtime import zenoh_config
+from protocol.codec import decode
+from protocol.errors import RemoteProtocolError
+from protocol.keys import Keys
+from protocol.messages import Event, HealthTable
+
+TIER_ORDER = {"daughter": 0, "mother": 1, "grandmother": 2}
+
+
+class DeployError(RuntimeError):
+    """The deployment could not start or was found dead; the message says why."""
+
+
+@dataclass(frozen=True, slots=True)
+class DeployOptions:
+    run_dir: Path
+    team_path: Path | None = None  # None: the embedded default team
+    team_id: str = "default"
+    port: int | None = None  # None: a free port on 127.0.0.1
+    pulse_period: float = 0.1
+    miss_limit: int = 3
+    lease_ms: int = 1000
+    speed: float = 1.0
+    ready_timeout: float = 60.0
+    grace: float = 3.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    with contextlib.suppress(OSError):
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        if stat.rsplit(")", 1)[1].split()[0] == "Z":
+            return False
+    return True
+
+
+@dataclass(slots=True)
+class Child:
+    name: str
+    tier: str
+    role: str
+    proc: subprocess.Popen[bytes]
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+
+@dataclass(slots=True)
+class Deployment:
+    """A running local deployment.  Use ``async with Deployment(options) as d: …``."""
+
+    options: DeployOptions
+    team: TeamConfig = field(init=False)
+    keys: Keys = field(init=False)
+    endpoint: str = ""
+    children: dict[str, Child] = field(default_factory=dict)
+    session: Any = None
+    events: list[Event] = field(default_factory=list)
+    on_event: Callable[[Event], None] | None = None
+    _subs: list[Any] = field(default_factory=list)
+    _loop: asyncio.AbstractEventLoop | None = None
+    _event_waiters: list[tuple[Callable[[Event], bool], asyncio.Future[Event]]] = field(
+        default_factory=list
+    )
+
+    def __post_init__(self) -> None:
+        self.keys = Keys(self.options.team_id)
+
+    @property
+    def run_dir(self) -> Path:
+        return self.options.run_dir
+
+    # --- start -------------------------------------------------------------------------
+    async def start(self) -> None:
+        opts = self.options
+        run = opts.run_dir
+        (run / "logs").mkdir(parents=True, exist_ok=True)
+        src = opts.team_path or default_team_path()
+        self.team = load_team(src)  # validate before starting anything
+        team_file = run / "team.toml"
+        if Path(src).resolve() != team_file.resolve():  # noqa: ASYNC240
+            shutil.copyfile(src, team_file)
+        events = run / "events.jsonl"
+        events.unlink(missing_ok=True)
+        port = opts.port or free_port()
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self._loop = asyncio.get_running_loop()
+
+        self._spawn(
+            "router",
+            "router",
+            "router",
+            [sys.executable, "-m", "deploy.router", "--listen", self.endpoint],
+        )
+        deadline = time.monotonic() + 10
+        while not _port_open(port):
+            if self.children["router"].proc.poll() is not None or time.monotonic() > deadline:
+                raise DeployError(
+                    f"router did not start on {self.endpoint}: see {self._log('router')}"
+                )
+            await asyncio.sleep(0.05)
+
+        common = [
+            "--team",
+            str(team_file),
+            "--team-id",
+            opts.team_id,
+            "--connect",
+            self.endpoint,
+            "--pulse-period",
+            str(opts.pulse_period),
+            "--miss-limit",
+            str(opts.miss_limit),
+            "--lease-ms",
+            str(opts.lease_ms),
+            "--exit-with-parent",
+            str(os.getpid()),
+        ]
+        self._spawn(
+            "world",
+            "world",
+            "world",
+            self._agent_cmd("world", [*common, "--speed", str(opts.speed)]),
+        )
+        robots = sorted(self.team.robots, key=lambda r: (-TIER_ORDER[r.tier], r.name))
+        for r in robots:
+            extra = ["--events", str(events)] if r.tier == "grandmother" else []
+            role = "grandmother" if r.tier == "grandmother" else "worker"
+            self._spawn(r.name, r.tier, role, self._agent_cmd(r.name, common + extra))
+        self._spawn("base", "base", "base", self._agent_cmd("base", common))
+        self.write_agents_json()
+
+        # Only now, with every child started, open our own session.
+        self.session = await asyncio.to_thread(
+            zenoh.open, zenoh_config("client", connect=(self.endpoint,))
+        )
+        self._subs.append(
+            self.session.declare_subscriber(
+                self.keys.events, zenoh.handlers.Callback(self._on_event_sample, indirect=False)
+            )
+        )
+        await self.wait_ready()
+
+    def _agent_cmd(self, name: str, args: list[str]) -> list[str]:
+        return [sys.executable, "-m", "agents", "--robot", name, *args]
+
+    def _log(self, name: str) -> Path:
+        return self.run_dir / "logs" / f"{name}.log"
+
+    def _spawn(self, name: str, tier: str, role: str, cmd: list[str]) -> None:
+        log = self._log(name).open("wb")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        proc = subprocess.Popen(
+            cmd,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            close_fds=True,
+        )
+        log.close()
+        self.children[name] = Child(name, tier, role, proc)
+
+    def write_agents_json(self) -> None:
+        doc = {
+            "team_id": self.options.team_id,
+            "router": self.endpoint,
+            "launcher_pid": os.getpid(),
+            "team_file": str(self.run_dir / "team.toml"),
+            "agents": {
+                c.name: {"pid": c.pid, "tier": c.tier, "role": c.role}
+                for c in self.children.values()
+            },
+        }
+        tmp = self.run_dir / "agents.json.tmp"
+        tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        tmp.replace(self.run_dir / "agents.json")
+
+    async def wait_ready(self) -> None:
+        """Every agent's token is up, the base station handed over and left."""
+        expected = {r.name for r in self.team.robots} | {"world"}
+        deadline = time.monotonic() + self.options.ready_timeout
+        missing = expected
+        while True:
+            present = await asyncio.to_thread(self._tokens)
+            missing = expected - present
+            base = self.children["base"].proc.poll()
+            if not missing and base == 0:
+                return
+            for name, child in self.children.items():
+                code = child.proc.poll()
+                if code is not None and not (name == "base" and code == 0):
+                    raise DeployError(
+                        f"{name} exited with code {code} during start: see {self._log(name)}"
+                    )
+            if time.monotonic() > deadline:
+                what = f"no token from {', '.join(sorted(missing))}" if missing else "no handover"
+                raise DeployError(f"not ready after {self.options.ready_timeout} s: {what}")
+            await asyncio.sleep(0.1)
+
+    def _tokens(self) -> set[str]:
+        out: set[str] = set()
+        for reply in self.session.liveliness().get(self.keys.all_alive, timeout=2.0):
+            if reply.ok is not None:
+                out.add(self.keys.sender_of(str(reply.ok.key_expr)))
+        return out
+
+    # --- events --------------------------------------------------------------------------
+    def _on_event_sample(self, sample: zenoh.Sample) -> None:
+        loop = self._loop
+        if loop is None:
+            return
+        payload = sample.payload.to_bytes()
+        with contextlib.suppress(RuntimeError):
+            loop.call_soon_threadsafe(self._deliver_event, payload)
+
+    def _deliver_event(self, payload: bytes) -> None:
+        try:
+            ev = decode(payload, team=self.options.team_id, key=self.keys.events)
+        except RemoteProtocolError:
+            return
+        if not isinstance(ev, Event):
+            return
+        self.events.append(ev)
+        if self.on_event is not None:
+            self.on_event(ev)
+        for pred, fut in list(self._event_waiters):
+            if not fut.done() and pred(ev):
+                fut.set_result(ev)
+
+    async def wait_event(self, pred: Callable[[Event], bool], within: float) -> Event:
+        """The first event (already seen or coming) that satisfies ``pred``."""
+        for ev in self.events:
+            if pred(ev):
+                return ev
+        fut: asyncio.Future[Event] = asyncio.get_running_loop().create_future()
+        entry = (pred, fut)
+        self._event_waiters.append(entry)
+        try:
+            async with asyncio.timeout(within):
+                return await fut
+        finally:
+            self._event_waiters.remove(entry)
+
+    async def health(self, within: float = 2.0) -> HealthTable:
+        return await asyncio.to_thread(
+            query_health, self.session, self.keys, self.options.team_id, within
+        )
+
+    # --- failure injection ----------------------------------------------------------------
+    def signal(self, name: str, sig: int) -> None:
+        child = self.children.get(name)
+        if child is None:
+            raise DeployError(f"no agent {name!r} in this deployment")
+        os.kill(child.pid, sig)
+
+    # --- stop ------------------------------------------------------------------------------
+    async def stop(self) -> None:
+        for sub in self._subs:
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+        self._subs.clear()
+        if self.session is not None:
+            session, self.session = self.session, None
+            with contextlib.suppress(Exception):
+                session.close()
+        groups = [
+            [c for c in self.children.values() if c.tier in ("mother", "daughter")],
+            [c for c in self.children.values() if c.tier == "grandmother" or c.name == "base"],
+            [c for c in self.children.values() if c.name == "world"],
+            [c for c in self.children.values() if c.name == "router"],
+        ]
+        for group in groups:
+            await self._stop_group(group)
+
+    async def _stop_group(self, group: list[Child]) -> None:
+        live = [c for c in group if c.proc.poll() is None]
+        for c in live:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(c.pid, signal.SIGTERM)
+                os.kill(c.pid, signal.SIGCONT)
+        deadline = time.monotonic() + self.options.grace
+        while any(c.proc.poll() is None for c in live) and time.monotonic() < deadline:  # noqa: ASYNC110
+            await asyncio.sleep(0.05)
+        for c in live:
+            if c.proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    c.proc.kill()
+                await asyncio.to_thread(c.proc.wait)
+
+    async def __aenter__(self) -> Deployment:
+        try:
+            await self.start()
+        except BaseException:
+            await self.stop()
+            raise
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+
+def query_health(session: Any, keys: Keys, team_id: str, timeout: float) -> HealthTable:
+    """Ask the manager for its health table (``manager/status``)."""
+    for reply in session.get(keys.status, timeout=timeout):
+        if reply.ok is None:
+            continue
+        msg = decode(reply.ok.payload.to_bytes(), team=team_id, key=keys.status)
+        if isinstance(msg, HealthTable):
+            return msg
+    raise DeployError(f"the manager did not answer on {keys.status} within {timeout} s")
+
+
+def load_run(run_dir: Path) -> dict[str, Any]:
+    """Read ``RUN/agents.json`` of a live deployment, or raise :class:`DeployError`."""
+    path = run_dir / "agents.json"
+    if not path.is_file():
+        raise DeployError(f"{run_dir} is not a run directory (no agents.json)")
+    try:
+        doc: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DeployError(f"{path}: unreadable: {exc}") from exc
+    if not pid_alive(int(doc.get("launcher_pid", -1))):
+        raise DeployError(
+            f"the deployment in {run_dir} is not running (launcher pid "
+            f"{doc.get('launcher_pid')} is gone)"
+        )
+    return doc

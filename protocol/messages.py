@@ -1,0 +1,133 @@
+"""Message models: frozen pydantic models in one tagged union on ``kind``.
+
+The wire rules are in :mod:`protocol.codec`.  Field names are short but whole words;
+units are SI and named in each field's description.  Later issues add message kinds
+here; a kind is never renamed or re-used with other fields (bump ``SCHEMA_VERSION``).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+
+SCHEMA_VERSION = 1
+"""Version of the wire schema.  A message with another ``v`` is rejected."""
+
+Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
+SimTime = Annotated[float, Field(ge=0.0, le=1e9, allow_inf_nan=False)]
+WallTime = Annotated[float, Field(ge=0.0, le=1e11, allow_inf_nan=False)]
+Count = Annotated[int, Field(ge=0, le=2**62)]
+Tier = Literal["grandmother", "mother", "daughter", "base", "world", "operator"]
+
+
+class _Message(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    sender: Name
+
+
+class Pulse(_Message):
+    """Heartbeat, every ``pulse_period`` of wall time.  ``sim_time``: the sender's latest."""
+
+    kind: Literal["pulse"] = "pulse"
+    tier: Tier
+    seq: Count
+    sim_time: SimTime
+
+
+class Status(_Message):
+    """A worker's status report (the runtime foundation's stand-in for achievement data)."""
+
+    kind: Literal["status"] = "status"
+    tier: Tier
+    state: Literal["idle", "working", "stopped"]
+    sim_time: SimTime
+    tasks: tuple[Name, ...] = ()
+    rejected: Count = 0
+
+
+class Command(_Message):
+    """A command to one robot, from the manager or the operator.
+
+    ``stop``: halt activity and report ``stopped``; ``resume``: back to ``idle``;
+    ``shutdown``: exit cleanly; ``stall``: block the agent's event loop for ``seconds``
+    of wall time (fault injection: a hang inside Python that keeps the Zenoh token).
+    """
+
+    kind: Literal["command"] = "command"
+    target: Name
+    action: Literal["stop", "resume", "shutdown", "stall"]
+    seconds: Annotated[float, Field(ge=0.0, le=60.0)] = 0.0
+
+
+class Handover(_Message):
+    """Level A → level B: the group task and the team file (TOML text), resent until acked."""
+
+    kind: Literal["handover"] = "handover"
+    manager: Name
+    group_task: Literal["explore"]
+    team_toml: Annotated[str, Field(max_length=1_000_000)]
+    seq: Count
+
+
+class HandoverAck(_Message):
+    kind: Literal["handover_ack"] = "handover_ack"
+    seq: Count
+
+
+class Clock(_Message):
+    """The world's simulated time (sim seconds since the world started)."""
+
+    kind: Literal["clock"] = "clock"
+    sim_time: SimTime
+    speed: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]  # 0 means "as fast as possible"
+
+
+class Event(_Message):
+    """A manager event: ``complete_failure``, ``readmitted``, ``alive``, ``handover``, …"""
+
+    kind: Literal["event"] = "event"
+    event: Annotated[str, Field(min_length=1, max_length=64)]
+    robot: Name
+    cause: Annotated[str, Field(max_length=64)] = ""
+    wall_time: WallTime
+    sim_time: SimTime
+    detail: Annotated[str, Field(max_length=4096)] = ""
+
+
+class HealthEntry(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    robot: Name
+    tier: Tier
+    health: Literal["unknown", "alive", "suspect", "failed"]
+    role: Annotated[str, Field(max_length=64)] = ""
+    last_pulse_age_s: Annotated[float, Field(ge=-1.0)] = -1.0
+    rejected: Count = 0
+
+
+class HealthTable(_Message):
+    """The manager's view of every robot (reply to the ``manager/status`` query)."""
+
+    kind: Literal["health_table"] = "health_table"
+    sim_time: SimTime
+    entries: tuple[HealthEntry, ...]
+    rejected: dict[str, Count] = Field(default_factory=dict)
+
+
+Message = Annotated[
+    Pulse | Status | Command | Handover | HandoverAck | Clock | Event | HealthTable,
+    Field(discriminator="kind"),
+]
+MESSAGE_TYPES: tuple[type[_Message], ...] = (
+    Pulse,
+    Status,
+    Command,
+    Handover,
+    HandoverAck,
+    Clock,
+    Event,
+    HealthTable,
+)
+MESSAGE_ADAPTER: TypeAdapter[Message] = TypeAdapter(Message)
