@@ -13,7 +13,7 @@ Shape (paper §4 eq 1–2, §6.1 eq 10–14)::
 
     [monitoring]
     period = 10.0                          # T_m, sim seconds
-    tes_threshold = 0.05                   # TES_T (eq 13), near zero
+    tes_threshold = 0.15                   # TES_T (eq 13), near zero
     otes_threshold = 0.4                   # OTES_T (eq 14)
 
     [manager]
@@ -26,7 +26,7 @@ Shape (paper §4 eq 1–2, §6.1 eq 10–14)::
     requires.sense = { laser = 3.0 }
     weights.sense = { laser = 1.0 }
     achievement_weights.sense = { area = 1.0 }        # KA (eq 10)
-    category_weights = { sense = 0.5, act = 0.3, comm = 0.2 }   # w_cat (eq 11)
+    category_weights = { sense = 0.9, act = 0.1 }   # w_cat (eq 11)
 
     [[robots]]
     name = "d1"
@@ -194,7 +194,7 @@ class MonitoringConfig(_Frozen):
     """Tuning of §6.1: the monitoring period T_m and the failure thresholds of eq 13–14."""
 
     period: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 10.0  # T_m, sim seconds
-    tes_threshold: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05  # TES_T, eq 13
+    tes_threshold: Annotated[float, Field(ge=0.0, le=1.0)] = 0.15  # TES_T, eq 13
     otes_threshold: Annotated[float, Field(ge=0.0, le=1.0)] = 0.4  # OTES_T, eq 14
 
     @model_validator(mode="after")
