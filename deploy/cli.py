@@ -56,4 +56,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run through the imported module so that CliError is the class the commands raise.
+    from deploy.cli import main as _main
+
+    sys.exit(_main())

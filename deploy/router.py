@@ -1,6 +1,7 @@
 """A Zenoh router as a Python session in router mode (no zenohd binary is needed).
 
-``python -m deploy.router --listen tcp/127.0.0.1:7447`` runs until SIGTERM/SIGINT.
+``python -m deploy.router --listen tcp/127.0.0.1:7447 [--connect tcp/OTHER:7447]`` runs
+until SIGTERM/SIGINT.  Routers on several hosts connect to each other with ``--connect``.
 """
 
 from __future__ import annotations
@@ -18,12 +19,15 @@ from agents.runtime import zenoh_config
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m deploy.router", description=__doc__)
     parser.add_argument("--listen", action="append", required=True, help="endpoint, repeatable")
+    parser.add_argument(
+        "--connect", action="append", default=[], help="another router's endpoint, repeatable"
+    )
     args = parser.parse_args(argv)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     zenoh.init_log_from_env_or("warn")
-    session = zenoh.open(zenoh_config("router", listen=tuple(args.listen)))
+    session = zenoh.open(zenoh_config("router", connect=tuple(args.connect), listen=tuple(args.listen)))
     try:
         print(f"router listening on {', '.join(args.listen)}", flush=True)
         stop.wait()

@@ -1,0 +1,55 @@
+"""Integration fixtures: real processes over real Zenoh on 127.0.0.1."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from pathlib import Path
+
+import pytest
+
+from deploy.launcher import DeployOptions, Deployment
+
+SMALL_TEAM = """
+[manager]
+requires.proc = { benchmark = 50 }
+weights.proc = { benchmark = 1.0 }
+
+[[tasks]]
+name = "explorer"
+quantity = 2
+requires.sense = { laser = 1.0 }
+
+[[robots]]
+name = "gm"
+tier = "grandmother"
+capabilities.proc = { benchmark = 100 }
+
+[[robots]]
+name = "m1"
+tier = "mother"
+capabilities.proc = { benchmark = 20 }
+capabilities.sense = { laser = 4.0 }
+""" + "".join(
+    f"""
+[[robots]]
+name = "d{i}"
+tier = "daughter"
+capabilities.sense = {{ laser = 4.0 }}
+"""
+    for i in range(1, 4)
+)
+ROBOTS = ("gm", "m1", "d1", "d2", "d3")
+
+
+@pytest.fixture
+def small_team(tmp_path: Path) -> Path:
+    path = tmp_path / "small_team.toml"
+    path.write_text(SMALL_TEAM, encoding="utf-8")
+    return path
+
+
+@pytest.fixture
+async def deployment(tmp_path: Path, small_team: Path) -> AsyncIterator[Deployment]:
+    run = tmp_path / "run"
+    async with Deployment(DeployOptions(run_dir=run, team_path=small_team)) as d:
+        yield d

@@ -1,0 +1,197 @@
+"""The runtime foundation over real processes: deploy, CF by liveliness and by pulse
+timeout, re-admission, a blocked event loop, malformed traffic, and clean shutdown."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from deploy.launcher import Deployment, pid_alive
+from protocol.codec import encode
+from protocol.messages import Command, Event, Pulse
+from tests.integration.conftest import ROBOTS
+
+pytestmark = pytest.mark.integration
+
+
+def _cf(robot: str) -> object:
+    return lambda e: e.event == "complete_failure" and e.robot == robot
+
+
+def _cfs(d: Deployment) -> list[Event]:
+    return [e for e in d.events if e.event == "complete_failure"]
+
+
+async def _all_alive(d: Deployment, robots: tuple[str, ...] = ROBOTS, within: float = 10.0) -> None:
+    deadline = time.monotonic() + within
+    while True:
+        table = await d.health()
+        states = {e.robot: e.health for e in table.entries}
+        if all(states.get(r) == "alive" for r in robots):
+            return
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not all alive: {states}")
+        await asyncio.sleep(0.1)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=60
+    )
+
+
+async def test_deploy_all_alive_and_status_agrees_with_manager(deployment: Deployment) -> None:
+    d = deployment
+    await _all_alive(d)
+    doc = json.loads((d.run_dir / "agents.json").read_text())
+    assert set(ROBOTS) | {"world", "router", "base"} <= set(doc["agents"])
+    proc = await asyncio.to_thread(_cli, "status", "--run-dir", str(d.run_dir), "--json")
+    assert proc.returncode == 0, proc.stderr
+    status = json.loads(proc.stdout)
+    assert status["manager_answered"]
+    table = {e.robot: e for e in (await d.health()).entries}
+    for row in status["agents"]:
+        if row["robot"] in table:
+            assert row["health"] == table[row["robot"]].health == "alive"
+            assert row["pid"] == d.children[row["robot"]].pid
+    assert (d.run_dir / "events.jsonl").read_text().count('"alive"') >= len(ROBOTS) - 1
+
+
+async def test_sigkill_gives_exactly_one_cf_by_liveliness(deployment: Deployment) -> None:
+    d = deployment
+    await _all_alive(d)
+    t0 = time.time()
+    proc = await asyncio.to_thread(_cli, "inject", "kill", "d2", "--run-dir", str(d.run_dir))
+    assert proc.returncode == 0, proc.stderr
+    ev = await d.wait_event(_cf("d2"), within=5.0)  # type: ignore[arg-type]
+    assert ev.cause == "liveliness"
+    assert ev.wall_time - t0 < 1.0
+    await asyncio.sleep(1.0)
+    assert [e.robot for e in _cfs(d)] == ["d2"]
+    await _all_alive(d, tuple(r for r in ROBOTS if r != "d2"))
+    lines = [json.loads(x) for x in (d.run_dir / "events.jsonl").read_text().splitlines()]
+    assert any(x["event"] == "complete_failure" and x["robot"] == "d2" for x in lines)
+
+
+async def test_sigstop_fails_by_pulse_timeout_and_sigcont_readmits(deployment: Deployment) -> None:
+    d = deployment
+    await _all_alive(d)
+    d.signal("d1", signal.SIGSTOP)
+    ev = await d.wait_event(_cf("d1"), within=5.0)  # type: ignore[arg-type]
+    assert ev.cause == "pulse-timeout"
+    d.signal("d1", signal.SIGCONT)
+    back = await d.wait_event(lambda e: e.event == "readmitted" and e.robot == "d1", within=10.0)
+    assert back.wall_time > ev.wall_time
+    await _all_alive(d)
+    table = {e.robot: e for e in (await d.health()).entries}
+    assert table["d1"].role == "spare"
+    assert [e.robot for e in _cfs(d)] == ["d1"]
+
+
+async def test_blocked_event_loop_fails_by_pulse_timeout(deployment: Deployment) -> None:
+    d = deployment
+    await _all_alive(d)
+    proc = await asyncio.to_thread(
+        _cli, "inject", "stall", "d3", "--seconds", "1.5", "--run-dir", str(d.run_dir)
+    )
+    assert proc.returncode == 0, proc.stderr
+    ev = await d.wait_event(_cf("d3"), within=5.0)  # type: ignore[arg-type]
+    assert ev.cause == "pulse-timeout"  # the token stayed: only the pulses showed it
+    await d.wait_event(lambda e: e.event == "readmitted" and e.robot == "d3", within=10.0)
+
+
+async def test_malformed_and_foreign_messages_are_counted_and_dropped(
+    deployment: Deployment,
+) -> None:
+    d = deployment
+    await _all_alive(d)
+    k = d.keys
+    team = d.options.team_id
+    good = Pulse(sender="d1", tier="daughter", seq=1, sim_time=0.0).model_dump()
+    bad_payloads = [
+        b"\xc1\xc1 garbage",
+        msgpack.packb({**good, "v": 42, "team": team}),
+        msgpack.packb({**good, "v": 1, "team": "other-team"}),
+        msgpack.packb({**good, "v": 1, "team": team, "seq": -5}),
+        msgpack.packb({"v": 1, "team": team, "kind": "teleport", "sender": "d1"}),
+        b"\x00" * (5 * 1024 * 1024),
+        encode(Command(sender="operator", target="d1", action="shutdown"), "other-team"),
+    ]
+    subscribed = [
+        k.pulse("d1"), k.report("d1"), k.ack("gm"), k.cmd("d1"), k.operator_cmd("d1"),
+        k.handover, k.clock, k.events,
+    ]
+    for key in subscribed:
+        for payload in bad_payloads:
+            d.session.put(key, payload)
+    # A well-formed pulse that lies about its sender.
+    d.session.put(k.pulse("d1"), encode(Pulse(sender="d2", tier="daughter", seq=1, sim_time=0), team))
+    await asyncio.sleep(1.5)
+    await _all_alive(d)
+    table = await d.health()
+    assert table.rejected.get(k.pulse("d1"), 0) >= len(bad_payloads)
+    assert table.rejected.get(k.report("d1"), 0) >= len(bad_payloads)
+    worker = {e.robot: e for e in table.entries}["d1"]
+    assert worker.rejected >= 2 * len(bad_payloads)  # cmd + operator cmd (+ clock)
+    log = (d.run_dir / "logs" / "d1.log").read_text()
+    assert "dropped message on fcoord/default/manager/cmd/d1" in log
+    assert _cfs(d) == []
+    assert all(c.proc.poll() is None for n, c in d.children.items() if n != "base")
+
+
+def test_sigterm_to_deploy_leaves_no_process(tmp_path: Path, small_team: Path) -> None:
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "deploy.cli", "deploy", str(small_team), "--run-dir", str(run)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 60
+        for line in proc.stdout:
+            if line.startswith("deployed"):
+                break
+            assert time.monotonic() < deadline, "deploy did not get ready"
+        pids = [a["pid"] for a in json.loads((run / "agents.json").read_text())["agents"].values()]
+        # One worker hung: shutdown must still get rid of it.
+        hung = json.loads((run / "agents.json").read_text())["agents"]["d1"]["pid"]
+        os.kill(hung, signal.SIGSTOP)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+    time.sleep(0.2)
+    assert [p for p in pids if pid_alive(p)] == []
+
+
+def test_inject_unknown_robot_or_dead_run_dir_exits_2(tmp_path: Path) -> None:
+    proc = _cli("inject", "kill", "nobody", "--run-dir", str(tmp_path))
+    assert proc.returncode == 2
+    assert "not a run directory" in proc.stderr
+    (tmp_path / "agents.json").write_text(
+        json.dumps({"launcher_pid": 2**22 + 12345, "agents": {}, "team_id": "x", "router": ""})
+    )
+    proc = _cli("status", "--run-dir", str(tmp_path))
+    assert proc.returncode == 2
+    assert "not running" in proc.stderr
+
+
+async def test_inject_unknown_robot_in_live_run(deployment: Deployment) -> None:
+    proc = await asyncio.to_thread(_cli, "inject", "kill", "nobody", "--run-dir", str(deployment.run_dir))
+    assert proc.returncode == 2
+    assert "no agent 'nobody'" in proc.stderr

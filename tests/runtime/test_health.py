@@ -1,0 +1,77 @@
+"""The health lifecycle table, with hand-picked wall times (period 0.1 s, miss limit 3)."""
+
+from __future__ import annotations
+
+import pytest
+
+from agents.health import TRANSITIONS, Fact, Health, HealthTracker
+
+
+def tracker() -> HealthTracker:
+    return HealthTracker(("d1", "d2"), pulse_period=0.1, miss_limit=3)
+
+
+def test_first_pulse_makes_alive_and_silence_fails_by_pulse_timeout() -> None:
+    t = tracker()
+    ev = t.on_pulse("d1", wall=10.0, sim=1.0)
+    assert ev is not None and ev.event == "alive"
+    # 0.14 s of silence: less than 1.5 periods (0.15 s): nothing.
+    assert t.check(10.14, 1.0) == []
+    # 0.2 s: more than 1.5 periods -> suspect.
+    [ev] = t.check(10.2, 1.0)
+    assert (ev.robot, ev.event) == ("d1", "suspect")
+    # 0.31 s: more than 3 periods (0.3 s) -> complete failure by pulse timeout.
+    [ev] = t.check(10.31, 2.0)
+    assert (ev.event, ev.cause, ev.sim_time) == ("complete_failure", "pulse-timeout", 2.0)
+    assert t.health("d1") is Health.FAILED
+
+
+def test_token_delete_fails_at_once_with_cause_liveliness() -> None:
+    t = tracker()
+    t.on_token("d2", True, 1.0, 0.0)
+    ev = t.on_token("d2", False, 1.01, 0.5)
+    assert ev is not None and (ev.event, ev.cause) == ("complete_failure", "liveliness")
+    # A second DELETE, or silence, records nothing more.
+    assert t.on_token("d2", False, 1.02, 0.5) is None
+    assert t.check(5.0, 1.0) == []
+
+
+def test_pulse_after_failure_readmits() -> None:
+    t = tracker()
+    t.on_pulse("d1", 0.0, 0.0)
+    t.check(1.0, 0.0)
+    assert t.health("d1") is Health.FAILED
+    ev = t.on_pulse("d1", 2.0, 3.0)
+    assert ev is not None and ev.event == "readmitted"
+    assert t.health("d1") is Health.ALIVE
+
+
+def test_suspect_recovers_on_pulse() -> None:
+    t = tracker()
+    t.on_pulse("d1", 0.0, 0.0)
+    t.check(0.2, 0.0)
+    ev = t.on_pulse("d1", 0.21, 0.0)
+    assert ev is not None and ev.event == "recovered"
+
+
+def test_unknown_robots_are_ignored_and_unseen_robots_never_fail() -> None:
+    t = tracker()
+    assert t.on_pulse("world", 0.0, 0.0) is None
+    assert t.check(100.0, 0.0) == []
+    assert t.health("d2") is Health.UNKNOWN
+
+
+def test_table_is_total_over_states_and_facts() -> None:
+    for state in Health:
+        for fact in Fact:
+            judged = state in (Health.ALIVE, Health.SUSPECT)
+            if not judged and fact in (Fact.PULSE_LATE, Fact.PULSE_TIMEOUT):
+                continue  # check() judges pulse deadlines of ALIVE and SUSPECT robots only
+            assert (state, fact) in TRANSITIONS, (state, fact)
+
+
+@pytest.mark.parametrize(("kw", "field"), [({"pulse_period": 0}, "pulse_period"),
+                                           ({"miss_limit": 0}, "miss_limit")])
+def test_bad_parameters_name_the_field(kw: dict[str, float], field: str) -> None:
+    with pytest.raises(ValueError, match=field):
+        HealthTracker(("d1",), **kw)  # type: ignore[arg-type]
