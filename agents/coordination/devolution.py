@@ -78,6 +78,7 @@ class TeamArrays:
     capability: FloatArray  # (R, K)  robot VOM, r_j rc_k
     requirement: FloatArray  # (T, K)  task VOTR, t_i rc_k
     weight: FloatArray  # (T, K)  KC, kc_k
+    drive: NDArray[np.str_]  # (R,)  drive type per robot (reallocation rule 5)
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,6 +213,7 @@ def build_arrays(team: TeamConfig, exclude: Collection[str] = ()) -> TeamArrays:
         capability=cap,
         requirement=req,
         weight=kc,
+        drive=np.array([r.drive for r in workers], dtype=np.str_).reshape(len(workers)),
     )
 
 
@@ -284,7 +286,9 @@ def utilisation(
     a: TeamArrays, assignment: Mapping[str, tuple[str, ...]]
 ) -> dict[str, dict[str, Utilisation]]:
     """Step 9, eq 5: RU of every assigned robot–task pair, robot → task → RU."""
-    pairs = [(a.tasks.index(t), a.robots.index(r)) for t, rs in assignment.items() for r in rs]
+    t_index = {t: i for i, t in enumerate(a.tasks)}
+    r_index = {r: j for j, r in enumerate(a.robots)}
+    pairs = [(t_index[t], r_index[r]) for t, rs in assignment.items() for r in rs]
     out: dict[str, dict[str, Utilisation]] = {}
     if not pairs:
         return out
@@ -297,16 +301,14 @@ def utilisation(
     per_cat = np.zeros((len(pairs), len(RESOURCE_TYPES)))
     for k, ty in enumerate(a.column_type):
         per_cat[:, ty] = np.maximum(per_cat[:, ty], share[:, k])
+    required = [np.flatnonzero(a.requirement[i] > 0) for i in range(len(a.tasks))]
+    names = [tuple(a.columns[k] for k in cols) for cols in required]
+    cats = per_cat.tolist()
     for n, (i, j) in enumerate(pairs):
-        claims = tuple(
-            (a.columns[k], float(share[n, k])) for k in np.flatnonzero(req[n] > 0)
-        )
+        c = cats[n]
         out.setdefault(a.robots[j], {})[a.tasks[i]] = Utilisation(
-            plan=float(per_cat[n, 0]),
-            comm=float(per_cat[n, 1]),
-            sense=float(per_cat[n, 2]),
-            act=float(per_cat[n, 3]),
-            claims=claims,
+            plan=c[0], comm=c[1], sense=c[2], act=c[3],
+            claims=tuple(zip(names[i], share[n, required[i]].tolist(), strict=True)),
         )
     return {r: out[r] for r in sorted(out)}
 

@@ -178,70 +178,67 @@ class TaskBatch:
 
 
 @dataclass(frozen=True, slots=True, eq=False)
-class _Ledger:
-    """One task's instantaneous and summed values per robot row (eq 8–9)."""
+class MonitorState:
+    """Accumulated monitoring data after ``interval`` intervals (N).
 
-    robots: tuple[str, ...]
-    index: Mapping[str, int]
-    reported: BoolArray  # (n,) reported in the latest interval
-    intervals: NDArray[np.int64]  # (n,) intervals with a report, N
-    ra: FloatArray  # (n, S)
+    One row per robot–task pair that has ever reported (rows in first-report order):
+    the latest interval's RA/RA′ (``ra``, ``ra_exp``), the sums ORA/ORA′ of eq 8–9 (``ora``,
+    ``ora_exp``), and the same for RU/RU′.  Columns follow the task's :class:`Schema`,
+    zero-padded to the widest task.
+    """
+
+    interval: int
+    pair_task: NDArray[np.intp]  # (P,) index into Monitor.tasks
+    pair_robot: tuple[str, ...]  # (P,)
+    index: Mapping[tuple[str, str], int]  # (task, robot) → row
+    reported: BoolArray  # (P,) reported in the latest interval
+    intervals: NDArray[np.int64]  # (P,) intervals with a report
+    ra: FloatArray  # (P, S)
     ra_exp: FloatArray
     ora: FloatArray
     ora_exp: FloatArray
-    ru: FloatArray  # (n, S_load)
+    ru: FloatArray  # (P, S_load)
     ru_exp: FloatArray
     oru: FloatArray
     oru_exp: FloatArray
 
-    @classmethod
-    def empty(cls, s: int, s_load: int) -> _Ledger:
-        z, zl = np.zeros((0, s)), np.zeros((0, s_load))
-        return cls((), {}, np.zeros(0, bool), np.zeros(0, np.int64), z, z, z, z, zl, zl, zl, zl)
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class MonitorState:
-    """Accumulated monitoring data: ``interval`` intervals recorded so far (N)."""
-
-    interval: int
-    ledgers: Mapping[str, _Ledger]
-
     def overall(self, task: str, robot: str) -> tuple[FloatArray, FloatArray]:
-        """ORA and ORA′ (eq 8–9) of ``robot`` for ``task`` in the task's schema order."""
-        led = self.ledgers[task]
-        j = led.index[robot]
-        return led.ora[j].copy(), led.ora_exp[j].copy()
+        """ORA and ORA′ (eq 8–9) of ``robot`` for ``task`` (padded to the widest schema)."""
+        j = self.index[(task, robot)]
+        return self.ora[j].copy(), self.ora_exp[j].copy()
 
 
 def success(
     actual: FloatArray, expected: FloatArray, weight: FloatArray
 ) -> tuple[FloatArray, BoolArray]:
-    """Eq 11 for rows of ``actual``/``expected`` (n, S) with weights ``w_cat·ka`` (S,).
+    """Eq 11 for rows of ``actual``/``expected`` (n, S) with weights ``w_cat·ka`` — one row
+    (S,) for all, or one per row (n, S).
 
     Returns ``(value, judged)``: ``Σw · Σ_judged w·clip(ra/ra′) / Σ_judged w`` over the
     sub-categories with ra′ > 0, and :data:`NEUTRAL` where none is judged.  Also RLS (with RU,
     RU′) and, with ORA/ORA′, OTES_ind.
     """
     mask = expected > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(mask, np.clip(actual / np.where(mask, expected, 1.0), 0.0, 1.0), 0.0)
-    den = (mask * weight).sum(axis=1)
-    num = (ratio * weight).sum(axis=1)
+    ratio = np.divide(actual, expected, out=np.zeros(actual.shape), where=mask)
+    np.clip(ratio, 0.0, 1.0, out=ratio)
+    wm = weight * mask
+    den = wm.sum(axis=1)
+    num = (ratio * wm).sum(axis=1)
+    total = weight.sum(axis=-1)
     judged = den > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        value = np.where(judged, weight.sum() * num / np.where(judged, den, 1.0), NEUTRAL)
+    value = np.full(den.shape, NEUTRAL)
+    np.divide(total * num, den, out=value, where=judged)
     return value, judged
 
 
 def team_success(
     actual: FloatArray, expected: FloatArray, weight: FloatArray, members: BoolArray
 ) -> tuple[FloatArray, BoolArray]:
-    """Eq 12: like :func:`success` but each ratio is ``ra_j / Σ_{members} ra′`` — the robot's
-    fraction of what the whole team executing the task was expected to achieve.
+    """Eq 12 for one task: like :func:`success` but each ratio is ``ra_j / Σ_{members} ra′``
+    — the robot's fraction of what the whole team executing the task was expected to achieve.
 
-    Rows not in ``members`` get a value too (against the members' total).  Where nothing is
-    judged the value is ``1/n`` (an equal share of n members) and ``judged`` is False.
+    Where nothing is judged the value is ``1/n`` (an equal share of n members) and
+    ``judged`` is False.
     """
     n = int(members.sum())
     total = expected[members].sum(axis=0)[None, :]  # (1, S)
@@ -279,8 +276,15 @@ class PairAssessment:
 
 
 @dataclass(frozen=True, slots=True, eq=False)
-class _TaskResult:
-    robots: tuple[str, ...]  # members (assigned robots), by name
+class Assessment:
+    """Monitoring results at one interval: one row per assigned robot–task pair (by task,
+    then robot name), plus OTES_ind for every pair with data (``history_*``), which
+    reallocation multiplies V by."""
+
+    interval: int
+    tasks: tuple[str, ...]
+    robots: tuple[str, ...]
+    index: Mapping[tuple[str, str], int]  # (robot, task) → row
     tes_ind: FloatArray
     tes_tm: FloatArray
     otes_ind: FloatArray
@@ -289,70 +293,56 @@ class _TaskResult:
     tes_judged: BoolArray
     otes_judged: BoolArray
     verdict: NDArray[np.int8]
-    all_robots: tuple[str, ...]  # every ledger row (members and past holders)
-    all_otes_ind: FloatArray
-    all_otes_judged: BoolArray
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class Assessment:
-    """Monitoring results for every assigned robot–task pair at one interval."""
-
-    interval: int
-    results: Mapping[str, _TaskResult]
+    history_tasks: tuple[str, ...]
+    history_robots: tuple[str, ...]
+    history_otes_ind: FloatArray
+    history_judged: BoolArray
 
     def pair(self, robot: str, task: str) -> PairAssessment:
         """The figures of ``robot`` for ``task`` (KeyError if it does not hold it)."""
-        res = self.results[task]
-        try:
-            j = res.robots.index(robot)
-        except ValueError:
-            raise KeyError((robot, task)) from None
+        j = self.index[(robot, task)]
         return PairAssessment(
             robot=robot,
             task=task,
-            tes_ind=float(res.tes_ind[j]),
-            tes_tm=float(res.tes_tm[j]),
-            otes_ind=float(res.otes_ind[j]),
-            otes_tm=float(res.otes_tm[j]),
-            rls=float(res.rls[j]),
-            tes_status=Judgement.JUDGED if res.tes_judged[j] else Judgement.NOT_JUDGED,
-            otes_status=Judgement.JUDGED if res.otes_judged[j] else Judgement.NOT_JUDGED,
-            verdict=Verdict(int(res.verdict[j])),
+            tes_ind=float(self.tes_ind[j]),
+            tes_tm=float(self.tes_tm[j]),
+            otes_ind=float(self.otes_ind[j]),
+            otes_tm=float(self.otes_tm[j]),
+            rls=float(self.rls[j]),
+            tes_status=Judgement.JUDGED if self.tes_judged[j] else Judgement.NOT_JUDGED,
+            otes_status=Judgement.JUDGED if self.otes_judged[j] else Judgement.NOT_JUDGED,
+            verdict=Verdict(int(self.verdict[j])),
         )
 
     def pairs(self) -> tuple[PairAssessment, ...]:
         """Every assessed pair, by task then robot name."""
-        return tuple(self.pair(r, t) for t in sorted(self.results) for r in
-                     self.results[t].robots)
+        return tuple(self.pair(r, t) for t, r in zip(self.tasks, self.robots, strict=True))
 
     def verdicts(self) -> dict[tuple[str, str], Verdict]:
         """``(robot, task) → verdict`` for every assessed pair."""
-        out: dict[tuple[str, str], Verdict] = {}
-        for t in sorted(self.results):
-            res = self.results[t]
-            for r, v in zip(res.robots, res.verdict.tolist(), strict=True):
-                out[(r, t)] = Verdict(v)
-        return out
+        return {
+            (r, t): Verdict(v)
+            for r, t, v in zip(self.robots, self.tasks, self.verdict.tolist(), strict=True)
+        }
 
     def failures(self) -> dict[tuple[str, str], Verdict]:
         """Only the CF/PF/PP pairs (what triggers reallocation)."""
-        return {k: v for k, v in self.verdicts().items() if v.failed}
+        rows = np.flatnonzero(self.verdict >= Verdict.POOR_PERFORMANCE)
+        return {(self.robots[k], self.tasks[k]): Verdict(int(self.verdict[k])) for k in rows}
 
     def task_scores(self, task: str) -> dict[str, float]:
         """TS_ej = OTES_ej,tm (eq 15) for every robot executing ``task``."""
-        res = self.results[task]
-        return dict(zip(res.robots, res.otes_tm.tolist(), strict=True))
+        return {r: float(self.otes_tm[k]) for k, (r, t) in
+                enumerate(zip(self.robots, self.tasks, strict=True)) if t == task}
 
     def overall_success(self, task: str) -> dict[str, float]:
         """OTES_ind of every robot with data for ``task`` (current and past holders), judged
-        rows only — what reallocation multiplies V by."""
-        res = self.results[task]
+        pairs only."""
         return {
             r: float(v)
-            for r, v, ok in zip(res.all_robots, res.all_otes_ind, res.all_otes_judged,
-                                strict=True)
-            if ok
+            for t, r, v, ok in zip(self.history_tasks, self.history_robots,
+                                   self.history_otes_ind, self.history_judged, strict=True)
+            if ok and t == task
         }
 
 
@@ -363,24 +353,24 @@ class Monitor:
     config: MonitoringConfig
     schemas: Mapping[str, Schema]
     load_schemas: Mapping[str, Schema]
+    tasks: tuple[str, ...]
+    weight: FloatArray  # (T, S) w_cat·ka per task, zero-padded
+    load_weight: FloatArray  # (T, S_load)
 
     @classmethod
     def from_team(cls, team: TeamConfig) -> Monitor:
-        return cls(
-            config=team.monitoring,
-            schemas={t.name: Schema.achievement(t) for t in team.tasks},
-            load_schemas={t.name: Schema.load(t) for t in team.tasks},
-        )
+        schemas = {t.name: Schema.achievement(t) for t in team.tasks}
+        load = {t.name: Schema.load(t) for t in team.tasks}
+        tasks = tuple(t.name for t in team.tasks)
+        return cls(team.monitoring, schemas, load, tasks, _pad([schemas[t].weight for t in tasks]),
+                   _pad([load[t].weight for t in tasks]))
 
     def start(self) -> MonitorState:
         """The state before the first interval (N = 0)."""
-        return MonitorState(
-            0,
-            {
-                t: _Ledger.empty(len(s.keys), len(self.load_schemas[t].keys))
-                for t, s in self.schemas.items()
-            },
-        )
+        s, sl = self.weight.shape[1], self.load_weight.shape[1]
+        z, zl = np.zeros((0, s)), np.zeros((0, sl))
+        return MonitorState(0, np.zeros(0, np.intp), (), {}, np.zeros(0, bool),
+                            np.zeros(0, np.int64), z, z, z, z, zl, zl, zl, zl)
 
     def batch(self, reports: Iterable[Report]) -> list[TaskBatch]:
         """Group dict-shaped reports into per-task array batches (rows by robot name)."""
@@ -409,66 +399,64 @@ class Monitor:
         self, state: MonitorState, data: Iterable[Report | TaskBatch]
     ) -> MonitorState:
         """Close one monitoring interval: this interval's RA/RA′ (and RU/RU′) per reporting
-        robot, added to ORA/ORA′ (eq 8–9).  Robots without data this interval are marked as
-        not reported.  Returns the new state (``interval`` + 1)."""
+        robot, added to ORA/ORA′ (eq 8–9).  Pairs without data this interval count as not
+        reported (and add nothing).  Returns the new state (``interval`` + 1)."""
         items = list(data)
         batches = [b for b in items if isinstance(b, TaskBatch)]
         batches += self.batch(r for r in items if isinstance(r, Report))
-        by_task: dict[str, TaskBatch] = {}
+        seen: set[str] = set()
         for b in batches:
-            if b.task in by_task:
+            if b.task not in self.schemas:
+                raise ValueError(f"unknown task {b.task!r}")
+            if b.task in seen:
                 raise ValueError(f"task {b.task!r}: more than one batch in one interval")
-            by_task[b.task] = b
-        ledgers = dict(state.ledgers)
-        for task, led in state.ledgers.items():
-            got = by_task.pop(task) if task in by_task else None
-            ledgers[task] = self._update(led, got) if got is not None else _idle(led)
-        if by_task:
-            raise ValueError(f"unknown task(s) {sorted(by_task)!r}")
-        return MonitorState(state.interval + 1, ledgers)
+            if len(set(b.robots)) != len(b.robots):
+                raise ValueError(f"task {b.task!r}: a robot appears twice in one interval")
+            seen.add(b.task)
+        # New pairs get rows at the end.
+        index = dict(state.index)
+        pair_task = list(state.pair_task.tolist())
+        pair_robot = list(state.pair_robot)
+        t_index = {t: i for i, t in enumerate(self.tasks)}
+        for b in batches:
+            for r in b.robots:
+                if (b.task, r) not in index:
+                    index[(b.task, r)] = len(pair_robot)
+                    pair_task.append(t_index[b.task])
+                    pair_robot.append(r)
+        p = len(pair_robot)
+        s, sl = self.weight.shape[1], self.load_weight.shape[1]
+        ra, ra_exp = np.zeros((p, s)), np.zeros((p, s))
+        ru, ru_exp = np.zeros((p, sl)), np.zeros((p, sl))
+        reported = np.zeros(p, bool)
+        for b in batches:
+            n = len(b.robots)
+            w, wl = len(self.schemas[b.task].keys), len(self.load_schemas[b.task].keys)
+            rows = np.fromiter((index[(b.task, r)] for r in b.robots), np.intp, n)
+            ra[rows, :w] = _checked(b.achieved, (n, w), f"task {b.task!r} achieved")
+            ra_exp[rows, :w] = _checked(b.expected, (n, w), f"task {b.task!r} expected")
+            ru[rows, :wl] = _checked(b.load, (n, wl), f"task {b.task!r} load")
+            ru_exp[rows, :wl] = _checked(b.expected_load, (n, wl),
+                                         f"task {b.task!r} expected_load")
+            reported[rows] = True
+        old = len(state.pair_robot)
 
-    def _update(self, led: _Ledger, b: TaskBatch) -> _Ledger:
-        s, sl = len(self.schemas[b.task].keys), len(self.load_schemas[b.task].keys)
-        n_in = len(b.robots)
-        if len(set(b.robots)) != n_in:
-            raise ValueError(f"task {b.task!r}: a robot appears twice in one interval")
-        ach = _checked(b.achieved, (n_in, s), f"task {b.task!r} achieved")
-        exp = _checked(b.expected, (n_in, s), f"task {b.task!r} expected")
-        ld = _checked(b.load, (n_in, sl), f"task {b.task!r} load")
-        lde = _checked(b.expected_load, (n_in, sl), f"task {b.task!r} expected_load")
-        new = [r for r in b.robots if r not in led.index]
-        if new:
-            robots = tuple(sorted((*led.robots, *new)))
-            old_rows = np.array([robots.index(r) for r in led.robots], dtype=np.intp)
-            n = len(robots)
-
-            def grow(a: FloatArray) -> FloatArray:
-                out = np.zeros((n, a.shape[1]))
-                out[old_rows] = a
-                return out
-
-            intervals = np.zeros(n, np.int64)
-            intervals[old_rows] = led.intervals
-            led = _Ledger(robots, {r: k for k, r in enumerate(robots)}, np.zeros(n, bool),
-                          intervals, grow(led.ra), grow(led.ra_exp), grow(led.ora),
-                          grow(led.ora_exp), grow(led.ru), grow(led.ru_exp), grow(led.oru),
-                          grow(led.oru_exp))
-        rows = np.fromiter((led.index[r] for r in b.robots), np.intp, n_in)
-        n = len(led.robots)
-
-        def place(x: FloatArray) -> FloatArray:
-            out = np.zeros((n, x.shape[1]))
-            out[rows] = x
+        def grow(x: FloatArray) -> FloatArray:
+            if old == p:
+                return x
+            out = np.zeros((p, x.shape[1]))
+            out[:old] = x
             return out
 
-        reported = np.zeros(n, bool)
-        reported[rows] = True
-        intervals = led.intervals.copy()
-        intervals[rows] += 1
-        ra, ra_exp, ru, ru_exp = place(ach), place(exp), place(ld), place(lde)
-        return _Ledger(led.robots, led.index, reported, intervals, ra, ra_exp,
-                       led.ora + ra, led.ora_exp + ra_exp, ru, ru_exp,
-                       led.oru + ru, led.oru_exp + ru_exp)
+        intervals = np.zeros(p, np.int64)
+        intervals[:old] = state.intervals
+        intervals += reported
+        return MonitorState(
+            state.interval + 1, np.array(pair_task, np.intp).reshape(p), tuple(pair_robot),
+            index, reported, intervals, ra, ra_exp, grow(state.ora) + ra,
+            grow(state.ora_exp) + ra_exp, ru, ru_exp, grow(state.oru) + ru,
+            grow(state.oru_exp) + ru_exp,
+        )
 
     def assess(
         self,
@@ -482,47 +470,79 @@ class Monitor:
 
         ``pulse_lost``: robots whose pulse/liveliness is gone (health is an input fact).
         """
-        lost = set(pulse_lost)
-        reported_any: set[str] = set()
-        for led in state.ledgers.values():
-            reported_any.update(np.asarray(led.robots, dtype=object)[led.reported].tolist())
-        cfg = self.config
-        results: dict[str, _TaskResult] = {}
+        unknown = sorted(set(assignment) - set(self.schemas))
+        if unknown:
+            raise ValueError(f"assignment names unknown task(s) {unknown!r}")
+        t_index = {t: i for i, t in enumerate(self.tasks)}
+        m_tasks: list[str] = []
+        m_robots: list[str] = []
         for task in sorted(assignment):
-            if task not in state.ledgers:
-                raise ValueError(f"assignment names unknown task {task!r}")
-            led = state.ledgers[task]
-            w = self.schemas[task].weight
-            wl = self.load_schemas[task].weight
-            members = tuple(sorted(set(assignment[task])))
-            has_row = [r in led.index for r in members]
-            if all(has_row):
-                rows = np.fromiter((led.index[r] for r in members), np.intp, len(members))
-                sub = _select(led, rows)
-            else:
-                sub = _select_padded(led, members)
-            m_all = np.ones(len(members), bool)
-            tes_ind, tes_j = success(sub.ra, sub.ra_exp, w)
-            tes_j &= sub.reported
-            tes_ind = np.where(tes_j, tes_ind, NEUTRAL)
-            tes_tm, _ = team_success(sub.ra, sub.ra_exp, w, sub.reported)
-            tes_tm = np.where(sub.reported, tes_tm, 1.0 / max(1, len(members)))
-            otes_ind, otes_j = success(sub.ora, sub.ora_exp, w)
-            otes_tm, _ = team_success(sub.ora, sub.ora_exp, w, m_all)
-            rls, _ = success(sub.oru, sub.oru_exp, wl)
-            verdict = np.full(len(members), Verdict.OK, np.int8)
-            verdict[~(tes_j | otes_j)] = Verdict.NOT_JUDGED
-            verdict[otes_j & (otes_ind < cfg.otes_threshold)] = Verdict.POOR_PERFORMANCE
-            verdict[tes_j & (tes_ind < cfg.tes_threshold)] = Verdict.PARTIAL_FAILURE
-            cf = np.fromiter((r in lost and r not in reported_any for r in members), bool,
-                             len(members))
+            members = sorted(set(assignment[task]))
+            m_tasks += [task] * len(members)
+            m_robots += members
+        m = len(m_robots)
+        p = len(state.pair_robot)
+        # Gather member rows; a member that never reported maps to an all-zero row p.
+        rows = np.fromiter((state.index.get((t, r), p) for t, r in zip(m_tasks, m_robots,
+                                                                      strict=True)), np.intp, m)
+        g = np.fromiter((t_index[t] for t in m_tasks), np.intp, m)
+
+        def gather(x: FloatArray) -> FloatArray:
+            return np.vstack([x, np.zeros((1, x.shape[1]))])[rows]
+
+        rep = np.append(state.reported, False)[rows]
+        ra, ra_exp = gather(state.ra), gather(state.ra_exp)
+        ora, ora_exp = gather(state.ora), gather(state.ora_exp)
+        w = self.weight[g]
+        # eq 11 and its overall form.
+        tes_ind, tes_j = success(ra, ra_exp, w)
+        tes_j &= rep
+        tes_ind = np.where(tes_j, tes_ind, NEUTRAL)
+        otes_ind, otes_j = success(ora, ora_exp, w)
+        rls, _ = success(gather(state.oru), gather(state.oru_exp), self.load_weight[g])
+        # eq 12 and its overall form: totals over the task's members.
+        n_t = np.bincount(g, minlength=len(self.tasks))
+        team_exp = np.zeros((len(self.tasks), ra.shape[1]))
+        np.add.at(team_exp, g, ra_exp * rep[:, None])
+        team_oexp = np.zeros_like(team_exp)
+        np.add.at(team_oexp, g, ora_exp)
+        share = 1.0 / np.maximum(n_t[g], 1)
+        tes_tm, tes_tm_j = success(ra, team_exp[g], w)
+        tes_tm = np.where(tes_tm_j & rep, tes_tm, share)
+        otes_tm, otes_tm_j = success(ora, team_oexp[g], w)
+        otes_tm = np.where(otes_tm_j, otes_tm, share)
+        # Failure detection: eq 14 (PP), eq 13 (PF), then CF (most severe wins).
+        cfg = self.config
+        verdict = np.full(m, Verdict.OK, np.int8)
+        verdict[~(tes_j | otes_j)] = Verdict.NOT_JUDGED
+        verdict[otes_j & (otes_ind < cfg.otes_threshold)] = Verdict.POOR_PERFORMANCE
+        verdict[tes_j & (tes_ind < cfg.tes_threshold)] = Verdict.PARTIAL_FAILURE
+        lost = set(pulse_lost)
+        if lost:
+            alive = {state.pair_robot[k] for k in np.flatnonzero(state.reported)}
+            cf = np.fromiter((r in lost and r not in alive for r in m_robots), bool, m)
             verdict[cf] = Verdict.COMPLETE_FAILURE
-            all_otes, all_j = success(led.ora, led.ora_exp, w)
-            results[task] = _TaskResult(
-                members, tes_ind, tes_tm, otes_ind, otes_tm, rls,
-                tes_j, otes_j, verdict, led.robots, all_otes, all_j,
-            )
-        return Assessment(state.interval, results)
+        hist, hist_j = success(state.ora, state.ora_exp, self.weight[state.pair_task])
+        return Assessment(
+            interval=state.interval,
+            tasks=tuple(m_tasks),
+            robots=tuple(m_robots),
+            index={(r, t): k for k, (t, r) in enumerate(zip(m_tasks, m_robots, strict=True))},
+            tes_ind=tes_ind, tes_tm=tes_tm, otes_ind=otes_ind, otes_tm=otes_tm, rls=rls,
+            tes_judged=tes_j, otes_judged=otes_j, verdict=verdict,
+            history_tasks=tuple(self.tasks[i] for i in state.pair_task.tolist()),
+            history_robots=state.pair_robot,
+            history_otes_ind=hist,
+            history_judged=hist_j,
+        )
+
+
+def _pad(rows: Sequence[FloatArray]) -> FloatArray:
+    width = max((len(r) for r in rows), default=0)
+    out = np.zeros((len(rows), width))
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out
 
 
 def _rows(sch: Schema, reps: Sequence[Report], attr: str) -> FloatArray:
@@ -542,40 +562,6 @@ def _checked(x: FloatArray | None, shape: tuple[int, int], what: str) -> FloatAr
         raise ValueError(f"{what}: values must be finite and ≥ 0")
     return a
 
-
-def _idle(led: _Ledger) -> _Ledger:
-    """A ledger for an interval in which no robot reported for the task."""
-    z, zl = np.zeros_like(led.ra), np.zeros_like(led.ru)
-    return _Ledger(led.robots, led.index, np.zeros(len(led.robots), bool), led.intervals,
-                   z, z, led.ora, led.ora_exp, zl, zl, led.oru, led.oru_exp)
-
-
-def _select(led: _Ledger, rows: NDArray[np.intp]) -> _Ledger:
-    return _Ledger(
-        tuple(led.robots[k] for k in rows), {}, led.reported[rows], led.intervals[rows],
-        led.ra[rows], led.ra_exp[rows], led.ora[rows], led.ora_exp[rows],
-        led.ru[rows], led.ru_exp[rows], led.oru[rows], led.oru_exp[rows],
-    )
-
-
-def _select_padded(led: _Ledger, members: tuple[str, ...]) -> _Ledger:
-    """Like :func:`_select`, with all-zero rows for members that never reported."""
-    n = len(members)
-    src = np.array([led.index.get(r, -1) for r in members], dtype=np.intp)
-    have = src >= 0
-
-    def pick(a: FloatArray) -> FloatArray:
-        out = np.zeros((n, a.shape[1]))
-        out[have] = a[src[have]]
-        return out
-
-    reported = np.zeros(n, bool)
-    reported[have] = led.reported[src[have]]
-    intervals = np.zeros(n, np.int64)
-    intervals[have] = led.intervals[src[have]]
-    return _Ledger(members, {}, reported, intervals, pick(led.ra), pick(led.ra_exp),
-                   pick(led.ora), pick(led.ora_exp), pick(led.ru), pick(led.ru_exp),
-                   pick(led.oru), pick(led.oru_exp))
 
 
 def estimated_completion(
