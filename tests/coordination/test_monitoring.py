@@ -1,0 +1,217 @@
+"""Monitoring and failure detection (paper §6.1, eq 7-16) with numbers worked by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.coordination.monitoring import (
+    NEUTRAL,
+    Judgement,
+    Monitor,
+    Report,
+    TaskBatch,
+    Verdict,
+    estimated_completion,
+    expected_achievement,
+    success,
+)
+from agents.coordination.team import load_default_team, parse_team
+
+# One task, KA: sense.area 1.0, act.distance 0.5, act.speed 0.5; w_cat: sense 0.9, act 0.1.
+# Effective weights w·ka (schema order plan, comm, sense, act; subs by name):
+#   act.distance 0.05, act.speed 0.05, sense.area 0.9  → schema keys sense.area, act.*.
+TEAM = parse_team("""
+[monitoring]
+tes_threshold = 0.15
+otes_threshold = 0.4
+[[tasks]]
+name = "explore"
+quantity = 2
+achievement_weights.sense = { area = 1.0 }
+achievement_weights.act = { distance = 0.5, speed = 0.5 }
+category_weights = { sense = 0.9, act = 0.1, plan = 1.0 }
+load_weights.plan = { memory = 1.0 }
+[[robots]]
+name = "a"
+tier = "daughter"
+[[robots]]
+name = "b"
+tier = "daughter"
+""")
+ASSIGN = {"explore": ("a", "b")}
+
+
+def rep(robot: str, area: tuple[float, float], dist: tuple[float, float],
+        speed: tuple[float, float]) -> Report:
+    return Report(robot, "explore",
+                  {"sense": {"area": area[0]}, "act": {"distance": dist[0], "speed": speed[0]}},
+                  {"sense": {"area": area[1]}, "act": {"distance": dist[1], "speed": speed[1]}})
+
+
+def test_schema_weights_eq_10() -> None:
+    m = Monitor.from_team(TEAM)
+    s = m.schemas["explore"]
+    assert s.keys == (("sense", "area"), ("act", "distance"), ("act", "speed"))
+    # w_cat · ka: 0.9·1.0, 0.1·0.5, 0.1·0.5.
+    assert s.weight.tolist() == pytest.approx([0.9, 0.05, 0.05])
+
+
+def test_tes_eq_11_12_and_overall_eq_8_9() -> None:
+    m = Monitor.from_team(TEAM)
+    s1 = m.record_interval(m.start(), [
+        rep("a", (6, 10), (2, 4), (0.2, 0.4)),
+        rep("b", (4, 10), (4, 4), (0.4, 0.4)),
+    ])
+    x = m.assess(s1, ASSIGN)
+    pa, pb = x.pair("a", "explore"), x.pair("b", "explore")
+    # eq 11, a: 0.9·6/10 + 0.05·2/4 + 0.05·0.2/0.4 = 0.54 + 0.025 + 0.025 = 0.59.
+    assert pa.tes_ind == pytest.approx(0.59)
+    # b: 0.9·4/10 + 0.05·1 + 0.05·1 = 0.46.
+    assert pb.tes_ind == pytest.approx(0.46)
+    # eq 12, team expected: area 20, distance 8, speed 0.8.
+    # a: 0.9·6/20 + 0.05·2/8 + 0.05·0.2/0.8 = 0.27 + 0.0125 + 0.0125 = 0.295.
+    # b: 0.9·4/20 + 0.05·4/8 + 0.05·0.4/0.8 = 0.18 + 0.025 + 0.025 = 0.23.
+    assert pa.tes_tm == pytest.approx(0.295)
+    assert pb.tes_tm == pytest.approx(0.23)
+    # After one interval, overall = instantaneous.
+    assert pa.otes_ind == pytest.approx(0.59) and pa.otes_tm == pytest.approx(0.295)
+    assert pa.verdict is Verdict.OK and pb.verdict is Verdict.OK
+
+    # Interval 2: a at best case, b pulses but sends nothing.
+    s2 = m.record_interval(s1, [rep("a", (10, 10), (4, 4), (0.4, 0.4))])
+    assert s2.interval == 2
+    ora, ora_exp = s2.overall("explore", "a")
+    # eq 8-9: ORA = 6+10, 2+4, 0.2+0.4; ORA' = 10+10, 4+4, 0.4+0.4.
+    assert ora.tolist() == pytest.approx([16, 6, 0.6])
+    assert ora_exp.tolist() == pytest.approx([20, 8, 0.8])
+    x2 = m.assess(s2, ASSIGN)
+    pa, pb = x2.pair("a", "explore"), x2.pair("b", "explore")
+    assert pa.tes_ind == pytest.approx(1.0)
+    # OTES_ind a: 0.9·16/20 + 0.05·6/8 + 0.05·0.6/0.8 = 0.72 + 0.0375 + 0.0375 = 0.795.
+    assert pa.otes_ind == pytest.approx(0.795)
+    # OTES_tm over team ORA′: area 30, distance 12, speed 1.2.
+    # a: 0.9·16/30 + 0.05·6/12 + 0.05·0.6/1.2 = 0.48 + 0.025 + 0.025 = 0.53.
+    # b: 0.9·4/30 + 0.05·4/12 + 0.05·0.4/1.2 = 0.12 + 0.01667 + 0.01667 = 0.15333.
+    assert pa.otes_tm == pytest.approx(0.53)
+    assert pb.otes_tm == pytest.approx(0.153333, abs=1e-5)
+    # eq 15: TS = OTES_tm.
+    assert x2.task_scores("explore") == pytest.approx({"a": 0.53, "b": 0.153333}, abs=1e-5)
+    assert pa.task_score == pa.otes_tm
+    # b sent nothing: TES not judged (explicit neutral value), OTES still 0.46 → OK.
+    assert pb.tes_status is Judgement.NOT_JUDGED and pb.tes_ind == NEUTRAL
+    assert pb.tes_tm == pytest.approx(0.5)  # equal share 1/n for 2 members
+    assert pb.otes_ind == pytest.approx(0.46) and pb.verdict is Verdict.OK
+
+
+def test_unjudged_sub_categories_drop_out_and_ratios_clip() -> None:
+    # Expected area 0 (travelling): judged weights 0.05 + 0.05 = 0.1;
+    # TES = Σw · (0.05·2/4 + 0.05·0.2/0.4) / 0.1 = 1.0 · 0.05 / 0.1 = 0.5.
+    value, judged = success(np.array([[0.0, 2, 0.2]]), np.array([[0.0, 4, 0.4]]),
+                            np.array([0.9, 0.05, 0.05]))
+    assert value.tolist() == pytest.approx([0.5]) and judged.tolist() == [True]
+    # Over-achievement clips to 1: 0.9·min(15/10, 1) + 0.05 + 0.05 = 1.0.
+    value, _ = success(np.array([[15.0, 4, 0.4]]), np.array([[10.0, 4, 0.4]]),
+                       np.array([0.9, 0.05, 0.05]))
+    assert value.tolist() == pytest.approx([1.0])
+    # Nothing expected at all: not judged, neutral.
+    value, judged = success(np.zeros((1, 3)), np.zeros((1, 3)), np.array([0.9, 0.05, 0.05]))
+    assert value.tolist() == [NEUTRAL] and judged.tolist() == [False]
+
+
+def test_failure_detection_cf_pf_pp_and_not_judged() -> None:
+    m = Monitor.from_team(TEAM)
+    # Nothing recorded yet: not judged.
+    x0 = m.assess(m.start(), ASSIGN)
+    assert {p.verdict for p in x0.pairs()} == {Verdict.NOT_JUDGED}
+    assert x0.pair("a", "explore").otes_status is Judgement.NOT_JUDGED
+    # a's laser is dead but it drives: 0.9·0 + 0.05 + 0.05 = 0.1 < TES_T 0.15 → PF (eq 13).
+    # b at 30 %: 0.9·0.3 + 0.05·0.3 + 0.05·0.3 = 0.3 ≥ 0.15, OTES 0.3 < OTES_T 0.4 → PP (eq 14).
+    s = m.record_interval(m.start(), [
+        rep("a", (0, 10), (4, 4), (0.4, 0.4)),
+        rep("b", (3, 10), (1.2, 4), (0.12, 0.4)),
+    ])
+    x = m.assess(s, ASSIGN)
+    assert x.pair("a", "explore").tes_ind == pytest.approx(0.1)
+    assert x.pair("b", "explore").otes_ind == pytest.approx(0.3)
+    assert x.failures() == {("a", "explore"): Verdict.PARTIAL_FAILURE,
+                            ("b", "explore"): Verdict.POOR_PERFORMANCE}
+    # CF: no pulse and no data.  A lost pulse with data is not CF.
+    s2 = m.record_interval(s, [rep("b", (3, 10), (1.2, 4), (0.12, 0.4))])
+    x2 = m.assess(s2, ASSIGN, pulse_lost={"a", "b"})
+    assert x2.pair("a", "explore").verdict is Verdict.COMPLETE_FAILURE
+    assert x2.pair("b", "explore").verdict is Verdict.POOR_PERFORMANCE
+    assert Verdict.COMPLETE_FAILURE.failed and not Verdict.NOT_JUDGED.failed
+
+
+def test_rls_uses_load_weights() -> None:
+    m = Monitor.from_team(TEAM)
+    r = Report("a", "explore", {}, {}, load={"plan": {"memory": 30}},
+               expected_load={"plan": {"memory": 40}})
+    x = m.assess(m.record_interval(m.start(), [r]), ASSIGN)
+    assert x.pair("a", "explore").rls == pytest.approx(0.75)  # 1.0·30/40
+    assert x.pair("a", "explore").verdict is Verdict.NOT_JUDGED  # no RA′
+
+
+def test_array_batches_equal_reports() -> None:
+    m = Monitor.from_team(TEAM)
+    reps = [rep("a", (6, 10), (2, 4), (0.2, 0.4)), rep("b", (4, 10), (4, 4), (0.4, 0.4))]
+    batch = TaskBatch("explore", ("a", "b"), np.array([[6, 2, 0.2], [4, 4, 0.4]]),
+                      np.array([[10, 4, 0.4], [10, 4, 0.4]]))
+    x1 = m.assess(m.record_interval(m.start(), reps), ASSIGN)
+    x2 = m.assess(m.record_interval(m.start(), [batch]), ASSIGN)
+    assert x1.pairs() == x2.pairs()
+
+
+def test_bad_reports_raise_value_errors_naming_the_input() -> None:
+    m = Monitor.from_team(TEAM)
+    with pytest.raises(ValueError, match=r"no sub-category sense\.smell"):
+        m.record_interval(m.start(), [Report("a", "explore", {"sense": {"smell": 1}}, {})])
+    with pytest.raises(ValueError, match="must be finite"):
+        m.record_interval(m.start(), [Report("a", "explore", {"sense": {"area": -1}}, {})])
+    with pytest.raises(ValueError, match="unknown task"):
+        m.record_interval(m.start(), [Report("a", "dance", {}, {})])
+    with pytest.raises(ValueError, match="twice"):
+        m.record_interval(m.start(), [TaskBatch("explore", ("a", "a"), np.zeros((2, 3)),
+                                                np.zeros((2, 3)))])
+    with pytest.raises(ValueError, match="shape"):
+        m.record_interval(m.start(), [TaskBatch("explore", ("a",), np.zeros((1, 2)),
+                                                np.zeros((1, 2)))])
+
+
+def test_estimated_completion_eq_16() -> None:
+    # t_e = 100 s > T_m = 10 s: 100 · (30 + 50) / 40 = 200 s.
+    assert estimated_completion(100, 30, 50, 40, 2, 10) == pytest.approx(200)
+    # t_e = 5 s ≤ T_m: (30 + 50) / E_0 = 80 / 2 = 40 s.
+    assert estimated_completion(5, 30, 50, 0, 2, 10) == pytest.approx(40)
+    assert estimated_completion(100, 30, 50, 0, 2, 10) == math.inf
+    assert estimated_completion(5, 30, 50, 0, 0, 10) == math.inf
+    assert estimated_completion(5, 0, 0, 0, 0, 10) == 0.0
+    with pytest.raises(ValueError, match="explored"):
+        estimated_completion(5, 1, 1, -1, 1, 10)
+
+
+def test_expected_achievement_from_vom() -> None:
+    d1 = load_default_team().robot("d1")  # laser 5 m, 0.4 m/s
+    e = expected_achievement(d1, "explorer", 10, messages_sent=3)
+    # area = 2·5 m · 0.4 m/s · 10 s = 40 m²; distance = 4 m; speed 0.4 m/s.
+    assert e == {"comm": {"acked": 3.0}, "sense": {"area": pytest.approx(40.0)},
+                 "act": {"distance": pytest.approx(4.0), "speed": 0.4}}
+    assert expected_achievement(d1, "planner", 10, plans_requested=2)["plan"] == {"plans": 2.0}
+    assert expected_achievement(d1, "explorer", 10, new_area_available=False)["sense"] == {
+        "area": 0.0}
+
+
+def test_default_team_laser_fault_is_a_partial_failure() -> None:
+    team = load_default_team()
+    m = Monitor.from_team(team)
+    d1 = team.robot("d1")
+    exp = expected_achievement(d1, "explorer", 10, messages_sent=4)
+    dead_laser = {"sense": {"area": 0.0}, "act": exp["act"], "comm": exp["comm"]}
+    x = m.assess(m.record_interval(m.start(), [Report("d1", "explorer", dead_laser, exp)]),
+                 {"explorer": ("d1",)})
+    # 0.9·0 + 0.1·(0.5·1 + 0.5·1) + 0·1 = 0.1 < TES_T = 0.15.
+    assert x.pair("d1", "explorer").tes_ind == pytest.approx(0.1)
+    assert x.pair("d1", "explorer").verdict is Verdict.PARTIAL_FAILURE
