@@ -17,6 +17,7 @@ from agents.coordination.monitoring import Monitor, MonitorState, TaskBatch
 from agents.coordination.reallocation import reallocate
 from agents.coordination.synthetic import synthetic_team
 from agents.coordination.team import (
+    Drive,
     TeamConfig,
     TeamConfigError,
     default_team_path,
@@ -130,7 +131,7 @@ def run_bench(robots: int, tasks: int, repeat: int, seed: int) -> dict[str, obje
 
     assessment = monitor.assess(state, allocation.assignment, lost)
     drives = {"tracked"} & set(allocation.arrays.drive.tolist())
-    needs = {allocation.task_order[0]: "tracked"} if drives and tasks else {}
+    needs: dict[str, Drive] = {allocation.task_order[0]: "tracked"} if drives and tasks else {}
     remaining = {allocation.task_order[-1]: 1} if tasks else {}
     return {
         "robots": robots,
@@ -141,8 +142,7 @@ def run_bench(robots: int, tasks: int, repeat: int, seed: int) -> dict[str, obje
         "failures": len(assessment.failures()),
         "devolve_ms_median": _median_ms(lambda: devolve(team), repeat),
         "reallocate_ms_median": _median_ms(
-            lambda: reallocate(allocation, assessment, needs_drive=needs,  # type: ignore[arg-type]
-                               remaining=remaining),
+            lambda: reallocate(allocation, assessment, needs_drive=needs, remaining=remaining),
             repeat,
         ),
         "monitor_ms_median": _median_ms(monitor_step, repeat),
