@@ -1,0 +1,375 @@
+"""Occupancy mapping from line scans, mergeable patches, explored area, ROS export.
+
+Update rule (integer log-odds, per cell)
+    Each cell holds an integer log-odds ``L`` (0 = no evidence) and an ``observed`` flag.
+    One scan adds ``+hit_step`` to every cell a ray *ended in* (a hit) and ``-free_step``
+    to every cell a ray passed through, once per cell per scan (a cell both hit and passed
+    through in one scan counts as hit only).  ``L`` is clamped to ``[-clamp, +clamp]`` so a
+    cell can change its mind after a bounded number of contrary scans.  State:
+
+    * unknown  — never observed;
+    * occupied — ``L > 0`` (so only a cell some ray ended in can be occupied);
+    * free     — observed and ``L <= 0``.
+
+    Integers make merging exact and deterministic; the default steps (+2 / -1, clamp 8)
+    mean one hit outweighs one pass-through and a wrongly hit cell clears after a few scans.
+
+Patches (what the live system sends over the network)
+    A robot's map accumulates its *own* raw increments since the last patch;
+    :meth:`OccupancyMap.take_patch` hands them out as a :class:`MapPatch` (flat row-major
+    cell indices and integer log-odds deltas, plain ints) and starts a new one.  The manager
+    :meth:`OccupancyMap.merge` s patches from all robots by adding the deltas (log-odds
+    fusion of independent evidence) and clamping.  Each patch carries ``(source, seq)``; a
+    map merges a given ``(source, seq)`` only once, so at-least-once delivery is safe.
+    Merging is order-independent except where clamping saturates; the runtime merges in a
+    fixed (sender, seq) order, which keeps runs deterministic.
+
+Export
+    :meth:`OccupancyMap.to_occupancy_grid` returns ROS ``nav_msgs/OccupancyGrid`` values
+    (-1 unknown, 0 free, 100 occupied), row-major ``data[row * width + col]``: with the map
+    origin at (0, 0) and ``x = (col + 0.5) * res``, ``y = (row + 0.5) * res`` this is ROS's
+    ``data[y_index * width + x_index]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.exploration.grid import Cell
+
+
+class CellState(IntEnum):
+    """Cell states, numerically equal to ROS OccupancyGrid values."""
+
+    UNKNOWN = -1
+    FREE = 0
+    OCCUPIED = 100
+
+
+@dataclass(frozen=True, slots=True)
+class MapPatch:
+    """A compact, serialisable set of cell updates from one robot (plain ints only).
+
+    ``indices`` are flat row-major indices into a grid of ``shape`` (``row * cols + col``);
+    ``deltas`` the integer log-odds change of each (see the module docstring; a delta of 0
+    still marks the cell observed).  ``(source, seq)`` identifies the patch for duplicate
+    suppression; ``seq`` counts from 1 per source.
+    """
+
+    source: str
+    seq: int
+    shape: tuple[int, int]
+    indices: tuple[int, ...]
+    deltas: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.indices) != len(self.deltas):
+            raise ValueError(
+                f"indices and deltas differ in length: {len(self.indices)} != {len(self.deltas)}"
+            )
+        if self.seq < 0:
+            raise ValueError(f"seq must be >= 0, got {self.seq}")
+        rows, cols = self.shape
+        if rows <= 0 or cols <= 0:
+            raise ValueError(f"shape must be positive, got {self.shape}")
+        n = rows * cols
+        if self.indices and (min(self.indices) < 0 or max(self.indices) >= n):
+            raise ValueError(f"indices must lie in [0, {n}) for shape {self.shape}")
+        if len(set(self.indices)) != len(self.indices):
+            raise ValueError("indices must be unique")
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    @property
+    def is_empty(self) -> bool:
+        return not self.indices
+
+
+class OccupancyMap:
+    """A grid of integer log-odds built from line scans (see the module docstring).
+
+    Mutable by design (it is an accumulator, like a sans-IO connection object); the values
+    it hands out — states, patches, exports — are copies or frozen.
+    """
+
+    __slots__ = (
+        "_clamp",
+        "_free_step",
+        "_hit_step",
+        "_logodds",
+        "_merged",
+        "_observed",
+        "_pending",
+        "_pending_mask",
+        "_seq",
+        "cell_size_m",
+        "shape",
+        "source",
+    )
+
+    def __init__(
+        self,
+        shape: tuple[int, int],
+        cell_size_m: float,
+        *,
+        source: str = "",
+        hit_step: int = 2,
+        free_step: int = 1,
+        clamp: int = 8,
+    ) -> None:
+        rows, cols = shape
+        if rows <= 0 or cols <= 0:
+            raise ValueError(f"shape must be positive, got {shape!r}")
+        if cell_size_m <= 0:
+            raise ValueError(f"cell_size_m must be positive, got {cell_size_m!r}")
+        if hit_step <= 0 or free_step <= 0 or clamp < max(hit_step, free_step):
+            raise ValueError(
+                f"need hit_step > 0, free_step > 0, clamp >= both; got "
+                f"hit_step={hit_step}, free_step={free_step}, clamp={clamp}"
+            )
+        self.shape = (int(rows), int(cols))
+        self.cell_size_m = float(cell_size_m)
+        self.source = source
+        self._hit_step = hit_step
+        self._free_step = free_step
+        self._clamp = clamp
+        self._logodds = np.zeros(self.shape, dtype=np.int16)
+        self._observed = np.zeros(self.shape, dtype=np.bool_)
+        self._pending = np.zeros(self.shape, dtype=np.int32)
+        self._pending_mask = np.zeros(self.shape, dtype=np.bool_)
+        self._seq = 0
+        self._merged: dict[str, set[int]] = {}
+
+    # -- sensing ------------------------------------------------------------------------
+
+    def update_scan(
+        self,
+        free_rows: npt.ArrayLike,
+        free_cols: npt.ArrayLike,
+        hit_rows: npt.ArrayLike,
+        hit_cols: npt.ArrayLike,
+    ) -> int:
+        """Apply one line scan: cells rays passed through, and cells rays ended in (hits).
+
+        Returns the number of distinct cells updated.  Raises ``ValueError`` naming the
+        argument for mismatched lengths or cells outside the grid.
+        """
+        free = self._flat(free_rows, free_cols, "free")
+        hit = self._flat(hit_rows, hit_cols, "hit")
+        free = np.setdiff1d(free, hit, assume_unique=True)
+        delta = np.concatenate(
+            [
+                np.full(free.size, -self._free_step, dtype=np.int32),
+                np.full(hit.size, self._hit_step, dtype=np.int32),
+            ]
+        )
+        idx = np.concatenate([free, hit])
+        self._apply(idx, delta)
+        flat_pending = self._pending.reshape(-1)
+        flat_pending[idx] += delta
+        self._pending_mask.reshape(-1)[idx] = True
+        return int(idx.size)
+
+    def _flat(self, rows: npt.ArrayLike, cols: npt.ArrayLike, name: str) -> npt.NDArray[np.int64]:
+        r = np.asarray(rows, dtype=np.int64).reshape(-1)
+        c = np.asarray(cols, dtype=np.int64).reshape(-1)
+        if r.shape != c.shape:
+            raise ValueError(f"{name}_rows and {name}_cols differ in length: {r.size} != {c.size}")
+        h, w = self.shape
+        if r.size and (r.min() < 0 or r.max() >= h or c.min() < 0 or c.max() >= w):
+            raise ValueError(f"{name} cells lie outside the {h}x{w} grid")
+        return np.unique(r * w + c)
+
+    def _apply(self, idx: npt.NDArray[np.int64], delta: npt.NDArray[np.int32]) -> None:
+        flat = self._logodds.reshape(-1)
+        new = flat[idx].astype(np.int32) + delta
+        flat[idx] = np.clip(new, -self._clamp, self._clamp).astype(np.int16)
+        self._observed.reshape(-1)[idx] = True
+
+    # -- patches ------------------------------------------------------------------------
+
+    def take_patch(self) -> MapPatch:
+        """The cells this map observed itself since the last patch, as a :class:`MapPatch`.
+
+        Resets the pending set; the patch gets the next ``seq`` of this map's ``source``.
+        Cells learnt through :meth:`merge` are never re-sent.
+        """
+        idx = np.flatnonzero(self._pending_mask)
+        deltas = self._pending.reshape(-1)[idx]
+        self._seq += 1
+        patch = MapPatch(
+            source=self.source,
+            seq=self._seq,
+            shape=self.shape,
+            indices=tuple(int(i) for i in idx),
+            deltas=tuple(int(d) for d in deltas),
+        )
+        self._pending.fill(0)
+        self._pending_mask.fill(False)
+        return patch
+
+    def merge(self, patch: MapPatch) -> bool:
+        """Add a patch's log-odds deltas (clamped); ``False`` if this ``(source, seq)`` was
+        merged before (then nothing changes).  Raises ``ValueError`` on a shape mismatch."""
+        if patch.shape != self.shape:
+            raise ValueError(f"patch shape {patch.shape} does not match map shape {self.shape}")
+        seen = self._merged.setdefault(patch.source, set())
+        if patch.seq in seen:
+            return False
+        seen.add(patch.seq)
+        if patch.indices:
+            idx = np.asarray(patch.indices, dtype=np.int64)
+            delta = np.asarray(patch.deltas, dtype=np.int32)
+            self._apply(idx, delta)
+        return True
+
+    # -- reading ------------------------------------------------------------------------
+
+    def states(self) -> npt.NDArray[np.int8]:
+        """A copy of the cell states as ``int8`` :class:`CellState` values (-1 / 0 / 100)."""
+        out = np.full(self.shape, CellState.UNKNOWN, dtype=np.int8)
+        out[self._observed] = CellState.FREE
+        out[self._logodds > 0] = CellState.OCCUPIED
+        return out
+
+    def state(self, cell: Cell) -> CellState:
+        r, c = cell
+        if not self._observed[r, c]:
+            return CellState.UNKNOWN
+        return CellState.OCCUPIED if self._logodds[r, c] > 0 else CellState.FREE
+
+    def logodds(self) -> npt.NDArray[np.int16]:
+        """A copy of the integer log-odds grid."""
+        return self._logodds.copy()
+
+    def occupied_mask(self) -> npt.NDArray[np.bool_]:
+        return self._logodds > 0
+
+    def unknown_mask(self) -> npt.NDArray[np.bool_]:
+        return ~self._observed
+
+    def free_mask(self) -> npt.NDArray[np.bool_]:
+        return self._observed & (self._logodds <= 0)
+
+    def blocked_mask(self, *, unknown_blocked: bool = False) -> npt.NDArray[np.bool_]:
+        """Planning mask: known-occupied cells, plus unknown ones if ``unknown_blocked``.
+
+        The default is the planners' optimistic policy (unknown cells are free; replan on
+        discovery, see :mod:`agents.exploration.astar`).
+        """
+        blocked = self.occupied_mask()
+        if unknown_blocked:
+            blocked |= ~self._observed
+        return blocked
+
+    def explored_area_m2(self) -> float:
+        """Observed area in m² (free + occupied cells times the cell area)."""
+        return float(np.count_nonzero(self._observed)) * self.cell_size_m**2
+
+    def to_occupancy_grid(self) -> OccupancyGridExport:
+        """ROS OccupancyGrid semantics (-1 / 0 / 100), row-major (see module docstring)."""
+        return OccupancyGridExport(
+            width=self.shape[1],
+            height=self.shape[0],
+            resolution_m=self.cell_size_m,
+            data=tuple(int(v) for v in self.states().reshape(-1)),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class OccupancyGridExport:
+    """ROS ``nav_msgs/OccupancyGrid`` content: ``data[row * width + col]`` in {-1, 0, 100}."""
+
+    width: int
+    height: int
+    resolution_m: float
+    data: tuple[int, ...]
+
+
+def reachable_unknown(
+    states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()
+) -> npt.NDArray[np.bool_]:
+    """Unknown cells that could still be observed: the unknown-cell policy for "unexplored".
+
+    A cell counts if it is unknown and 4-connected through non-occupied cells (free or
+    unknown) to a known-free cell or to a ``seeds`` cell (robot poses).  Unknown pockets
+    sealed off by occupied cells — e.g. the inside of an obstacle, which a line scanner
+    never sees — are not counted.  4-connectivity matches the 8-connected, no-corner-
+    cutting motion model (both reach the same cells) and cannot leak through a diagonal
+    staircase of occupied cells.  If nothing is known and no seeds are given, every
+    unknown cell counts (nothing can be ruled out yet).
+    """
+    s = np.asarray(states)
+    unknown: npt.NDArray[np.bool_] = np.asarray(s == CellState.UNKNOWN, dtype=np.bool_)
+    passable: npt.NDArray[np.bool_] = np.asarray(s != CellState.OCCUPIED, dtype=np.bool_)
+    reach: npt.NDArray[np.bool_] = np.asarray(s == CellState.FREE, dtype=np.bool_)
+    for r, c in seeds:
+        if 0 <= r < s.shape[0] and 0 <= c < s.shape[1] and passable[r, c]:
+            reach[r, c] = True
+    if not reach.any():
+        return unknown.copy()
+    return connected_to(passable, reach) & unknown
+
+
+def connected_to(
+    passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_]
+) -> npt.NDArray[np.bool_]:
+    """Cells of ``passable`` 4-connected (through ``passable``) to a ``seeds & passable`` cell.
+
+    Run-length union-find: each row is cut into runs of passable cells, runs that overlap
+    a run of the row above are joined, and the runs whose component holds a seed are
+    filled.  The Python work is proportional to the number of runs, not of cells.
+    """
+    p = np.asarray(passable, dtype=np.bool_)
+    sd = np.asarray(seeds, dtype=np.bool_) & p
+    h, w = p.shape
+    pad = np.zeros((h, w + 2), dtype=np.int8)
+    pad[:, 1:-1] = p
+    d = np.diff(pad, axis=1)
+    seed_cum = np.zeros((h, w + 1), dtype=np.int64)
+    np.cumsum(sd, axis=1, out=seed_cum[:, 1:])
+    parent: list[int] = []
+    runs: list[tuple[int, int, int]] = []  # (row, start, end) with end exclusive
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    prev: list[tuple[int, int, int]] = []  # (start, end, run id) of the row above
+    for r in range(h):
+        starts = np.flatnonzero(d[r] == 1).tolist()
+        ends = np.flatnonzero(d[r] == -1).tolist()
+        cur: list[tuple[int, int, int]] = []
+        j = 0
+        for s0, e0 in zip(starts, ends, strict=True):
+            rid = len(runs)
+            runs.append((r, s0, e0))
+            parent.append(rid)
+            # Join every run above that shares a column with [s0, e0).
+            while j < len(prev) and prev[j][1] <= s0:
+                j += 1
+            k = j
+            while k < len(prev) and prev[k][0] < e0:
+                a, b = find(prev[k][2]), find(rid)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+                k += 1
+            cur.append((s0, e0, rid))
+        prev = cur
+    seeded: set[int] = set()
+    for rid, (r, s0, e0) in enumerate(runs):
+        if seed_cum[r, e0] > seed_cum[r, s0]:
+            seeded.add(find(rid))
+    out = np.zeros((h, w), dtype=np.bool_)
+    if seeded:
+        for rid, (r, s0, e0) in enumerate(runs):
+            if find(rid) in seeded:
+                out[r, s0:e0] = True
+    return out
