@@ -1,0 +1,105 @@
+"""Exact clearance of disc-shaped bodies swept along segments, against grid obstacles.
+
+A body of radius ``R`` moving along segment ``AB`` is clear when no occupied cell's square (and
+nothing outside the grid) comes closer than ``R`` to the segment.  The distance between a
+segment and a square that it does not cross is the least of: each endpoint's distance to the
+square and each square corner's distance to the segment.  If the segment crosses the square,
+that least value is at most ``h√2`` (``h`` the half cell), so for ``R > h√2`` the test
+"least value < R" is exact either way.  Smaller bodies are checked with radius
+``effective_radius`` (0.75 cell), i.e. conservatively.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+def effective_radius(radius_m: float, cell_size: float) -> float:
+    """The collision radius used for a body of ``radius_m`` on ``cell_size`` cells (metres)."""
+    return max(radius_m, 0.75 * cell_size)
+
+
+class Clearance:
+    """Clearance queries against one occupancy grid (outside the grid counts as occupied)."""
+
+    def __init__(self, occupied: npt.NDArray[np.bool_], cell_size: float, max_radius: float = 2.0):
+        self.cell_size = float(cell_size)
+        self.rows, self.cols = (int(v) for v in occupied.shape)
+        self._occupied = np.asarray(occupied, dtype=np.bool_)
+        self._pad = -1
+        self._grid = np.zeros((0, 0), dtype=np.bool_)
+        self._ensure_pad(math.ceil(max_radius / cell_size) + 4)
+
+    def _ensure_pad(self, pad: int) -> None:
+        if pad <= self._pad:
+            return
+        grid = np.ones((self.rows + 2 * pad, self.cols + 2 * pad), dtype=np.bool_)
+        grid[pad:-pad, pad:-pad] = self._occupied
+        self._grid = grid
+        self._pad = pad
+
+    def segments_clear(self, a: FloatArray, b: FloatArray, radius_m: float) -> BoolArray:
+        """For segments ``a[i] → b[i]`` ((n, 2) arrays of (x, y) metres): is each one clear for
+        a disc of ``radius_m`` metres?  Segments should be at most a few cells long."""
+        a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+        b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+        n = a.shape[0]
+        if n == 0:
+            return np.zeros(0, dtype=np.bool_)
+        cs = self.cell_size
+        lo = np.minimum(a, b) - radius_m
+        hi = np.maximum(a, b) + radius_m
+        span = float(np.max(hi - lo)) / cs
+        k = math.ceil(span) + 2
+        self._ensure_pad(k + 2)
+        pad = self._pad
+        # window origin cell (row, col) for each segment, clamped into the padded grid
+        c_lo = np.floor(lo[:, 0] / cs).astype(np.intp)
+        r_lo = np.floor(lo[:, 1] / cs).astype(np.intp)
+        c_lo = np.clip(c_lo, -pad, self.cols + pad - k)
+        r_lo = np.clip(r_lo, -pad, self.rows + pad - k)
+        off = np.arange(k, dtype=np.intp)
+        rr = r_lo[:, None, None] + off[None, :, None]
+        cc = c_lo[:, None, None] + off[None, None, :]
+        occ = self._grid[rr + pad, cc + pad]
+        seg, wi, wj = np.nonzero(occ)
+        clear = np.ones(n, dtype=np.bool_)
+        if seg.size == 0:
+            return clear
+        h = cs / 2.0
+        sq_x = (c_lo[seg] + wj + 0.5) * cs  # square centres
+        sq_y = (r_lo[seg] + wi + 0.5) * cs
+        ax, ay = a[seg, 0], a[seg, 1]
+        bx, by = b[seg, 0], b[seg, 1]
+
+        def point_square(px: FloatArray, py: FloatArray) -> FloatArray:
+            ex = np.maximum(np.abs(px - sq_x) - h, 0.0)
+            ey = np.maximum(np.abs(py - sq_y) - h, 0.0)
+            d2: FloatArray = ex * ex + ey * ey
+            return d2
+
+        best = np.minimum(point_square(ax, ay), point_square(bx, by))
+        vx, vy = bx - ax, by - ay
+        vv = vx * vx + vy * vy
+        safe_vv = np.where(vv > 0, vv, 1.0)
+        for sx in (-h, h):
+            for sy in (-h, h):
+                qx, qy = sq_x + sx, sq_y + sy
+                t = np.clip(((qx - ax) * vx + (qy - ay) * vy) / safe_vv, 0.0, 1.0)
+                t = np.where(vv > 0, t, 0.0)
+                dx, dy = ax + t * vx - qx, ay + t * vy - qy
+                best = np.minimum(best, dx * dx + dy * dy)
+        too_close = best < radius_m * radius_m
+        clear[seg[too_close]] = False
+        return clear
+
+    def point_clear(self, x: float, y: float, radius_m: float) -> bool:
+        """Is a disc of ``radius_m`` metres at ``(x, y)`` clear of obstacles and the grid edge?"""
+        p = np.array([[x, y]], dtype=np.float64)
+        return bool(self.segments_clear(p, p, radius_m)[0])

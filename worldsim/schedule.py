@@ -1,0 +1,106 @@
+"""Superstep bookkeeping for the world (pure: no Zenoh, no asyncio, no clock).
+
+The world releases, at each superstep, the agents that are *due*: their wake time has
+come, a body event happened to them (path finished or blocked), or mail is waiting for
+them.  It then waits for ``Done`` from each released agent that is still live, records
+the mails each one sent, and moves sim time to the next moment anything is due — the
+physics runs in between with no round trip to any agent.
+
+Mail takes one ``quantum`` of sim time: a mail sent at step *k* (time *t*) is delivered
+at the first superstep at or after *t + quantum*.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+EPS = 1e-9
+
+
+@dataclass(slots=True)
+class Slot:
+    name: str
+    live: bool = True
+    ready: bool = False
+    wake_at: float = 0.0  # first release at t = 0
+    event: bool = False
+
+
+@dataclass(slots=True)
+class Scheduler:
+    agents: tuple[str, ...]
+    quantum: float = 0.1  # sim seconds a mail takes
+    slots: dict[str, Slot] = field(default_factory=dict)
+    pending: dict[str, dict[str, int]] = field(default_factory=lambda: defaultdict(dict))
+    waiting: set[str] = field(default_factory=set)  # released, Done not yet received
+
+    def __post_init__(self) -> None:
+        if self.quantum <= 0:
+            raise ValueError(f"quantum must be > 0 sim seconds, got {self.quantum}")
+        self.slots = {a: Slot(a) for a in self.agents}
+
+    # --- facts ----------------------------------------------------------------------------
+    def ready(self, name: str) -> None:
+        slot = self.slots.get(name)
+        if slot is not None:
+            slot.ready = True
+
+    def vanish(self, name: str) -> None:
+        """The agent's token went: it is never released or waited for again."""
+        slot = self.slots.get(name)
+        if slot is not None:
+            slot.live = False
+        self.waiting.discard(name)
+        self.pending.pop(name, None)
+
+    def body_event(self, name: str) -> None:
+        slot = self.slots.get(name)
+        if slot is not None:
+            slot.event = True
+
+    def done(self, name: str, sent: dict[str, int], wake_at: float) -> None:
+        slot = self.slots.get(name)
+        if slot is None or name not in self.waiting:
+            return
+        self.waiting.discard(name)
+        slot.wake_at = wake_at if wake_at >= 0 else math.inf
+        for to, n in sent.items():
+            target = self.slots.get(to)
+            if target is None or not target.live or n <= 0:
+                continue
+            box = self.pending[to]
+            box[name] = box.get(name, 0) + n
+
+    # --- decisions ------------------------------------------------------------------------
+    def live(self) -> list[str]:
+        return sorted(n for n, s in self.slots.items() if s.live and s.ready)
+
+    def due(self, now: float) -> list[str]:
+        out = []
+        for name in self.live():
+            s = self.slots[name]
+            if s.wake_at <= now + EPS or s.event or self.pending.get(name):
+                out.append(name)
+        return out
+
+    def release(self, name: str) -> dict[str, int]:
+        """Mark ``name`` released; return the mail counts it must wait for."""
+        s = self.slots[name]
+        s.event = False
+        self.waiting.add(name)
+        return dict(sorted(self.pending.pop(name, {}).items()))
+
+    def next_time(self, now: float) -> float:
+        """When the next superstep happens (``inf``: nothing will ever be due)."""
+        soonest = math.inf
+        for name in self.live():
+            s = self.slots[name]
+            if s.event or self.pending.get(name):
+                soonest = min(soonest, now + self.quantum)
+            elif s.wake_at > now + EPS:
+                soonest = min(soonest, s.wake_at)
+            else:
+                soonest = min(soonest, now + self.quantum)
+        return soonest

@@ -1,0 +1,736 @@
+"""The world simulator's pure core: bodies, motion, line scans, faults and the sim clock.
+
+No I/O, no wall clock: the caller supplies time steps and a seed, the :class:`Sim` owns
+``now`` (sim seconds).  The API is shaped like a PettingZoo ``ParallelEnv``: ``reset(seed)``,
+``step(commands_by_robot, dt)`` returning per-robot results, plus what the superstep model
+needs — :meth:`Sim.advance_until` runs physics (and periodic scans) up to a wake time or the
+first event with no round trip.
+
+Motion model
+------------
+* A command becomes a *plan*: a polyline sampled every ``path_sample_m`` (default half a cell)
+  starting at the body's position.  Each sample segment is checked once, exactly, against the
+  static obstacles for the body's disc (:mod:`worldsim.geometry`); the plan is cut before the
+  first segment that is not clear (the robot will stop there with ``path_blocked``/obstacle,
+  or ``edge`` at the grid border).
+* Speed on a segment = ``min(command speed, top speed) × degrade × terrain``, terrain =
+  ``bog_factor`` (default 0.3) on bog cells for wheeled drives, 1 for tracked ones.  Time along
+  the plan is exact for that piecewise-constant speed; positions at any time come from linear
+  interpolation in time, so they do not depend on how the caller slices time.
+* Bodies are checked against each other on an absolute time grid (multiples of
+  ``physics_dt``, plus the times the caller asks for and scan times): a moving body that would
+  come closer to another than the sum of radii (with a margin for the motion within one grid
+  step) stops at its previous grid position with ``path_blocked``/robot.
+* Faults: ``degrade(f)`` scales speed (0 < f ≤ 1); ``drive_fault`` stalls motion (the plan
+  is kept and resumes when the fault clears; no event: the robot just stops making progress);
+  ``sensor_fault`` makes scans return nothing; ``kill`` stops the body for good — it stays in
+  the world as an obstacle, refuses commands and never moves again.
+
+Scans
+-----
+Rays at ``heading + spec.ray_offsets()`` from the body centre, cast exactly on the static grid
+(robots are not seen).  Optional Gaussian range noise (``range_noise_std_m``) from the sim's
+seeded generator, clipped to ``[0, max range]``; the cells seen are those of the true rays.
+Every scan marks its cells in the ground-truth coverage grid.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from worldsim.geometry import Clearance, effective_radius
+from worldsim.raycast import RayCaster
+from worldsim.robots import (
+    BoolArray,
+    Command,
+    CommandError,
+    Coverage,
+    Event,
+    EventKind,
+    FloatArray,
+    FollowPath,
+    IntArray,
+    Pose,
+    RobotSpec,
+    RobotState,
+    Scan,
+    ScanBatch,
+    ScanResult,
+    SetVelocity,
+    Stop,
+    empty_batch,
+)
+from worldsim.world import World
+
+_EPS_T = 1e-12
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """Simulator parameters.
+
+    ``bog_factor``: speed multiplier on bog for drives not rated for it.
+    ``physics_dt``: sim seconds between body-body checks and trail samples.
+    ``path_sample_m``: spacing of plan samples in metres (``None``: half a cell).
+    ``range_noise_std_m``: standard deviation of Gaussian range noise (0: none).
+    ``max_chunk``: time-grid points processed per vectorised chunk.
+    """
+
+    bog_factor: float = 0.3
+    physics_dt: float = 0.05
+    path_sample_m: float | None = None
+    range_noise_std_m: float = 0.0
+    max_chunk: int = 512
+
+    def __post_init__(self) -> None:
+        if not (0 < self.bog_factor <= 1):
+            raise ValueError(f"bog_factor must be in (0, 1], got {self.bog_factor}")
+        if not (self.physics_dt > 0 and math.isfinite(self.physics_dt)):
+            raise ValueError(f"physics_dt must be positive sim seconds, got {self.physics_dt}")
+        if self.path_sample_m is not None and not self.path_sample_m > 0:
+            raise ValueError(f"path_sample_m must be positive metres, got {self.path_sample_m}")
+        if not self.range_noise_std_m >= 0:
+            raise ValueError(f"range_noise_std_m must be >= 0, got {self.range_noise_std_m}")
+        if self.max_chunk < 2:
+            raise ValueError(f"max_chunk must be >= 2, got {self.max_chunk}")
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """What :meth:`Sim.step` returns: the new ``now``, events, and scans by robot."""
+
+    now: float
+    events: tuple[Event, ...]
+    scans: dict[str, ScanResult]
+
+
+@dataclass(frozen=True, slots=True)
+class AdvanceResult:
+    """What :meth:`Sim.advance_until` returns: the new ``now``, events and periodic scans."""
+
+    now: float
+    events: tuple[Event, ...]
+    scans: ScanBatch
+
+
+@dataclass(slots=True)
+class _Plan:
+    """A body's current motion: samples ``xy`` (S, 2), exact sample times ``t`` (or ``None``
+    while the drive is stalled), segment headings, and how it ends."""
+
+    xy: FloatArray
+    seg_len: FloatArray
+    terrain: FloatArray
+    theta: FloatArray
+    speed: float
+    end_kind: EventKind
+    end_reason: str
+    t: FloatArray | None = None
+
+    def retime(self, t0: float, factor: float) -> None:
+        """Sample times for starting at ``t0`` with speed × ``factor`` (0: stalled)."""
+        if factor <= 0:
+            self.t = None
+            return
+        v = self.speed * factor * self.terrain
+        t = np.empty(self.xy.shape[0], dtype=np.float64)
+        t[0] = t0
+        np.cumsum(self.seg_len / v, out=t[1:])
+        t[1:] += t0
+        self.t = t
+
+    @property
+    def end_time(self) -> float:
+        return math.inf if self.t is None else float(self.t[-1])
+
+    def at(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Positions and headings at ``times`` (clamped to the plan's ends)."""
+        if self.t is None or self.xy.shape[0] == 1:
+            n = times.size
+            th = self.theta[0] if self.theta.size else 0.0
+            return (np.full(n, self.xy[0, 0]), np.full(n, self.xy[0, 1]), np.full(n, th))
+        x = np.interp(times, self.t, self.xy[:, 0])
+        y = np.interp(times, self.t, self.xy[:, 1])
+        i = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.theta.size - 1)
+        return x, y, self.theta[i]
+
+    def remainder(self, now: float) -> _Plan:
+        """The part of the plan from the position at ``now`` on (untimed)."""
+        if self.t is None:
+            return _Plan(self.xy, self.seg_len, self.terrain, self.theta, self.speed,
+                         self.end_kind, self.end_reason)  # fmt: skip
+        j = int(np.clip(np.searchsorted(self.t, now, side="right") - 1, 0, self.xy.shape[0] - 1))
+        x, y, _ = self.at(np.array([now]))
+        p = np.array([[x[0], y[0]]])
+        xy = np.concatenate([p, self.xy[j + 1 :]], axis=0)
+        d = xy[1:] - xy[:-1]
+        seg_len = np.hypot(d[:, 0], d[:, 1])
+        return _Plan(xy, seg_len, self.terrain[j:], self.theta[j:], self.speed,
+                     self.end_kind, self.end_reason)  # fmt: skip
+
+
+@dataclass(slots=True)
+class _Body:
+    spec: RobotSpec
+    radius: float  # effective collision radius, metres
+    x: float
+    y: float
+    theta: float
+    plan: _Plan | None = None
+    alive: bool = True
+    sensor_ok: bool = True
+    drive_ok: bool = True
+    degrade: float = 1.0
+    trail: list[FloatArray] = field(default_factory=list)
+
+    @property
+    def factor(self) -> float:
+        return self.degrade if (self.drive_ok and self.alive) else 0.0
+
+    def pose(self) -> Pose:
+        return Pose(self.x, self.y, self.theta)
+
+
+class Sim:
+    """The simulated world with robots in it (see module docstring)."""
+
+    def __init__(self, world: World, config: SimConfig | None = None, *, seed: int = 0) -> None:
+        self.world = world
+        self.config = config or SimConfig()
+        self._caster = RayCaster(world.occupied, world.cell_size)
+        self._clear = Clearance(world.occupied, world.cell_size)
+        self._ds = self.config.path_sample_m or world.cell_size / 2.0
+        self.reset(seed)
+
+    # ---- lifecycle --------------------------------------------------------------------
+    def reset(self, seed: int) -> None:
+        """Time 0, no robots, nothing seen; the noise generator reseeded with ``seed``."""
+        self.now = 0.0
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self._bodies: dict[str, _Body] = {}
+        self._pending: list[Event] = []
+        self._seen = np.zeros(self.world.occupied.shape, dtype=np.bool_)
+
+    @property
+    def robots(self) -> tuple[str, ...]:
+        """Names of all bodies in the world (killed ones included), in the order added."""
+        return tuple(self._bodies)
+
+    @property
+    def agents(self) -> tuple[str, ...]:
+        """Names of live robots (PettingZoo's ``agents``)."""
+        return tuple(n for n, b in self._bodies.items() if b.alive)
+
+    def _body(self, name: str) -> _Body:
+        b = self._bodies.get(name)
+        if b is None:
+            raise CommandError(name, "unknown robot")
+        return b
+
+    def _live(self, name: str) -> _Body:
+        b = self._body(name)
+        if not b.alive:
+            raise CommandError(name, "robot is dead (killed)")
+        return b
+
+    def add_robot(self, spec: RobotSpec, pose: Pose | None = None) -> Pose:
+        """Put a robot in the world at ``pose`` (default: the first clear spot in a spiral
+        around the start area's centre).  Raises ``ValueError`` if the name is taken or the
+        pose is not clear of obstacles, the grid edge and other robots."""
+        if spec.name in self._bodies:
+            raise ValueError(f"robot {spec.name!r} is already in the world")
+        r = effective_radius(spec.radius_m, self.world.cell_size)
+        if pose is None:
+            pose = self._free_spot(r)
+        if not all(math.isfinite(v) for v in (pose.x, pose.y, pose.theta)):
+            raise ValueError(f"pose must be finite, got {pose}")
+        if not self._clear.point_clear(pose.x, pose.y, r):
+            raise ValueError(f"pose {pose} for {spec.name!r} is not clear of obstacles/edge")
+        if not self._clear_of_robots(pose.x, pose.y, r):
+            raise ValueError(f"pose {pose} for {spec.name!r} overlaps another robot")
+        body = _Body(spec, r, float(pose.x), float(pose.y), float(pose.theta))
+        body.trail.append(np.array([[self.now, body.x, body.y, body.theta]]))
+        self._bodies[spec.name] = body
+        return body.pose()
+
+    def remove_robot(self, name: str) -> None:
+        """Take a robot (live or dead) out of the world; what it saw stays seen."""
+        self._body(name)
+        del self._bodies[name]
+        self._pending = [e for e in self._pending if e.robot != name]
+
+    def _clear_of_robots(self, x: float, y: float, r: float, skip: str | None = None) -> bool:
+        for n, b in self._bodies.items():
+            if n != skip and math.hypot(b.x - x, b.y - y) < r + b.radius:
+                return False
+        return True
+
+    def _free_spot(self, r: float) -> Pose:
+        sx, sy = self.world.start
+        step = 2 * r + 0.1
+        ring = 0
+        limit = max(self.world.width_m, self.world.height_m) / step + 2
+        while ring <= limit:
+            for i in range(-ring, ring + 1):
+                for j in range(-ring, ring + 1):
+                    if max(abs(i), abs(j)) != ring:
+                        continue
+                    x, y = sx + j * step, sy + i * step
+                    if self._clear.point_clear(x, y, r) and self._clear_of_robots(x, y, r):
+                        return Pose(x, y, 0.0)
+            ring += 1
+        raise ValueError("no free spot for a robot anywhere in the world")
+
+    # ---- queries ----------------------------------------------------------------------
+    def pose(self, name: str) -> Pose:
+        """The robot's current pose (ground truth)."""
+        return self._body(name).pose()
+
+    def state(self, name: str) -> RobotState:
+        """The robot's current state (ground truth)."""
+        b = self._body(name)
+        return RobotState(
+            spec=b.spec,
+            pose=b.pose(),
+            moving=b.plan is not None and b.plan.t is not None,
+            alive=b.alive,
+            sensor_ok=b.sensor_ok,
+            drive_ok=b.drive_ok,
+            degrade=b.degrade,
+        )
+
+    def trail_array(self, name: str) -> FloatArray:
+        """The robot's trail: rows ``(t, x, y, theta)`` in time order (ground truth)."""
+        return np.concatenate(self._body(name).trail, axis=0)
+
+    def trail(self, name: str) -> list[Pose]:
+        """The robot's trail as poses (ground truth)."""
+        return [Pose(float(x), float(y), float(th)) for _, x, y, th in self.trail_array(name)]
+
+    def seen_mask(self) -> BoolArray:
+        """Cells seen by any scan so far (a copy; ground truth)."""
+        return self._seen.copy()
+
+    def coverage(self) -> Coverage:
+        """Explorable area seen by any robot's scans (ground truth, m²)."""
+        a = self.world.cell_area_m2
+        seen = float(np.count_nonzero(self._seen & self.world.explorable)) * a
+        return Coverage(seen_m2=seen, explorable_m2=self.world.explorable_area_m2)
+
+    # ---- faults -----------------------------------------------------------------------
+    def degrade(self, name: str, factor: float) -> None:
+        """Poor performance: scale the robot's speed by ``factor`` (0 < factor ≤ 1; 1 heals)."""
+        if not (math.isfinite(factor) and 0 < factor <= 1):
+            raise ValueError(f"degrade factor must be in (0, 1], got {factor}")
+        b = self._live(name)
+        self._replan(b, lambda: setattr(b, "degrade", float(factor)))
+
+    def drive_fault(self, name: str, failed: bool = True) -> None:
+        """Partial failure: the drive stalls (``failed``) or works again."""
+        b = self._live(name)
+        self._replan(b, lambda: setattr(b, "drive_ok", not failed))
+
+    def sensor_fault(self, name: str, failed: bool = True) -> None:
+        """Partial failure: scans return nothing (``failed``) or work again."""
+        self._live(name).sensor_ok = not failed
+
+    def kill(self, name: str) -> None:
+        """Complete failure: the robot stops for good and stays as an obstacle."""
+        b = self._live(name)
+        self._replan(b, lambda: setattr(b, "alive", False))
+        b.plan = None
+
+    def _replan(self, b: _Body, change: Callable[[], None]) -> None:
+        """Apply a change to the body's factors at ``now``, re-timing its plan from here."""
+        if b.plan is not None:
+            self._sync(b)
+            b.plan = b.plan.remainder(self.now)
+        change()
+        if b.plan is not None:
+            b.plan.retime(self.now, b.factor)
+
+    def _sync(self, b: _Body) -> None:
+        """Set the body's pose fields from its plan at ``now``."""
+        if b.plan is not None and b.plan.t is not None:
+            x, y, th = b.plan.at(np.array([self.now]))
+            b.x, b.y, b.theta = float(x[0]), float(y[0]), float(th[0])
+
+    # ---- commands ---------------------------------------------------------------------
+    def command(self, name: str, cmd: Command) -> ScanResult | None:
+        """Apply one command now.  ``Scan`` returns its result; others return ``None``.
+
+        Raises :class:`CommandError` (a ``ValueError``) for an unknown or dead robot or a
+        malformed command; the world is unchanged then.
+        """
+        b = self._live(name)
+        if isinstance(cmd, Scan):
+            return self.scan(name)
+        if isinstance(cmd, Stop):
+            self._sync(b)
+            b.plan = None
+            return None
+        if isinstance(cmd, FollowPath):
+            pts = self._check_waypoints(name, cmd)
+            speed = self._check_speed(name, b, cmd.speed_mps)
+            self._start_plan(b, pts, speed)
+            return None
+        if isinstance(cmd, SetVelocity):
+            if not (math.isfinite(cmd.vx) and math.isfinite(cmd.vy)):
+                raise CommandError(name, f"velocity must be finite, got ({cmd.vx}, {cmd.vy})")
+            v = math.hypot(cmd.vx, cmd.vy)
+            self._sync(b)
+            if v == 0:
+                b.plan = None
+                return None
+            speed = min(v, b.spec.speed_mps)
+            ux, uy = cmd.vx / v, cmd.vy / v
+            far = self._distance_to_edge(b.x, b.y, ux, uy)
+            pts = np.array([[b.x + ux * far, b.y + uy * far]])
+            self._start_plan(b, pts, speed)
+            return None
+        raise CommandError(name, f"unknown command {cmd!r}")
+
+    def _check_waypoints(self, name: str, cmd: FollowPath) -> FloatArray:
+        try:
+            pts = np.asarray(cmd.waypoints, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise CommandError(name, f"waypoints must be (x, y) pairs: {exc}") from exc
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] == 0:
+            raise CommandError(
+                name, f"waypoints must be a non-empty list of (x, y), got {pts.shape}"
+            )
+        if not np.isfinite(pts).all():
+            raise CommandError(name, "waypoints must be finite")
+        w, h = self.world.width_m, self.world.height_m
+        inside = (pts[:, 0] >= 0) & (pts[:, 0] <= w) & (pts[:, 1] >= 0) & (pts[:, 1] <= h)
+        if not inside.all():
+            bad = pts[int(np.argmin(inside))]
+            raise CommandError(name, f"waypoint ({bad[0]}, {bad[1]}) is outside the world")
+        return pts
+
+    @staticmethod
+    def _check_speed(name: str, b: _Body, speed: float | None) -> float:
+        if speed is None:
+            return b.spec.speed_mps
+        if not (math.isfinite(speed) and speed > 0):
+            raise CommandError(name, f"speed_mps must be positive, got {speed}")
+        return min(speed, b.spec.speed_mps)
+
+    def _distance_to_edge(self, x: float, y: float, ux: float, uy: float) -> float:
+        w, h = self.world.width_m, self.world.height_m
+        ts = []
+        if ux > 0:
+            ts.append((w - x) / ux)
+        elif ux < 0:
+            ts.append(-x / ux)
+        if uy > 0:
+            ts.append((h - y) / uy)
+        elif uy < 0:
+            ts.append(-y / uy)
+        return max(0.0, min(ts))
+
+    def _start_plan(self, b: _Body, waypoints: FloatArray, speed: float) -> None:
+        self._sync(b)
+        corners = np.concatenate([np.array([[b.x, b.y]]), waypoints], axis=0)
+        xy = _densify(corners, self._ds)
+        a, c = xy[:-1], xy[1:]
+        ok = self._clear.segments_clear(a, c, b.radius)
+        end_kind, reason = EventKind.PATH_DONE, ""
+        if not ok.all():
+            j = int(np.argmin(ok))
+            xy = xy[: j + 1]
+            end_kind = EventKind.PATH_BLOCKED
+            reason = "obstacle" if self._hits_obstacle(xy[-1], b) else "edge"
+        d = xy[1:] - xy[:-1]
+        seg_len = np.hypot(d[:, 0], d[:, 1])
+        keep = seg_len > 0
+        if not keep.all():
+            xy = np.concatenate([xy[:1], xy[1:][keep]], axis=0)
+            d = xy[1:] - xy[:-1]
+            seg_len = np.hypot(d[:, 0], d[:, 1])
+        theta = np.arctan2(d[:, 1], d[:, 0]) if seg_len.size else np.array([b.theta])
+        mid = (xy[:-1] + xy[1:]) / 2.0
+        terrain = np.ones(seg_len.size, dtype=np.float64)
+        if b.spec.drive != "tracked" and seg_len.size:
+            cs = self.world.cell_size
+            r = np.clip((mid[:, 1] / cs).astype(np.intp), 0, self.world.rows - 1)
+            c = np.clip((mid[:, 0] / cs).astype(np.intp), 0, self.world.cols - 1)
+            terrain[self.world.bog[r, c]] = self.config.bog_factor
+        plan = _Plan(xy, seg_len, terrain, theta, speed, end_kind, reason)
+        plan.retime(self.now, b.factor)
+        if seg_len.size == 0:
+            # Nothing to drive: report at once (on the next advance, at this time).
+            b.plan = None
+            self._pending.append(Event(self.now, b.spec.name, end_kind, reason, b.pose()))
+            return
+        b.plan = plan
+
+    def _hits_obstacle(self, p: FloatArray, b: _Body) -> bool:
+        """Is the blocking thing near ``p`` a real obstacle (vs only the grid edge)?"""
+        r = b.radius + self._ds
+        x, y = float(p[0]), float(p[1])
+        cs = self.world.cell_size
+        r0, r1 = max(0, math.floor((y - r) / cs)), min(self.world.rows, math.ceil((y + r) / cs))
+        c0, c1 = max(0, math.floor((x - r) / cs)), min(self.world.cols, math.ceil((x + r) / cs))
+        return bool(self.world.occupied[r0:r1, c0:c1].any())
+
+    # ---- scanning ---------------------------------------------------------------------
+    def scan(self, name: str) -> ScanResult:
+        """One line scan by a live robot from its current pose (empty if its sensor failed)."""
+        b = self._live(name)
+        self._sync(b)
+        batch = self._scan_batch([(self.now, name, b.x, b.y, b.theta)])
+        return batch[0]
+
+    def _scan_batch(self, shots: Sequence[tuple[float, str, float, float, float]]) -> ScanBatch:
+        """Cast all ``(time, robot, x, y, theta)`` scans at once and mark coverage."""
+        if not shots:
+            return empty_batch()
+        specs = [self._bodies[s[1]].spec for s in shots]
+        failed = np.array([not self._bodies[s[1]].sensor_ok for s in shots], dtype=np.bool_)
+        offsets = [
+            np.zeros(0) if f else sp.ray_offsets() for sp, f in zip(specs, failed, strict=True)
+        ]
+        counts = np.array([o.size for o in offsets], dtype=np.intp)
+        ray_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.intp)
+        times = np.array([s[0] for s in shots], dtype=np.float64)
+        xs = np.array([s[2] for s in shots], dtype=np.float64)
+        ys = np.array([s[3] for s in shots], dtype=np.float64)
+        ths = np.array([s[4] for s in shots], dtype=np.float64)
+        mr = np.array([sp.sensor_range_m for sp in specs], dtype=np.float64)
+        scan_of_ray = np.repeat(np.arange(len(shots)), counts)
+        angles = np.concatenate(offsets) + ths[scan_of_ray]
+        angles = (angles + math.pi) % (2 * math.pi) - math.pi
+        hits = self._caster.cast(xs[scan_of_ray], ys[scan_of_ray], angles, mr[scan_of_ray])
+        ranges = hits.ranges
+        if self.config.range_noise_std_m > 0 and ranges.size:
+            noise = self.rng.normal(0.0, self.config.range_noise_std_m, size=ranges.size)
+            ranges = np.clip(ranges + noise, 0.0, mr[scan_of_ray])
+        seen_scan = scan_of_ray[hits.seen_ray]
+        seen_start = np.searchsorted(seen_scan, np.arange(len(shots) + 1)).astype(np.intp)
+        self._seen[hits.seen_rows, hits.seen_cols] = True
+        return ScanBatch(
+            robots=tuple(s[1] for s in shots),
+            times=times,
+            x=xs,
+            y=ys,
+            theta=ths,
+            max_range_m=mr,
+            failed=failed,
+            ray_start=ray_start,
+            angles=angles,
+            ranges=ranges,
+            hit=hits.hit,
+            hit_rows=hits.hit_rows,
+            hit_cols=hits.hit_cols,
+            seen_start=seen_start,
+            seen_rows=hits.seen_rows,
+            seen_cols=hits.seen_cols,
+        )
+
+    # ---- time -------------------------------------------------------------------------
+    def step(self, commands: Mapping[str, Command | Iterable[Command]], dt: float) -> StepResult:
+        """PettingZoo-style step: apply motion commands now, advance ``dt`` sim seconds, then
+        take the requested scans at the new time.  Commands are applied in robot-name order;
+        a refused command raises :class:`CommandError` before anything changes."""
+        plan: list[tuple[str, Command]] = []
+        for name in sorted(commands):
+            value = commands[name]
+            cmds = [value] if isinstance(value, FollowPath | SetVelocity | Stop | Scan) else value
+            self._live(name)
+            plan.extend((name, c) for c in cmds)
+        for name, c in plan:  # validate all first: all or nothing
+            if isinstance(c, FollowPath):
+                self._check_waypoints(name, c)
+                self._check_speed(name, self._bodies[name], c.speed_mps)
+            elif isinstance(c, SetVelocity) and not (math.isfinite(c.vx) and math.isfinite(c.vy)):
+                raise CommandError(name, "velocity must be finite")
+            elif not isinstance(c, FollowPath | SetVelocity | Stop | Scan):
+                raise CommandError(name, f"unknown command {c!r}")
+        scanners: list[str] = []
+        for name, c in plan:
+            if isinstance(c, Scan):
+                scanners.append(name)
+            else:
+                self.command(name, c)
+        res = self.advance_until(self.now + dt)
+        shots = []
+        for name in scanners:
+            b = self._bodies.get(name)
+            if b is not None and b.alive:
+                shots.append((self.now, name, b.x, b.y, b.theta))
+        batch = self._scan_batch(shots)
+        return StepResult(self.now, res.events, {s.robot: s for s in batch})
+
+    def advance(self, dt: float) -> tuple[Event, ...]:
+        """Run physics for ``dt`` sim seconds; return the events, in time order."""
+        return self.advance_until(self.now + dt).events
+
+    def advance_until(
+        self,
+        t: float,
+        *,
+        until_event: bool = False,
+        scan_period: float | None = None,
+        scanners: Sequence[str] | None = None,
+    ) -> AdvanceResult:
+        """Run physics up to sim time ``t`` with no outside round trip.
+
+        ``until_event``: stop early at the first event (its time becomes ``now``).
+        ``scan_period``: live robots (or only ``scanners``) scan at every multiple of the
+        period in ``(now, t]`` (on the absolute sim clock); the scans come back as one
+        :class:`ScanBatch`, in time then robot order.
+        """
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite sim seconds, got {t}")
+        if t < self.now - _EPS_T:
+            raise ValueError(f"cannot go back in time: now={self.now}, t={t}")
+        if scan_period is not None and not (scan_period > 0 and math.isfinite(scan_period)):
+            raise ValueError(f"scan_period must be positive sim seconds, got {scan_period}")
+        scan_names = tuple(self._bodies) if scanners is None else tuple(scanners)
+        for n in scan_names:
+            self._body(n)
+        events: list[Event] = []
+        shots: list[tuple[float, str, float, float, float]] = []
+        if self._pending:
+            events.extend(self._pending)
+            self._pending = []
+            if until_event:
+                return AdvanceResult(self.now, tuple(events), empty_batch())
+        scan_times = np.zeros(0)
+        if scan_period is not None:
+            k0 = math.floor(self.now / scan_period + 1e-9) + 1
+            k1 = math.floor(t / scan_period + 1e-9)
+            scan_times = np.arange(k0, k1 + 1, dtype=np.float64) * scan_period
+        while True:
+            stop_at = t
+            if until_event:
+                ends = [b.plan.end_time for b in self._bodies.values() if b.plan is not None]
+                if ends:
+                    stop_at = min(stop_at, max(self.now, min(ends)))
+            reached, evs = self._run(stop_at, scan_times, scan_names, shots)
+            events.extend(evs)
+            if reached >= t or (until_event and evs):
+                break
+        events.sort(key=lambda e: e.time)
+        return AdvanceResult(self.now, tuple(events), self._scan_batch(shots))
+
+    def _grid(self, t_end: float, scan_times: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """The next chunk's time grid after ``now``: physics ticks (multiples of
+        ``physics_dt``), scan times and the chunk's end (``t_end`` unless the chunk is full)."""
+        dt = self.config.physics_dt
+        k0 = math.floor(self.now / dt + 1e-9) + 1
+        ticks = np.arange(k0, k0 + self.config.max_chunk, dtype=np.float64) * dt
+        ticks = ticks[(ticks > self.now + _EPS_T) & (ticks < t_end - _EPS_T)]
+        limit = float(ticks[-1]) if ticks.size == self.config.max_chunk else t_end
+        sc = scan_times[(scan_times > self.now + _EPS_T) & (scan_times <= limit + _EPS_T)]
+        sc = np.minimum(sc, limit)
+        grid = np.union1d(np.union1d(ticks, sc), [limit])
+        return grid, np.isin(grid, sc)
+
+    def _run(
+        self,
+        t_end: float,
+        scan_times: FloatArray,
+        scan_names: tuple[str, ...],
+        shots: list[tuple[float, str, float, float, float]],
+    ) -> tuple[float, list[Event]]:
+        """Advance towards ``t_end`` by one chunk; return the time reached and events."""
+        bodies = list(self._bodies.values())
+        names = list(self._bodies)
+        events: list[Event] = []
+        if t_end <= self.now + _EPS_T:
+            self.now = max(self.now, t_end)
+            return self.now, events
+        grid, is_scan = self._grid(t_end, scan_times)
+        n, kk = len(bodies), grid.size
+        px = np.empty((kk + 1, n))
+        py = np.empty((kk + 1, n))
+        pth = np.empty((kk + 1, n))
+        moving = np.zeros(n, dtype=np.bool_)
+        for i, b in enumerate(bodies):
+            px[0, i], py[0, i], pth[0, i] = b.x, b.y, b.theta
+            if b.plan is not None and b.plan.t is not None:
+                moving[i] = True
+                px[1:, i], py[1:, i], pth[1:, i] = b.plan.at(grid)
+            else:
+                px[1:, i], py[1:, i], pth[1:, i] = b.x, b.y, b.theta
+        k_stop = kk  # commit up to grid index k_stop - 1 (i.e. rows 1..k_stop)
+        blocked: list[int] = []
+        if n >= 2 and moving.any():
+            dx = np.diff(px, axis=0)
+            dy = np.diff(py, axis=0)
+            rx = px[1:, :, None] - px[1:, None, :]
+            ry = py[1:, :, None] - py[1:, None, :]
+            d2 = rx * rx + ry * ry
+            ddx = dx[:, :, None] - dx[:, None, :]
+            ddy = dy[:, :, None] - dy[:, None, :]
+            rel2 = ddx * ddx + ddy * ddy
+            radii = np.array([b.radius for b in bodies])
+            rsum = radii[:, None] + radii[None, :]
+            conflict = (d2 < rsum * rsum + rel2 / 4.0) & (rel2 > 0)
+            conflict &= ~np.eye(n, dtype=np.bool_)[None, :, :]
+            any_k = conflict.any(axis=(1, 2))
+            if any_k.any():
+                k = int(np.argmax(any_k))  # grid index of the first conflict
+                k_stop = k  # commit rows 1..k (grid indices < k)
+                moved = (dx[k] != 0) | (dy[k] != 0)
+                pair = conflict[k]
+                involved = pair.any(axis=1) | pair.any(axis=0)
+                blocked = [int(i) for i in np.flatnonzero(involved & moved)]
+        t_reached = float(grid[k_stop - 1]) if k_stop > 0 else self.now
+        # Commit poses and trails up to t_reached.
+        for i, b in enumerate(bodies):
+            if moving[i] and k_stop > 0:
+                seg = np.stack(
+                    [grid[:k_stop], px[1 : k_stop + 1, i], py[1 : k_stop + 1, i],
+                     pth[1 : k_stop + 1, i]], axis=1)  # fmt: skip
+                b.trail.append(seg)
+            b.x, b.y, b.theta = float(px[k_stop, i]), float(py[k_stop, i]), float(pth[k_stop, i])
+        # Scans at scan times inside the committed part.
+        if is_scan[:k_stop].any():
+            alive_scan = [
+                (i, nm) for i, nm in enumerate(names) if nm in scan_names and bodies[i].alive
+            ]
+            for kq in np.flatnonzero(is_scan[:k_stop]).tolist():
+                for i, nm in alive_scan:
+                    shots.append(
+                        (float(grid[kq]), nm, float(px[kq + 1, i]), float(py[kq + 1, i]),
+                         float(pth[kq + 1, i]))
+                    )  # fmt: skip
+        self.now = t_reached
+        for i in blocked:
+            b = bodies[i]
+            b.plan = None
+            events.append(Event(self.now, names[i], EventKind.PATH_BLOCKED, "robot", b.pose()))
+        for i, b in enumerate(bodies):
+            if b.plan is not None and b.plan.end_time <= self.now + _EPS_T:
+                end = b.plan
+                b.plan = None
+                b.x, b.y = float(end.xy[-1, 0]), float(end.xy[-1, 1])
+                ev = Event(end.end_time, names[i], end.end_kind, end.end_reason, b.pose())
+                events.append(ev)
+        return self.now, events
+
+
+def _densify(corners: FloatArray, ds: float) -> FloatArray:
+    """Points along the polyline through ``corners`` at most ``ds`` metres apart (corners kept)."""
+    parts = [corners[:1]]
+    for p, q in itertools.pairwise(corners):
+        length = float(np.hypot(*(q - p)))
+        n = max(1, math.ceil(length / ds))
+        f = np.arange(1, n + 1, dtype=np.float64)[:, None] / n
+        parts.append(p + f * (q - p))
+    return np.concatenate(parts, axis=0)
+
+
+def as_int_cells(rows: IntArray, cols: IntArray) -> npt.NDArray[np.intp]:
+    """Stack ``(rows, cols)`` into an (n, 2) array (a small convenience for callers)."""
+    return np.stack([rows, cols], axis=1)
