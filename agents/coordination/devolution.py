@@ -33,13 +33,14 @@ Decisions on what the paper leaves open:
 
 from __future__ import annotations
 
-from collections.abc import Collection, Mapping
+import operator
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.coordination.team import RESOURCE_TYPES, SUB_RESOURCES, TeamConfig
+from agents.coordination.team import RESOURCE_TYPES, SUB_RESOURCES, Resources, TeamConfig
 
 __all__ = [
     "CATEGORY_OF_TYPE",
@@ -184,6 +185,13 @@ class Allocation:
         }
 
 
+def _getter(rtype: str, sub: str) -> Callable[[Resources], float]:
+    """A fast accessor for ``rtype.sub`` (eq 1 sub-resource) of a :class:`Resources`."""
+    if rtype == "sense":
+        return lambda res: res.sense.get(sub, 0.0)
+    return operator.attrgetter(f"{rtype}.{sub}")
+
+
 def build_arrays(team: TeamConfig, exclude: Collection[str] = ()) -> TeamArrays:
     """Capabilities, requirements and weights of the team's workers as arrays (eq 1–2)."""
     workers = [r for r in team.workers if r.name not in set(exclude)]
@@ -196,8 +204,9 @@ def build_arrays(team: TeamConfig, exclude: Collection[str] = ()) -> TeamArrays:
     for ti, rtype in enumerate(RESOURCE_TYPES):
         for sub in sensors if rtype == "sense" else SUB_RESOURCES[rtype]:
             cols.append((ti, rtype, sub))
+    getters = [_getter(t, sub) for _, t, sub in cols]
     cap = np.array(
-        [[r.capabilities.get(t, s) for _, t, s in cols] for r in workers], dtype=np.float64
+        [[g(r.capabilities) for g in getters] for r in workers], dtype=np.float64
     ).reshape(len(workers), len(cols))
     req = np.array(
         [[task.requires.get(t, s) for _, t, s in cols] for task in team.tasks], dtype=np.float64
@@ -218,24 +227,30 @@ def build_arrays(team: TeamConfig, exclude: Collection[str] = ()) -> TeamArrays:
 
 
 def _suitability(team: TeamConfig, a: TeamArrays) -> tuple[BoolArray, FloatArray]:
-    """Step 1 (capability test) and eq 3: ``capable[i, j]`` and ``VOTS[i, j, type]``."""
-    cap = a.capability[None, :, :]  # (1, R, K)
-    req = a.requirement[:, None, :]  # (T, 1, K)
-    capable: BoolArray = np.all(cap >= req, axis=2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = cap / req  # (T, R, K)
+    """Step 1 (capability test) and eq 3: ``capable[i, j]`` and ``VOTS[i, j, type]``.
+
+    eq 3 is evaluated as a matrix product, ``Σ_k (kc_ik / t_ik) · r_jk``, so no
+    task × robot × sub-resource array of ratios is built.
+    """
+    t, r, k = len(a.tasks), len(a.robots), len(a.columns)
+    needed = np.flatnonzero((a.requirement > 0).any(axis=0))
+    capable: BoolArray = np.all(
+        a.capability[None, :, needed] >= a.requirement[:, None, needed], axis=2
+    ).reshape(t, r)
     zero = a.requirement == 0.0  # (T, K)
+    inv = np.divide(a.weight, a.requirement, out=np.zeros((t, k)), where=~zero)  # kc / t
+    zero_w = np.where(zero, a.weight, 0.0)  # kc where t = 0
     if team.devolution.zero_requirement == "team_max":
-        top = a.capability.max(axis=0) if a.capability.shape[0] else np.zeros(len(a.columns))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            fill = np.where(top > 0, 1.0 + a.capability / top, 1.0)  # (R, K)
+        top = a.capability.max(axis=0) if r else np.zeros(k)
+        fill = 1.0 + np.divide(a.capability, top, out=np.zeros((r, k)), where=top > 0)
     else:
-        fill = np.ones_like(a.capability)
-    ratio = np.where(zero[:, None, :], fill[None, :, :], ratio)
-    weighted = ratio * a.weight[:, None, :]  # kc_k · r/t
-    onehot = np.zeros((len(a.columns), len(RESOURCE_TYPES)))
-    onehot[np.arange(len(a.columns)), a.column_type] = 1.0
-    vots: FloatArray = weighted @ onehot  # (T, R, 4)
+        fill = np.ones((r, k))
+    vots = np.zeros((t, r, len(RESOURCE_TYPES)))
+    for ty in range(len(RESOURCE_TYPES)):
+        cols = np.flatnonzero(a.column_type == ty)
+        if cols.size:
+            vots[:, :, ty] = (inv[:, cols] @ a.capability[:, cols].T
+                              + zero_w[:, cols] @ fill[:, cols].T)
     return capable, vots
 
 
@@ -301,14 +316,15 @@ def utilisation(
     per_cat = np.zeros((len(pairs), len(RESOURCE_TYPES)))
     for k, ty in enumerate(a.column_type):
         per_cat[:, ty] = np.maximum(per_cat[:, ty], share[:, k])
-    required = [np.flatnonzero(a.requirement[i] > 0) for i in range(len(a.tasks))]
+    required = [np.flatnonzero(a.requirement[i] > 0).tolist() for i in range(len(a.tasks))]
     names = [tuple(a.columns[k] for k in cols) for cols in required]
     cats = per_cat.tolist()
+    shares = share.tolist()
     for n, (i, j) in enumerate(pairs):
-        c = cats[n]
+        c, row = cats[n], shares[n]
         out.setdefault(a.robots[j], {})[a.tasks[i]] = Utilisation(
             plan=c[0], comm=c[1], sense=c[2], act=c[3],
-            claims=tuple(zip(names[i], share[n, required[i]].tolist(), strict=True)),
+            claims=tuple(zip(names[i], [row[k] for k in required[i]], strict=True)),
         )
     return {r: out[r] for r in sorted(out)}
 
