@@ -215,3 +215,16 @@ def test_default_team_laser_fault_is_a_partial_failure() -> None:
     # 0.9·0 + 0.1·(0.5·1 + 0.5·1) + 0·1 = 0.1 < TES_T = 0.15.
     assert x.pair("d1", "explorer").tes_ind == pytest.approx(0.1)
     assert x.pair("d1", "explorer").verdict is Verdict.PARTIAL_FAILURE
+
+
+def test_team_success_function_matches_eq_12() -> None:
+    from agents.coordination.monitoring import team_success
+
+    w = np.array([0.9, 0.05, 0.05])
+    ra = np.array([[6.0, 2, 0.2], [4, 4, 0.4]])
+    exp = np.array([[10.0, 4, 0.4], [10, 4, 0.4]])
+    value, judged = team_success(ra, exp, w, np.array([True, True]))
+    assert value.tolist() == pytest.approx([0.295, 0.23])  # as in test_tes_eq_11_12
+    assert judged.all()
+    value, judged = team_success(ra, np.zeros_like(exp), w, np.array([True, True]))
+    assert value.tolist() == [0.5, 0.5] and not judged.any()  # equal share 1/n
