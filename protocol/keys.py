@@ -14,15 +14,17 @@ key                                payload                                    pu
 ``<robot>/alive``                  liveliness token (no payload)               the robot
 ``<robot>/report``                 status / achievement reports               the robot
 ``<robot>/ack``                    acknowledgements the robot sends           the robot
-``<robot>/act``                    commands to the world (move, scan)         the robot
+``<robot>/act``                    superstep ``Done`` + commands to the world  the robot
+``<robot>/mail/<peer>``            mail to a peer, delivered next superstep   the robot
 ``manager/cmd/<robot>``            commands to one robot                      the manager
 ``manager/events``                 health and coordination events             the manager
 ``manager/status``                 queryable: the manager's health table      the manager
 ``operator/cmd/<robot>``           operator commands (fault injection)        fcoord CLI
 ``base/handover``                  the group task and team, to the manager    base station
 ``world/clock``                    simulated time                             world-sim
-``world/obs/<robot>``              observations for one robot                 world-sim
-``world/control``                  queryable/commands for the world           fcoord CLI
+``world/obs/<robot>``              ``Tick``: a release with observations      world-sim
+``world/control``                  ``WorldControl``: faults, resume, finish   fcoord CLI
+``world/status``                   ``WorldStatus``: paused, finished          world-sim
 =================================  =========================================  ==========
 
 Reserved names (``manager``, ``operator``, ``base``, ``world``) cannot be robot names.
@@ -76,6 +78,12 @@ class Keys:
     def act(self, robot: str) -> str:
         return f"{self.prefix}/{robot}/act"
 
+    def mail(self, sender: str, recipient: str) -> str:
+        return f"{self.prefix}/{sender}/mail/{recipient}"
+
+    def mail_to(self, recipient: str) -> str:
+        return f"{self.prefix}/*/mail/{recipient}"
+
     # --- published by the manager, operator, base station and world ----------------------
     def cmd(self, robot: str) -> str:
         return f"{self.prefix}/manager/cmd/{robot}"
@@ -105,6 +113,10 @@ class Keys:
     @property
     def world_control(self) -> str:
         return f"{self.prefix}/world/control"
+
+    @property
+    def world_status(self) -> str:
+        return f"{self.prefix}/world/status"
 
     # --- wildcards -------------------------------------------------------------------------
     @property

@@ -11,6 +11,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
+from protocol.team import GroupTask, TeamBody
+
 SCHEMA_VERSION = 1
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
@@ -69,6 +71,7 @@ class Handover(_Message):
     group_task: Literal["explore"]
     team_toml: Annotated[str, Field(max_length=1_000_000)]
     seq: Count
+    task: GroupTask | None = None
 
 
 class HandoverAck(_Message):
@@ -116,8 +119,125 @@ class HealthTable(_Message):
     rejected: dict[str, Count] = Field(default_factory=dict)
 
 
+# --- the superstep protocol (world <-> agents), see worldsim/server.py -------------------
+Cells = Annotated[bytes, Field(max_length=4 * 1024 * 1024)]
+"""Flat cell indices (row * width + col) as little-endian int32 bytes."""
+
+
+class Waypoint(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    x: Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
+    y: Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
+
+
+class RobotObs(BaseModel):
+    """What one robot sensed since its last release (metres, radians, sim seconds)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    x: float
+    y: float
+    heading: float
+    moving: bool
+    path_done: bool = False
+    blocked: bool = False
+    distance: Annotated[float, Field(ge=0.0)] = 0.0  # metres travelled since last release
+    free_cells: Cells = b""  # cells the line scanner saw free
+    hit_cells: Cells = b""  # cells where a ray ended on an obstacle
+    scans: Count = 0
+
+
+class Tick(_Message):
+    """World → agent: superstep ``step`` at ``sim_time``; wait for ``expect`` mails first."""
+
+    kind: Literal["tick"] = "tick"
+    step: Count
+    sim_time: SimTime
+    expect: dict[Name, Count] = Field(default_factory=dict)
+    obs: RobotObs | None = None
+
+
+class FollowPath(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    op: Literal["follow"] = "follow"
+    waypoints: tuple[Waypoint, ...] = Field(max_length=100_000)
+
+
+class Halt(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    op: Literal["halt"] = "halt"
+
+
+WorldCommand = Annotated[FollowPath | Halt, Field(discriminator="op")]
+
+
+class Done(_Message):
+    """Agent → world: finished ``step`` (``-1``: ready to start), mails sent per peer,
+    commands for its body, and when it wants to be released again (``-1``: on events only)."""
+
+    kind: Literal["done"] = "done"
+    step: Annotated[int, Field(ge=-1, le=2**62)]
+    sent: dict[Name, Count] = Field(default_factory=dict)
+    commands: tuple[WorldCommand, ...] = ()
+    wake_at: Annotated[float, Field(ge=-1.0, le=1e9, allow_inf_nan=False)] = -1.0
+
+
+class Fault(BaseModel):
+    """A fault the world applies to a robot's body (poor performance / partial failure)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    robot: Name
+    fault: Literal["degrade", "sensor", "drive", "kill", "clear"]
+    factor: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
+
+
+class WorldControl(_Message):
+    """Operator/driver → world: apply faults, resume after a breakpoint, or stop."""
+
+    kind: Literal["world_control"] = "world_control"
+    action: Literal["faults", "resume", "finish"]
+    faults: tuple[Fault, ...] = ()
+    breakpoint: SimTime = 0.0
+
+
+class WorldStatus(_Message):
+    """World → driver: paused at a breakpoint, progress, or finished."""
+
+    kind: Literal["world_status"] = "world_status"
+    state: Literal["running", "paused", "finished"]
+    step: Count
+    sim_time: SimTime
+    detail: Annotated[str, Field(max_length=4096)] = ""
+
+
+class Mail(_Message):
+    """Agent → agent mail, delivered at the next superstep (``step`` is the sender's)."""
+
+    kind: Literal["mail"] = "mail"
+    to: Name
+    step: Count
+    seq: Count
+    body: TeamBody
+
+
 Message = Annotated[
-    Pulse | Status | Command | Handover | HandoverAck | Clock | Event | HealthTable,
+    Pulse
+    | Status
+    | Command
+    | Handover
+    | HandoverAck
+    | Clock
+    | Event
+    | HealthTable
+    | Tick
+    | Done
+    | WorldControl
+    | WorldStatus
+    | Mail,
     Field(discriminator="kind"),
 ]
 MESSAGE_TYPES: tuple[type[_Message], ...] = (
@@ -129,5 +249,10 @@ MESSAGE_TYPES: tuple[type[_Message], ...] = (
     Clock,
     Event,
     HealthTable,
+    Tick,
+    Done,
+    WorldControl,
+    WorldStatus,
+    Mail,
 )
 MESSAGE_ADAPTER: TypeAdapter[Message] = TypeAdapter(Message)

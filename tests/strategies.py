@@ -5,6 +5,7 @@ from __future__ import annotations
 from hypothesis import strategies as st
 
 from protocol import messages as m
+from protocol import team as tm
 
 names = st.from_regex(r"[A-Za-z0-9_\-]{1,16}", fullmatch=True)
 sim_times = st.floats(min_value=0.0, max_value=1e9, allow_nan=False, allow_infinity=False)
@@ -75,6 +76,147 @@ STRATEGIES: dict[type, st.SearchStrategy[object]] = {
         rejected=st.dictionaries(st.text(max_size=20), counts, max_size=3),
     ),
 }
+
+
+reals = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
+nonneg = st.floats(min_value=0.0, max_value=1e9, allow_nan=False, allow_infinity=False)
+blobs = st.binary(max_size=64)
+waypoints = st.builds(m.Waypoint, x=reals, y=reals)
+points = st.builds(tm.Point, x=reals, y=reals)
+obs = st.builds(
+    m.RobotObs,
+    x=reals,
+    y=reals,
+    heading=reals,
+    moving=st.booleans(),
+    path_done=st.booleans(),
+    blocked=st.booleans(),
+    distance=nonneg,
+    free_cells=blobs,
+    hit_cells=blobs,
+    scans=counts,
+)
+commands = st.one_of(
+    st.builds(m.FollowPath, waypoints=st.lists(waypoints, max_size=3).map(tuple)), st.builds(m.Halt)
+)
+bodies = st.one_of(
+    st.builds(
+        tm.Assign,
+        epoch=counts,
+        tasks=st.lists(names, max_size=2).map(tuple),
+        utilisation=st.dictionaries(
+            names, st.dictionaries(st.sampled_from(["plan", "act"]), nonneg), max_size=2
+        ),
+        planner=st.just(""),
+        explorers=st.lists(names, max_size=2).map(tuple),
+        task_score_feedback=st.booleans(),
+        reason=st.text(max_size=20),
+    ),
+    st.builds(tm.TaskScores, epoch=counts, scores=st.dictionaries(names, nonneg, max_size=3)),
+    st.builds(
+        tm.Achievement,
+        interval=counts,
+        t0=nonneg,
+        t1=nonneg,
+        entries=st.lists(
+            st.builds(
+                tm.AchievementEntry,
+                task=names,
+                category=st.sampled_from(["plan", "comm", "sense", "act"]),
+                sub=names,
+                value=nonneg,
+                expected=nonneg,
+            ),
+            max_size=3,
+        ).map(tuple),
+    ),
+    st.builds(tm.Patch, seq=counts, cells=blobs, states=blobs),
+    st.builds(tm.PatchAck, seq=counts),
+    st.builds(
+        tm.AreaAssign,
+        epoch=counts,
+        local_world=st.integers(-1, 1000),
+        route=st.lists(points, max_size=3).map(tuple),
+    ),
+    st.builds(
+        tm.ExplorerState, local_world=st.integers(-1, 1000), done=st.booleans(), x=reals, y=reals
+    ),
+    st.builds(
+        tm.Progress,
+        unexplored_local_worlds=counts,
+        bog_local_worlds=counts,
+        idle_explorers=st.lists(names, max_size=2).map(tuple),
+        finished=st.booleans(),
+    ),
+)
+group_tasks = st.builds(
+    tm.GroupTask,
+    rows=st.integers(1, 1000),
+    cols=st.integers(1, 1000),
+    cell_size=st.floats(min_value=0.01, max_value=1.0),
+    start_x=reals,
+    start_y=reals,
+    bog_bits=blobs,
+    tr_feedback=st.booleans(),
+    task_score_feedback=st.booleans(),
+    period_s=st.floats(min_value=0.1, max_value=100.0),
+    tes_threshold=st.none() | st.floats(min_value=0.0, max_value=1.0),
+    otes_threshold=st.none() | st.floats(min_value=0.0, max_value=1.0),
+    policy=st.sampled_from(["paper", "frontier-nearest", "frontier-coordinated"]),
+)
+STRATEGIES.update(
+    {
+        m.Handover: st.builds(
+            m.Handover,
+            sender=names,
+            manager=names,
+            group_task=st.just("explore"),
+            team_toml=short_text,
+            seq=counts,
+            task=st.none() | group_tasks,
+        ),
+        m.Tick: st.builds(
+            m.Tick,
+            sender=names,
+            step=counts,
+            sim_time=sim_times,
+            expect=st.dictionaries(names, counts, max_size=3),
+            obs=st.none() | obs,
+        ),
+        m.Done: st.builds(
+            m.Done,
+            sender=names,
+            step=st.integers(-1, 2**40),
+            sent=st.dictionaries(names, counts, max_size=3),
+            commands=st.lists(commands, max_size=2).map(tuple),
+            wake_at=st.just(-1.0) | nonneg,
+        ),
+        m.WorldControl: st.builds(
+            m.WorldControl,
+            sender=names,
+            action=st.sampled_from(["faults", "resume", "finish"]),
+            faults=st.lists(
+                st.builds(
+                    m.Fault,
+                    robot=names,
+                    fault=st.sampled_from(["degrade", "sensor", "drive", "kill", "clear"]),
+                    factor=st.floats(min_value=0.0, max_value=10.0),
+                ),
+                max_size=2,
+            ).map(tuple),
+            breakpoint=sim_times,
+        ),
+        m.WorldStatus: st.builds(
+            m.WorldStatus,
+            sender=names,
+            state=st.sampled_from(["running", "paused", "finished"]),
+            step=counts,
+            sim_time=sim_times,
+            detail=short_text,
+        ),
+        m.Mail: st.builds(m.Mail, sender=names, to=names, step=counts, seq=counts, body=bodies),
+    }
+)
 
 
 def message_strategy(cls: type) -> st.SearchStrategy[object]:

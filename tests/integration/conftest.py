@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.launcher import DeployOptions, Deployment
+from deploy.launcher import Deployment, DeployOptions
 
 SMALL_TEAM = """
 [manager]

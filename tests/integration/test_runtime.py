@@ -127,14 +127,22 @@ async def test_malformed_and_foreign_messages_are_counted_and_dropped(
         encode(Command(sender="operator", target="d1", action="shutdown"), "other-team"),
     ]
     subscribed = [
-        k.pulse("d1"), k.report("d1"), k.ack("gm"), k.cmd("d1"), k.operator_cmd("d1"),
-        k.handover, k.clock, k.events,
+        k.pulse("d1"),
+        k.report("d1"),
+        k.ack("gm"),
+        k.cmd("d1"),
+        k.operator_cmd("d1"),
+        k.handover,
+        k.clock,
+        k.events,
     ]
     for key in subscribed:
         for payload in bad_payloads:
             d.session.put(key, payload)
     # A well-formed pulse that lies about its sender.
-    d.session.put(k.pulse("d1"), encode(Pulse(sender="d2", tier="daughter", seq=1, sim_time=0), team))
+    d.session.put(
+        k.pulse("d1"), encode(Pulse(sender="d2", tier="daughter", seq=1, sim_time=0), team)
+    )
     await asyncio.sleep(1.5)
     await _all_alive(d)
     table = await d.health()
@@ -192,6 +200,8 @@ def test_inject_unknown_robot_or_dead_run_dir_exits_2(tmp_path: Path) -> None:
 
 
 async def test_inject_unknown_robot_in_live_run(deployment: Deployment) -> None:
-    proc = await asyncio.to_thread(_cli, "inject", "kill", "nobody", "--run-dir", str(deployment.run_dir))
+    proc = await asyncio.to_thread(
+        _cli, "inject", "kill", "nobody", "--run-dir", str(deployment.run_dir)
+    )
     assert proc.returncode == 2
     assert "no agent 'nobody'" in proc.stderr

@@ -16,7 +16,6 @@ from protocol.messages import (
     Clock,
     Pulse,
 )
-
 from tests.strategies import message_strategy
 
 KEYS = Keys("alpha")
@@ -77,7 +76,9 @@ def test_role_keys_accept_the_role_sender() -> None:
 def test_encode_refuses_oversized_messages() -> None:
     from protocol.messages import Handover
 
-    big = Handover(sender="base", manager="gm", group_task="explore", team_toml="x" * 999_999, seq=0)
+    big = Handover(
+        sender="base", manager="gm", group_task="explore", team_toml="x" * 999_999, seq=0
+    )
     encode(big, "alpha")  # just under the field limit: fine
     with pytest.raises(LocalProtocolError):
         import protocol.codec as codec

@@ -70,8 +70,9 @@ def test_table_is_total_over_states_and_facts() -> None:
             assert (state, fact) in TRANSITIONS, (state, fact)
 
 
-@pytest.mark.parametrize(("kw", "field"), [({"pulse_period": 0}, "pulse_period"),
-                                           ({"miss_limit": 0}, "miss_limit")])
+@pytest.mark.parametrize(
+    ("kw", "field"), [({"pulse_period": 0}, "pulse_period"), ({"miss_limit": 0}, "miss_limit")]
+)
 def test_bad_parameters_name_the_field(kw: dict[str, float], field: str) -> None:
     with pytest.raises(ValueError, match=field):
         HealthTracker(("d1",), **kw)  # type: ignore[arg-type]

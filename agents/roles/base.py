@@ -1,0 +1,52 @@
+"""The brain interface (see :mod:`agents.roles`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from protocol.messages import RobotObs, WorldCommand
+from protocol.team import TeamBody
+
+NO_WAKE = -1.0
+"""``wake_at`` meaning: release me only when something happens (a mail, a body event)."""
+
+
+@dataclass(frozen=True, slots=True)
+class StepInput:
+    step: int
+    now: float  # sim seconds
+    mails: tuple[tuple[str, TeamBody], ...] = ()  # (sender, body), ordered by (sender, seq)
+    obs: RobotObs | None = None
+    failed: frozenset[str] = frozenset()  # robots the runtime saw fail completely (manager)
+    readmitted: frozenset[str] = frozenset()  # failed robots whose pulse came back
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """Something the brain wants in the run's event log (reallocations, PF/PP, …)."""
+
+    event: str
+    robot: str
+    cause: str = ""
+    detail: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class StepOutput:
+    mails: tuple[tuple[str, TeamBody], ...] = ()  # (recipient, body)
+    commands: tuple[WorldCommand, ...] = ()
+    wake_at: float = NO_WAKE
+    records: tuple[Record, ...] = field(default=())
+
+
+class Brain(Protocol):
+    def step(self, inp: StepInput) -> StepOutput: ...
+
+
+@dataclass(slots=True)
+class IdleBrain:
+    """A brain that does nothing: a spare, or a worker before its first assignment."""
+
+    def step(self, inp: StepInput) -> StepOutput:
+        return StepOutput()

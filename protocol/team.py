@@ -1,0 +1,158 @@
+"""Mail bodies between robots (carried in :class:`protocol.messages.Mail`).
+
+Tagged on ``type``.  Units as in :mod:`protocol.codec`: metres, sim seconds, m².
+Cell arrays travel as little-endian int32 bytes of flat indices (``row * width + col``),
+cell states as int8 bytes (−1 unknown, 0 free, 100 occupied: ROS OccupancyGrid).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
+Count = Annotated[int, Field(ge=0, le=2**62)]
+Real = Annotated[float, Field(ge=-1e9, le=1e9, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0.0, le=1e12, allow_inf_nan=False)]
+Blob = Annotated[bytes, Field(max_length=4 * 1024 * 1024)]
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class GroupTask(BaseModel):
+    """The group task the base station hands to the manager (level A → B), and the manager
+    passes on to planners: the area, prior terrain knowledge and the scenario's switches.
+
+    The bog layer is prior knowledge (terrain types from e.g. aerial imagery), as
+    ``numpy.packbits`` of the row-major ``rows × cols`` boolean mask; obstacles are not
+    known in advance.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    rows: Annotated[int, Field(ge=1, le=100_000)]
+    cols: Annotated[int, Field(ge=1, le=100_000)]
+    cell_size: Annotated[float, Field(gt=0.0, le=100.0)]
+    start_x: Real
+    start_y: Real
+    bog_bits: Blob = b""
+    tr_feedback: bool = True
+    task_score_feedback: bool = True
+    period_s: Annotated[float, Field(gt=0.0, le=1e6)] = 10.0  # T_m, sim seconds
+    tes_threshold: Annotated[float, Field(ge=0.0, le=1.0)] | None = None  # None: team file's
+    otes_threshold: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
+    policy: Literal["paper", "frontier-nearest", "frontier-coordinated"] = "paper"
+
+
+class Point(_Body):
+    x: Real
+    y: Real
+
+
+class Assign(_Body):
+    """Manager → worker: the tasks it now holds, with resource-utilisation targets (eq 5).
+
+    ``epoch`` grows with every (re)allocation; a worker ignores older epochs.
+    ``planner`` names an explorer's supervising planner; ``explorers`` a planner's team.
+    """
+
+    type: Literal["assign"] = "assign"
+    epoch: Count
+    tasks: tuple[Name, ...]
+    utilisation: dict[Name, dict[str, NonNeg]] = Field(default_factory=dict)
+    planner: str = ""
+    explorers: tuple[Name, ...] = ()
+    task_score_feedback: bool = False
+    reason: Annotated[str, Field(max_length=512)] = ""
+
+
+class TaskScores(_Body):
+    """Manager → planner: explorer task scores TS_ej (eq 15) and exploration rates for ECT."""
+
+    type: Literal["task_scores"] = "task_scores"
+    epoch: Count
+    scores: dict[Name, NonNeg]
+    rates: dict[Name, NonNeg] = Field(default_factory=dict)  # m² per sim second
+    explored: dict[Name, NonNeg] = Field(default_factory=dict)  # m² so far (A_0)
+    active_time: dict[Name, NonNeg] = Field(default_factory=dict)  # sim seconds (t_e)
+
+
+class AchievementEntry(_Body):
+    task: Name
+    category: Literal["plan", "comm", "sense", "act"]
+    sub: Name
+    value: NonNeg
+    expected: NonNeg
+
+
+class Achievement(_Body):
+    """Worker → manager: achievement RA and expected RA′ over one interval (eq 7)."""
+
+    type: Literal["achievement"] = "achievement"
+    interval: Count
+    t0: NonNeg
+    t1: NonNeg
+    entries: tuple[AchievementEntry, ...]
+
+
+class Patch(_Body):
+    """Explorer → manager and planner: map cells that changed.  Resent until acknowledged."""
+
+    type: Literal["patch"] = "patch"
+    seq: Count
+    cells: Blob
+    states: Blob
+
+
+class PatchAck(_Body):
+    type: Literal["patch_ack"] = "patch_ack"
+    seq: Count
+
+
+class AreaAssign(_Body):
+    """Planner → explorer: explore local world ``local_world`` (−1: none left), reach it by
+    ``route`` (two-tier A* waypoints, metres)."""
+
+    type: Literal["area"] = "area"
+    epoch: Count
+    local_world: Annotated[int, Field(ge=-1, le=10**6)]
+    route: tuple[Point, ...] = Field(default=(), max_length=100_000)
+
+
+class ExplorerState(_Body):
+    """Explorer → planner: where it is and whether its local world is finished."""
+
+    type: Literal["explorer_state"] = "explorer_state"
+    local_world: Annotated[int, Field(ge=-1, le=10**6)]
+    done: bool
+    x: Real
+    y: Real
+
+
+class Progress(_Body):
+    """Planner → manager: the group task's progress (for reallocation rules 5 and 6)."""
+
+    type: Literal["progress"] = "progress"
+    unexplored_local_worlds: Count
+    bog_local_worlds: Count
+    idle_explorers: tuple[Name, ...] = ()
+    finished: bool = False
+
+
+TeamBody = Annotated[
+    Assign | TaskScores | Achievement | Patch | PatchAck | AreaAssign | ExplorerState | Progress,
+    Field(discriminator="type"),
+]
+BODY_TYPES: tuple[type[_Body], ...] = (
+    Assign,
+    TaskScores,
+    Achievement,
+    Patch,
+    PatchAck,
+    AreaAssign,
+    ExplorerState,
+    Progress,
+)
