@@ -10,8 +10,8 @@ Greedy trade-off (when there are at least as many free unexplored worlds as idle
     from ``j``'s cell centre to ``w``'s centre, ``cost_weight`` in m² per m.  The best
     (explorer, world) pair is fixed, both leave the pool, and so on until explorers or worlds
     run out (ties: explorer name, then world id).  Explorers whose current local world is
-    still unexplored keep it.  A world needing a special drive (bog) goes only to explorers
-    that have one.
+    still unexplored (and allowed to them) keep it.  A world needing a special drive (bog)
+    goes only to explorers that have one.
 
 Utility factor (eq 6)
     ``uf_j = 1 / TS_ej`` for ``j``'s own neighbour areas (its current tile and the tiles
@@ -203,19 +203,23 @@ def assign_local_worlds(
         raise ValueError(f"explorer names must be unique, got {names}")
     open_world = [a > config.min_unexplored_m2 for a in unexplored_m2]
 
-    # Explorers keep an unexplored current world (first claimant by name if two claim one).
+    def allowed(e: ExplorerState, w: int) -> bool:
+        return e.special_drive or not special[w]
+
+    # Explorers keep an unexplored current world they may drive in (first claimant by name
+    # if two claim one).
     result: dict[str, WorldRef] = {e.name: NO_WORLD for e in explorers}
     held: dict[int, str] = {}
     for e in sorted(explorers, key=lambda e: e.name):
         w = e.current_world
-        if isinstance(w, int) and 0 <= w < n_worlds and open_world[w] and w not in held:
+        if (
+            isinstance(w, int) and 0 <= w < n_worlds and open_world[w] and w not in held
+            and allowed(e, w)
+        ):
             held[w] = e.name
             result[e.name] = w
     idle = [e for e in explorers if result[e.name] is NO_WORLD]
     free_worlds = [w for w in range(n_worlds) if open_world[w] and w not in held]
-
-    def allowed(e: ExplorerState, w: int) -> bool:
-        return e.special_drive or not special[w]
 
     reserved: list[tuple[int, str]] = []
     mode = "greedy"

@@ -1,0 +1,171 @@
+"""Occupancy mapping: update rule, patches and merge, explored area, ROS export, policy."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents.exploration.occupancy import (
+    CellState,
+    MapPatch,
+    OccupancyMap,
+    connected_to,
+    reachable_unknown,
+)
+
+U, F, OCC = CellState.UNKNOWN, CellState.FREE, CellState.OCCUPIED
+
+
+def test_update_rule_hit_and_free() -> None:
+    m = OccupancyMap((3, 4), 0.1)
+    assert (m.states() == U).all()
+    n = m.update_scan([0, 0, 0], [0, 1, 2], [0], [3])
+    assert n == 4
+    assert m.state((0, 0)) is F and m.state((0, 3)) is OCC and m.state((1, 1)) is U
+    # log-odds: free -1, hit +2
+    assert m.logodds()[0, 0] == -1 and m.logodds()[0, 3] == 2
+
+
+def test_hit_wins_within_one_scan_and_duplicates_count_once() -> None:
+    m = OccupancyMap((2, 2), 0.1)
+    m.update_scan([0, 0, 0], [1, 1, 1], [0, 0], [1, 1])
+    assert m.logodds()[0, 1] == 2  # one hit, the pass-throughs of the same scan ignored
+
+
+def test_clamp_lets_a_wrong_hit_clear() -> None:
+    m = OccupancyMap((1, 1), 0.1, clamp=8)
+    for _ in range(10):
+        m.update_scan([], [], [0], [0])
+    assert m.logodds()[0, 0] == 8  # clamped
+    for _ in range(8):
+        m.update_scan([0], [0], [], [])
+    assert m.state((0, 0)) is F  # 8 - 8 = 0: observed, not > 0
+
+
+def test_explored_area_m2_and_ros_export() -> None:
+    m = OccupancyMap((2, 3), 0.5)
+    m.update_scan([0, 0], [0, 1], [1], [2])
+    assert m.explored_area_m2() == pytest.approx(3 * 0.25)
+    grid = m.to_occupancy_grid()
+    assert (grid.width, grid.height, grid.resolution_m) == (3, 2, 0.5)
+    assert grid.data == (0, 0, -1, -1, -1, 100)  # data[row * width + col]
+
+
+def test_bad_scan_arguments_name_the_parameter() -> None:
+    m = OccupancyMap((2, 2), 0.1)
+    with pytest.raises(ValueError, match="hit"):
+        m.update_scan([], [], [5], [0])
+    with pytest.raises(ValueError, match="free_rows"):
+        m.update_scan([0, 1], [0], [], [])
+    with pytest.raises(ValueError, match="shape"):
+        OccupancyMap((0, 2), 0.1)
+
+
+def test_patch_round_trip_and_merge_is_idempotent() -> None:
+    robot = OccupancyMap((3, 3), 0.1, source="daughter-1")
+    robot.update_scan([1, 1], [0, 1], [1], [2])
+    robot.update_scan([1], [1], [], [])
+    patch = robot.take_patch()
+    assert patch.source == "daughter-1" and patch.seq == 1
+    assert dict(zip(patch.indices, patch.deltas, strict=True)) == {3: -1, 4: -2, 5: 2}
+    assert all(isinstance(v, int) for v in (*patch.indices, *patch.deltas))
+    assert robot.take_patch().is_empty  # nothing new since
+    manager = OccupancyMap((3, 3), 0.1, source="manager")
+    assert manager.merge(patch) is True
+    assert manager.merge(patch) is False  # duplicate delivery: ignored
+    assert (manager.states() == robot.states()).all()
+    assert manager.take_patch().is_empty  # merged cells are not re-sent
+
+
+def test_merge_fuses_two_robots() -> None:
+    a = OccupancyMap((1, 2), 0.1, source="a")
+    b = OccupancyMap((1, 2), 0.1, source="b")
+    a.update_scan([], [], [0], [0])  # a saw a hit in (0,0): +2
+    b.update_scan([0, 0], [0, 1], [], [])  # b passed through both: -1 each
+    manager = OccupancyMap((1, 2), 0.1)
+    manager.merge(a.take_patch())
+    manager.merge(b.take_patch())
+    assert manager.logodds().tolist() == [[1, -1]]  # +2 - 1, -1
+    assert manager.states().tolist() == [[OCC, F]]
+    with pytest.raises(ValueError, match="shape"):
+        manager.merge(MapPatch("c", 1, (2, 2), (), ()))
+
+
+def test_patch_validation() -> None:
+    with pytest.raises(ValueError, match="length"):
+        MapPatch("a", 1, (2, 2), (0, 1), (1,))
+    with pytest.raises(ValueError, match="lie in"):
+        MapPatch("a", 1, (2, 2), (4,), (1,))
+    with pytest.raises(ValueError, match="unique"):
+        MapPatch("a", 1, (2, 2), (1, 1), (1, 1))
+
+
+def test_blocked_mask_policy() -> None:
+    m = OccupancyMap((1, 3), 0.1)
+    m.update_scan([0], [0], [0], [1])
+    assert m.blocked_mask().tolist() == [[False, True, False]]  # unknown planned as free
+    assert m.blocked_mask(unknown_blocked=True).tolist() == [[False, True, True]]
+
+
+def test_reachable_unknown_skips_sealed_pockets() -> None:
+    s = np.full((5, 5), F, dtype=np.int8)
+    s[1:4, 1:4] = OCC
+    s[2, 2] = U  # inside an obstacle: never observable
+    s[0, 4] = U  # open unknown
+    r = reachable_unknown(s)
+    assert r[0, 4] and not r[2, 2]
+    # nothing known and no seeds: everything unknown counts
+    assert reachable_unknown(np.full((2, 2), U, dtype=np.int8)).all()
+
+
+def test_diagonal_wall_does_not_leak() -> None:
+    s = np.full((4, 4), U, dtype=np.int8)
+    for k in range(4):
+        s[k, 3 - k] = OCC  # an 8-connected diagonal wall of hits
+    s[0, 0] = F
+    r = reachable_unknown(s)
+    assert r[1, 1] and not r[3, 3]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 25), st.integers(1, 25), st.floats(0.0, 0.7), st.integers(0, 2**31))
+def test_connected_to_matches_bfs(h: int, w: int, density: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    passable = rng.random((h, w)) >= density
+    seeds = rng.random((h, w)) < 0.05
+    ref = np.zeros((h, w), dtype=bool)
+    q = deque((int(r), int(c)) for r, c in zip(*np.nonzero(seeds & passable), strict=True))
+    for r, c in q:
+        ref[r, c] = True
+    while q:
+        r, c = q.popleft()
+        for rr, cc in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+            if 0 <= rr < h and 0 <= cc < w and passable[rr, cc] and not ref[rr, cc]:
+                ref[rr, cc] = True
+                q.append((rr, cc))
+    assert (connected_to(passable, seeds) == ref).all()
+
+
+scan_cells = st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7)), max_size=20)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(scan_cells, scan_cells), min_size=1, max_size=6))
+def test_never_occupied_unless_a_ray_ended_there(scans: list[tuple[list, list]]) -> None:
+    m = OccupancyMap((8, 8), 0.1, source="r")
+    ended: set[tuple[int, int]] = set()
+    for free, hits in scans:
+        m.update_scan([r for r, _ in free], [c for _, c in free],
+                      [r for r, _ in hits], [c for _, c in hits])
+        ended.update(hits)
+    occupied = {(int(r), int(c)) for r, c in zip(*np.nonzero(m.occupied_mask()), strict=True)}
+    assert occupied <= ended
+    # and the same holds for a manager that merged the robot's patch
+    manager = OccupancyMap((8, 8), 0.1)
+    manager.merge(m.take_patch())
+    occ2 = {(int(r), int(c)) for r, c in zip(*np.nonzero(manager.occupied_mask()), strict=True)}
+    assert occ2 <= ended
