@@ -12,9 +12,12 @@ import asyncio
 import logging
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from agents.coordination.team import select_manager
 from agents.runtime import Runtime
 from protocol.messages import Handover, HandoverAck, Message
+from protocol.team import GroupTask
 
 log = logging.getLogger("fcoord.base")
 
@@ -29,6 +32,7 @@ class BaseStation:
     team_source: str = "team"
     resend_period: float = 0.2  # wall seconds
     timeout: float = 60.0  # wall seconds to wait for the manager's acknowledgement
+    task: GroupTask | None = None
     manager: str = ""
     _acked: asyncio.Event = field(default_factory=asyncio.Event)
 
@@ -51,6 +55,7 @@ class BaseStation:
                             group_task="explore",
                             team_toml=self.team_toml,
                             seq=seq,
+                            task=self.task,
                         ),
                     )
                     seq += 1
@@ -68,3 +73,35 @@ class BaseStation:
     def on_ack(self, key: str, message: Message) -> None:
         if isinstance(message, HandoverAck):
             self._acked.set()
+
+
+def group_task(
+    *,
+    rows: int,
+    cols: int,
+    cell_size: float,
+    start: tuple[float, float],
+    bog: np.ndarray | None,
+    tr_feedback: bool,
+    task_score_feedback: bool,
+    period_s: float,
+    tes_threshold: float | None = None,
+    otes_threshold: float | None = None,
+    policy: str = "paper",
+) -> GroupTask:
+    """The group task of level A: the area, prior terrain knowledge (bog) and the switches."""
+    bits = b"" if bog is None else np.packbits(np.asarray(bog, dtype=np.bool_).ravel()).tobytes()
+    return GroupTask(
+        rows=rows,
+        cols=cols,
+        cell_size=cell_size,
+        start_x=start[0],
+        start_y=start[1],
+        bog_bits=bits,
+        tr_feedback=tr_feedback,
+        task_score_feedback=task_score_feedback,
+        period_s=period_s,
+        tes_threshold=tes_threshold,
+        otes_threshold=otes_threshold,
+        policy=policy,  # type: ignore[arg-type]
+    )

@@ -14,10 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents.base_station import BaseStation, HandoverTimeout
-from agents.coordination.team import load_team
+from agents.coordination.team import TeamConfig, load_team
 from agents.manager import Manager
 from agents.runtime import AgentConfig, Role, serve
 from agents.worker import Worker
+from protocol.team import GroupTask
 from worldsim.server import ClockWorld
 
 
@@ -33,6 +34,8 @@ class AgentOptions:
     lease_ms: int = 1000
     events: Path | None = None
     speed: float = 1.0
+    scenario: Path | None = None  # the resolved scenario (RUN/scenario.json)
+    out_dir: Path | None = None  # world: where ground truth goes
     zenoh_cfg: tuple[tuple[str, str], ...] = ()
     exit_with_parent: int | None = None
     log_level: str = "INFO"
@@ -60,12 +63,18 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
     )
     role: Role
     if options.robot == "base":
-        role = BaseStation(options.team.read_text(encoding="utf-8"), team_source=str(options.team))
+        role = BaseStation(
+            options.team.read_text(encoding="utf-8"),
+            team_source=str(options.team),
+            task=_group_task(options.scenario) if options.scenario else None,
+        )
         return AgentConfig(robot="base", tier="base", **common), role  # type: ignore[arg-type]
     if options.robot == "world":
-        return AgentConfig(robot="world", tier="world", **common), ClockWorld(  # type: ignore[arg-type]
-            speed=options.speed
-        )
+        if options.scenario is not None:
+            role = _stepped_world(options.scenario, team, options.out_dir)
+        else:
+            role = ClockWorld(speed=options.speed)
+        return AgentConfig(robot="world", tier="world", **common), role  # type: ignore[arg-type]
     robots = {r.name: r for r in team.robots}
     if options.robot not in robots:
         raise ValueError(
@@ -82,6 +91,52 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
     else:
         role = Worker(tier=tier)
     return AgentConfig(robot=options.robot, tier=tier, **common), role  # type: ignore[arg-type]
+
+
+def _group_task(path: Path) -> GroupTask:
+    from agents.base_station import group_task
+    from deploy.scenario import load_resolved
+    from worldsim.files import load_world
+
+    res = load_resolved(path)
+    world = load_world(res.world_file)
+    return group_task(
+        rows=world.rows,
+        cols=world.cols,
+        cell_size=world.cell_size,
+        start=world.start,
+        bog=world.bog,
+        tr_feedback=res.tr_feedback,
+        task_score_feedback=res.task_score_feedback,
+        period_s=res.period_s,
+        tes_threshold=res.tes_threshold,
+        otes_threshold=res.otes_threshold,
+        policy=res.policy,
+    )
+
+
+def _stepped_world(path: Path, team: TeamConfig, out_dir: Path | None) -> Role:
+    from deploy.scenario import load_resolved
+    from worldsim.files import load_world
+    from worldsim.server import SteppedWorld, body_spec
+
+    res = load_resolved(path)
+    world = load_world(res.world_file)
+    bodies = [
+        body_spec(r.name, r.speed, r.laser_range, r.drive, r.capabilities.act.base_size)
+        for r in team.workers
+    ]
+    speed: float | str = res.speed
+    return SteppedWorld(
+        world=world,
+        bodies=bodies,
+        participants=[r.name for r in team.robots],
+        speed=speed if speed == "max" else float(speed),  # type: ignore[arg-type]
+        timeout_s=res.timeout_s,
+        breakpoints=res.breakpoints,
+        seed=res.seed,
+        out_dir=out_dir,
+    )
 
 
 def run_agent(options: AgentOptions) -> int:

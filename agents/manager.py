@@ -14,13 +14,16 @@ import asyncio
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
 from agents.coordination.team import TeamConfig, TeamConfigError, parse_team
 from agents.health import Health, HealthEvent, HealthTracker
+from agents.roles.base import Brain, StepInput, StepOutput
 from agents.runtime import Runtime
+from agents.stepping import Stepper
 from protocol.errors import RemoteProtocolError
 from protocol.messages import (
     Event,
@@ -32,8 +35,18 @@ from protocol.messages import (
     Pulse,
     Status,
 )
+from protocol.team import GroupTask
 
 log = logging.getLogger("fcoord.manager")
+
+
+def default_manager_brain(name: str, team: TeamConfig, task: GroupTask) -> Brain:
+    from agents.roles.manager import ManagerBrain
+
+    return ManagerBrain(name, team, task)
+
+
+BrainFactory = Callable[[str, TeamConfig, GroupTask], Brain]
 
 
 @dataclass(slots=True)
@@ -42,13 +55,18 @@ class Manager:
     pulse_period: float = 0.1
     miss_limit: int = 3
     check_period: float = 0.01  # wall seconds between pulse-deadline checks
+    brain_factory: BrainFactory = default_manager_brain
     team: TeamConfig | None = None
+    task: GroupTask | None = None
     tracker: HealthTracker | None = None
+    ever_failed: set[str] = field(default_factory=set)
+    readmitted: set[str] = field(default_factory=set)
     roles: dict[str, str] = field(default_factory=dict)
     reported_rejects: dict[str, int] = field(default_factory=dict)
     _handed: asyncio.Event = field(default_factory=asyncio.Event)
     _events_file: IO[str] | None = None
     _rt: Runtime | None = None
+    _brain: Brain | None = None
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
@@ -68,13 +86,42 @@ class Manager:
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
         rt.subscribe(rt.keys.all_reports, self.on_report)
         try:
-            while True:
-                for ev in self.tracker.check(time.time(), rt.sim_time):
-                    self.record(ev)
-                await asyncio.sleep(self.check_period)
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._check_loop(rt))
+                if self.task is not None:
+                    brain = self.brain_factory(rt.name, self.team, self.task)
+                    self._brain = brain
+                    stepper = Stepper(brain, health=self._health_facts, on_output=self._on_output)
+                    tg.create_task(stepper.run(rt))
         finally:
             if self._events_file is not None:
                 self._events_file.close()
+
+    async def _check_loop(self, rt: Runtime) -> None:
+        assert self.tracker is not None
+        while True:
+            for ev in self.tracker.check(time.time(), rt.sim_time):
+                self.record(ev)
+            await asyncio.sleep(self.check_period)
+
+    def _health_facts(self) -> tuple[frozenset[str], frozenset[str]]:
+        """Robots the runtime saw fail completely, and those re-admitted since (for the brain)."""
+        if self.tracker is None:
+            return frozenset(), frozenset()
+        failed = frozenset(r for r, h in self.tracker.snapshot().items() if h is Health.FAILED)
+        return failed, frozenset(self.readmitted)
+
+    def _on_output(self, inp: StepInput, out: StepOutput) -> None:
+        rt = self._rt
+        assert rt is not None
+        roles = getattr(self._brain, "roles", None)
+        if callable(roles):  # a manager brain tells who holds which task now
+            for robot, role in roles().items():
+                self.roles[robot] = role
+        for rec in out.records:
+            self.record(
+                HealthEvent(rec.robot, rec.event, rec.cause, time.time(), inp.now), rec.detail
+            )
 
     # --- handlers ----------------------------------------------------------------------
     def on_handover(self, key: str, message: Message) -> None:
@@ -88,6 +135,7 @@ class Manager:
                 raise RemoteProtocolError(
                     f"handover team invalid: {exc}", key=key, sender="base"
                 ) from None
+            self.task = message.task
             log.info(
                 "handover accepted: %d robots, group task %s",
                 len(self.team.robots),
@@ -145,11 +193,15 @@ class Manager:
         )
 
     # --- events --------------------------------------------------------------------------
-    def record(self, ev: HealthEvent) -> None:
+    def record(self, ev: HealthEvent, detail: str = "") -> None:
         rt = self._rt
         assert rt is not None
+        if ev.event == "complete_failure":
+            self.ever_failed.add(ev.robot)
+            self.readmitted.discard(ev.robot)
         if ev.event == "readmitted":
             self.roles[ev.robot] = "spare"
+            self.readmitted.add(ev.robot)
         level = logging.WARNING if ev.event in ("complete_failure", "suspect") else logging.INFO
         log.log(level, "%s %s (%s) at sim %.2f s", ev.robot, ev.event, ev.cause, ev.sim_time)
         message = Event(
@@ -159,6 +211,7 @@ class Manager:
             cause=ev.cause,
             wall_time=ev.wall_time,
             sim_time=ev.sim_time,
+            detail=detail[:4096],
         )
         if self._events_file is not None:
             self._events_file.write(json.dumps(message.model_dump(exclude={"kind"})) + "\n")

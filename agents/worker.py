@@ -10,25 +10,47 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
+from agents.coordination.team import TeamConfig
+from agents.roles.base import Brain, IdleBrain
 from agents.runtime import Runtime
+from agents.stepping import Stepper
 from protocol.messages import Command, Message, Status, Tier
 
 log = logging.getLogger("fcoord.worker")
 
 
+def default_worker_brain(name: str, team: TeamConfig | None) -> Brain:
+    if team is None:
+        return IdleBrain()
+    from agents.roles.worker import WorkerBrain
+
+    return WorkerBrain(name, team)
+
+
 @dataclass(slots=True)
 class Worker:
+    """A worker: status reports, commands, and its brain stepped with the world."""
+
     tier: Tier
+    team: TeamConfig | None = None
     status_period: float = 0.5  # wall seconds between status reports
     state: str = "idle"
+    brain_factory: Callable[[str, TeamConfig | None], Brain] = default_worker_brain
     _rt: Runtime | None = None
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
         rt.subscribe(rt.keys.cmd(rt.name), self.on_command)
         rt.subscribe(rt.keys.operator_cmd(rt.name), self.on_command)
+        stepper = Stepper(self.brain_factory(rt.name, self.team))
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(stepper.run(rt))
+            tg.create_task(self._report_loop(rt))
+
+    async def _report_loop(self, rt: Runtime) -> None:
         while True:
             self.report(rt)
             await asyncio.sleep(self.status_period)

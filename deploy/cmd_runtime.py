@@ -96,6 +96,13 @@ def register(sub: Any, bench_sub: Any) -> None:
         metavar="KEY:VALUE",
         help="extra Zenoh config entry, e.g. transport/link/tx/lease:500",
     )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        metavar="FILE",
+        help="world/base: the resolved scenario (RUN/scenario.json written by fcoord run)",
+    )
+    p.add_argument("--out", type=Path, metavar="DIR", help="world: where ground truth goes")
     p.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
     p.add_argument("--log-level", default="INFO")
     _add_timing(p)
@@ -188,6 +195,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
             lease_ms=args.lease_ms,
             events=args.events,
             speed=args.speed,
+            scenario=args.scenario,
+            out_dir=args.out,
             zenoh_cfg=tuple(args.cfg),
             exit_with_parent=args.exit_with_parent,
             log_level=args.log_level,

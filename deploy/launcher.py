@@ -56,6 +56,12 @@ class DeployOptions:
     speed: float = 1.0
     ready_timeout: float = 60.0
     grace: float = 3.0
+    scenario: Path | None = None  # a resolved scenario: the world steps, the base hands it over
+    hosting: str = "processes"  # or "tasks": every agent an asyncio task of this process
+
+    def __post_init__(self) -> None:
+        if self.hosting not in ("processes", "tasks"):
+            raise ValueError(f"hosting must be 'processes' or 'tasks', got {self.hosting!r}")
 
 
 def free_port() -> int:
@@ -86,14 +92,28 @@ def pid_alive(pid: int) -> bool:
 
 @dataclass(slots=True)
 class Child:
+    """One hosted agent: a process, or (``--hosting tasks``) an asyncio task here."""
+
     name: str
     tier: str
     role: str
-    proc: subprocess.Popen[bytes]
+    proc: subprocess.Popen[bytes] | None = None
+    task: asyncio.Task[None] | None = None
 
     @property
     def pid(self) -> int:
-        return self.proc.pid
+        return self.proc.pid if self.proc is not None else os.getpid()
+
+    def poll(self) -> int | None:
+        """The exit code once it has ended, else ``None``."""
+        if self.proc is not None:
+            return self.proc.poll()
+        assert self.task is not None
+        if not self.task.done():
+            return None
+        if self.task.cancelled():
+            return -9
+        return 1 if self.task.exception() is not None else 0
 
 
 @dataclass(slots=True)
@@ -110,6 +130,7 @@ class Deployment:
     on_event: Callable[[Event], None] | None = None
     _subs: list[Any] = field(default_factory=list)
     _loop: asyncio.AbstractEventLoop | None = None
+    _router: Any = None
     _event_waiters: list[tuple[Callable[[Event], bool], asyncio.Future[Event]]] = field(
         default_factory=list
     )
@@ -137,21 +158,57 @@ class Deployment:
         self.endpoint = f"tcp/127.0.0.1:{port}"
         self._loop = asyncio.get_running_loop()
 
-        self._spawn(
-            "router",
-            "router",
-            "router",
-            [sys.executable, "-m", "deploy.router", "--listen", self.endpoint],
-        )
+        if opts.hosting == "tasks":
+            await self._start_router_here()
+        else:
+            self._spawn(
+                "router",
+                "router",
+                "router",
+                [sys.executable, "-m", "deploy.router", "--listen", self.endpoint],
+            )
         deadline = time.monotonic() + 10
         while not _port_open(port):
-            if self.children["router"].proc.poll() is not None or time.monotonic() > deadline:
+            if self.children["router"].poll() is not None or time.monotonic() > deadline:
                 raise DeployError(
                     f"router did not start on {self.endpoint}: see {self._log('router')}"
                 )
             await asyncio.sleep(0.05)
 
-        common = [
+        scenario = ["--scenario", str(opts.scenario)] if opts.scenario else []
+        world_extra = [*scenario, "--out", str(run)] if opts.scenario else []
+        plan: list[tuple[str, str, str, list[str]]] = [
+            ("world", "world", "world", ["--speed", str(opts.speed), *world_extra])
+        ]
+        robots = sorted(self.team.robots, key=lambda r: (-TIER_ORDER[r.tier], r.name))
+        for r in robots:
+            extra = ["--events", str(events)] if r.tier == "grandmother" else []
+            role = "grandmother" if r.tier == "grandmother" else "worker"
+            plan.append((r.name, r.tier, role, extra))
+        plan.append(("base", "base", "base", scenario))
+        for name, tier, role, extra in plan:
+            if opts.hosting == "tasks":
+                self._start_task(name, tier, role, team_file, extra)
+            else:
+                self._spawn(
+                    name, tier, role, self._agent_cmd(name, self._common(team_file) + extra)
+                )
+        self.write_agents_json()
+
+        # Only now, with every child started, open our own session.
+        self.session = await asyncio.to_thread(
+            zenoh.open, zenoh_config("client", connect=(self.endpoint,))
+        )
+        self._subs.append(
+            self.session.declare_subscriber(
+                self.keys.events, zenoh.handlers.Callback(self._on_event_sample, indirect=False)
+            )
+        )
+        await self.wait_ready()
+
+    def _common(self, team_file: Path) -> list[str]:
+        opts = self.options
+        return [
             "--team",
             str(team_file),
             "--team-id",
@@ -167,30 +224,44 @@ class Deployment:
             "--exit-with-parent",
             str(os.getpid()),
         ]
-        self._spawn(
-            "world",
-            "world",
-            "world",
-            self._agent_cmd("world", [*common, "--speed", str(opts.speed)]),
-        )
-        robots = sorted(self.team.robots, key=lambda r: (-TIER_ORDER[r.tier], r.name))
-        for r in robots:
-            extra = ["--events", str(events)] if r.tier == "grandmother" else []
-            role = "grandmother" if r.tier == "grandmother" else "worker"
-            self._spawn(r.name, r.tier, role, self._agent_cmd(r.name, common + extra))
-        self._spawn("base", "base", "base", self._agent_cmd("base", common))
-        self.write_agents_json()
 
-        # Only now, with every child started, open our own session.
-        self.session = await asyncio.to_thread(
-            zenoh.open, zenoh_config("client", connect=(self.endpoint,))
+    # --- hosting tasks -------------------------------------------------------------------------
+    async def _start_router_here(self) -> None:
+        router = await asyncio.to_thread(
+            zenoh.open, zenoh_config("router", listen=(self.endpoint,))
         )
-        self._subs.append(
-            self.session.declare_subscriber(
-                self.keys.events, zenoh.handlers.Callback(self._on_event_sample, indirect=False)
-            )
+        self._router = router
+        self.children["router"] = Child(
+            "router", "router", "router", task=asyncio.create_task(_forever(), name="router")
         )
-        await self.wait_ready()
+
+    def _start_task(
+        self, name: str, tier: str, role: str, team_file: Path, extra: list[str]
+    ) -> None:
+        """Run one agent as a task here, through the same argument parser as a process."""
+        from agents.main import AgentOptions, build
+        from agents.runtime import serve
+        from deploy.cli import build_parser
+
+        args = build_parser().parse_args(
+            ["agent", "--robot", name, *self._common(team_file)[:-2], *extra]
+        )
+        options = AgentOptions(
+            robot=args.robot,
+            team=args.team,
+            team_id=args.team_id,
+            connect=tuple(args.connect),
+            pulse_period=args.pulse_period,
+            miss_limit=args.miss_limit,
+            lease_ms=args.lease_ms,
+            events=args.events,
+            speed=args.speed,
+            scenario=args.scenario,
+            out_dir=args.out,
+        )
+        config, agent_role = build(options)
+        task = asyncio.create_task(serve(config, agent_role, handle_signals=False), name=name)
+        self.children[name] = Child(name, tier, role, task=task)
 
     def _agent_cmd(self, name: str, args: list[str]) -> list[str]:
         return [sys.executable, "-m", "agents", "--robot", name, *args]
@@ -235,11 +306,11 @@ class Deployment:
         while True:
             present = await asyncio.to_thread(self._tokens)
             missing = expected - present
-            base = self.children["base"].proc.poll()
+            base = self.children["base"].poll()
             if not missing and base == 0:
                 return
             for name, child in self.children.items():
-                code = child.proc.poll()
+                code = child.poll()
                 if code is not None and not (name == "base" and code == 0):
                     raise DeployError(
                         f"{name} exited with code {code} during start: see {self._log(name)}"
@@ -300,9 +371,15 @@ class Deployment:
 
     # --- failure injection ----------------------------------------------------------------
     def signal(self, name: str, sig: int) -> None:
+        """Send ``sig`` to an agent; with ``--hosting tasks`` only SIGKILL (task abort)."""
         child = self.children.get(name)
         if child is None:
             raise DeployError(f"no agent {name!r} in this deployment")
+        if child.task is not None:
+            if sig != signal.SIGKILL:
+                raise DeployError(f"{signal.Signals(sig).name} needs --hosting processes")
+            child.task.cancel()  # the agent's session goes with it, the token is withdrawn
+            return
         os.kill(child.pid, sig)
 
     # --- stop ------------------------------------------------------------------------------
@@ -325,19 +402,29 @@ class Deployment:
             await self._stop_group(group)
 
     async def _stop_group(self, group: list[Child]) -> None:
-        live = [c for c in group if c.proc.poll() is None]
+        live = [c for c in group if c.poll() is None]
         for c in live:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(c.pid, signal.SIGTERM)
-                os.kill(c.pid, signal.SIGCONT)
+            if c.task is not None:
+                c.task.cancel()
+            elif c.proc is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(c.pid, signal.SIGTERM)
+                    os.kill(c.pid, signal.SIGCONT)
+        tasks = [c.task for c in live if c.task is not None]
+        if tasks:
+            await asyncio.wait(tasks, timeout=self.options.grace)
         deadline = time.monotonic() + self.options.grace
-        while any(c.proc.poll() is None for c in live) and time.monotonic() < deadline:  # noqa: ASYNC110
+        while any(c.poll() is None for c in live) and time.monotonic() < deadline:  # noqa: ASYNC110
             await asyncio.sleep(0.05)
         for c in live:
-            if c.proc.poll() is None:
+            if c.proc is not None and c.proc.poll() is None:
                 with contextlib.suppress(ProcessLookupError):
                     c.proc.kill()
                 await asyncio.to_thread(c.proc.wait)
+        if any(c.name == "router" for c in group) and self._router is not None:
+            router, self._router = self._router, None
+            with contextlib.suppress(Exception):
+                router.close()
 
     async def __aenter__(self) -> Deployment:
         try:
@@ -377,3 +464,7 @@ def load_run(run_dir: Path) -> dict[str, Any]:
             f"{doc.get('launcher_pid')} is gone)"
         )
     return doc
+
+
+async def _forever() -> None:
+    await asyncio.Event().wait()

@@ -1,20 +1,57 @@
-"""The world-sim process: owns the simulated clock and publishes it.
+"""The world-sim process: owns the simulated clock, the bodies and the sensing.
 
-The runtime foundation serves a trivial world: sim time advances at ``speed`` × wall
-time and is published on ``world/clock`` every ``publish_period``.  It watches the
-team's liveliness tokens and logs agents appearing and vanishing; nothing about an agent
-coming or going can stop it.
+Two worlds live here:
+
+* :class:`ClockWorld` — the runtime foundation's trivial world: sim time runs at ``speed`` ×
+  wall time and is published on ``world/clock``.
+* :class:`SteppedWorld` — the real one: bulk-synchronous supersteps over the live agents
+  (DESIGN.md principle 4).  Each superstep it releases the agents that are due with a
+  :class:`~protocol.messages.Tick` (their body's observation attached and the count of
+  mails each must wait for), waits for every released agent that is still live to answer
+  ``Done`` (its body commands, the mails it sent, its next wake time), and then runs the
+  physics up to the next moment anything is due with no round trip.  An agent whose
+  liveliness token goes is never waited for again (its body stays as an obstacle), so a
+  killed robot stalls the world for at most the detection time.
+
+Breakpoints let a driver act at an exact sim time: the world pauses there, says so on
+``world/status``, and goes on only when told ``resume`` (with faults to apply) — scheduled
+failures therefore happen at the same sim time in every run.
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
+import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
 
 from agents.runtime import Runtime
-from protocol.messages import Clock
+from protocol.errors import RemoteProtocolError
+from protocol.messages import (
+    Clock,
+    Done,
+    Fault,
+    FollowPath,
+    Message,
+    RobotObs,
+    Tick,
+    WorldControl,
+    WorldStatus,
+)
+from worldsim.pacing import Pacer, Speed
+from worldsim.robots import FollowPath as SimFollow
+from worldsim.robots import RobotSpec, Stop
+from worldsim.schedule import Scheduler
+from worldsim.sim import Sim
+from worldsim.world import World
 
 log = logging.getLogger("fcoord.world")
 
@@ -43,3 +80,386 @@ class ClockWorld:
         elif not present and robot in self.live:
             self.live.discard(robot)
             log.info("agent %s vanished (%d live)", robot, len(self.live))
+
+
+# --- the stepped world ----------------------------------------------------------------------
+@dataclass(slots=True)
+class _ObsBuffer:
+    """What a body sensed since its agent's last release."""
+
+    free: list[npt.NDArray[np.int32]] = field(default_factory=list)
+    hit: list[npt.NDArray[np.int32]] = field(default_factory=list)
+    scans: int = 0
+    trail_from: int = 0  # index into the body's trail chunks at the last release
+    path_done: bool = False
+    blocked: bool = False
+
+
+@dataclass(slots=True)
+class SteppedWorld:
+    """Superstep world over ``participants`` (every stepped agent), bodies for ``bodies``."""
+
+    world: World
+    bodies: Sequence[RobotSpec]
+    participants: Sequence[str]
+    speed: Speed = "max"
+    timeout_s: float = 15_000.0
+    breakpoints: Sequence[float] = ()
+    scan_period: float = 0.5  # sim seconds between line scans of a moving body
+    quantum: float = 0.1  # sim seconds a mail takes
+    seed: int = 0
+    out_dir: Path | None = None
+    ready_timeout: float = 60.0  # wall seconds to wait for every participant's first Done
+    done_timeout: float = 30.0  # wall seconds to wait for one release's Done
+    status_period: float = 0.5  # wall seconds between progress reports
+    sim: Sim = field(init=False)
+    sched: Scheduler = field(init=False)
+    step: int = 0
+    finished: str = ""
+    _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
+    _dones: dict[str, Done] = field(default_factory=dict)
+    _changed: asyncio.Event = field(default_factory=asyncio.Event)
+    _controls: list[WorldControl] = field(default_factory=list)
+    _rt: Runtime | None = None
+    _bp: list[float] = field(default_factory=list)
+    rejected_commands: int = 0
+
+    def __post_init__(self) -> None:
+        self.sim = Sim(self.world, seed=self.seed)
+        for spec in self.bodies:
+            self.sim.add_robot(spec)
+            self._obs[spec.name] = _ObsBuffer()
+        self.sched = Scheduler(tuple(sorted(self.participants)), quantum=self.quantum)
+        self._bp = sorted(b for b in self.breakpoints if b >= 0)
+        if not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
+            raise ValueError(f"timeout_s must be positive sim seconds, got {self.timeout_s}")
+
+    # --- handlers --------------------------------------------------------------------------
+    def on_done(self, key: str, message: Message) -> None:
+        if not isinstance(message, Done):
+            return
+        name = message.sender
+        if name not in self.sched.slots:
+            raise RemoteProtocolError("not a participant of this world", key=key, sender=name)
+        if message.step == -1:
+            self.sched.ready(name)
+        elif message.step == self.step and name in self.sched.waiting:
+            self._dones[name] = message
+            self.sched.done(name, message.sent, message.wake_at)
+        self._changed.set()
+
+    def on_token(self, key: str, present: bool) -> None:
+        name = key.split("/")[2]
+        slot = self.sched.slots.get(name)
+        if slot is None or present or not slot.live:
+            return
+        log.info("%s vanished at sim %.2f s: out of the barrier, body stays", name, self.sim.now)
+        self.sched.vanish(name)
+        if name in self._obs and name in self.sim.agents:
+            self.sim.kill(name)
+        self._changed.set()
+
+    def on_control(self, key: str, message: Message) -> None:
+        if isinstance(message, WorldControl):
+            self._controls.append(message)
+            self._changed.set()
+
+    # --- the loop ----------------------------------------------------------------------------
+    async def run(self, rt: Runtime) -> None:
+        self._rt = rt
+        rt.subscribe(rt.keys.all_acts, self.on_done)
+        rt.subscribe(rt.keys.world_control, self.on_control)
+        rt.watch_liveliness(rt.keys.all_alive, self.on_token)
+        await self._wait_ready()
+        pacer = Pacer(self.speed, time.monotonic)
+        last_status = 0.0
+        while not self.finished:
+            now = self.sim.now
+            self._apply_controls(resume_only=False)
+            if self.finished:
+                break
+            if self._bp and self._bp[0] <= now + 1e-9:
+                await self._pause(self._bp.pop(0))
+                continue
+            due = self.sched.due(now)
+            if due:
+                await self._release(rt, due)
+            if time.monotonic() - last_status > self.status_period:
+                last_status = time.monotonic()
+                self._status(rt, "running")
+            t_next = min(self.sched.next_time(now), self.timeout_s)
+            if self._bp:
+                t_next = min(t_next, self._bp[0])
+            if not self.sched.live():
+                t_next = self.timeout_s if not self._bp else min(self._bp[0], self.timeout_s)
+            if now >= self.timeout_s - 1e-9:
+                self.finished = "timeout"
+                break
+            delay = pacer.delay(t_next)
+            if delay > 0:
+                await asyncio.sleep(delay)
+            self._advance(max(t_next, now))
+        self._status(rt, "finished", detail=self.finished)
+        self.write_truth()
+        while True:  # stay up (and keep answering status) until the driver stops us
+            self._status(rt, "finished", detail=self.finished)
+            await asyncio.sleep(0.5)
+
+    async def _wait_ready(self) -> None:
+        deadline = time.monotonic() + self.ready_timeout
+        while True:
+            missing = [n for n, s in self.sched.slots.items() if s.live and not s.ready]
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                log.warning(
+                    "starting without %s (not ready in %.0f s)", missing, self.ready_timeout
+                )
+                for n in missing:
+                    self.sched.vanish(n)
+                return
+            self._changed.clear()
+            try:
+                async with asyncio.timeout(0.5):
+                    await self._changed.wait()
+            except TimeoutError:
+                pass
+
+    async def _release(self, rt: Runtime, due: list[str]) -> None:
+        self.step += 1
+        self._dones.clear()
+        rt.sim_time = self.sim.now
+        for name in due:
+            expect = self.sched.release(name)
+            tick = Tick(
+                sender="world",
+                step=self.step,
+                sim_time=self.sim.now,
+                expect=expect,
+                obs=self._observe(name),
+            )
+            rt.publish(rt.keys.obs(name), tick)
+        deadline = time.monotonic() + self.done_timeout
+        while self.sched.waiting:
+            self._changed.clear()
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                late = sorted(self.sched.waiting)
+                log.warning(
+                    "step %d: no Done from %s in %.0f s: dropping them",
+                    self.step,
+                    late,
+                    self.done_timeout,
+                )
+                for n in late:
+                    self.sched.vanish(n)
+                break
+            try:
+                async with asyncio.timeout(min(remaining, 0.5)):
+                    await self._changed.wait()
+            except TimeoutError:
+                pass
+        for name in sorted(self._dones):
+            self._command(name, self._dones[name])
+
+    def _command(self, name: str, done: Done) -> None:
+        if name not in self._obs:
+            return  # a brain without a body (the manager)
+        for cmd in done.commands:
+            try:
+                if isinstance(cmd, FollowPath):
+                    pts = tuple((w.x, w.y) for w in cmd.waypoints)
+                    if pts:
+                        self.sim.command(name, SimFollow(pts))
+                    else:
+                        self.sim.command(name, Stop())
+                else:
+                    self.sim.command(name, Stop())
+                self._obs[name].path_done = False
+                self._obs[name].blocked = False
+            except ValueError as exc:  # CommandError is a ValueError
+                self.rejected_commands += 1
+                log.warning("rejected %s from %s: %s", cmd.op, name, exc)
+
+    def _advance(self, t: float) -> None:
+        scanners = [n for n in self._obs if n in self.sim.agents and self.sim.state(n).moving]
+        res = self.sim.advance_until(
+            t, until_event=True, scan_period=self.scan_period, scanners=scanners
+        )
+        cols = self.world.cols
+        for scan in res.scans:
+            buf = self._obs.get(scan.robot)
+            if buf is None:
+                continue
+            buf.scans += 1
+            sr, sc = scan.cells_seen
+            hr, hc = scan.cells_hit
+            if sr.size:
+                buf.free.append((sr * cols + sc).astype(np.int32))
+            if hr.size:
+                buf.hit.append((hr * cols + hc).astype(np.int32))
+        for ev in res.events:
+            buf = self._obs.get(ev.robot)
+            if buf is None:
+                continue
+            if ev.kind == "path_done":
+                buf.path_done = True
+            else:
+                buf.blocked = True
+            self.sched.body_event(ev.robot)
+
+    def _observe(self, name: str) -> RobotObs | None:
+        buf = self._obs.get(name)
+        if buf is None:
+            return None
+        st = self.sim.state(name)
+        hit = np.unique(np.concatenate(buf.hit)) if buf.hit else np.zeros(0, np.int32)
+        seen = np.unique(np.concatenate(buf.free)) if buf.free else np.zeros(0, np.int32)
+        free = np.setdiff1d(seen, hit, assume_unique=True)
+        chunks = self.sim._bodies[name].trail
+        new = chunks[buf.trail_from :]
+        dist = 0.0
+        if new:
+            pts = np.concatenate(new, axis=0)[:, 1:3]
+            if buf.trail_from > 0:
+                pts = np.vstack([chunks[buf.trail_from - 1][-1:, 1:3], pts])
+            dist = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
+        obs = RobotObs(
+            x=st.pose.x,
+            y=st.pose.y,
+            heading=st.pose.theta,
+            moving=st.moving,
+            path_done=buf.path_done,
+            blocked=buf.blocked,
+            distance=dist,
+            free_cells=free.astype("<i4").tobytes(),
+            hit_cells=hit.astype("<i4").tobytes(),
+            scans=buf.scans,
+        )
+        self._obs[name] = _ObsBuffer(trail_from=len(chunks))
+        return obs
+
+    # --- control -----------------------------------------------------------------------------
+    def _apply_controls(self, resume_only: bool, breakpoint: float | None = None) -> bool:
+        resumed = False
+        keep: list[WorldControl] = []
+        for c in self._controls:
+            if c.action == "finish":
+                self.finished = "complete"
+            elif c.action == "faults":
+                self.apply_faults(c.faults)
+            elif c.action == "resume":
+                if breakpoint is not None and abs(c.breakpoint - breakpoint) < 1e-6:
+                    self.apply_faults(c.faults)
+                    resumed = True
+                elif breakpoint is None:
+                    continue  # a stale resume
+                else:
+                    keep.append(c)
+        self._controls = keep
+        return resumed
+
+    def apply_faults(self, faults: Sequence[Fault]) -> None:
+        for f in faults:
+            if f.robot not in self._obs or f.robot not in self.sim.robots:
+                self.rejected_commands += 1
+                log.warning("fault for unknown robot %s refused", f.robot)
+                continue
+            try:
+                if f.fault == "degrade":
+                    self.sim.degrade(f.robot, f.factor)
+                elif f.fault == "sensor":
+                    self.sim.sensor_fault(f.robot)
+                elif f.fault == "drive":
+                    self.sim.drive_fault(f.robot)
+                elif f.fault == "kill":
+                    self.sim.kill(f.robot)
+                else:
+                    self.sim.degrade(f.robot, 1.0)
+                    self.sim.sensor_fault(f.robot, False)
+                    self.sim.drive_fault(f.robot, False)
+            except ValueError as exc:
+                self.rejected_commands += 1
+                log.warning("fault %s on %s refused: %s", f.fault, f.robot, exc)
+                continue
+            log.info(
+                "fault %s (factor %.2f) on %s at sim %.2f s",
+                f.fault,
+                f.factor,
+                f.robot,
+                self.sim.now,
+            )
+
+    async def _pause(self, bp: float) -> None:
+        rt = self._rt
+        assert rt is not None
+        while not self.finished:
+            self._status(rt, "paused", detail=json.dumps({"breakpoint": bp}))
+            if self._apply_controls(resume_only=True, breakpoint=bp):
+                return
+            self._changed.clear()
+            try:
+                async with asyncio.timeout(0.2):
+                    await self._changed.wait()
+            except TimeoutError:
+                pass
+
+    def _status(
+        self, rt: Runtime, state: Literal["running", "paused", "finished"], detail: str = ""
+    ) -> None:
+        if not detail:
+            cov = self.sim.coverage()
+            detail = json.dumps(
+                {"coverage": round(cov.fraction, 5), "live": len(self.sched.live())}
+            )
+        rt.publish(
+            rt.keys.world_status,
+            WorldStatus(
+                sender="world",
+                state=state,
+                step=self.step,
+                sim_time=self.sim.now,
+                detail=detail[:4096],
+            ),
+        )
+
+    # --- ground truth --------------------------------------------------------------------------
+    def truth(self) -> dict[str, object]:
+        cov = self.sim.coverage()
+        return {
+            "sim_time_s": self.sim.now,
+            "steps": self.step,
+            "finished": self.finished,
+            "seen_m2": cov.seen_m2,
+            "explorable_m2": cov.explorable_m2,
+            "coverage": cov.fraction,
+            "rejected_commands": self.rejected_commands,
+        }
+
+    def write_truth(self) -> None:
+        """Ground truth for experiments (never served to agents): coverage and trails."""
+        if self.out_dir is None:
+            return
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        trails = {n: self.sim.trail_array(n) for n in self.sim.robots}
+        arrays: dict[str, Any] = {"seen": self.sim.seen_mask()}
+        for n, a in trails.items():
+            arrays[f"trail_{n}"] = a[:: max(1, len(a) // 5000)]
+        np.savez_compressed(self.out_dir / "truth.npz", **arrays)
+        (self.out_dir / "truth.json").write_text(json.dumps(self.truth(), indent=2) + "\n")
+
+
+def body_spec(name: str, speed: float, laser: float, drive: str, base_size: float) -> RobotSpec:
+    """A robot body from its capabilities: top speed ``act.base_performance`` (m/s), scanner
+    range ``sense.laser`` (m; a robot without a laser gets a token 0.5 m), a full-circle
+    scanner with 2° between rays, and a disc of radius ``min(act.base_size, 0.25)`` m (the
+    cap keeps large mothers able to pass the gaps of a 10 % world)."""
+    return RobotSpec(
+        name=name,
+        speed_mps=max(speed, 0.01),
+        sensor_range_m=max(laser, 0.5),
+        fov_rad=2 * math.pi,
+        angular_step_rad=math.radians(2.0),
+        drive="tracked" if drive == "tracked" else "wheeled",
+        radius_m=min(max(base_size, 0.1), 0.25),
+    )
