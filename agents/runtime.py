@@ -269,9 +269,16 @@ class Runtime:
             except RemoteProtocolError as exc:
                 self.reject(exc)
                 return
-            result = route.handler(item.key, message)
-        if result is not None:
-            await result
+            try:
+                result = route.handler(item.key, message)
+            except RemoteProtocolError as exc:
+                self.reject(exc)
+                return
+        try:
+            if result is not None:
+                await result
+        except RemoteProtocolError as exc:  # a handler refused what a peer sent
+            self.reject(exc)
 
     async def _answer(self, route: _Route, item: Received) -> None:
         query = item.query

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from agents.roles.base import Brain, StepInput, StepOutput
 from agents.runtime import Runtime
-from protocol.messages import Done, Mail, Message, Tick
+from protocol.messages import Done, Mail, Message, Rejected, Tick
 
 log = logging.getLogger("fcoord.stepping")
 
@@ -37,6 +37,7 @@ class Stepper:
     health: Callable[[], tuple[frozenset[str], frozenset[str]]] | None = None
     on_output: Callable[[StepInput, StepOutput], None] | None = None
     step: int = -1
+    rejected: list[Rejected] = field(default_factory=list)
     _ticks: asyncio.Queue[Tick] = field(default_factory=asyncio.Queue)
     _mail: dict[str, list[Mail]] = field(default_factory=lambda: defaultdict(list))
     _mail_arrived: asyncio.Event = field(default_factory=asyncio.Event)
@@ -63,6 +64,9 @@ class Stepper:
     def _on_tick(self, key: str, message: Message) -> None:
         if isinstance(message, Tick):
             self._ticks.put_nowait(message)
+        elif isinstance(message, Rejected):
+            self.rejected.append(message)
+            log.warning("the world refused %s: %s", message.what, message.reason)
 
     def _on_mail(self, key: str, message: Message) -> None:
         if isinstance(message, Mail):

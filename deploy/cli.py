@@ -18,6 +18,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_allocate",  # allocate, bench allocation
     "deploy.cmd_world",  # world generate/info, bench world
     "deploy.cmd_path",  # path, bench astar
+    "deploy.cmd_run",  # run, scenario show, inject degrade/sensor-fault/drive-fault, bench team
+    "deploy.cmd_experiment",  # experiment table1, experiment baselines
 )
 
 

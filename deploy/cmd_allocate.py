@@ -36,8 +36,13 @@ def register(sub: Any, bench_sub: Any) -> None:
             "matrix, the task order, the assignment and the initial resource utilisation."
         ),
     )
-    p.add_argument("team", nargs="?", type=Path, default=None,
-                   help=f"team file (TOML); default: the packaged {default_team_path().name}")
+    p.add_argument(
+        "team",
+        nargs="?",
+        type=Path,
+        default=None,
+        help=f"team file (TOML); default: the packaged {default_team_path().name}",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_allocate)
 
@@ -80,8 +85,10 @@ def format_allocation(a: Allocation) -> str:
     for t in a.task_order:
         got = ", ".join(a.assignment[t]) or "-"
         short = a.quantity[t] - len(a.assignment[t])
-        lines.append(f"  {t} ({len(a.assignment[t])}/{a.quantity[t]}): {got}"
-                     + (f"  [{short} unfilled]" if short else ""))
+        lines.append(
+            f"  {t} ({len(a.assignment[t])}/{a.quantity[t]}): {got}"
+            + (f"  [{short} unfilled]" if short else "")
+        )
     lines.append("Resource utilisation RU (plan comm sense act):")
     for r, by_task in a.utilisation.items():
         for t, u in by_task.items():
@@ -100,9 +107,7 @@ def _median_ms(fn: Callable[[], object], repeat: int) -> float:
     return statistics.median(times)
 
 
-def _interval_batches(
-    a: Allocation, monitor: Monitor, rng: np.random.Generator
-) -> list[TaskBatch]:
+def _interval_batches(a: Allocation, monitor: Monitor, rng: np.random.Generator) -> list[TaskBatch]:
     out = []
     for t in a.task_order:
         robots = tuple(sorted(a.assignment[t]))

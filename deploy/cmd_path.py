@@ -183,9 +183,7 @@ def build_networkx_graph(blocked: np.ndarray[Any, Any]) -> Any:
     try:
         import networkx as nx
     except ImportError as exc:
-        raise CliError(
-            "the A* benchmark needs networkx: pip install 'fcoord[bench]'"
-        ) from exc
+        raise CliError("the A* benchmark needs networkx: pip install 'fcoord[bench]'") from exc
     h, w = blocked.shape
     graph = nx.Graph()
     free = ~blocked
@@ -226,9 +224,7 @@ def _random_queries(
     return out
 
 
-def bench_astar(
-    grid: GridMap, queries: list[tuple[Cell, Cell]], rounds: int = 3
-) -> dict[str, Any]:
+def bench_astar(grid: GridMap, queries: list[tuple[Cell, Cell]], rounds: int = 3) -> dict[str, Any]:
     """Time both A*s on each query (min over ``rounds``); medians in ms and the speedup."""
     import networkx as nx  # build_networkx_graph already checked that it is there
 
@@ -301,6 +297,8 @@ def _run_bench(args: argparse.Namespace) -> int:
     print(f"map {result['map']}, {result['n']} queries from {source}, min of {args.rounds} rounds")
     print(f"ours     {result['ms_per_query_median']:.4f} ms/query (median)")
     print(f"networkx {result['networkx_ms_per_query_median']:.4f} ms/query (median)")
-    print(f"speedup  {result['speedup_vs_networkx']:.1f}x, max length diff "
-          f"{result['max_length_diff']:.2e}")
+    print(
+        f"speedup  {result['speedup_vs_networkx']:.1f}x, max length diff "
+        f"{result['max_length_diff']:.2e}"
+    )
     return 0

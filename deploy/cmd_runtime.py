@@ -157,6 +157,18 @@ def register(sub: Any, bench_sub: Any) -> None:
     q.add_argument("--run-dir", type=Path, required=True, metavar="DIR")
     q.add_argument("--seconds", type=_positive(float), default=2.0)
     q.set_defaults(func=cmd_inject)
+    for name, what in (
+        ("degrade", "poor performance: the world scales the robot's speed by --factor"),
+        ("sensor-fault", "partial failure: the robot's line scanner returns nothing"),
+        ("drive-fault", "partial failure: the robot's drive stalls"),
+        ("clear", "heal every world-side fault of the robot"),
+    ):
+        q = isub.add_parser(name, help=what)
+        q.add_argument("robot", metavar="ROBOT")
+        q.add_argument("--run-dir", type=Path, required=True, metavar="DIR")
+        if name == "degrade":
+            q.add_argument("--factor", type=float, required=True, help="0 < F <= 1")
+        q.set_defaults(func=cmd_inject)
 
     p = sub.add_parser(
         "demo", help="run the embedded default team for a while and report what the manager saw"
@@ -321,7 +333,34 @@ def cmd_status(args: argparse.Namespace) -> int:
 SIGNALS = {"kill": signal.SIGKILL, "hang": signal.SIGSTOP, "resume": signal.SIGCONT}
 
 
-def inject(run_dir: Path, fault: str, robot: str, seconds: float = 2.0) -> str:
+WORLD_FAULTS = {
+    "degrade": "degrade",
+    "sensor-fault": "sensor",
+    "drive-fault": "drive",
+    "clear": "clear",
+}
+
+
+def _world_fault(doc: dict[str, Any], fault: str, robot: str, factor: float) -> str:
+    import zenoh
+
+    from agents.runtime import zenoh_config
+    from protocol.codec import encode
+    from protocol.keys import Keys
+    from protocol.messages import Fault, WorldControl
+
+    if fault == "degrade" and not 0 < factor <= 1:
+        raise DeployError(f"--factor must be in (0, 1], got {factor}")
+    keys = Keys(doc["team_id"])
+    f = Fault(robot=robot, fault=WORLD_FAULTS[fault], factor=factor if fault == "degrade" else 1.0)  # type: ignore[arg-type]
+    msg = WorldControl(sender="operator", action="faults", faults=(f,))
+    with zenoh.open(zenoh_config("client", connect=(doc["router"],))) as session:
+        session.put(keys.world_control, encode(msg, doc["team_id"]))
+        time.sleep(0.2)  # let the put leave before the session closes
+    return f"{robot}: {fault} sent to the world simulator"
+
+
+def inject(run_dir: Path, fault: str, robot: str, seconds: float = 2.0, factor: float = 1.0) -> str:
     doc = load_run(run_dir)
     info = doc["agents"].get(robot)
     if info is None:
@@ -345,13 +384,23 @@ def inject(run_dir: Path, fault: str, robot: str, seconds: float = 2.0) -> str:
             session.put(keys.operator_cmd(robot), encode(cmd, doc["team_id"]))
             time.sleep(0.2)  # let the put leave before the session closes
         return f"{robot}: event loop stalled for {seconds} s"
+    if fault in WORLD_FAULTS:
+        return _world_fault(doc, fault, robot, factor)
     os.kill(pid, SIGNALS[fault])
     return f"{robot} (pid {pid}): {SIGNALS[fault].name} sent"
 
 
 def cmd_inject(args: argparse.Namespace) -> int:
     try:
-        print(inject(args.run_dir, args.fault, args.robot, getattr(args, "seconds", 2.0)))
+        print(
+            inject(
+                args.run_dir,
+                args.fault,
+                args.robot,
+                getattr(args, "seconds", 2.0),
+                getattr(args, "factor", 1.0),
+            )
+        )
     except DeployError as exc:
         raise CliError(str(exc)) from exc
     return 0

@@ -32,10 +32,10 @@ import zenoh
 
 from agents.coordination.team import TeamConfig, default_team_path, load_team
 from agents.runtime import zenoh_config
-from protocol.codec import decode
+from protocol.codec import decode, encode
 from protocol.errors import RemoteProtocolError
 from protocol.keys import Keys
-from protocol.messages import Event, HealthTable
+from protocol.messages import Event, HealthTable, Message
 
 TIER_ORDER = {"daughter": 0, "mother": 1, "grandmother": 2}
 
@@ -349,6 +349,30 @@ class Deployment:
         for pred, fut in list(self._event_waiters):
             if not fut.done() and pred(ev):
                 fut.set_result(ev)
+
+    def watch(self, key: str, handler: Callable[[Message], None]) -> None:
+        """Call ``handler`` on the event loop for every valid message on ``key``."""
+        loop = asyncio.get_running_loop()
+        team = self.options.team_id
+
+        def deliver(payload: bytes, k: str) -> None:
+            try:
+                msg = decode(payload, team=team, key=k)
+            except RemoteProtocolError:
+                return
+            handler(msg)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            data, k = sample.payload.to_bytes(), str(sample.key_expr)
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(deliver, data, k)
+
+        self._subs.append(
+            self.session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False))
+        )
+
+    def publish(self, key: str, message: Message) -> None:
+        self.session.put(key, encode(message, self.options.team_id))
 
     async def wait_event(self, pred: Callable[[Event], bool], within: float) -> Event:
         """The first event (already seen or coming) that satisfies ``pred``."""

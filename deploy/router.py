@@ -27,7 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     zenoh.init_log_from_env_or("warn")
-    session = zenoh.open(zenoh_config("router", connect=tuple(args.connect), listen=tuple(args.listen)))
+    session = zenoh.open(
+        zenoh_config("router", connect=tuple(args.connect), listen=tuple(args.listen))
+    )
     try:
         print(f"router listening on {', '.join(args.listen)}", flush=True)
         stop.wait()

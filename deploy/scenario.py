@@ -89,6 +89,8 @@ class WorldSection(_Strict):
 
 class TeamSection(_Strict):
     file: str = ""
+    # Override task quantities of the team file, e.g. { explorer = 1 } (Table 1 column C).
+    quantities: dict[str, Annotated[int, Field(ge=0, le=1000)]] = Field(default_factory=dict)
 
 
 class RunSection(_Strict):
@@ -194,14 +196,65 @@ class Failure:
         ]
 
 
-def resolve_team(scenario: Scenario, base: Path | None) -> tuple[Path, TeamConfig]:
+def resolve_team(
+    scenario: Scenario, base: Path | None, out: Path | None = None
+) -> tuple[Path, TeamConfig]:
+    """The team file and config; with ``quantities`` overrides, a patched copy in ``out``."""
     if not scenario.team.file:
         path = default_team_path()
     else:
         path = Path(scenario.team.file)
         if not path.is_absolute() and base is not None:
             path = base / path
-    return path, load_team(path)
+    team = load_team(path)
+    q = scenario.team.quantities
+    if not q:
+        return path, team
+    known = {t.name for t in team.tasks}
+    for name in q:
+        if name not in known:
+            raise ScenarioError(f"team.quantities: no task {name!r} in {path} (tasks: {sorted(known)})")
+    if out is None:
+        raise ScenarioError("team.quantities needs an output directory for the patched team file")
+    text = path.read_text(encoding="utf-8")
+    doc = tomllib.loads(text)
+    for task in doc.get("tasks", []):
+        if task.get("name") in q:
+            task["quantity"] = q[task["name"]]
+    patched = out / "team.toml"
+    patched.write_text(_to_toml(doc), encoding="utf-8")
+    return patched, load_team(patched)
+
+
+def _to_toml(doc: dict[str, object]) -> str:
+    """A small TOML writer for team files (tables, arrays of tables, scalars, inline dicts)."""
+
+    def scalar(v: object) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(scalar(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{json.dumps(k)} = {scalar(x)}" for k, x in v.items()) + " }"
+        raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+    lines: list[str] = []
+    for key, value in doc.items():
+        if not isinstance(value, dict | list) or (isinstance(value, list) and not value):
+            lines.append(f"{key} = {scalar(value)}")
+    for key, value in doc.items():
+        if isinstance(value, dict):
+            lines.append(f"\n[{key}]")
+            lines += [f"{json.dumps(k)} = {scalar(v)}" for k, v in value.items()]
+        elif isinstance(value, list) and value and all(isinstance(x, dict) for x in value):
+            for item in value:
+                lines.append(f"\n[[{key}]]")
+                lines += [f"{json.dumps(k)} = {scalar(v)}" for k, v in item.items()]
+    return "\n".join(lines) + "\n"
 
 
 def draw_failures(scenario: Scenario, team: TeamConfig, seed: int) -> tuple[Failure, ...]:

@@ -214,6 +214,15 @@ class WorldStatus(_Message):
     detail: Annotated[str, Field(max_length=4096)] = ""
 
 
+class Rejected(_Message):
+    """World → agent: a command or fault it refused, and why (also counted by the world)."""
+
+    kind: Literal["rejected"] = "rejected"
+    to: Name
+    what: Annotated[str, Field(max_length=64)]
+    reason: Annotated[str, Field(max_length=1024)]
+
+
 class Mail(_Message):
     """Agent → agent mail, delivered at the next superstep (``step`` is the sender's)."""
 
@@ -237,6 +246,7 @@ Message = Annotated[
     | Done
     | WorldControl
     | WorldStatus
+    | Rejected
     | Mail,
     Field(discriminator="kind"),
 ]
@@ -253,6 +263,7 @@ MESSAGE_TYPES: tuple[type[_Message], ...] = (
     Done,
     WorldControl,
     WorldStatus,
+    Rejected,
     Mail,
 )
 MESSAGE_ADAPTER: TypeAdapter[Message] = TypeAdapter(Message)

@@ -214,7 +214,9 @@ STRATEGIES.update(
             sim_time=sim_times,
             detail=short_text,
         ),
-        m.Mail: st.builds(m.Mail, sender=names, to=names, step=counts, seq=counts, body=bodies),
+        m.Rejected: st.builds(m.Rejected, sender=names, to=names, what=st.text(max_size=10),
+                          reason=short_text),
+    m.Mail: st.builds(m.Mail, sender=names, to=names, step=counts, seq=counts, body=bodies),
     }
 )
 

@@ -38,9 +38,11 @@ from protocol.errors import RemoteProtocolError
 from protocol.messages import (
     Clock,
     Done,
+    Event,
     Fault,
     FollowPath,
     Message,
+    Rejected,
     RobotObs,
     Tick,
     WorldControl,
@@ -123,6 +125,7 @@ class SteppedWorld:
     _rt: Runtime | None = None
     _bp: list[float] = field(default_factory=list)
     rejected_commands: int = 0
+    _complete: bool = False
 
     def __post_init__(self) -> None:
         self.sim = Sim(self.world, seed=self.seed)
@@ -140,6 +143,7 @@ class SteppedWorld:
             return
         name = message.sender
         if name not in self.sched.slots:
+            self._refuse(name, "done", "not a participant of this world")
             raise RemoteProtocolError("not a participant of this world", key=key, sender=name)
         if message.step == -1:
             self.sched.ready(name)
@@ -159,6 +163,12 @@ class SteppedWorld:
             self.sim.kill(name)
         self._changed.set()
 
+    def on_event(self, key: str, message: Message) -> None:
+        """The manager's events: its ``exploration_complete`` ends the run.  It is published
+        before that release's ``Done``, so the world stops at the same superstep every run."""
+        if isinstance(message, Event) and message.event == "exploration_complete":
+            self._complete = True
+
     def on_control(self, key: str, message: Message) -> None:
         if isinstance(message, WorldControl):
             self._controls.append(message)
@@ -169,6 +179,7 @@ class SteppedWorld:
         self._rt = rt
         rt.subscribe(rt.keys.all_acts, self.on_done)
         rt.subscribe(rt.keys.world_control, self.on_control)
+        rt.subscribe(rt.keys.events, self.on_event)
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
         await self._wait_ready()
         pacer = Pacer(self.speed, time.monotonic)
@@ -184,6 +195,9 @@ class SteppedWorld:
             due = self.sched.due(now)
             if due:
                 await self._release(rt, due)
+            if self._complete:
+                self.finished = "complete"
+                break
             if time.monotonic() - last_status > self.status_period:
                 last_status = time.monotonic()
                 self._status(rt, "running")
@@ -199,7 +213,6 @@ class SteppedWorld:
             if delay > 0:
                 await asyncio.sleep(delay)
             self._advance(max(t_next, now))
-        self._status(rt, "finished", detail=self.finished)
         self.write_truth()
         while True:  # stay up (and keep answering status) until the driver stops us
             self._status(rt, "finished", detail=self.finished)
@@ -278,8 +291,7 @@ class SteppedWorld:
                 self._obs[name].path_done = False
                 self._obs[name].blocked = False
             except ValueError as exc:  # CommandError is a ValueError
-                self.rejected_commands += 1
-                log.warning("rejected %s from %s: %s", cmd.op, name, exc)
+                self._refuse(name, cmd.op, str(exc))
 
     def _advance(self, t: float) -> None:
         scanners = [n for n in self._obs if n in self.sim.agents and self.sim.state(n).moving]
@@ -307,6 +319,20 @@ class SteppedWorld:
             else:
                 buf.blocked = True
             self.sched.body_event(ev.robot)
+
+    def _refuse(self, robot: str, what: str, reason: str) -> None:
+        """Count a refused command and tell its sender why."""
+        self.rejected_commands += 1
+        log.warning("refused %s from %s: %s", what, robot, reason)
+        rt = self._rt
+        if rt is not None:
+            try:
+                rt.publish(
+                    rt.keys.obs(robot),
+                    Rejected(sender="world", to=robot, what=what[:64], reason=reason[:1024]),
+                )
+            except ValueError:
+                pass  # a name we cannot even address
 
     def _observe(self, name: str) -> RobotObs | None:
         buf = self._obs.get(name)

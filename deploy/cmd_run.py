@@ -1,0 +1,183 @@
+"""Scenario sub-commands: run, scenario show, world-side fault injection, bench team."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from deploy.cli import CliError
+from deploy.run import RunError, RunOptions, run_sync
+from deploy.scenario import (
+    Scenario,
+    ScenarioError,
+    default_scenario,
+    default_scenario_text,
+    load_scenario,
+)
+
+
+def _speed(text: str) -> float | str:
+    from worldsim.pacing import parse_speed
+
+    try:
+        return parse_speed(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def register(sub: Any, bench_sub: Any) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run a scenario to completion or timeout and write its results",
+        description="Run a scenario (default: the embedded one) and write OUT/results.json, "
+        "OUT/map.png and OUT/events.jsonl.",
+    )
+    p.add_argument("scenario", nargs="?", type=Path, help="scenario file (TOML)")
+    p.add_argument("--seed", type=int, help="world and failure draw seed (default: the scenario's)")
+    p.add_argument(
+        "--hosting",
+        choices=("processes", "tasks"),
+        default="processes",
+        help="one OS process per robot (default) or one asyncio task per robot",
+    )
+    p.add_argument(
+        "--speed",
+        type=_speed,
+        help="'max' or sim seconds per wall second (default: the scenario's)",
+    )
+    p.add_argument("--out", type=Path, help="output directory (default: a new temporary one)")
+    p.add_argument("--timeout", type=float, help="override the scenario's timeout (sim seconds)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("scenario", help="scenario files")
+    ssub = p.add_subparsers(dest="scenario_cmd", metavar="CMD", required=True)
+    q = ssub.add_parser("show", help="print the embedded default scenario (a starting point)")
+    q.set_defaults(func=cmd_scenario_show)
+    q = ssub.add_parser("check", help="validate a scenario file")
+    q.add_argument("file", type=Path)
+    q.set_defaults(func=cmd_scenario_check)
+
+    b = bench_sub.add_parser("team", help="sim seconds per wall second of a live team")
+    b.add_argument("--hosting", choices=("processes", "tasks"), default="processes")
+    b.add_argument("--timeout", type=float, default=3000.0, help="sim seconds to run at most")
+    b.add_argument("--seed", type=int, default=1)
+    b.add_argument("--json", action="store_true", help="print JSON (the default)")
+    b.set_defaults(func=cmd_bench_team)
+
+
+def _load(path: Path | None) -> tuple[Scenario, Path | None]:
+    try:
+        if path is None:
+            return default_scenario(), None
+        return load_scenario(path), path.resolve().parent
+    except ScenarioError as exc:
+        raise CliError(str(exc)) from exc
+
+
+def _progress_line(p: dict[str, Any]) -> None:
+    cov = p.get("coverage")
+    cov_s = f"{100 * cov:5.1f} %" if isinstance(cov, float) else "   ?  "
+    sys.stderr.write(
+        f"\r  sim {p['sim_time_s']:8.1f} s   explored {cov_s}   failures {p['failures']}"
+        f"   reallocations {p['reallocations']}   "
+    )
+    sys.stderr.flush()
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    scenario, base = _load(args.scenario)
+    if args.timeout is not None:
+        if args.timeout <= 0:
+            raise CliError(f"--timeout must be > 0 sim seconds, got {args.timeout}")
+        scenario = scenario.model_copy(
+            update={"run": scenario.run.model_copy(update={"timeout_s": args.timeout})}
+        )
+    out = args.out or Path(tempfile.mkdtemp(prefix="fcoord-run-"))
+    seed = args.seed if args.seed is not None else scenario.seed
+    opts = RunOptions(
+        scenario=scenario,
+        out=out,
+        seed=seed,
+        base_dir=base,
+        hosting=args.hosting,
+        speed=args.speed,
+        progress=None if args.quiet else _progress_line,
+    )
+    t0 = time.monotonic()
+    try:
+        results = run_sync(opts)
+    except RunError as exc:
+        raise CliError(f"{exc} (run directory: {out})") from exc
+    if not args.quiet:
+        sys.stderr.write("\n")
+    _summary(results, out, time.monotonic() - t0)
+    return 0
+
+
+def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
+    status = "TIMED OUT" if r["timed_out"] else "complete"
+    print(
+        f"{r['scenario']} (seed {r['seed']}): {status} at {r['exploration_time_s']:.1f} sim s, "
+        f"explored {r['explored_area_m2']:.1f} m² ({100 * r['explored_fraction']:.1f} %)"
+    )
+    emp = r["workers_employed"]
+    print(
+        f"  workers employed: {emp.get('planner', 0)} planner(s), {emp.get('explorer', 0)} explorer(s)"
+    )
+    for f in r["failures_detected"]:
+        print(f"  detected {f['kind']} of {f['robot']} at {f['sim_time_s']:.1f} s")
+    print(f"  reallocations: {r['reallocations']}")
+    t = r["timing"]
+    print(
+        f"  wall {wall:.1f} s (setup {t['setup_wall_s']:.1f} s), "
+        f"{t['sim_seconds_per_wall_second']} sim s per wall s"
+    )
+    print(
+        f"  results: {out / 'results.json'}  map: {out / 'map.png'}  events: {out / 'events.jsonl'}"
+    )
+
+
+def cmd_scenario_show(args: argparse.Namespace) -> int:
+    print(default_scenario_text(), end="")
+    return 0
+
+
+def cmd_scenario_check(args: argparse.Namespace) -> int:
+    scenario, _ = _load(args.file)
+    print(f"{args.file}: ok ({scenario.name}, {len(scenario.failures)} scheduled failure(s))")
+    return 0
+
+
+def cmd_bench_team(args: argparse.Namespace) -> int:
+    scenario = default_scenario().model_copy(update={"failures": ()})
+    scenario = scenario.model_copy(
+        update={"run": scenario.run.model_copy(update={"timeout_s": args.timeout, "speed": "max"})}
+    )
+    with tempfile.TemporaryDirectory(prefix="fcoord-bench-team-") as tmp:
+        opts = RunOptions(scenario=scenario, out=Path(tmp), seed=args.seed, hosting=args.hosting)
+        try:
+            r = run_sync(opts)
+        except RunError as exc:
+            raise CliError(str(exc)) from exc
+    print(
+        json.dumps(
+            {
+                "hosting": args.hosting,
+                "sim_seconds_per_wall_second": r["timing"]["sim_seconds_per_wall_second"],
+                "sim_s": r["timing"]["sim_s"],
+                "run_wall_s": r["timing"]["run_wall_s"],
+                "setup_wall_s": r["timing"]["setup_wall_s"],
+                "steps": r["steps"],
+                "explored_fraction": r["explored_fraction"],
+                "timed_out": r["timed_out"],
+                "goal": 1000,
+            }
+        )
+    )
+    return 0

@@ -1,0 +1,370 @@
+"""``fcoord run``: one scenario, start to finish, and its results.
+
+The driver makes the world (generated from the seed, or loaded), resolves the failure
+schedule, writes ``OUT/scenario.json``, deploys the team (one process per robot, or one
+task per robot with ``--hosting tasks``), and then only reacts: at each breakpoint the
+world pauses, the driver injects the failures due there — complete failure by a real
+SIGKILL through the same path as ``fcoord inject kill`` (a task abort when hosted as tasks),
+waiting until the manager has seen it; poor performance and partial failures through the
+world — and resumes.  The world ends the run when the manager records
+``exploration_complete`` or at the timeout.  Results: ``OUT/results.json``,
+``OUT/map.png``, ``OUT/events.jsonl``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deploy.launcher import DeployError, DeployOptions, Deployment
+from deploy.scenario import (
+    Failure,
+    Resolved,
+    Scenario,
+    ScenarioError,
+    draw_failures,
+    resolve_team,
+)
+from protocol.messages import Event, Fault, Message, WorldControl, WorldStatus
+from worldsim.files import load_world, save_world
+from worldsim.generate import generate_world
+from worldsim.world import World
+
+
+class RunError(RuntimeError):
+    """The run could not be carried out; the message says why."""
+
+
+@dataclass(frozen=True, slots=True)
+class RunOptions:
+    scenario: Scenario
+    out: Path
+    seed: int
+    base_dir: Path | None = None  # where the scenario file lives (relative paths)
+    hosting: str = "processes"
+    speed: float | str | None = None  # None: the scenario's
+    wall_limit_s: float = 3600.0
+    progress: Callable[[dict[str, Any]], None] | None = None
+
+
+def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
+    w = scenario.world
+    if w.file:
+        path = Path(w.file)
+        if not path.is_absolute() and base is not None:
+            path = base / path
+        return load_world(path, cell_size=w.cell_size)
+    return generate_world(
+        size_m=w.size_m,
+        cell_size=w.cell_size,
+        obstacle_density=w.obstacles,
+        bog_fraction=w.bog,
+        seed=seed,
+    )
+
+
+def _cf_of(robot: str) -> Callable[[Event], bool]:
+    return lambda e: e.event == "complete_failure" and e.robot == robot
+
+
+@dataclass(slots=True)
+class _Driver:
+    d: Deployment
+    failures: tuple[Failure, ...]
+    status: asyncio.Queue[WorldStatus] = field(default_factory=asyncio.Queue)
+    last: WorldStatus | None = None
+    injected: list[dict[str, Any]] = field(default_factory=list)
+
+    def on_status(self, msg: Message) -> None:
+        if isinstance(msg, WorldStatus):
+            self.status.put_nowait(msg)
+
+    async def breakpoint(self, bp: float) -> None:
+        due = [f for f in self.failures if abs(f.at_s - bp) < 1e-6]
+        faults: list[Fault] = []
+        for f in due:
+            if f.kind == "complete_failure":
+                t0 = time.time()
+                self.d.signal(f.robot, signal.SIGKILL)
+                try:
+                    await self.d.wait_event(_cf_of(f.robot), within=15.0)
+                except TimeoutError:
+                    raise RunError(f"the manager never saw {f.robot} fail after SIGKILL") from None
+                self.injected.append(
+                    {
+                        "robot": f.robot,
+                        "kind": "CF",
+                        "sim_time_s": bp,
+                        "detect_ms": round((time.time() - t0) * 1000, 1),
+                    }
+                )
+            elif f.kind == "poor_performance":
+                faults.append(Fault(robot=f.robot, fault="degrade", factor=f.factor))
+                self.injected.append(
+                    {"robot": f.robot, "kind": "PP", "sim_time_s": bp, "factor": f.factor}
+                )
+            else:
+                faults.append(
+                    Fault(robot=f.robot, fault="sensor" if f.mode == "sensor" else "drive")
+                )
+                self.injected.append(
+                    {"robot": f.robot, "kind": "PF", "sim_time_s": bp, "mode": f.mode}
+                )
+        self.d.publish(
+            self.d.keys.world_control,
+            WorldControl(sender="operator", action="resume", breakpoint=bp, faults=tuple(faults)),
+        )
+
+
+async def run_scenario(opts: RunOptions) -> dict[str, Any]:
+    t_setup = time.monotonic()
+    out = opts.out
+    out.mkdir(parents=True, exist_ok=True)
+    sc = opts.scenario
+    try:
+        team_path, team = resolve_team(sc, opts.base_dir, out)
+        world = make_world(sc, opts.seed, opts.base_dir)
+        failures = draw_failures(sc, team, opts.seed)
+    except (ScenarioError, ValueError, OSError) as exc:
+        raise RunError(str(exc)) from exc
+    saved = save_world(world, out / "world" / "world")
+    speed = opts.speed if opts.speed is not None else sc.run.speed
+    resolved = Resolved(
+        world_file=str(saved.yaml),
+        team_file=str(team_path),
+        seed=opts.seed,
+        timeout_s=sc.run.timeout_s,
+        speed=speed,
+        breakpoints=tuple(sorted({f.at_s for f in failures})),
+        tr_feedback=sc.feedback.tr_feedback,
+        task_score_feedback=sc.feedback.task_score_feedback,
+        period_s=sc.feedback.period_s,
+        tes_threshold=sc.feedback.tes_threshold,
+        otes_threshold=sc.feedback.otes_threshold,
+        policy=sc.feedback.policy,
+        failures=failures,
+        name=sc.name,
+    )
+    scenario_json = out / "scenario.json"
+    scenario_json.write_text(resolved.to_json() + "\n", encoding="utf-8")
+    options = DeployOptions(
+        run_dir=out,
+        team_path=team_path,
+        scenario=scenario_json,
+        hosting=opts.hosting,
+        ready_timeout=120.0,
+    )
+    wall_run = 0.0
+    async with Deployment(options) as d:
+        setup_s = time.monotonic() - t_setup
+        driver = _Driver(d, failures)
+        d.watch(d.keys.world_status, driver.on_status)
+        t_run = time.monotonic()
+        deadline = t_run + opts.wall_limit_s
+        last_progress = 0.0
+        while True:
+            try:
+                async with asyncio.timeout(max(0.1, deadline - time.monotonic())):
+                    st = await driver.status.get()
+            except TimeoutError:
+                raise RunError(
+                    f"run did not finish within {opts.wall_limit_s:.0f} wall seconds"
+                ) from None
+            driver.last = st
+            if st.state == "paused":
+                await driver.breakpoint(float(json.loads(st.detail)["breakpoint"]))
+            elif st.state == "finished":
+                break
+            if opts.progress is not None and time.monotonic() - last_progress > 0.5:
+                last_progress = time.monotonic()
+                opts.progress(_progress(st, d))
+            for name in ("world", *(r.name for r in team.robots if r.tier == "grandmother")):
+                child = d.children.get(name)
+                if child is not None and child.poll() is not None and name == "world":
+                    raise RunError(f"the world process died: see {out / 'logs' / 'world.log'}")
+        wall_run = time.monotonic() - t_run
+        await asyncio.sleep(0.2)  # the manager's last events
+    results = collect_results(out, world, team, resolved, driver.injected, setup_s, wall_run)
+    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    try:
+        render_map(out, world, results)
+    except Exception as exc:  # a picture must never lose the results
+        print(f"warning: map.png not written: {exc}", file=sys.stderr)
+    return results
+
+
+def _progress(st: WorldStatus, d: Deployment) -> dict[str, Any]:
+    detail: dict[str, Any] = {}
+    try:
+        detail = json.loads(st.detail) if st.detail.startswith("{") else {}
+    except ValueError:
+        pass
+    return {
+        "sim_time_s": st.sim_time,
+        "coverage": detail.get("coverage"),
+        "failures": sum(1 for e in d.events if e.event == "failure_detected"),
+        "reallocations": sum(1 for e in d.events if e.event == "reallocation"),
+    }
+
+
+def read_events(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            out.append(json.loads(line))
+    return out
+
+
+def lower_bound_s(world: World, team: Any, explorers: list[str]) -> float:
+    """Explorable area ÷ Σ(sweep width × nominal speed) over the explorers (seconds)."""
+    rate = sum(2 * team.robot(r).laser_range * team.robot(r).speed for r in explorers)
+    return world.explorable_area_m2 / rate if rate > 0 else math.inf
+
+
+def collect_results(
+    out: Path,
+    world: World,
+    team: Any,
+    resolved: Resolved,
+    injected: list[dict[str, Any]],
+    setup_s: float,
+    wall_run_s: float,
+) -> dict[str, Any]:
+    truth = json.loads((out / "truth.json").read_text()) if (out / "truth.json").is_file() else {}
+    events = read_events(out / "events.jsonl")
+    complete = [e for e in events if e["event"] == "exploration_complete"]
+    sim_end = float(truth.get("sim_time_s", resolved.timeout_s))
+    timed_out = not complete
+    exploration_time = float(complete[0]["sim_time"]) if complete else resolved.timeout_s
+    employed: dict[str, set[str]] = {"planner": set(), "explorer": set()}
+    first_explorers: list[str] = []
+    for e in events:
+        if e["event"] in ("devolved", "reallocation", "roles"):
+            try:
+                roles = json.loads(e.get("detail") or "{}")
+            except ValueError:
+                continue
+            if not isinstance(roles, dict):
+                continue
+            for robot, tasks in roles.get("roles", roles).items():
+                for t in tasks if isinstance(tasks, list) else [tasks]:
+                    if t in employed:
+                        employed[t].add(robot)
+                        if e["event"] == "devolved" and t == "explorer":
+                            first_explorers.append(robot)
+    failures = [
+        {"robot": e["robot"], "kind": e["cause"], "sim_time_s": e["sim_time"]}
+        for e in events
+        if e["event"] == "failure_detected"
+    ]
+    realloc_rounds = sorted(
+        {round(e["sim_time"], 6) for e in events if e["event"] == "reallocation"}
+    )
+    lb = lower_bound_s(world, team, sorted(set(first_explorers)))
+    return {
+        "scenario": resolved.name,
+        "seed": resolved.seed,
+        "exploration_time_s": round(exploration_time, 3),
+        "explored_area_m2": round(float(truth.get("seen_m2", 0.0)), 3),
+        "explorable_area_m2": round(world.explorable_area_m2, 3),
+        "explored_fraction": round(float(truth.get("coverage", 0.0)), 6),
+        "timed_out": timed_out,
+        "workers_employed": {k: len(v) for k, v in employed.items()},
+        "workers_employed_names": {k: sorted(v) for k, v in employed.items()},
+        "failures_injected": injected,
+        "failures_detected": failures,
+        "reallocations": len(realloc_rounds),
+        "reallocation_changes": sum(1 for e in events if e["event"] == "reallocation"),
+        "tr_feedback": resolved.tr_feedback,
+        "task_score_feedback": resolved.task_score_feedback,
+        "policy": resolved.policy,
+        "lower_bound_s": round(lb, 3) if math.isfinite(lb) else None,
+        "time_over_lower_bound": round(exploration_time / lb, 4)
+        if lb and math.isfinite(lb)
+        else None,
+        "steps": truth.get("steps"),
+        "timing": {
+            "setup_wall_s": round(setup_s, 3),
+            "run_wall_s": round(wall_run_s, 3),
+            "sim_s": round(sim_end, 3),
+            "sim_seconds_per_wall_second": round(sim_end / wall_run_s, 1)
+            if wall_run_s > 0
+            else None,
+        },
+    }
+
+
+def render_map(out: Path, world: World, results: dict[str, Any]) -> None:
+    """``OUT/map.png``: the manager's final map (else ground-truth seen area), trails, failures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rgb = np.full(world.occupied.shape + (3,), 0.78)  # unknown: grey
+    truth = out / "truth.npz"
+    trails: dict[str, np.ndarray] = {}
+    seen = np.zeros(world.occupied.shape, dtype=bool)
+    if truth.is_file():
+        with np.load(truth) as z:
+            seen = z["seen"]
+            trails = {k[len("trail_") :]: z[k] for k in z.files if k.startswith("trail_")}
+    gmap = out / "global_map.npy"
+    if gmap.is_file():
+        states = np.load(gmap)
+        rgb[states == 0] = 1.0
+        rgb[states == 100] = 0.1
+    else:
+        rgb[seen & ~world.occupied] = 1.0
+        rgb[seen & world.occupied] = 0.1
+    rgb[world.bog & (rgb[..., 0] > 0.9)] = (0.85, 0.75, 0.55)
+    h, w = world.occupied.shape
+    ext = (0, w * world.cell_size, h * world.cell_size, 0)
+    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    ax.imshow(rgb, extent=ext, interpolation="nearest")
+    colours = plt.get_cmap("tab10")
+    failed = {f["robot"]: f for f in results.get("failures_detected", [])}
+    for i, (name, tr) in enumerate(sorted(trails.items())):
+        if len(tr) < 2:
+            continue
+        ax.plot(tr[:, 1], tr[:, 2], lw=0.8, color=colours(i % 10), label=name)
+        if name in failed:
+            ax.plot(tr[-1, 1], tr[-1, 2], "x", ms=10, mew=2, color="red")
+            ax.annotate(
+                f"{name} {failed[name]['kind']}",
+                (tr[-1, 1], tr[-1, 2]),
+                color="red",
+                fontsize=8,
+                xytext=(4, 4),
+                textcoords="offset points",
+            )
+    status = "timed out" if results["timed_out"] else "complete"
+    ax.set_title(
+        f"{results['scenario']} seed {results['seed']}: {status} at "
+        f"{results['exploration_time_s']:.0f} s, {100 * results['explored_fraction']:.1f} % explored"
+    )
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper right", fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "map.png")
+    plt.close(fig)
+
+
+def run_sync(opts: RunOptions) -> dict[str, Any]:
+    try:
+        return asyncio.run(run_scenario(opts))
+    except* DeployError as group:
+        raise RunError(str(group.exceptions[0])) from None
