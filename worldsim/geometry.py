@@ -34,7 +34,38 @@ class Clearance:
         self._occupied = np.asarray(occupied, dtype=np.bool_)
         self._pad = -1
         self._grid = np.zeros((0, 0), dtype=np.bool_)
+        self._far: dict[float, npt.NDArray[np.bool_]] = {}
         self._ensure_pad(math.ceil(max_radius / cell_size) + 4)
+
+    @property
+    def pad(self) -> int:
+        """Cells of padding around the grid in the frame of :meth:`far_mask`."""
+        return self._pad
+
+    def far_mask(self, dist_m: float) -> npt.NDArray[np.bool_]:
+        """Cells (in the padded frame) whose centre is at least ``dist_m`` metres from every
+        occupied square and from outside the grid (cached per distance)."""
+        got = self._far.get(dist_m)
+        if got is not None:
+            return got
+        cs = self.cell_size
+        k = math.ceil(dist_m / cs + 0.5)
+        self._ensure_pad(k + 4)
+        g = self._grid
+        near = np.zeros_like(g)
+        for di in range(-k, k + 1):
+            for dj in range(-k, k + 1):
+                ex, ey = max(abs(dj) - 0.5, 0.0), max(abs(di) - 0.5, 0.0)
+                if math.hypot(ex, ey) * cs >= dist_m:
+                    continue
+                # near[r, c] |= g[r + di, c + dj]
+                src = g[max(di, 0) : g.shape[0] + min(di, 0), max(dj, 0) : g.shape[1] + min(dj, 0)]
+                near[
+                    max(-di, 0) : g.shape[0] + min(-di, 0), max(-dj, 0) : g.shape[1] + min(-dj, 0)
+                ] |= src
+        far: npt.NDArray[np.bool_] = ~near
+        self._far[dist_m] = far
+        return far
 
     def _ensure_pad(self, pad: int) -> None:
         if pad <= self._pad:
@@ -43,6 +74,7 @@ class Clearance:
         grid[pad:-pad, pad:-pad] = self._occupied
         self._grid = grid
         self._pad = pad
+        self._far.clear()  # masks live in the padded frame
 
     def segments_clear(self, a: FloatArray, b: FloatArray, radius_m: float) -> BoolArray:
         """For segments ``a[i] → b[i]`` ((n, 2) arrays of (x, y) metres): is each one clear for
@@ -52,6 +84,27 @@ class Clearance:
         n = a.shape[0]
         if n == 0:
             return np.zeros(0, dtype=np.bool_)
+        cs = self.cell_size
+        clear = np.ones(n, dtype=np.bool_)
+        # Quick accept: a segment no longer than ``seg`` whose start cell is far from everything
+        # cannot come within radius_m of an obstacle (the start is within h√2 of its centre).
+        seg = float(np.max(np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])))
+        seg = math.ceil(seg / (cs / 2) - 1e-9) * (cs / 2)  # quantised: few cached masks
+        far = self.far_mask(round(radius_m + cs * math.sqrt(0.5) + seg + 1e-9, 9))
+        pad = self._pad
+        ra = np.floor(a[:, 1] / cs).astype(np.intp) + pad
+        ca = np.floor(a[:, 0] / cs).astype(np.intp) + pad
+        inside = (ra >= 0) & (ra < far.shape[0]) & (ca >= 0) & (ca < far.shape[1])
+        quick = np.zeros(n, dtype=np.bool_)
+        quick[inside] = far[ra[inside], ca[inside]]
+        todo = np.flatnonzero(~quick)
+        if todo.size == 0:
+            return clear
+        clear[todo] = self._exact(a[todo], b[todo], radius_m)
+        return clear
+
+    def _exact(self, a: FloatArray, b: FloatArray, radius_m: float) -> BoolArray:
+        n = a.shape[0]
         cs = self.cell_size
         lo = np.minimum(a, b) - radius_m
         hi = np.maximum(a, b) + radius_m

@@ -85,17 +85,19 @@ class RayCaster:
 
     def cast(
         self,
-        x: FloatArray,
-        y: FloatArray,
-        theta: FloatArray,
+        x: FloatArray | float,
+        y: FloatArray | float,
+        theta: FloatArray | float,
         max_range: FloatArray | float,
         *,
         want_cells: bool = True,
+        chunk: int = 32768,
     ) -> RayHits:
         """Cast ``n`` rays from ``(x[i], y[i])`` metres at headings ``theta[i]`` radians.
 
         ``max_range`` is metres (scalar or per ray).  All inputs broadcast to one length.
-        Origins may lie anywhere (off the grid counts as outside: range 0, no hit).
+        Origins may lie anywhere (off the grid counts as outside: range 0, no hit).  Work is
+        done ``chunk`` rays at a time (bounded memory, cache-friendly).
         """
         xa, ya, th, mr = (
             a.ravel()
@@ -111,6 +113,28 @@ class RayCaster:
             raise ValueError("ray origins and headings must be finite")
         if n and not (np.isfinite(mr).all() and (mr >= 0).all()):
             raise ValueError("max_range must be finite metres >= 0")
+        if n <= chunk:
+            return self._cast_chunk(xa, ya, th, mr, want_cells)
+        parts = [
+            self._cast_chunk(xa[i : i + chunk], ya[i : i + chunk], th[i : i + chunk],
+                             mr[i : i + chunk], want_cells)
+            for i in range(0, n, chunk)
+        ]  # fmt: skip
+        offs = np.repeat(np.arange(0, n, chunk), [p.seen_ray.size for p in parts])
+        return RayHits(
+            ranges=np.concatenate([p.ranges for p in parts]),
+            hit=np.concatenate([p.hit for p in parts]),
+            hit_rows=np.concatenate([p.hit_rows for p in parts]),
+            hit_cols=np.concatenate([p.hit_cols for p in parts]),
+            seen_ray=np.concatenate([p.seen_ray for p in parts]) + offs,
+            seen_rows=np.concatenate([p.seen_rows for p in parts]),
+            seen_cols=np.concatenate([p.seen_cols for p in parts]),
+        )
+
+    def _cast_chunk(
+        self, xa: FloatArray, ya: FloatArray, th: FloatArray, mr: FloatArray, want_cells: bool
+    ) -> RayHits:
+        n = xa.size
         inv = 1.0 / self.cell_size
         gx, gy = xa * inv, ya * inv
         rng = mr * inv  # in cells
@@ -118,7 +142,8 @@ class RayCaster:
         # Origins far off the grid: clamp for indexing (they are outside anyway).
         gx = np.clip(gx, -1.0, self.cols + 0.5)
         gy = np.clip(gy, -1.0, self.rows + 0.5)
-        self._ensure_pad(m + 2)
+        # A ray takes at most ~2m steps, each one cell along one axis: pad for all of them.
+        self._ensure_pad(2 * m + 4)
         pad, stride, codes = self._pad, self._stride, self._codes
         dx, dy = np.cos(th), np.sin(th)
         c0 = np.floor(gx).astype(np.intp)
@@ -141,45 +166,56 @@ class RayCaster:
         t_end = np.where(start_code == _FREE, rng, 0.0)
         stop_flat = np.where(start_code == _FREE, -1, start_flat)
         stop_code = start_code.astype(np.intp)
-        kept_ray: list[IntArray] = []
-        kept_flat: list[IntArray] = []
+        # Crossings within range per axis; the k-th crossing (merged order) is within range
+        # iff k <= n_x + n_y, so the loop needs no time comparison.
+        with np.errstate(invalid="ignore"):
+            n_x = np.where(tx0 <= rng, np.floor((rng - tx0) / tdx) + 1, 0)
+            n_y = np.where(ty0 <= rng, np.floor((rng - ty0) / tdy) + 1, 0)
+        n_cross = (n_x + n_y).astype(np.intp)
+        # rec[i, k]: flat index of the k-th cell ray i entered (column 0: its start), or -1.
+        n_col = int(n_cross.max(initial=0)) + 1
+        # Stored step-major (rec_t[k, i]) so each step writes one contiguous row.
+        rec_t = np.full((n_col, n) if want_cells else (0, 0), -1, dtype=np.int32)
+        if want_cells:
+            rec_t[0] = np.where(start_code != _OUTSIDE, start_flat, -1)
+        step = 0
         # Iterative Amanatides-Woo over all live rays at once, compacting as rays stop.
-        ids = np.flatnonzero(start_code == _FREE)
-        flat = start_flat[ids].copy()
-        tmx, tmy = tx0[ids].copy(), ty0[ids].copy()
+        ids = np.flatnonzero((start_code == _FREE) & (n_cross > 0))
+        flat = start_flat[ids]
+        tmx, tmy = tx0[ids], ty0[ids]
         tdx_a, tdy_a = tdx[ids], tdy[ids]
         step_x_a, step_y_a = sx[ids], sy[ids]
-        rng_a = rng[ids]
-        alive = np.ones(ids.size, dtype=np.bool_)
-        n_alive = ids.size
-        while n_alive:
+        left = n_cross[ids]  # crossings still within range
+        live = np.ones(ids.size, dtype=np.bool_)
+        go_y = np.empty(ids.size, dtype=np.bool_)
+        n_live = ids.size
+        while n_live:
             go_x = tmx < tmy
-            t_cur = np.where(go_x, tmx, tmy)
-            flat += np.where(go_x, step_x_a, step_y_a)
-            np.add(tmx, tdx_a, out=tmx, where=go_x)
-            np.logical_not(go_x, out=go_x)
-            np.add(tmy, tdy_a, out=tmy, where=go_x)
+            flat = flat + np.where(go_x, step_x_a, step_y_a)
             code = codes[flat]
-            beyond = t_cur > rng_a
-            stop = (code != _FREE) & ~beyond & alive
+            left -= 1
+            step += 1
+            free = code == _FREE
             if want_cells:
-                seen_now = ~beyond & (code == _FREE) & alive
-                kept_ray.append(ids[seen_now])
-                kept_flat.append(flat[seen_now])
-            done = (stop | beyond) & alive
-            if done.any():
+                rec_t[step, ids] = np.where(live & (code != _OUTSIDE), flat, -1)
+            stop = ~free & live
+            if stop.any():
                 st = ids[stop]
-                t_end[st] = t_cur[stop]
+                t_end[st] = np.minimum(tmx[stop], tmy[stop])
                 stop_flat[st] = flat[stop]
                 stop_code[st] = code[stop]
-                alive &= ~done
-                n_alive = int(np.count_nonzero(alive))
-                if n_alive < 0.7 * alive.size:
-                    keep = np.flatnonzero(alive)
-                    ids, flat, tmx, tmy = ids[keep], flat[keep], tmx[keep], tmy[keep]
-                    tdx_a, tdy_a, rng_a = tdx_a[keep], tdy_a[keep], rng_a[keep]
-                    step_x_a, step_y_a = step_x_a[keep], step_y_a[keep]
-                    alive = np.ones(keep.size, dtype=np.bool_)
+            live &= free & (left > 0)
+            np.add(tmx, tdx_a, out=tmx, where=go_x)
+            np.logical_not(go_x, out=go_y)
+            np.add(tmy, tdy_a, out=tmy, where=go_y)
+            n_live = int(np.count_nonzero(live))
+            if n_live < 0.75 * live.size:
+                keep = np.flatnonzero(live)
+                ids, flat, tmx, tmy = ids[keep], flat[keep], tmx[keep], tmy[keep]
+                tdx_a, tdy_a, left = tdx_a[keep], tdy_a[keep], left[keep]
+                step_x_a, step_y_a = step_x_a[keep], step_y_a[keep]
+                live = np.ones(keep.size, dtype=np.bool_)
+                go_y = np.empty(keep.size, dtype=np.bool_)
 
         hit = stop_code == _OBSTACLE
         ranges = t_end * self.cell_size
@@ -189,11 +225,9 @@ class RayCaster:
         empty = np.zeros(0, dtype=np.intp)
         if not want_cells:
             return RayHits(ranges, hit, hit_rows, hit_cols, empty, empty, empty)
-        ok = start_code == _FREE
-        seen_ray = np.concatenate([np.flatnonzero(ok), *kept_ray, np.flatnonzero(hit)])
-        seen_flat = np.concatenate([start_flat[ok], *kept_flat, hit_flat[hit]])
-        order = np.argsort(seen_ray, kind="stable")
-        seen_ray, seen_flat = seen_ray[order], seen_flat[order]
+        rec = rec_t.T
+        seen_ray, col = np.nonzero(rec >= 0)  # row-major: grouped by ray, in ray order
+        seen_flat = rec[seen_ray, col].astype(np.intp)
         return RayHits(
             ranges=ranges,
             hit=hit,

@@ -36,7 +36,6 @@ Every scan marks its cells in the ground-truth coverage grid.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -627,11 +626,19 @@ class Sim:
         ``physics_dt``), scan times and the chunk's end (``t_end`` unless the chunk is full)."""
         dt = self.config.physics_dt
         k0 = math.floor(self.now / dt + 1e-9) + 1
-        ticks = np.arange(k0, k0 + self.config.max_chunk, dtype=np.float64) * dt
+        k1 = min(k0 + self.config.max_chunk - 1, math.ceil(t_end / dt))
+        ticks = np.arange(k0, k1 + 1, dtype=np.float64) * dt
         ticks = ticks[(ticks > self.now + _EPS_T) & (ticks < t_end - _EPS_T)]
-        limit = float(ticks[-1]) if ticks.size == self.config.max_chunk else t_end
-        sc = scan_times[(scan_times > self.now + _EPS_T) & (scan_times <= limit + _EPS_T)]
-        sc = np.minimum(sc, limit)
+        full = ticks.size == self.config.max_chunk
+        limit = float(ticks[-1]) if full else t_end
+        if scan_times.size:
+            sc = scan_times[(scan_times > self.now + _EPS_T) & (scan_times <= limit + _EPS_T)]
+            sc = np.minimum(sc, limit)
+        else:
+            sc = scan_times
+        if sc.size == 0:
+            grid = ticks if full else np.append(ticks, limit)
+            return grid, np.zeros(grid.size, dtype=np.bool_)
         grid = np.union1d(np.union1d(ticks, sc), [limit])
         return grid, np.isin(grid, sc)
 
@@ -722,13 +729,14 @@ class Sim:
 
 def _densify(corners: FloatArray, ds: float) -> FloatArray:
     """Points along the polyline through ``corners`` at most ``ds`` metres apart (corners kept)."""
-    parts = [corners[:1]]
-    for p, q in itertools.pairwise(corners):
-        length = float(np.hypot(*(q - p)))
-        n = max(1, math.ceil(length / ds))
-        f = np.arange(1, n + 1, dtype=np.float64)[:, None] / n
-        parts.append(p + f * (q - p))
-    return np.concatenate(parts, axis=0)
+    d = corners[1:] - corners[:-1]
+    n = np.maximum(1, np.ceil(np.hypot(d[:, 0], d[:, 1]) / ds)).astype(np.intp)
+    leg = np.repeat(np.arange(n.size), n)
+    first = np.repeat(np.cumsum(n) - n, n)
+    f = ((np.arange(leg.size) - first + 1) / n[leg])[:, None]
+    pts = corners[leg] + f * d[leg]
+    pts[np.cumsum(n) - 1] = corners[1:]  # exact corners
+    return np.concatenate([corners[:1], pts], axis=0)
 
 
 def as_int_cells(rows: IntArray, cols: IntArray) -> npt.NDArray[np.intp]:
