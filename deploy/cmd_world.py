@@ -1,10 +1,152 @@
-"""Sub-commands (not yet written)."""
+"""``fcoord world generate|info`` and ``fcoord bench world``.
+
+``fcoord world generate --obstacles 0.10 --bog 0.05 --seed 7 --out DIR [--size 38.4 --cell 0.1]``
+writes ``DIR/world.pgm``, ``DIR/world.bog.pgm``, ``DIR/world.yaml`` (ROS map_server) and
+``DIR/world.png``.  ``fcoord world info PATH [--json]`` describes a ``.yaml``/``.map`` world
+(or a directory holding ``world.yaml``).  ``fcoord bench world [--json] [--quick]`` prints
+the core's ray-casting and physics throughput as one JSON object.
+"""
 
 from __future__ import annotations
 
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+
+from deploy.cli import CliError
+from worldsim.files import load_world, save_world
+from worldsim.formats import MapFormatError
+from worldsim.generate import generate_world
+from worldsim.world import World
 
 
 def register(sub: Any, bench_sub: Any) -> None:
-    """Add this module's sub-commands to ``sub`` and benchmarks to ``bench_sub``."""
-    del sub, bench_sub
+    """Add ``world generate`` / ``world info`` to ``sub`` and ``world`` to ``bench_sub``."""
+    w = sub.add_parser("world", help="generate and inspect worlds")
+    wsub = w.add_subparsers(dest="world_command", metavar="WORLD_COMMAND", required=True)
+
+    g = wsub.add_parser("generate", help="generate a random world (PGM + YAML + PNG)")
+    g.add_argument("--obstacles", type=float, default=0.10, help="obstacle density, 0..0.9")
+    g.add_argument("--bog", type=float, default=0.05, help="bog fraction, 0..0.9")
+    g.add_argument("--seed", type=int, default=0, help="random seed")
+    g.add_argument("--size", type=float, default=38.4, help="side of the square world, m")
+    g.add_argument("--cell", type=float, default=0.1, help="cell size, m")
+    g.add_argument("--out", type=Path, required=True, help="output directory")
+    g.add_argument("--json", action="store_true", help="print the world's info as JSON")
+    g.set_defaults(func=_run_generate)
+
+    i = wsub.add_parser("info", help="describe a world file (.yaml, .map or a directory)")
+    i.add_argument("path", type=Path, help="world .yaml / .map, or a directory with world.yaml")
+    i.add_argument("--cell", type=float, default=0.1, help="cell size for .map files, m")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+    i.set_defaults(func=_run_info)
+
+    b = bench_sub.add_parser("world", help="ray casting and physics throughput of worldsim")
+    b.add_argument("--json", action="store_true", help="print one JSON object (the default)")
+    b.add_argument("--quick", action="store_true", help="short runs (for smoke tests)")
+    b.add_argument("--seed", type=int, default=0, help="world seed")
+    b.set_defaults(func=_run_bench)
+
+
+@dataclass(frozen=True, slots=True)
+class GenerateConfig:
+    """Validated ``world generate`` arguments (fractions 0..1, metres)."""
+
+    obstacles: float
+    bog: float
+    seed: int
+    size_m: float
+    cell_m: float
+    out: Path
+
+
+def world_info(world: World, path: Path | None = None) -> dict[str, Any]:
+    """The figures ``world info`` prints (areas in m², percentages of all cells)."""
+    return {
+        "path": str(path) if path is not None else None,
+        "width_m": round(world.width_m, 6),
+        "height_m": round(world.height_m, 6),
+        "rows": world.rows,
+        "cols": world.cols,
+        "cell_size_m": world.cell_size,
+        "obstacle_pct": round(100.0 * world.obstacle_fraction, 4),
+        "bog_pct": round(100.0 * world.bog_fraction, 4),
+        "free_area_m2": round(world.free_area_m2, 4),
+        "explorable_area_m2": round(world.explorable_area_m2, 4),
+        "start": [round(world.start[0], 6), round(world.start[1], 6)],
+    }
+
+
+def _print_info(info: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(info, sort_keys=True))
+        return
+    print(f"world        {info['path']}")
+    print(f"size         {info['width_m']} m x {info['height_m']} m "
+          f"({info['cols']} x {info['rows']} cells of {info['cell_size_m']} m)")  # fmt: skip
+    print(f"obstacles    {info['obstacle_pct']:.2f} %")
+    print(f"bog          {info['bog_pct']:.2f} %")
+    print(f"free area    {info['free_area_m2']:.2f} m²")
+    print(f"explorable   {info['explorable_area_m2']:.2f} m²")
+    print(f"start        ({info['start'][0]}, {info['start'][1]}) m")
+
+
+def generate(config: GenerateConfig) -> tuple[World, Path]:
+    """Generate and save a world; return it and the YAML path."""
+    if config.out.exists() and not config.out.is_dir():
+        raise CliError(f"--out {config.out} exists and is not a directory")
+    try:
+        world = generate_world(
+            size_m=config.size_m,
+            cell_size=config.cell_m,
+            obstacle_density=config.obstacles,
+            bog_fraction=config.bog,
+            seed=config.seed,
+        )
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    try:
+        config.out.mkdir(parents=True, exist_ok=True)
+        saved = save_world(world, config.out)
+    except OSError as exc:
+        raise CliError(f"cannot write {config.out}: {exc}") from exc
+    return world, saved.yaml
+
+
+def _run_generate(args: argparse.Namespace) -> int:
+    cfg = GenerateConfig(args.obstacles, args.bog, args.seed, args.size, args.cell, args.out)
+    world, yaml_path = generate(cfg)
+    info = world_info(world, yaml_path)
+    if args.json:
+        print(json.dumps(info, sort_keys=True))
+    else:
+        print(f"wrote {yaml_path} (+ .pgm, .bog.pgm, .png)")
+    return 0
+
+
+def load(path: Path, cell: float = 0.1) -> World:
+    """Load a world for the CLI, translating file errors into :class:`CliError`."""
+    p = path / "world.yaml" if path.is_dir() else path
+    if not p.exists():
+        raise CliError(f"no such world file: {p}")
+    try:
+        return load_world(p, cell_size=cell)
+    except MapFormatError as exc:
+        raise CliError(str(exc)) from exc
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    p = args.path / "world.yaml" if args.path.is_dir() else args.path
+    _print_info(world_info(load(args.path, args.cell), p), args.json)
+    return 0
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from worldsim.bench import run
+
+    print(json.dumps(run(quick=args.quick, seed=args.seed), sort_keys=True))
+    return 0
