@@ -1,10 +1,185 @@
-"""Experiment sub-commands (not yet written)."""
+"""``fcoord experiment table1`` and ``fcoord experiment baselines``: the paper's §7 and the
+frontier-exploration baselines, each run a separate ``fcoord run`` process."""
 
 from __future__ import annotations
 
+import argparse
+import sys
+from pathlib import Path
 from typing import Any
+
+from deploy.cli import CliError
+from deploy.experiments.configs import (
+    FAILURE_CLASSES,
+    PAPER_DENSITIES,
+    POLICIES,
+    FailureClass,
+    Policy,
+    WorldSettings,
+    baseline_configs,
+)
+from deploy.experiments.execute import SubprocessRunner
+from deploy.experiments.experiment import ExperimentError, ExperimentOutcome, run_experiment
+from deploy.experiments.plan import Plan, baselines_plan, table1_plan
+
+
+def _int_list(text: str) -> list[int]:
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = part.split("-", 1)
+                out.extend(range(int(a), int(b) + 1))
+            elif part:
+                out.append(int(part))
+    except ValueError:
+        msg = f"expected numbers like 1,2,5 or 13-20, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if not out:
+        raise argparse.ArgumentTypeError("expected at least one number")
+    return out
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        return [float(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 0.05,0.10, got {text!r}") from None
+
+
+def _str_list(text: str) -> list[str]:
+    return [p.strip() for p in text.split(",") if p.strip()]
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seeds", type=int, default=5, help="seeds per configuration (default 5)")
+    p.add_argument("--seed-base", type=int, default=1, help="first seed (default 1)")
+    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (default 1)")
+    p.add_argument("--out", type=Path, required=True, help="experiment directory")
+    p.add_argument("--resume", action="store_true", help="skip runs whose results.json exists")
+    p.add_argument("--hosting", choices=("processes", "tasks"), default="processes",
+                   help="robots as OS processes (default) or asyncio tasks, per run")  # fmt: skip
+    p.add_argument("--world-size", type=float, default=38.4, metavar="M",
+                   help="world side in metres (default the paper's 38.4)")  # fmt: skip
+    p.add_argument("--timeout-scale", type=float, default=1.0, metavar="F",
+                   help="multiply the paper's timeouts (5000 s / 15000 s) by F")  # fmt: skip
+    p.add_argument("--densities", type=_float_list, default=list(PAPER_DENSITIES),
+                   help="obstacle densities (default 0.05,0.10)")  # fmt: skip
+    p.add_argument("--run-wall-limit", type=float, default=3600.0, metavar="S",
+                   help="kill a run after S wall s, record it failed (default 3600)")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def register(sub: Any, bench_sub: Any) -> None:
     """Add this module's sub-commands to ``sub`` and benchmarks to ``bench_sub``."""
-    del sub, bench_sub
+    del bench_sub
+    p = sub.add_parser("experiment", help="the paper's experiments (Table 1) and baselines")
+    esub = p.add_subparsers(dest="experiment_cmd", metavar="CMD", required=True)
+    t = esub.add_parser(
+        "table1",
+        help="the 20 configurations of the paper's Table 1 at both obstacle densities",
+        description="Run every (Table 1 configuration, obstacle density, seed) as its own "
+        "`fcoord run` and write runs.csv, summary.json, fig3_time.png, fig3_area.png, "
+        "fig4_workers.png and paper_comparison.md into --out.",
+    )
+    _common(t)
+    t.add_argument("--configs", type=_int_list, help="a subset of rows, e.g. 1,2,5 or 13-20")
+    t.set_defaults(func=cmd_table1)
+    b = esub.add_parser(
+        "baselines",
+        help="the paper's policy against frontier-nearest and frontier-coordinated",
+        description="Run each exploration policy with no failure and with each failure class "
+        "on the same worlds; write runs.csv, summary.json, figures and comparison.md.",
+    )
+    _common(b)
+    b.add_argument("--policies", type=_str_list, default=list(POLICIES),
+                   help=f"subset of {','.join(POLICIES)}")  # fmt: skip
+    b.add_argument("--failures", type=_str_list, default=list(FAILURE_CLASSES),
+                   help=f"subset of {','.join(FAILURE_CLASSES)}")  # fmt: skip
+    b.add_argument("--bog", type=int, default=5, help="bog density in percent (default 5)")
+    b.set_defaults(func=cmd_baselines)
+
+
+def _settings(args: argparse.Namespace) -> tuple[WorldSettings, list[int]]:
+    if args.seeds < 1:
+        raise CliError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.jobs < 1:
+        raise CliError(f"--jobs must be >= 1, got {args.jobs}")
+    if not args.run_wall_limit > 0:
+        raise CliError(f"--run-wall-limit must be > 0 seconds, got {args.run_wall_limit}")
+    try:
+        settings = WorldSettings(world_size_m=args.world_size, timeout_scale=args.timeout_scale)
+    except ValueError as exc:
+        raise CliError(str(exc).replace("world_size_m", "--world-size").replace(
+            "timeout_scale", "--timeout-scale")) from exc  # fmt: skip
+    return settings, list(range(args.seed_base, args.seed_base + args.seeds))
+
+
+def _run(plan: Plan, args: argparse.Namespace) -> int:
+    runner = SubprocessRunner(hosting=args.hosting, wall_limit_s=args.run_wall_limit)
+    print(
+        f"{plan.kind}: {len(plan.runs)} runs ({len(plan.configs)} configurations × "
+        f"{len(plan.densities)} densities × {len(plan.seeds)} seeds), {args.jobs} at a time "
+        f"→ {args.out}",
+        file=sys.stderr,
+    )
+    try:
+        outcome = run_experiment(
+            plan,
+            args.out,
+            runner,
+            jobs=args.jobs,
+            resume=args.resume,
+            hosting=args.hosting,
+            progress=None if args.no_progress else sys.stderr,
+            on_interrupt=runner.terminate_all,
+        )
+    except ExperimentError as exc:
+        raise CliError(str(exc)) from exc
+    _report(outcome, args.out)
+    return 1 if outcome.failed == len(outcome.records) else 0
+
+
+def _report(outcome: ExperimentOutcome, out: Path) -> None:
+    ok = len(outcome.records) - outcome.failed
+    print(f"{ok} of {len(outcome.records)} runs ok, {outcome.failed} failed")
+    for r in outcome.records:
+        if r.status == "failed":
+            print(f"  failed {r.spec.run_id}: {r.error} (log: {out / r.log})")
+    for p in outcome.outputs:
+        print(f"  wrote {p}")
+    print(f"wall time {outcome.wall_time_s:.1f} s (recorded in {out / 'summary.json'})")
+
+
+def cmd_table1(args: argparse.Namespace) -> int:
+    settings, seeds = _settings(args)
+    try:
+        plan = table1_plan(seeds, rows=args.configs, densities=args.densities, settings=settings)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    return _run(plan, args)
+
+
+def cmd_baselines(args: argparse.Namespace) -> int:
+    settings, seeds = _settings(args)
+    bad_p = [p for p in args.policies if p not in POLICIES]
+    if bad_p:
+        raise CliError(f"--policies: unknown {bad_p}; choose from {list(POLICIES)}")
+    bad_f = [f for f in args.failures if f not in FAILURE_CLASSES]
+    if bad_f:
+        raise CliError(f"--failures: unknown {bad_f}; choose from {list(FAILURE_CLASSES)}")
+    if not 0 <= args.bog <= 90:
+        raise CliError(f"--bog must be a percentage in [0, 90], got {args.bog}")
+    policies: tuple[Policy, ...] = tuple(p for p in POLICIES if p in args.policies)
+    failures: tuple[FailureClass, ...] = tuple(f for f in FAILURE_CLASSES if f in args.failures)
+    try:
+        plan = baselines_plan(
+            baseline_configs(policies, failures, args.bog),
+            seeds,
+            densities=args.densities,
+            settings=settings,
+        )
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    return _run(plan, args)

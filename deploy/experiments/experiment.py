@@ -1,0 +1,104 @@
+"""One experiment end to end: run the plan, then write runs.csv, summary.json, the figures
+and the comparison.  ``run_experiment`` takes validated values; the CLI only parses."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+from deploy.experiments.compare import baselines_comparison, paper_comparison
+from deploy.experiments.execute import ResumeMismatch, Runner, RunRecord, execute
+from deploy.experiments.figures import write_figures
+from deploy.experiments.plan import Plan
+from deploy.experiments.report import write_runs_csv, write_summary
+
+
+class ExperimentError(ValueError):
+    """The experiment cannot start (e.g. the output directory holds another experiment)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ExperimentOutcome:
+    records: tuple[RunRecord, ...]
+    wall_time_s: float
+    outputs: tuple[Path, ...]
+
+    @property
+    def failed(self) -> int:
+        return sum(1 for r in self.records if r.status == "failed")
+
+
+def run_experiment(
+    plan: Plan,
+    out: Path,
+    runner: Runner,
+    *,
+    jobs: int = 1,
+    resume: bool = False,
+    hosting: str = "processes",
+    progress: TextIO | None = sys.stderr,
+    on_interrupt: Callable[[], None] | None = None,
+) -> ExperimentOutcome:
+    runs_dir = out / "runs"
+    if not resume and runs_dir.is_dir() and any(runs_dir.iterdir()):
+        raise ExperimentError(
+            f"{out} already holds runs; pass --resume to finish them or choose a new --out"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "experiment.json").write_text(
+        json.dumps(
+            {
+                "experiment": plan.kind,
+                "run_ids": [s.run_id for s in plan.runs],
+                "jobs": jobs,
+                "hosting": hosting,
+            },
+            indent=2,
+        )
+        + "\n",
+        encoding="utf-8",
+    )
+    t0 = time.monotonic()
+    try:
+        records = execute(
+            plan.runs,
+            out,
+            runner,
+            jobs=jobs,
+            resume=resume,
+            progress=progress,
+            on_interrupt=on_interrupt,
+        )
+    except ResumeMismatch as exc:
+        raise ExperimentError(str(exc)) from exc
+    wall = time.monotonic() - t0
+    outputs = write_outputs(plan, records, out, wall, jobs, hosting)
+    return ExperimentOutcome(tuple(records), wall, outputs)
+
+
+def write_outputs(
+    plan: Plan,
+    records: list[RunRecord],
+    out: Path,
+    wall_time_s: float,
+    jobs: int,
+    hosting: str,
+) -> tuple[Path, ...]:
+    csv_path = out / "runs.csv"
+    write_runs_csv(records, csv_path)
+    summary = write_summary(
+        plan, records, out / "summary.json", wall_time_s=wall_time_s, jobs=jobs, hosting=hosting
+    )
+    figs = write_figures(plan, summary["groups"], out)
+    if plan.kind == "table1":
+        md = out / "paper_comparison.md"
+        md.write_text(paper_comparison(plan, records, wall_time_s), encoding="utf-8")
+    else:
+        md = out / "comparison.md"
+        md.write_text(baselines_comparison(plan, records, wall_time_s), encoding="utf-8")
+    return (csv_path, out / "summary.json", *figs, md)

@@ -1,0 +1,259 @@
+"""Running an experiment with an injected fake runner: outputs, resume, crashes, the CLI."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from deploy.cli import main
+from deploy.experiments.compare import CLAIMS, Claim, pairs, verdict
+from deploy.experiments.configs import WorldSettings, baseline_configs
+from deploy.experiments.execute import SubprocessRunner, execute
+from deploy.experiments.experiment import ExperimentError, run_experiment
+from deploy.experiments.plan import Plan, baselines_plan, table1_plan
+from deploy.experiments.stats import PairedEstimate
+from deploy.scenario import load_scenario
+
+from .fakes import FakeRunner
+
+SMALL = WorldSettings(world_size_m=8.0, timeout_scale=0.02)
+
+
+def _csv(path: Path) -> list[dict[str, str]]:
+    with path.open(encoding="utf-8", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _plan(seeds: list[int] | None = None, rows: list[int] | None = None) -> Plan:
+    return table1_plan(seeds or [1, 2, 3], rows=rows, settings=SMALL)
+
+
+def test_outputs_from_fake_results(tmp_path: Path) -> None:
+    plan = _plan()
+    runner = FakeRunner()
+    outcome = run_experiment(plan, tmp_path, runner, jobs=3, progress=None)
+    assert len(runner.calls) == 120 and outcome.failed == 0
+    for name in ("runs.csv", "summary.json", "fig3_time.png", "fig3_area.png",
+                 "fig4_workers.png", "paper_comparison.md"):  # fmt: skip
+        p = tmp_path / name
+        assert p.is_file() and p.stat().st_size > 0, name
+    assert (tmp_path / "fig3_time.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = _csv(tmp_path / "runs.csv")
+    assert len(rows) == 120
+    r0 = rows[0]
+    assert (r0["run_id"], r0["config"], r0["density"], r0["seed"], r0["status"]) == (
+        "c01-d05-s1", "1", "0.05", "1", "ok",
+    )  # fmt: skip
+    for col in ("exploration_time_s", "explored_area_m2", "workers_employed.explorer",
+                "timing.sim_seconds_per_wall_second", "lower_bound_s", "failures_detected",
+                "failures_detected.count", "policy", "timed_out"):  # fmt: skip
+        assert col in r0, col
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["wall_time_s"] >= 0 and summary["runs"]["ok"] == 120
+    assert len(summary["groups"]) == 40
+    g = next(g for g in summary["groups"] if g["config"] == "7" and g["density"] == 0.05)
+    assert g["n"] == 3
+    # fake: 350 × 0.8 × (1 + 0.05) × (1.01, 1.02, 1.03) → mean 294 × 1.02
+    assert g["time_s"]["mean"] == pytest.approx(350 * 0.8 * 1.05 * 1.02, rel=1e-6)
+    lo, hi = g["time_s"]["ci95"]
+    assert lo < g["time_s"]["mean"] < hi
+    md = (tmp_path / "paper_comparison.md").read_text()
+    for c in CLAIMS:
+        assert f"| {c.number} | {c.statement} |" in md
+    # the fake saves exactly 20 % with TR: line 1 agrees in direction, −20.0 % measured
+    line1 = next(ln for ln in md.splitlines() if ln.startswith("| 1 |"))
+    assert "-20.0 % [-20.0 %, -20.0 %]" in line1 and "**agree**" in line1
+    line4 = next(ln for ln in md.splitlines() if ln.startswith("| 4 |"))
+    assert "**disagree**" in line4  # the fake adds 10 % area with TR: not "no change"
+    line8 = next(ln for ln in md.splitlines() if ln.startswith("| 8 |"))
+    assert "ratio 0.35" in line8 and "**agree**" in line8
+
+
+def test_crashing_run_recorded_failed_others_go_on(tmp_path: Path) -> None:
+    plan = _plan(seeds=[1, 2], rows=[1, 5])
+    runner = FakeRunner(crash={("table1-c05-d10", 2)})
+    outcome = run_experiment(plan, tmp_path, runner, jobs=2, progress=None)
+    assert len(runner.calls) == 8
+    assert outcome.failed == 1
+    bad = next(r for r in outcome.records if r.status == "failed")
+    assert bad.spec.run_id == "c05-d10-s2"
+    assert "the world process died" in bad.error
+    assert (tmp_path / bad.log).is_file()
+    rows = {r["run_id"]: r for r in _csv(tmp_path / "runs.csv")}
+    assert rows["c05-d10-s2"]["status"] == "failed"
+    assert rows["c05-d10-s2"]["log"] == "runs/c05-d10-s2/fcoord-run.log"
+    assert rows["c05-d10-s2"]["exploration_time_s"] == ""
+    assert sum(r["status"] == "ok" for r in rows.values()) == 7
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["runs"]["failed"] == 1
+    assert summary["failed_runs"][0]["run_id"] == "c05-d10-s2"
+    g = next(g for g in summary["groups"] if g["config"] == "5" and g["density"] == 0.10)
+    assert (g["runs"], g["n"], g["failed"]) == (2, 1, 1)
+    # the failed run drops only its own pair
+    xa, xb = pairs(outcome.records, [1], [5], "time_s")
+    assert len(xa) == len(xb) == 3
+
+
+def test_resume_skips_finished_runs(tmp_path: Path) -> None:
+    plan = _plan(seeds=[1, 2], rows=[1, 5])
+    first = FakeRunner(crash={("table1-c01-d05", 1)})
+    run_experiment(plan, tmp_path, first, progress=None)
+    assert len(first.calls) == 8
+    with pytest.raises(ExperimentError, match="--resume"):
+        run_experiment(plan, tmp_path, FakeRunner(), progress=None)
+    second = FakeRunner()
+    stream = io.StringIO()
+    outcome = run_experiment(plan, tmp_path, second, resume=True, progress=stream)
+    assert second.calls == [("table1-c01-d05", 1)]  # only the crashed one again
+    assert outcome.failed == 0
+    assert sum(r.resumed for r in outcome.records) == 7
+    assert "8/8" in stream.getvalue() and "resumed 7" in stream.getvalue()
+    assert not (tmp_path / "runs" / "c01-d05-s1" / "error.txt").exists()
+
+
+def test_resume_refuses_runs_of_another_scenario(tmp_path: Path) -> None:
+    run_experiment(_plan(seeds=[1], rows=[1]), tmp_path, FakeRunner(), progress=None)
+    other = table1_plan([1], rows=[1], settings=WorldSettings(world_size_m=9.6))
+    with pytest.raises(ExperimentError, match="different scenario"):
+        run_experiment(other, tmp_path, FakeRunner(), resume=True, progress=None)
+
+
+def test_run_directory_holds_the_scenario(tmp_path: Path) -> None:
+    plan = _plan(seeds=[4], rows=[13])
+    run_experiment(plan, tmp_path, FakeRunner(), progress=None)
+    sc = load_scenario(tmp_path / "runs" / "c13-d05-s4" / "input.toml")
+    assert sc == plan.runs[0].scenario
+
+
+def test_baselines_outputs(tmp_path: Path) -> None:
+    plan = baselines_plan(baseline_configs(), [1, 2], settings=SMALL)
+    outcome = run_experiment(plan, tmp_path, FakeRunner(), jobs=2, progress=None)
+    assert len(outcome.records) == 3 * 4 * 2 * 2
+    for name in ("runs.csv", "summary.json", "fig_time.png", "fig_area.png",
+                 "fig_workers.png", "comparison.md"):  # fmt: skip
+        assert (tmp_path / name).is_file(), name
+    md = (tmp_path / "comparison.md").read_text()
+    assert "| PF | frontier-nearest | 4 |" in md
+    assert "no significant difference" in md  # the fake ignores the policy
+
+
+def _est(lo: float, hi: float, n: int = 10) -> PairedEstimate:
+    return PairedEstimate(n, 1.0, 1.0, (lo + hi) / 2, lo, hi, 0.0, 0.0, 0.0)
+
+
+def test_verdict_rules() -> None:
+    less = Claim(0, "", (1,), (2,), "time_s", "direction", -0.195)
+    assert verdict(less, _est(-0.3, -0.1))[0] == "agree"
+    assert "inside our CI" in verdict(less, _est(-0.3, -0.1))[1]
+    assert "outside our CI" in verdict(less, _est(-0.1, -0.05))[1]
+    assert verdict(less, _est(0.05, 0.2))[0] == "disagree"
+    assert verdict(less, _est(-0.2, 0.05))[0] == "inconclusive"
+    assert verdict(less, _est(-0.3, -0.1, n=1))[0] == "inconclusive"
+    more = Claim(0, "", (1,), (2,), "area_m2", "direction", None, +1)
+    assert verdict(more, _est(0.01, 0.2))[0] == "agree"
+    same = Claim(0, "", (1,), (2,), "area_m2", "no_change")
+    assert verdict(same, _est(-0.05, 0.04))[0] == "agree"
+    assert verdict(same, _est(0.05, 0.1))[0] == "disagree"
+    ratio = Claim(0, "", (1,), (2,), "time_s", "ratio", 0.35)
+    assert verdict(ratio, _est(-0.7, -0.6))[0] == "agree"
+    assert verdict(ratio, _est(-0.5, -0.4))[0] == "disagree"
+
+
+def test_execute_rejects_bad_jobs(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="jobs"):
+        execute([], tmp_path, FakeRunner(), jobs=0)
+
+
+# --- the real subprocess machinery, with a stand-in for `fcoord run` -------------------------
+class _ScriptRunner(SubprocessRunner):
+    """Runs a tiny Python script in place of `fcoord run` (same process handling)."""
+
+    def __init__(self, script: str, wall_limit_s: float = 30.0) -> None:
+        super().__init__("processes", wall_limit_s)
+        self.script = script
+
+    def command(self, toml: Path, seed: int, out_dir: Path) -> list[str]:
+        return [sys.executable, "-c", self.script, str(toml), str(seed), str(out_dir)]
+
+
+WRITE_RESULTS = (
+    "import json, sys, pathlib; out = pathlib.Path(sys.argv[3]);"
+    "(out / 'results.json').write_text(json.dumps({'exploration_time_s': 1.0, 'seed': "
+    "int(sys.argv[2])}))"
+)
+
+
+def test_subprocess_runner_reads_results_and_records_exit_codes(tmp_path: Path) -> None:
+    plan = _plan(seeds=[1], rows=[1])
+    ok = execute(plan.runs, tmp_path / "a", _ScriptRunner(WRITE_RESULTS))
+    assert [r.status for r in ok] == ["ok", "ok"]
+    assert ok[0].results == {"exploration_time_s": 1.0, "seed": 1}
+    crash = "import sys; print('Traceback: kaboom', file=sys.stderr); sys.exit(3)"
+    bad = execute(plan.runs, tmp_path / "b", _ScriptRunner(crash), jobs=2)
+    assert [r.status for r in bad] == ["failed", "failed"]
+    assert "exited with code 3" in bad[0].error and "kaboom" in bad[0].error
+    assert "kaboom" in (tmp_path / "b" / bad[0].log).read_text()
+    silent = execute(plan.runs[:1], tmp_path / "c", _ScriptRunner("pass"))
+    assert "wrote no results.json" in silent[0].error
+
+
+def test_subprocess_runner_kills_a_stuck_run(tmp_path: Path) -> None:
+    plan = _plan(seeds=[1], rows=[1])
+    recs = execute(plan.runs[:1], tmp_path, _ScriptRunner("import time; time.sleep(60)", 0.5))
+    assert recs[0].status == "failed" and "killed" in recs[0].error
+    assert recs[0].wall_s < 10
+
+
+# --- the command line ------------------------------------------------------------------------
+def test_cli_table1_with_a_fake_runner(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import deploy.cmd_experiment as cmd
+
+    fake = FakeRunner()
+    monkeypatch.setattr(cmd, "SubprocessRunner", lambda **_kw: fake)
+    out = tmp_path / "exp"
+    argv = ["experiment", "table1", "--seeds", "2", "--jobs", "2", "--out", str(out),
+            "--configs", "1,5,7-8", "--world-size", "8", "--timeout-scale", "0.02"]  # fmt: skip
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "wall time" in captured.out and "16 of 16 runs ok" in captured.out
+    assert "16/16" in captured.err
+    assert len(fake.calls) == 16
+    sc = load_scenario(out / "runs" / "c07-d10-s2" / "input.toml")
+    assert sc.world.size_m == 8.0 and sc.run.timeout_s == pytest.approx(300.0)
+    assert main(argv) == 2  # not again into the same directory without --resume
+    assert "--resume" in capsys.readouterr().err
+    assert main([*argv, "--resume"]) == 0
+    assert len(fake.calls) == 16
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--configs", "0,3"], "1..20"),
+        (["--seeds", "0"], "--seeds"),
+        (["--jobs", "0"], "--jobs"),
+        (["--timeout-scale", "0"], "--timeout-scale"),
+        (["--densities", "0.95"], "density"),
+    ],
+)
+def test_cli_user_errors_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
+) -> None:
+    argv = ["experiment", "table1", "--out", str(tmp_path / "x"), *extra]
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_baselines_rejects_unknown_policy(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["experiment", "baselines", "--out", str(tmp_path), "--policies", "paper,greedy"]
+    assert main(argv) == 2
+    assert "greedy" in capsys.readouterr().err
