@@ -96,7 +96,7 @@ def generate_world(
     lo_p, hi_p = bog_patch_m
     if not (0 < lo_b <= hi_b and 0 < lo_p <= hi_p):
         raise ValueError(
-            f"block/patch sizes must be 0 < lo <= hi, got {obstacle_block_m}, {bog_patch_m}"
+            f"obstacle_block_m={obstacle_block_m} and bog_patch_m={bog_patch_m} need 0 < lo <= hi"
         )
     if start is None:
         start = (n * cell_size / 2.0, n * cell_size / 2.0)

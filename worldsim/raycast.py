@@ -148,7 +148,7 @@ class RayCaster:
         dx, dy = np.cos(th), np.sin(th)
         c0 = np.floor(gx).astype(np.intp)
         r0 = np.floor(gy).astype(np.intp)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):
             # An axis-parallel ray never crosses the other lines: a huge finite step keeps the
             # arithmetic free of inf * 0 while putting those crossings beyond any range.
             tdx = np.minimum(1.0 / np.abs(dx), _HUGE)
