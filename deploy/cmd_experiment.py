@@ -58,8 +58,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (default 1)")
     p.add_argument("--out", type=Path, required=True, help="experiment directory")
     p.add_argument("--resume", action="store_true", help="skip runs whose results.json exists")
-    p.add_argument("--hosting", choices=("processes", "tasks"), default="processes",
-                   help="robots as OS processes (default) or asyncio tasks, per run")  # fmt: skip
+    # Default tasks: one process per run with the robots as asyncio tasks over real Zenoh
+    # sessions (DESIGN: "tasks (tests, large batches)").  Measured on this 2-core machine, a
+    # run hosted as processes spends 9-15 s starting its robots with --jobs 2, which alone
+    # would take 200 runs past the 20-minute budget; as tasks setup is about 1 s.
+    p.add_argument("--hosting", choices=("processes", "tasks"), default="tasks",
+                   help="robots of each run as asyncio tasks in one process (default; fast "
+                   "setup) or one OS process each (CF by a real SIGKILL)")  # fmt: skip
     p.add_argument("--world-size", type=float, default=38.4, metavar="M",
                    help="world side in metres (default the paper's 38.4)")  # fmt: skip
     p.add_argument("--timeout-scale", type=float, default=1.0, metavar="F",

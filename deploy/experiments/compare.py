@@ -180,9 +180,13 @@ def _extra_explorers(
     return "disagree", "more than six additional explorers on average", ours
 
 
-def _available(plan: Plan, claim: Claim) -> bool:
+def _present(plan: Plan, claim: Claim) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The claim's configuration pairs (a[i], b[i]) of which both were part of the plan."""
     keys = {c.key for c in plan.configs}
-    return all(str(c) in keys for c in (*claim.a, *claim.b))
+    both = [
+        (a, b) for a, b in zip(claim.a, claim.b, strict=True) if str(a) in keys and str(b) in keys
+    ]
+    return tuple(a for a, _ in both), tuple(b for _, b in both)
 
 
 def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: float) -> str:
@@ -225,15 +229,18 @@ def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: floa
                 f"| {claim.number} | {claim.statement} | – | – | {ours} | **{v}** | {why} |"
             )
             continue
-        if not _available(plan, claim):
+        a, b = _present(plan, claim)
+        if not a:
             lines.append(
                 f"| {claim.number} | {claim.statement} | 0 | – | not run | **inconclusive** | "
                 f"configurations {_cfgs(claim)} were not all part of this experiment |"
             )
             continue
-        xa, xb = pairs(records, claim.a, claim.b, claim.metric)
+        xa, xb = pairs(records, a, b, claim.metric)
         est = paired_bootstrap(xa, xb, n_boot=N_BOOT, seed=1000 + i)
         v, why = verdict(claim, est)
+        if len(a) < len(claim.a):
+            why += f" (only configurations {_cfgs_of(a, b)} were run)"
         unit = METRICS[claim.metric][1]
         means = "–" if est.mean_a is None else f"{est.mean_a:.0f} / {est.mean_b:.0f} {unit}"
         lines.append(
@@ -241,7 +248,7 @@ def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: floa
             f"{_ours(claim, est)} | **{v}** | {why} |"
         )
         for d in plan.densities:
-            da, db = pairs(records, claim.a, claim.b, claim.metric, density=d)
+            da, db = pairs(records, a, b, claim.metric, density=d)
             e = paired_bootstrap(da, db, n_boot=N_BOOT, seed=2000 + i)
             per_density.append(
                 f"| {claim.number} | {round(100 * d)} % | {e.n} | {_ours(claim, e)} |"
@@ -265,7 +272,11 @@ def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: floa
 
 
 def _cfgs(claim: Claim) -> str:
-    return ", ".join(str(c) for c in (*claim.a, *claim.b))
+    return _cfgs_of(claim.a, claim.b)
+
+
+def _cfgs_of(a: Sequence[int], b: Sequence[int]) -> str:
+    return ", ".join(str(c) for c in (*a, *b))
 
 
 def _ours(claim: Claim, est: PairedEstimate) -> str:

@@ -257,3 +257,13 @@ def test_cli_baselines_rejects_unknown_policy(
     argv = ["experiment", "baselines", "--out", str(tmp_path), "--policies", "paper,greedy"]
     assert main(argv) == 2
     assert "greedy" in capsys.readouterr().err
+
+
+def test_comparison_uses_the_pairs_present_in_a_subset(tmp_path: Path) -> None:
+    plan = _plan(seeds=[1, 2], rows=[1, 5, 7])
+    run_experiment(plan, tmp_path, FakeRunner(), progress=None)
+    md = (tmp_path / "paper_comparison.md").read_text()
+    line1 = next(ln for ln in md.splitlines() if ln.startswith("| 1 |"))
+    assert "| 4 |" in line1 and "only configurations 1, 5 were run" in line1
+    line3 = next(ln for ln in md.splitlines() if ln.startswith("| 3 |"))
+    assert "not run" in line3 and "**inconclusive**" in line3
