@@ -175,9 +175,12 @@ class RayCaster:
         # rec[i, k]: flat index of the k-th cell ray i entered (column 0: its start), or -1.
         n_col = int(n_cross.max(initial=0)) + 1
         # Stored step-major (rec_t[k, i]) so each step writes one contiguous row.
-        rec_t = np.full((n_col, n) if want_cells else (0, 0), -1, dtype=np.int32)
+        # Columns 0..last[i] of ray i are its cells (start, free cells, hit cell); the rest is
+        # never read, so the array need not be initialised.
+        rec_t = np.empty((n_col, n) if want_cells else (0, 0), dtype=np.int32)
         if want_cells:
-            rec_t[0] = np.where(start_code != _OUTSIDE, start_flat, -1)
+            rec_t[0] = start_flat
+        last = np.where(start_code == _FREE, n_cross, np.where(start_code == _OBSTACLE, 0, -1))
         step = 0
         # Iterative Amanatides-Woo over all live rays at once, compacting as rays stop.
         ids = np.flatnonzero((start_code == _FREE) & (n_cross > 0))
@@ -197,13 +200,14 @@ class RayCaster:
             step += 1
             free = code == _FREE
             if want_cells:
-                rec_t[step, ids] = np.where(live & (code != _OUTSIDE), flat, -1)
+                rec_t[step, ids] = flat
             stop = ~free & live
             if stop.any():
                 st = ids[stop]
                 t_end[st] = np.minimum(tmx[stop], tmy[stop])
                 stop_flat[st] = flat[stop]
                 stop_code[st] = code[stop]
+                last[st] = np.where(code[stop] == _OBSTACLE, step, step - 1)
             live &= free & (left > 0)
             np.add(tmx, tdx_a, out=tmx, where=go_x)
             np.logical_not(go_x, out=go_y)
@@ -225,9 +229,9 @@ class RayCaster:
         empty = np.zeros(0, dtype=np.intp)
         if not want_cells:
             return RayHits(ranges, hit, hit_rows, hit_cols, empty, empty, empty)
-        rec = rec_t.T
-        seen_ray, col = np.nonzero(rec >= 0)  # row-major: grouped by ray, in ray order
-        seen_flat = rec[seen_ray, col].astype(np.intp)
+        valid = np.arange(n_col)[None, :] <= last[:, None]
+        seen_ray, col = np.nonzero(valid)  # row-major: grouped by ray, in ray order
+        seen_flat = rec_t[col, seen_ray].astype(np.intp)
         return RayHits(
             ranges=ranges,
             hit=hit,
