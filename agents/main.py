@@ -12,14 +12,15 @@ import logging
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from agents.base_station import BaseStation, HandoverTimeout
 from agents.coordination.team import TeamConfig, load_team
-from agents.manager import Manager
 from agents.runtime import AgentConfig, Role, serve
-from agents.worker import Worker
-from protocol.team import GroupTask
-from worldsim.server import ClockWorld
+
+if TYPE_CHECKING:
+    from protocol.team import GroupTask
+
+# Roles are imported where they are built: a worker process need not import the world.
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +64,8 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
     )
     role: Role
     if options.robot == "base":
+        from agents.base_station import BaseStation
+
         role = BaseStation(
             options.team.read_text(encoding="utf-8"),
             team_source=str(options.team),
@@ -70,6 +73,8 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
         )
         return AgentConfig(robot="base", tier="base", **common), role  # type: ignore[arg-type]
     if options.robot == "world":
+        from worldsim.server import ClockWorld
+
         if options.scenario is not None:
             role = _stepped_world(options.scenario, team, options.out_dir)
         else:
@@ -83,13 +88,17 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
         )
     tier = robots[options.robot].tier
     if tier == "grandmother":
+        from agents.manager import Manager
+
         role = Manager(
             events_path=options.events,
             pulse_period=options.pulse_period,
             miss_limit=options.miss_limit,
         )
     else:
-        role = Worker(tier=tier)
+        from agents.worker import Worker
+
+        role = Worker(tier=tier, team=team)
     return AgentConfig(robot=options.robot, tier=tier, **common), role  # type: ignore[arg-type]
 
 
@@ -142,6 +151,8 @@ def _stepped_world(path: Path, team: TeamConfig, out_dir: Path | None) -> Role:
 def run_agent(options: AgentOptions) -> int:
     configure_logging(options.robot, options.log_level)
     config, role = build(options)
+    from agents.base_station import HandoverTimeout
+
     failed: list[BaseException] = []
     try:
         asyncio.run(serve(config, role))

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+import numpy as np
+
 from agents.coordination.team import TeamConfig, TeamConfigError, parse_team
 from agents.health import Health, HealthEvent, HealthTracker
 from agents.roles.base import Brain, StepInput, StepOutput
@@ -35,7 +37,7 @@ from protocol.messages import (
     Pulse,
     Status,
 )
-from protocol.team import GroupTask
+from protocol.team import GroupTask, Patch, PatchAck
 
 log = logging.getLogger("fcoord.manager")
 
@@ -67,6 +69,8 @@ class Manager:
     _events_file: IO[str] | None = None
     _rt: Runtime | None = None
     _brain: Brain | None = None
+    _held: dict[str, list[str]] = field(default_factory=dict)
+    acked: dict[str, list[np.ndarray]] = field(default_factory=dict)
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
@@ -96,6 +100,8 @@ class Manager:
         finally:
             if self._events_file is not None:
                 self._events_file.close()
+            if self.events_path is not None:
+                self.write_final(self.events_path.parent)
 
     async def _check_loop(self, rt: Runtime) -> None:
         assert self.tracker is not None
@@ -114,14 +120,47 @@ class Manager:
     def _on_output(self, inp: StepInput, out: StepOutput) -> None:
         rt = self._rt
         assert rt is not None
-        roles = getattr(self._brain, "roles", None)
-        if callable(roles):  # a manager brain tells who holds which task now
-            for robot, role in roles().items():
-                self.roles[robot] = role
         for rec in out.records:
             self.record(
                 HealthEvent(rec.robot, rec.event, rec.cause, time.time(), inp.now), rec.detail
             )
+        self._note_acks(inp, out)
+        allocation = getattr(self._brain, "allocation", None)
+        if allocation is not None and self.team is not None:
+            held = {
+                r.name: list(allocation.tasks_of(r.name))
+                for r in self.team.robots
+                if r.name != rt.name
+            }
+            if held != self._held:
+                self._held = held
+                for robot, tasks in held.items():
+                    self.roles[robot] = "+".join(tasks) if tasks else "spare"
+                self.record(
+                    HealthEvent(rt.name, "roles", "", time.time(), inp.now),
+                    json.dumps({"roles": held}, sort_keys=True),
+                )
+
+    def _note_acks(self, inp: StepInput, out: StepOutput) -> None:
+        """Keep, per robot, every map cell the manager has acknowledged (for audits)."""
+        patches = {
+            (sender, body.seq): body.cells for sender, body in inp.mails if isinstance(body, Patch)
+        }
+        for to, body in out.mails:
+            if isinstance(body, PatchAck) and (to, body.seq) in patches:
+                cells = np.frombuffer(patches[(to, body.seq)], dtype="<i4")
+                self.acked.setdefault(to, []).append(cells.astype(np.int32))
+
+    def write_final(self, run_dir: Path) -> None:
+        """The global map (OccupancyGrid states) and each robot's acknowledged cells."""
+        brain_map = getattr(self._brain, "map", None)
+        if brain_map is None:
+            return
+        np.save(run_dir / "global_map.npy", np.asarray(brain_map.states(), dtype=np.int8))
+        (run_dir / "acked").mkdir(exist_ok=True)
+        for robot, chunks in self.acked.items():
+            cells = np.unique(np.concatenate(chunks)) if chunks else np.zeros(0, np.int32)
+            np.save(run_dir / "acked" / f"{robot}.npy", cells)
 
     # --- handlers ----------------------------------------------------------------------
     def on_handover(self, key: str, message: Message) -> None:

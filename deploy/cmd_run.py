@@ -128,7 +128,8 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
     )
     emp = r["workers_employed"]
     print(
-        f"  workers employed: {emp.get('planner', 0)} planner(s), {emp.get('explorer', 0)} explorer(s)"
+        f"  workers employed: {emp.get('planner', 0)} planner(s), "
+        f"{emp.get('explorer', 0)} explorer(s)"
     )
     for f in r["failures_detected"]:
         print(f"  detected {f['kind']} of {f['robot']} at {f['sim_time_s']:.1f} s")

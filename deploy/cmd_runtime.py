@@ -63,13 +63,8 @@ def _add_timing(p: argparse.ArgumentParser) -> None:
     )
 
 
-def register(sub: Any, bench_sub: Any) -> None:
-    p = sub.add_parser(
-        "agent",
-        help="run one agent (a robot, 'base' or 'world')",
-        description="Run one agent process. NAME is a robot of the team file, "
-        "'base' (the base station) or 'world' (the world simulator).",
-    )
+def register_agent(p: argparse.ArgumentParser) -> None:
+    """The ``agent`` command's arguments (also used by ``python -m agents``)."""
     p.add_argument("--robot", required=True, metavar="NAME")
     p.add_argument("--team", required=True, type=Path, metavar="FILE", help="team file (TOML)")
     p.add_argument(
@@ -107,6 +102,16 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--log-level", default="INFO")
     _add_timing(p)
     p.set_defaults(func=cmd_agent)
+
+
+def register(sub: Any, bench_sub: Any) -> None:
+    p = sub.add_parser(
+        "agent",
+        help="run one agent (a robot, 'base' or 'world')",
+        description="Run one agent process. NAME is a robot of the team file, "
+        "'base' (the base station) or 'world' (the world simulator).",
+    )
+    register_agent(p)
 
     p = sub.add_parser(
         "deploy",

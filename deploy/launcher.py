@@ -131,6 +131,7 @@ class Deployment:
     _subs: list[Any] = field(default_factory=list)
     _loop: asyncio.AbstractEventLoop | None = None
     _router: Any = None
+    _live: set[str] = field(default_factory=set)
     _event_waiters: list[tuple[Callable[[Event], bool], asyncio.Future[Event]]] = field(
         default_factory=list
     )
@@ -202,6 +203,13 @@ class Deployment:
         self._subs.append(
             self.session.declare_subscriber(
                 self.keys.events, zenoh.handlers.Callback(self._on_event_sample, indirect=False)
+            )
+        )
+        self._subs.append(
+            self.session.liveliness().declare_subscriber(
+                self.keys.all_alive,
+                zenoh.handlers.Callback(self._on_token_sample, indirect=False),
+                history=True,
             )
         )
         await self.wait_ready()
@@ -304,7 +312,7 @@ class Deployment:
         deadline = time.monotonic() + self.options.ready_timeout
         missing = expected
         while True:
-            present = await asyncio.to_thread(self._tokens)
+            present = self._tokens()
             missing = expected - present
             base = self.children["base"].poll()
             if not missing and base == 0:
@@ -318,14 +326,17 @@ class Deployment:
             if time.monotonic() > deadline:
                 what = f"no token from {', '.join(sorted(missing))}" if missing else "no handover"
                 raise DeployError(f"not ready after {self.options.ready_timeout} s: {what}")
-            await asyncio.sleep(0.1)
+            await asyncio.sleep(0.05)
 
     def _tokens(self) -> set[str]:
-        out: set[str] = set()
-        for reply in self.session.liveliness().get(self.keys.all_alive, timeout=2.0):
-            if reply.ok is not None:
-                out.add(self.keys.sender_of(str(reply.ok.key_expr)))
-        return out
+        return set(self._live)
+
+    def _on_token_sample(self, sample: zenoh.Sample) -> None:
+        name = self.keys.sender_of(str(sample.key_expr))
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._live.add(name)  # set operations are atomic under the GIL
+        else:
+            self._live.discard(name)
 
     # --- events --------------------------------------------------------------------------
     def _on_event_sample(self, sample: zenoh.Sample) -> None:

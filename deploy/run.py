@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from deploy.launcher import DeployError, DeployOptions, Deployment
+from deploy.launcher import DeployError, Deployment, DeployOptions
 from deploy.scenario import (
     Failure,
     Resolved,
@@ -251,19 +251,15 @@ def collect_results(
     employed: dict[str, set[str]] = {"planner": set(), "explorer": set()}
     first_explorers: list[str] = []
     for e in events:
-        if e["event"] in ("devolved", "reallocation", "roles"):
-            try:
-                roles = json.loads(e.get("detail") or "{}")
-            except ValueError:
-                continue
-            if not isinstance(roles, dict):
-                continue
-            for robot, tasks in roles.get("roles", roles).items():
-                for t in tasks if isinstance(tasks, list) else [tasks]:
-                    if t in employed:
-                        employed[t].add(robot)
-                        if e["event"] == "devolved" and t == "explorer":
-                            first_explorers.append(robot)
+        if e["event"] != "roles":
+            continue
+        held = json.loads(e.get("detail") or "{}").get("roles", {})
+        for robot, tasks in held.items():
+            for t in tasks:
+                if t in employed:
+                    employed[t].add(robot)
+        if not first_explorers:
+            first_explorers = sorted(r for r, tasks in held.items() if "explorer" in tasks)
     failures = [
         {"robot": e["robot"], "kind": e["cause"], "sim_time_s": e["sim_time"]}
         for e in events
@@ -272,7 +268,7 @@ def collect_results(
     realloc_rounds = sorted(
         {round(e["sim_time"], 6) for e in events if e["event"] == "reallocation"}
     )
-    lb = lower_bound_s(world, team, sorted(set(first_explorers)))
+    lb = lower_bound_s(world, team, first_explorers)
     return {
         "scenario": resolved.name,
         "seed": resolved.seed,
@@ -313,7 +309,7 @@ def render_map(out: Path, world: World, results: dict[str, Any]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rgb = np.full(world.occupied.shape + (3,), 0.78)  # unknown: grey
+    rgb = np.full((*world.occupied.shape, 3), 0.78)  # unknown: grey
     truth = out / "truth.npz"
     trails: dict[str, np.ndarray] = {}
     seen = np.zeros(world.occupied.shape, dtype=bool)
@@ -353,7 +349,8 @@ def render_map(out: Path, world: World, results: dict[str, Any]) -> None:
     status = "timed out" if results["timed_out"] else "complete"
     ax.set_title(
         f"{results['scenario']} seed {results['seed']}: {status} at "
-        f"{results['exploration_time_s']:.0f} s, {100 * results['explored_fraction']:.1f} % explored"
+        f"{results['exploration_time_s']:.0f} s, "
+        f"{100 * results['explored_fraction']:.1f} % explored"
     )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -213,7 +213,9 @@ def resolve_team(
     known = {t.name for t in team.tasks}
     for name in q:
         if name not in known:
-            raise ScenarioError(f"team.quantities: no task {name!r} in {path} (tasks: {sorted(known)})")
+            raise ScenarioError(
+                f"team.quantities: no task {name!r} in {path} (tasks: {sorted(known)})"
+            )
     if out is None:
         raise ScenarioError("team.quantities needs an output directory for the patched team file")
     text = path.read_text(encoding="utf-8")

@@ -108,7 +108,8 @@ class SteppedWorld:
     timeout_s: float = 15_000.0
     breakpoints: Sequence[float] = ()
     scan_period: float = 0.5  # sim seconds between line scans of a moving body
-    quantum: float = 0.1  # sim seconds a mail takes
+    quantum: float = 0.5  # sim seconds a mail takes
+    align: float = 0.5  # body events wake their agents on this grid of sim time
     seed: int = 0
     out_dir: Path | None = None
     ready_timeout: float = 60.0  # wall seconds to wait for every participant's first Done
@@ -126,6 +127,8 @@ class SteppedWorld:
     _bp: list[float] = field(default_factory=list)
     rejected_commands: int = 0
     _complete: bool = False
+    releases: int = 0
+    wall: dict[str, float] = field(default_factory=lambda: {"release": 0.0, "physics": 0.0})
 
     def __post_init__(self) -> None:
         self.sim = Sim(self.world, seed=self.seed)
@@ -194,7 +197,10 @@ class SteppedWorld:
                 continue
             due = self.sched.due(now)
             if due:
+                t0 = time.perf_counter()
                 await self._release(rt, due)
+                self.wall["release"] += time.perf_counter() - t0
+                self.releases += len(due)
             if self._complete:
                 self.finished = "complete"
                 break
@@ -212,7 +218,9 @@ class SteppedWorld:
             delay = pacer.delay(t_next)
             if delay > 0:
                 await asyncio.sleep(delay)
+            t0 = time.perf_counter()
             self._advance(max(t_next, now))
+            self.wall["physics"] += time.perf_counter() - t0
         self.write_truth()
         while True:  # stay up (and keep answering status) until the driver stops us
             self._status(rt, "finished", detail=self.finished)
@@ -294,9 +302,19 @@ class SteppedWorld:
                 self._refuse(name, cmd.op, str(exc))
 
     def _advance(self, t: float) -> None:
+        """Physics up to ``t``, stopping early for a body event — then on to the next
+        multiple of ``align`` so that agents woken by events in the same window share one
+        superstep (fewer round trips; a body waits at most ``align`` for its agent)."""
+        res = self._advance_to(t, until_event=True)
+        if res and self.sim.now < t - 1e-9 and self.align > 0:
+            grid = math.ceil(self.sim.now / self.align - 1e-9) * self.align
+            if grid > self.sim.now + 1e-9:
+                self._advance_to(min(grid, t), until_event=False)
+
+    def _advance_to(self, t: float, *, until_event: bool) -> int:
         scanners = [n for n in self._obs if n in self.sim.agents and self.sim.state(n).moving]
         res = self.sim.advance_until(
-            t, until_event=True, scan_period=self.scan_period, scanners=scanners
+            t, until_event=until_event, scan_period=self.scan_period, scanners=scanners
         )
         cols = self.world.cols
         for scan in res.scans:
@@ -319,6 +337,7 @@ class SteppedWorld:
             else:
                 buf.blocked = True
             self.sched.body_event(ev.robot)
+        return len(res.events)
 
     def _refuse(self, robot: str, what: str, reason: str) -> None:
         """Count a refused command and tell its sender why."""
@@ -460,6 +479,9 @@ class SteppedWorld:
             "explorable_m2": cov.explorable_m2,
             "coverage": cov.fraction,
             "rejected_commands": self.rejected_commands,
+            "releases": self.releases,
+            "wall_release_s": round(self.wall["release"], 3),
+            "wall_physics_s": round(self.wall["physics"], 3),
         }
 
     def write_truth(self) -> None:
