@@ -154,7 +154,10 @@ def _report(outcome: ExperimentOutcome, out: Path) -> None:
             print(f"  failed {r.spec.run_id}: {r.error} (log: {out / r.log})")
     for p in outcome.outputs:
         print(f"  wrote {p}")
-    print(f"wall time {outcome.wall_time_s:.1f} s (recorded in {out / 'summary.json'})")
+    print(
+        f"wall time {outcome.wall_time_s:.1f} s (this session {outcome.session_wall_s:.1f} s; "
+        f"recorded in {out / 'summary.json'})"
+    )
 
 
 def cmd_table1(args: argparse.Namespace) -> int:

@@ -241,6 +241,9 @@ def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: floa
         v, why = verdict(claim, est)
         if len(a) < len(claim.a):
             why += f" (only configurations {_cfgs_of(a, b)} were run)"
+        ta, tb = _timed_out(records, a), _timed_out(records, b)
+        if ta or tb:
+            why += f"; timed out: {ta} run(s) of A, {tb} of B (counted at the timeout)"
         unit = METRICS[claim.metric][1]
         means = "–" if est.mean_a is None else f"{est.mean_a:.0f} / {est.mean_b:.0f} {unit}"
         lines.append(
@@ -269,6 +272,15 @@ def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: floa
         "",
     ]
     return "\n".join(lines)
+
+
+def _timed_out(records: Sequence[RunRecord], configs: Sequence[int]) -> int:
+    keys = {str(c) for c in configs}
+    return sum(
+        1
+        for r in ok_results(records)
+        if r.spec.config in keys and r.results is not None and r.results.get("timed_out")
+    )
 
 
 def _cfgs(claim: Claim) -> str:

@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from deploy.experiments.compare import baselines_comparison, paper_comparison
 from deploy.experiments.execute import ResumeMismatch, Runner, RunRecord, execute
@@ -25,8 +25,9 @@ class ExperimentError(ValueError):
 @dataclass(frozen=True, slots=True)
 class ExperimentOutcome:
     records: tuple[RunRecord, ...]
-    wall_time_s: float
+    wall_time_s: float  # over all sessions (a resumed experiment adds its earlier ones)
     outputs: tuple[Path, ...]
+    session_wall_s: float = 0.0
 
     @property
     def failed(self) -> int:
@@ -50,19 +51,7 @@ def run_experiment(
             f"{out} already holds runs; pass --resume to finish them or choose a new --out"
         )
     out.mkdir(parents=True, exist_ok=True)
-    (out / "experiment.json").write_text(
-        json.dumps(
-            {
-                "experiment": plan.kind,
-                "run_ids": [s.run_id for s in plan.runs],
-                "jobs": jobs,
-                "hosting": hosting,
-            },
-            indent=2,
-        )
-        + "\n",
-        encoding="utf-8",
-    )
+    sessions = _sessions(out / "experiment.json") if resume else []
     t0 = time.monotonic()
     try:
         records = execute(
@@ -77,8 +66,35 @@ def run_experiment(
     except ResumeMismatch as exc:
         raise ExperimentError(str(exc)) from exc
     wall = time.monotonic() - t0
-    outputs = write_outputs(plan, records, out, wall, jobs, hosting)
-    return ExperimentOutcome(tuple(records), wall, outputs)
+    sessions.append(
+        {"wall_time_s": round(wall, 3), "ran": sum(not r.resumed for r in records), "jobs": jobs}
+    )
+    (out / "experiment.json").write_text(
+        json.dumps(
+            {
+                "experiment": plan.kind,
+                "run_ids": [s.run_id for s in plan.runs],
+                "hosting": hosting,
+                "sessions": sessions,
+            },
+            indent=2,
+        )
+        + "\n",
+        encoding="utf-8",
+    )
+    total = sum(float(x["wall_time_s"]) for x in sessions)
+    outputs = write_outputs(plan, records, out, total, jobs, hosting, sessions)
+    return ExperimentOutcome(tuple(records), total, outputs, wall)
+
+
+def _sessions(path: Path) -> list[dict[str, Any]]:
+    """The wall times of earlier sessions of a resumed experiment (its total adds them)."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    found = doc.get("sessions", []) if isinstance(doc, dict) else []
+    return [x for x in found if isinstance(x, dict) and "wall_time_s" in x]
 
 
 def write_outputs(
@@ -88,11 +104,18 @@ def write_outputs(
     wall_time_s: float,
     jobs: int,
     hosting: str,
+    sessions: list[dict[str, Any]] | None = None,
 ) -> tuple[Path, ...]:
     csv_path = out / "runs.csv"
     write_runs_csv(records, csv_path)
     summary = write_summary(
-        plan, records, out / "summary.json", wall_time_s=wall_time_s, jobs=jobs, hosting=hosting
+        plan,
+        records,
+        out / "summary.json",
+        wall_time_s=wall_time_s,
+        jobs=jobs,
+        hosting=hosting,
+        extra={"sessions": sessions or []},
     )
     figs = write_figures(plan, summary["groups"], out)
     if plan.kind == "table1":

@@ -114,6 +114,11 @@ def test_resume_skips_finished_runs(tmp_path: Path) -> None:
     assert sum(r.resumed for r in outcome.records) == 7
     assert "8/8" in stream.getvalue() and "resumed 7" in stream.getvalue()
     assert not (tmp_path / "runs" / "c01-d05-s1" / "error.txt").exists()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert len(summary["sessions"]) == 2 and summary["sessions"][1]["ran"] == 1
+    assert summary["wall_time_s"] == pytest.approx(
+        sum(x["wall_time_s"] for x in summary["sessions"]), abs=1e-3
+    )
 
 
 def test_resume_refuses_runs_of_another_scenario(tmp_path: Path) -> None:
