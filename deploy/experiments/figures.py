@@ -147,7 +147,7 @@ def metric_figure(
     note = _timeout_marks(ax, plan, top) if timeouts else ""
     ax.set_ylabel(ylabel)
     ax.set_title(title, pad=16)
-    ax.set_ylim(bottom=0)
+    ax.set_ylim(0, max(ax.get_ylim()[1], 1.08 * top))
     ax.legend(fontsize=8, loc="upper left")
     fig.subplots_adjust(bottom=0.3, top=0.88, left=0.07, right=0.99)
     _caption(fig, plan, note + extra_caption)
