@@ -84,12 +84,19 @@ class _Driver:
     status: asyncio.Queue[WorldStatus] = field(default_factory=asyncio.Queue)
     last: WorldStatus | None = None
     injected: list[dict[str, Any]] = field(default_factory=list)
+    resumes: dict[float, WorldControl] = field(default_factory=dict)
 
     def on_status(self, msg: Message) -> None:
         if isinstance(msg, WorldStatus):
             self.status.put_nowait(msg)
 
     async def breakpoint(self, bp: float) -> None:
+        """Inject what is due at ``bp`` once, then tell the world to resume.  The world
+        repeats its ``paused`` status until it hears the resume, so a repeat only resends
+        the resume (never injects twice)."""
+        if bp in self.resumes:
+            self.d.publish(self.d.keys.world_control, self.resumes[bp])
+            return
         due = [f for f in self.failures if abs(f.at_s - bp) < 1e-6]
         faults: list[Fault] = []
         for f in due:
@@ -120,10 +127,11 @@ class _Driver:
                 self.injected.append(
                     {"robot": f.robot, "kind": "PF", "sim_time_s": bp, "mode": f.mode}
                 )
-        self.d.publish(
-            self.d.keys.world_control,
-            WorldControl(sender="operator", action="resume", breakpoint=bp, faults=tuple(faults)),
+        resume = WorldControl(
+            sender="operator", action="resume", breakpoint=bp, faults=tuple(faults)
         )
+        self.resumes[bp] = resume
+        self.d.publish(self.d.keys.world_control, resume)
 
 
 async def run_scenario(opts: RunOptions) -> dict[str, Any]:
