@@ -67,6 +67,7 @@ class Assign(_Body):
     explorers: tuple[Name, ...] = ()
     task_score_feedback: bool = False
     reason: Annotated[str, Field(max_length=512)] = ""
+    task: GroupTask | None = None  # the area, bog mask and switches (planners, explorers)
 
 
 class TaskScores(_Body):
@@ -89,22 +90,34 @@ class AchievementEntry(_Body):
 
 
 class Achievement(_Body):
-    """Worker → manager: achievement RA and expected RA′ over one interval (eq 7)."""
+    """Worker → manager: achievement RA and expected RA′ over one interval (eq 7).
+
+    ``work_s``: per task, sim seconds of the interval the robot had work for it (an
+    explorer: a local world to reach or cover) — the manager's t_e for ECT (eq 16).
+    """
 
     type: Literal["achievement"] = "achievement"
     interval: Count
     t0: NonNeg
     t1: NonNeg
     entries: tuple[AchievementEntry, ...]
+    work_s: dict[Name, NonNeg] = Field(default_factory=dict)
 
 
 class Patch(_Body):
-    """Explorer → manager and planner: map cells that changed.  Resent until acknowledged."""
+    """Explorer → manager and planner: map cells that changed.  Resent until acknowledged.
+
+    ``cells``: int32 flat indices; ``states``: the sender's int8 cell states after the
+    change; ``deltas``: int8 integer log-odds increments of those cells (see
+    :mod:`agents.exploration.occupancy`; empty: derive from ``states``).  A receiver merges a
+    ``(sender, seq)`` once, so resending is safe.
+    """
 
     type: Literal["patch"] = "patch"
     seq: Count
     cells: Blob
     states: Blob
+    deltas: Blob = b""
 
 
 class PatchAck(_Body):
@@ -120,6 +133,9 @@ class AreaAssign(_Body):
     epoch: Count
     local_world: Annotated[int, Field(ge=-1, le=10**6)]
     route: tuple[Point, ...] = Field(default=(), max_length=100_000)
+    side_cells: Annotated[int, Field(ge=0, le=100_000)] = 0  # local-world tiling (0: unknown)
+    cells: Blob = b""  # int32 flat indices the planner already knows in and around the world
+    states: Blob = b""  # their int8 states (0 free, 100 occupied)
 
 
 class ExplorerState(_Body):

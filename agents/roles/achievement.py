@@ -1,0 +1,107 @@
+"""Achievement reporting (paper §6.1, eq 7): what a worker measured over one monitoring
+interval T_m and what it expected in the best case (RA and RA′).
+
+Sub-categories (the team file's ``achievement_weights``)
+    planner
+        ``plan.plans``   plans made (local-world assignments, incl. "none left") vs plans
+                         requested (explorers asking for work) in the interval;
+        ``comm.acked``   area assignments answered by the explorer vs area assignments sent.
+    explorer
+        ``sense.area``   m² the robot newly mapped itself vs the best case: what it would
+                         have mapped at its nominal speed, ``area · v_nom·t_cmd / distance``
+                         (the mapping rate of a line scanner on the move scales with the
+                         speed) — and, for the time its scans came back empty while it had
+                         work (a dead laser), ``ρ`` m²/s (:data:`FLOOR_RATE`) that any
+                         working scanner would have mapped.  Driving through known space
+                         maps nothing and expects nothing (not judged);
+        ``act.distance`` metres driven vs ``v_nom · t_work``;
+        ``act.speed``    average speed while a path was commanded vs ``v_nom`` (m/s);
+        ``comm.acked``   patches acknowledged vs patches sent.
+
+    ``t_work`` is the time the explorer had a job (a local world to reach or cover),
+    ``t_cmd`` the time with a path commanded, ``t_blind`` the time with work while its scans
+    returned nothing.  A robot with nothing to do expects 0 and is
+    not judged (see :mod:`agents.coordination.monitoring`).  Time spent waiting for other
+    robots to clear the way is not expected to map anything.
+
+Why these discriminate (with the team file's weights, sense 0.9 / act 0.1): a healthy
+explorer drives at its nominal speed whenever it moves (sense ≈ act ≈ 1, also when other
+robots hold it up, since waiting is not commanded motion); one degraded to a factor f maps
+at f of its best case and drives at f·v_nom (TES ≈ OTES ≈ f = 0.3 < OTES_T = 0.4, PP from
+the first interval); a robot whose laser died maps nothing and holds still (sense = 0 against
+the floor, act = 0: TES = 0), one whose drive stalled neither moves nor maps (TES = 0) — both
+below TES_T = 0.15 (PF).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from agents.coordination.team import RobotConfig
+from protocol.team import AchievementEntry
+
+SWATH_EFFICIENCY = 0.5
+"""η: the share of the best-case swath (2·laser × distance at nominal speed) that an
+explorer maps anew while covering a local world; the planner's predicted exploration rate
+E_0 = η·2·laser·v_nom (eq 16).  Measured in the role tests' harness runs: 0.4–0.9."""
+FLOOR_RATE = 0.05
+"""ρ, m² per sim second: what a working scanner would at least have mapped while the
+explorer's scans came back empty (5 cells of 0.1 m a second)."""
+MAX_SPEEDUP = 10.0
+"""Cap on ``v_nom·t_cmd / distance`` (a robot that barely moved)."""
+
+
+@dataclass(slots=True)
+class ExplorerTally:
+    """An explorer's counters over the current interval."""
+
+    area_m2: float = 0.0
+    distance_m: float = 0.0
+    t_work: float = 0.0
+    t_blind: float = 0.0
+    t_cmd: float = 0.0
+    sent: int = 0
+    acked: int = 0
+
+    def expected_area(self, robot: RobotConfig) -> float:
+        nominal = robot.speed * self.t_cmd
+        if self.distance_m > 0:
+            factor = min(nominal / self.distance_m, MAX_SPEEDUP)
+        else:
+            factor = MAX_SPEEDUP if nominal > 0 else 0.0
+        return self.area_m2 * factor + FLOOR_RATE * self.t_blind
+
+    def entries(self, robot: RobotConfig, task: str = "explorer") -> tuple[AchievementEntry, ...]:
+        v = robot.speed
+        speed = self.distance_m / self.t_cmd if self.t_cmd > 0 else 0.0
+        return (
+            AchievementEntry(task=task, category="sense", sub="area", value=self.area_m2,
+                             expected=self.expected_area(robot)),
+            AchievementEntry(task=task, category="act", sub="distance", value=self.distance_m,
+                             expected=v * self.t_work),
+            AchievementEntry(task=task, category="act", sub="speed", value=speed,
+                             expected=v if self.t_cmd > 0 else 0.0),
+            AchievementEntry(task=task, category="comm", sub="acked", value=float(self.acked),
+                             expected=float(self.sent)),
+        )
+
+
+@dataclass(slots=True)
+class PlannerTally:
+    """A planner's counters over the current interval."""
+
+    requested: int = 0
+    made: int = 0
+    sent: int = 0
+    answered: int = 0
+    pending: set[str] = field(default_factory=set)
+
+    def entries(self, task: str = "planner") -> tuple[AchievementEntry, ...]:
+        return (
+            AchievementEntry(task=task, category="plan", sub="plans",
+                             value=float(min(self.made, self.requested)),
+                             expected=float(self.requested)),
+            AchievementEntry(task=task, category="comm", sub="acked",
+                             value=float(min(self.answered, self.sent)),
+                             expected=float(self.sent)),
+        )

@@ -1,0 +1,187 @@
+"""Helpers the brains share: cell encodings, patches, clearance inflation, waypoints,
+and the monitoring-interval clock.
+
+Conventions (see :mod:`protocol.team`): cells travel as little-endian int32 flat indices
+``row * cols + col``; cell states as int8 (−1 unknown, 0 free, 100 occupied); log-odds
+deltas as int8 (clipped to ±127, which loses nothing: a map clamps at ±8).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.exploration import CellState, MapPatch, OccupancyMap
+from agents.exploration.grid import Cell
+from protocol.messages import FollowPath, Waypoint
+from protocol.team import GroupTask, Patch, Point
+
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Log-odds deltas that turn an unknown cell into the given state when seeding a map from
+#: someone else's states (a free cell: one pass-through; an occupied cell: one hit).
+_SEED_FREE = -1
+_SEED_HIT = 2
+
+
+def encode_cells(flat: npt.ArrayLike) -> bytes:
+    """Flat indices → little-endian int32 bytes."""
+    return np.asarray(flat, dtype="<i4").tobytes()
+
+
+def decode_cells(blob: bytes) -> IntArray:
+    """Little-endian int32 bytes → flat indices (int64)."""
+    return np.frombuffer(blob, dtype="<i4").astype(np.int64)
+
+
+def decode_int8(blob: bytes) -> npt.NDArray[np.int32]:
+    return np.frombuffer(blob, dtype=np.int8).astype(np.int32)
+
+
+def bog_mask(task: GroupTask) -> BoolArray:
+    """The group task's bog layer as a ``rows × cols`` boolean mask (all False if absent)."""
+    n = task.rows * task.cols
+    if not task.bog_bits:
+        return np.zeros((task.rows, task.cols), dtype=np.bool_)
+    bits = np.unpackbits(np.frombuffer(task.bog_bits, dtype=np.uint8), count=n)
+    return bits.astype(np.bool_).reshape(task.rows, task.cols)
+
+
+def pack_bog(mask: npt.ArrayLike) -> bytes:
+    """A boolean mask → ``numpy.packbits`` bytes (the :class:`GroupTask` ``bog_bits``)."""
+    return np.packbits(np.asarray(mask, dtype=np.bool_).reshape(-1)).tobytes()
+
+
+def patch_body(patch: MapPatch, states: npt.NDArray[np.int8]) -> Patch:
+    """A :class:`MapPatch` (own log-odds increments) as a wire :class:`Patch`."""
+    idx = np.asarray(patch.indices, dtype=np.int64)
+    deltas = np.clip(np.asarray(patch.deltas, dtype=np.int64), -127, 127).astype(np.int8)
+    return Patch(
+        seq=patch.seq,
+        cells=encode_cells(idx),
+        states=states.reshape(-1)[idx].astype(np.int8).tobytes(),
+        deltas=deltas.tobytes(),
+    )
+
+
+def map_patch(sender: str, body: Patch, shape: tuple[int, int]) -> MapPatch:
+    """A wire :class:`Patch` as a mergeable :class:`MapPatch` from ``sender``.
+
+    Uses the log-odds ``deltas`` when present, else seeds from ``states`` (free → one
+    pass-through, occupied → one hit, unknown cells skipped).  Raises ValueError for a
+    malformed patch (lengths differ, cells outside the grid).
+    """
+    idx = decode_cells(body.cells)
+    if body.deltas:
+        d = decode_int8(body.deltas)
+    else:
+        st = np.frombuffer(body.states, dtype=np.int8)
+        if st.size != idx.size:
+            raise ValueError(f"patch {body.seq} from {sender!r}: {idx.size} cells, "
+                             f"{st.size} states")
+        keep = st != CellState.UNKNOWN
+        idx = idx[keep]
+        d = np.where(st[keep] == CellState.OCCUPIED, _SEED_HIT, _SEED_FREE).astype(np.int32)
+    if d.size != idx.size:
+        raise ValueError(f"patch {body.seq} from {sender!r}: {idx.size} cells, {d.size} deltas")
+    idx, first = np.unique(idx, return_index=True)
+    d = d[first]
+    return MapPatch(sender, body.seq, shape, tuple(idx.tolist()), tuple(d.tolist()))
+
+
+def seed_unknown(
+    grid: OccupancyMap, cells: IntArray, states: npt.NDArray[np.int8], source: str, seq: int
+) -> int:
+    """Merge someone else's cell ``states`` into ``grid`` where ``grid`` knows nothing yet
+    (the merged cells never enter ``grid``'s own patches).  Returns the cells seeded."""
+    if cells.size == 0:
+        return 0
+    unknown = grid.unknown_mask().reshape(-1)
+    ok = (states != CellState.UNKNOWN) & unknown[cells]
+    idx = cells[ok]
+    if idx.size == 0:
+        return 0
+    d = np.where(states[ok] == CellState.OCCUPIED, _SEED_HIT, _SEED_FREE)
+    idx, first = np.unique(idx, return_index=True)
+    grid.merge(MapPatch(source, seq, grid.shape, tuple(idx.tolist()),
+                        tuple(d[first].tolist())))
+    return int(idx.size)
+
+
+def clearance_cells(
+    radius_m: float, cell_size_m: float, margin_m: float = 0.01
+) -> tuple[Cell, ...]:
+    """Offsets ``(dr, dc)`` of the cells a disc of ``radius_m`` centred on a cell centre
+    overlaps: those whose square comes closer than ``radius_m + margin_m`` to the centre."""
+    r = (radius_m + margin_m) / cell_size_m
+    k = math.ceil(r + 0.5)
+    out: list[Cell] = []
+    for dr in range(-k, k + 1):
+        for dc in range(-k, k + 1):
+            near = math.hypot(max(abs(dr) - 0.5, 0.0), max(abs(dc) - 0.5, 0.0))
+            if near < r:
+                out.append((dr, dc))
+    return tuple(out)
+
+
+def inflate(occupied: BoolArray, offsets: Sequence[Cell], *, edge: bool = True) -> BoolArray:
+    """Cells where a disc (given by its :func:`clearance_cells` offsets) would touch an
+    occupied cell (or, with ``edge``, the grid border, which the world treats as a wall)."""
+    h, w = occupied.shape
+    k = max((max(abs(a), abs(b)) for a, b in offsets), default=0)
+    pad = np.zeros((h + 2 * k, w + 2 * k), dtype=np.bool_)
+    if edge:
+        pad[:] = True
+    pad[k : k + h, k : k + w] = occupied
+    out = np.zeros((h, w), dtype=np.bool_)
+    for dr, dc in offsets:
+        out |= pad[k + dr : k + dr + h, k + dc : k + dc + w]
+    return out
+
+
+def thin(cells: Sequence[Cell]) -> list[Cell]:
+    """The cells of an 8-connected path where its direction changes (plus the last): the
+    polyline through them is the path itself."""
+    if len(cells) <= 2:
+        return list(cells[1:]) if len(cells) == 2 else list(cells)
+    out: list[Cell] = []
+    for k in range(1, len(cells) - 1):
+        a, b, c = cells[k - 1], cells[k], cells[k + 1]
+        if (b[0] - a[0], b[1] - a[1]) != (c[0] - b[0], c[1] - b[1]):
+            out.append(b)
+    out.append(cells[-1])
+    return out
+
+
+def to_metres(cells: Sequence[Cell], cell_size_m: float) -> list[tuple[float, float]]:
+    return [((c + 0.5) * cell_size_m, (r + 0.5) * cell_size_m) for r, c in cells]
+
+
+def follow(points: Sequence[tuple[float, float]]) -> FollowPath:
+    return FollowPath(waypoints=tuple(Waypoint(x=x, y=y) for x, y in points))
+
+
+def route_points(points: Sequence[tuple[float, float]]) -> tuple[Point, ...]:
+    return tuple(Point(x=x, y=y) for x, y in points)
+
+
+def cell_of(x: float, y: float, cell_size_m: float, shape: tuple[int, int]) -> Cell:
+    """The cell holding ``(x, y)`` metres, clipped into the grid."""
+    r = min(max(math.floor(y / cell_size_m), 0), shape[0] - 1)
+    c = min(max(math.floor(x / cell_size_m), 0), shape[1] - 1)
+    return (r, c)
+
+
+def next_boundary(now: float, period: float) -> float:
+    """The first multiple of ``period`` strictly after ``now`` (sim seconds)."""
+    k = math.floor(now / period + 1e-9) + 1
+    return k * period
+
+
+def interval_index(t: float, period: float) -> int:
+    """The monitoring interval that ends at boundary ``t`` (1 for the first)."""
+    return max(round(t / period), 0)

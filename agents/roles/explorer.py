@@ -1,0 +1,560 @@
+"""The explorer's brain (paper §5): reach the assigned local world by the planner's route,
+cover it with frontier goals and A* on its own map, report map patches until they are
+acknowledged, and tell its planner when the local world is done.
+
+Modes (one transition table, :data:`_MOVES`)::
+
+    idle   --AreaAssign(w)-->  route (route given) | cover
+    route  --arrived / route ended-->  cover
+    cover  --no reachable unknown cell-->  done  (ExplorerState(done=True))
+    done   --AreaAssign(w)-->  route | cover
+    any    --AreaAssign(-1)-->  idle
+    route, cover --scans come back empty-->  blind  (dead sensor: hold position)
+
+Decisions:
+
+* **Planning.**  Goals come from :func:`~agents.exploration.next_goal` on the explorer's own
+  map, optimistic through unknown cells.  Known obstacles are grown by the robot's
+  footprint (:func:`~agents.roles.common.clearance_cells`) and the grid border is a wall,
+  as in the world's disc clearance check.  While moving the explorer wakes every
+  :data:`CHECK_PERIOD` s and replans when its goal cell has been seen or its path is
+  blocked by what it has learnt.  Wheeled explorers keep off bog outside a bog local world.
+* **Blocked.**  When the world stops the robot (another robot or an obstacle it had not
+  mapped), the spot ahead is avoided for :data:`AVOID_S` s and it replans after a short,
+  name-dependent pause (so two robots facing each other do not retry in lock-step).
+* **Dead sensor.**  A release whose scans returned no cell at all (a working line
+  scanner always sees at least its own cell) means the laser is dead: the explorer halts
+  and holds, still reporting; its achievement then falls to ≈ 0 (PF, eq 13).
+* **Patches.**  Each release with news sends one :class:`~protocol.team.Patch` (own
+  observations since the last one) to the manager and the planner; an unacknowledged patch
+  is resent to both after :data:`RESEND_PERIODS` · T_m.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from agents.coordination.team import RobotConfig
+from agents.exploration import (
+    CellState,
+    CoverageDone,
+    GridPath,
+    LocalWorlds,
+    OccupancyMap,
+    first_blocked_step,
+    next_goal,
+)
+from agents.exploration.grid import Cell
+from agents.exploration.occupancy import connected_to
+from agents.roles.achievement import ExplorerTally
+from agents.roles.base import NO_WAKE, Record, StepInput, StepOutput
+from agents.roles.common import (
+    BoolArray,
+    bog_mask,
+    cell_of,
+    clearance_cells,
+    decode_cells,
+    follow,
+    inflate,
+    next_boundary,
+    patch_body,
+    seed_unknown,
+    thin,
+    to_metres,
+)
+from agents.roles.planner import MIN_UNEXPLORED_FRACTION
+from protocol.messages import Halt, RobotObs, WorldCommand
+from protocol.team import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck, TeamBody
+
+Mode = Literal["idle", "route", "cover", "done", "blind"]
+
+CHECK_PERIOD = 1.0
+"""Sim seconds between the explorer's re-checks of its goal and path while it moves."""
+AVOID_S = 60.0
+"""Sim seconds a spot where the robot was stopped stays out of its plans."""
+OTHER_RADIUS_M = 0.3
+"""Radius assumed for whatever stopped the robot (metres)."""
+ESCAPE_M = 0.12
+"""Metres an explorer backs off from obstacles its footprint is too close to."""
+MAX_ESCAPES = 2
+"""Escape moves in a row before it plans from where it stands regardless."""
+STUCK_M = 0.02
+"""A stop after less than this many metres counts as no progress."""
+STUCK_AFTER = 2
+"""Stops without progress in a row before the explorer probes around (see _probe)."""
+PROBE_M = 0.15
+"""Length of a probing move, metres."""
+PROBE_PAUSE_S = 0.5
+"""Sim seconds between probing moves (and after any stop that was not on a planned path)."""
+_FAN = tuple(math.radians(d) for d in (0, 45, -45, 90, -90, 135, -135, 22.5, -22.5, 67.5,
+                                       -67.5, 112.5, -112.5, 157.5, -157.5, 180))
+"""Escape moves in a row before it plans from where it stands regardless."""
+RESEND_PERIODS = 2.0
+"""An unacknowledged patch is resent after this many T_m."""
+
+_MOVES: dict[Mode, frozenset[Mode]] = {
+    "idle": frozenset({"idle", "route", "cover"}),
+    "route": frozenset({"idle", "route", "cover", "blind"}),
+    "cover": frozenset({"idle", "route", "cover", "done", "blind"}),
+    "done": frozenset({"idle", "route", "cover", "done"}),
+    "blind": frozenset({"idle", "blind"}),
+}
+
+
+class IllegalTransition(RuntimeError):
+    """The explorer was asked to move between modes its table does not allow."""
+
+
+@dataclass(slots=True)
+class _Avoid:
+    cells: BoolArray
+    until: float
+
+
+@dataclass(slots=True)
+class _Sent:
+    body: Patch
+    at: float
+
+
+@dataclass(slots=True)
+class ExplorerBrain:
+    """The explorer task of worker ``name`` (a sub-brain driven by :class:`WorkerBrain`,
+    or on its own through :meth:`step`)."""
+
+    name: str
+    robot: RobotConfig
+    task: GroupTask
+    manager: str
+    planner: str
+    pause_s: float = 1.0  # pause after being stopped (plus a name-dependent share)
+    mode: Mode = "idle"
+    local_world: int = -1
+    map: OccupancyMap = field(init=False)
+    tally: ExplorerTally = field(default_factory=ExplorerTally)
+    _worlds: LocalWorlds | None = None
+    _epoch: int = -1
+    _route: tuple[tuple[float, float], ...] = ()
+    _start_route: bool = False
+    _path: GridPath | None = None
+    _goal: Cell | None = None
+    _moving: bool = False
+    _last: float | None = None
+    _pose: tuple[float, float] = (0.0, 0.0)
+    _bog: BoolArray = field(init=False)
+    _offsets: tuple[Cell, ...] = field(init=False)
+    _avoid: list[_Avoid] = field(default_factory=list)
+    _resume_at: float = -1.0
+    _blind_scans: int = 0
+    _escapes: int = 0
+    _stuck: int = 0
+    _dt: float = 0.0
+    _heading: float = 0.0  # radians (atan2(d_row, d_col)) it was heading when stopped
+    _unacked: dict[int, _Sent] = field(default_factory=dict)
+    _next_report: float = -1.0
+    _state_dirty: bool = True
+    _seeds: int = 0
+
+    def __post_init__(self) -> None:
+        shape = (self.task.rows, self.task.cols)
+        self.map = OccupancyMap(shape, self.task.cell_size, source=self.name)
+        self._bog = bog_mask(self.task)
+        self._offsets = clearance_cells(self.robot.capabilities.act.base_size or 0.2,
+                                        self.task.cell_size)
+        self._pose = (self.task.start_x, self.task.start_y)
+
+    # -- the public face --------------------------------------------------------------------
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.task.rows, self.task.cols)
+
+    @property
+    def has_work(self) -> bool:
+        return self.mode in ("route", "cover", "blind")
+
+    def set_planner(self, planner: str) -> None:
+        """A new supervising planner: tell it where we are at the next release."""
+        if planner != self.planner:
+            self.planner = planner
+            self._state_dirty = True
+
+    def stop(self) -> tuple[WorldCommand, ...]:
+        """The task is taken away: halt the body."""
+        self._moving = False
+        return (Halt(),)
+
+    def close_interval(self) -> ExplorerTally:
+        """The counters of the interval just ended (and start a new one)."""
+        out, self.tally = self.tally, ExplorerTally()
+        return out
+
+    def available_m2(self) -> float:
+        """Unknown area (m²) of the current local world the explorer could still drive to
+        and see: unknown cells outside its grown obstacles, connected to where it stands
+        (the cells its coverage can target; slits its footprint never enters drop out)."""
+        if self._worlds is None or self.local_world < 0:
+            return 0.0
+        tile = self._worlds.worlds[self.local_world]
+        m = self._worlds.side_cells
+        r0, c0 = max(tile.row0 - m, 0), max(tile.col0 - m, 0)
+        r1, c1 = min(tile.row1 + m, self.shape[0]), min(tile.col1 + m, self.shape[1])
+        states = self.map.states()[r0:r1, c0:c1]
+        passable = ~inflate(states == CellState.OCCUPIED, self._offsets)
+        here = cell_of(*self._pose, self.task.cell_size, self.shape)
+        seed = np.zeros(states.shape, dtype=np.bool_)
+        hr, hc = min(max(here[0] - r0, 0), r1 - r0 - 1), min(max(here[1] - c0, 0), c1 - c0 - 1)
+        seed[max(hr - 3, 0):hr + 4, max(hc - 3, 0):hc + 4] = True
+        passable |= seed
+        reach = connected_to(passable, seed) & (states == CellState.UNKNOWN)
+        inside = reach[tile.row0 - r0 : tile.row1 - r0, tile.col0 - c0 : tile.col1 - c0]
+        return float(np.count_nonzero(inside)) * self.task.cell_size**2
+
+    def step(self, inp: StepInput) -> StepOutput:
+        now = inp.now
+        self._account(now)
+        mails: list[tuple[str, TeamBody]] = []
+        commands: list[WorldCommand] = []
+        records: list[Record] = []
+        if inp.obs is not None:
+            self._observe(inp.obs, commands, records)
+        for sender, body in inp.mails:
+            if isinstance(body, PatchAck):
+                if self._unacked.pop(body.seq, None) is not None:
+                    self.tally.acked += 1
+            elif isinstance(body, AreaAssign) and sender == self.planner:
+                self._on_area(body)
+        self._act(now, inp.obs, commands)
+        self._patches(now, mails)
+        if now >= self._next_report - 1e-9:
+            self._state_dirty = True
+            self._next_report = next_boundary(now, self.task.period_s)
+        if self._state_dirty and self.planner:
+            x, y = self._pose
+            mails.append((self.planner, ExplorerState(local_world=self.local_world,
+                                                      done=self.mode == "done", x=x, y=y)))
+            self._state_dirty = False
+        return StepOutput(mails=tuple(mails), commands=tuple(commands),
+                          wake_at=self._wake(now), records=tuple(records))
+
+    # -- time and sensing -------------------------------------------------------------------
+
+    def _set_mode(self, mode: Mode) -> None:
+        if mode not in _MOVES[self.mode]:
+            raise IllegalTransition(f"{self.name}: explorer cannot go from {self.mode} to {mode}")
+        if mode != self.mode:
+            self._state_dirty = True
+        self.mode = mode
+
+    def _account(self, now: float) -> None:
+        if self._last is not None:
+            dt = max(now - self._last, 0.0)
+            if self.has_work:
+                self.tally.t_work += dt
+            if self.mode == "blind":
+                self.tally.t_blind += dt
+            self._dt = dt
+            if self._moving:
+                self.tally.t_cmd += dt
+        self._last = now
+
+    def _observe(self, obs: RobotObs, commands: list[WorldCommand],
+                 records: list[Record]) -> None:
+        self._pose = (obs.x, obs.y)
+        self._moving = obs.moving
+        self.tally.distance_m += obs.distance
+        free = decode_cells(obs.free_cells)
+        hit = decode_cells(obs.hit_cells)
+        if free.size or hit.size:
+            self._blind_scans = 0
+            seen = np.union1d(free, hit)
+            before = int(np.count_nonzero(self.map.unknown_mask().reshape(-1)[seen]))
+            cols = self.task.cols
+            self.map.update_scan(free // cols, free % cols, hit // cols, hit % cols)
+            self.tally.area_m2 += before * self.task.cell_size**2
+        elif obs.scans:
+            self._blind_scans += obs.scans
+            if self.mode in ("route", "cover"):
+                self.tally.t_blind += self._dt
+        if obs.blocked and self.mode in ("route", "cover"):
+            self._stuck = self._stuck + 1 if obs.distance < STUCK_M else 1
+            pause = PROBE_PAUSE_S
+            if self._path is not None:
+                self._avoid_ahead()
+                pause = self.pause_s + self._stagger()
+            self._resume_at = self._last_or(0.0) + pause
+            self._path = None
+        elif obs.distance >= STUCK_M:
+            self._stuck = 0
+        if self._blind_scans >= 2 and self.mode in ("route", "cover"):
+            self._set_mode("blind")
+            commands.append(Halt())
+            self._moving = False
+            self._path = None
+            records.append(Record("sensor_silent", self.name, cause="no scan returns",
+                                  detail=f"local world {self.local_world}"))
+
+    def _last_or(self, default: float) -> float:
+        return self._last if self._last is not None else default
+
+    def _stagger(self) -> float:
+        return (sum(map(ord, self.name)) % 7) * 0.25
+
+    def _avoid_ahead(self) -> None:
+        """Keep out of the spot just ahead of where the robot was stopped, for a while: what
+        stopped it (another robot, or an obstacle it has not mapped) is taken to be a body
+        of radius :data:`OTHER_RADIUS_M` touching it in the direction it was heading."""
+        path = self._path
+        if path is None:
+            return
+        cs = self.task.cell_size
+        here = cell_of(*self._pose, cs, self.shape)
+        ahead = path.cells[-1]
+        for c in path.cells:
+            if c != here and math.hypot(c[0] - here[0], c[1] - here[1]) * cs >= 0.15:
+                ahead = c
+                break
+        dr, dc = ahead[0] - here[0], ahead[1] - here[1]
+        norm = math.hypot(dr, dc)
+        if norm == 0:
+            return
+        self._heading = math.atan2(dr, dc)
+        mine = self.robot.capabilities.act.base_size or 0.2
+        reach = (mine + OTHER_RADIUS_M) / cs
+        centre = (here[0] + dr / norm * reach, here[1] + dc / norm * reach)
+        rr, cc = np.ogrid[: self.shape[0], : self.shape[1]]
+        mask = (rr - centre[0]) ** 2 + (cc - centre[1]) ** 2 <= reach**2
+        self._avoid.append(_Avoid(np.asarray(mask, dtype=np.bool_),
+                                  self._last_or(0.0) + AVOID_S))
+
+    # -- assignments and motion -------------------------------------------------------------
+
+    def _on_area(self, body: AreaAssign) -> None:
+        if body.epoch < self._epoch:
+            return
+        self._epoch = body.epoch
+        if body.side_cells and (self._worlds is None
+                                or self._worlds.side_cells != body.side_cells):
+            self._worlds = LocalWorlds.with_side(self.shape, self.task.cell_size,
+                                                 body.side_cells)
+        if body.cells:
+            self._seeds += 1
+            seed_unknown(self.map, decode_cells(body.cells),
+                         np.frombuffer(body.states, dtype=np.int8), "planner", self._seeds)
+        if body.local_world < 0 or self._worlds is None:
+            if self.mode != "blind":
+                self._set_mode("idle")
+            self.local_world = -1
+            self._state_dirty = True
+            return
+        if self.mode == "blind":
+            self.local_world = body.local_world
+            self._state_dirty = True
+            return
+        self.local_world = body.local_world
+        self._route = tuple((p.x, p.y) for p in body.route)
+        self._path = None
+        self._goal = None
+        self._start_route = bool(self._route)
+        self._set_mode("route" if self._route else "cover")
+        self._state_dirty = True
+
+    def _in_world(self) -> bool:
+        if self._worlds is None or self.local_world < 0:
+            return False
+        here = cell_of(*self._pose, self.task.cell_size, self.shape)
+        return self._worlds.worlds[self.local_world].contains(here)
+
+    def _act(self, now: float, obs: RobotObs | None, commands: list[WorldCommand]) -> None:
+        if self.mode in ("idle", "done"):
+            if self._moving:
+                commands.append(Halt())
+                self._moving = False
+            return
+        if self.mode == "route":
+            if self._start_route:
+                self._start_route = False
+                commands.append(follow(self._route))
+                self._moving = True
+                return
+            ended = obs is not None and (obs.path_done or obs.blocked or not obs.moving)
+            if ended or self._in_world():
+                self._set_mode("cover")
+            else:
+                return
+        if self.mode != "cover":
+            return
+        if now < self._resume_at - 1e-6:
+            return
+        self._cover(now, commands)
+
+    def _blocked_for_planning(self, now: float, states: np.ndarray) -> BoolArray:
+        occupied = states == CellState.OCCUPIED
+        extra: BoolArray = inflate(occupied, self._offsets) & ~occupied
+        self._avoid = [a for a in self._avoid if a.until > now]
+        for a in self._avoid:
+            extra |= a.cells
+        if self.robot.drive != "tracked" and self._worlds is not None:
+            tile = self._worlds.worlds[self.local_world]
+            if not self._bog[tile.row0:tile.row1, tile.col0:tile.col1].any():
+                extra |= self._bog
+        # The robot stands here: never block its own footprint.
+        here = cell_of(*self._pose, self.task.cell_size, self.shape)
+        for dr, dc in self._offsets:
+            r, c = here[0] + dr, here[1] + dc
+            if 0 <= r < self.shape[0] and 0 <= c < self.shape[1]:
+                extra[r, c] = False
+        return extra
+
+    def _escape(self, states: np.ndarray) -> tuple[float, float] | None:
+        """A point :data:`ESCAPE_M` away from the known obstacles (and the grid border) that
+        the robot's footprint is too close to, or None if it is clear of all of them."""
+        cs = self.task.cell_size
+        x, y = self._pose
+        mine = (self.robot.capabilities.act.base_size or 0.2) + 0.05
+        here = cell_of(x, y, cs, self.shape)
+        k = math.ceil(mine / cs) + 1
+        r0, r1 = max(here[0] - k, 0), min(here[0] + k + 1, self.shape[0])
+        c0, c1 = max(here[1] - k, 0), min(here[1] + k + 1, self.shape[1])
+        rr, cc = np.nonzero(states[r0:r1, c0:c1] == CellState.OCCUPIED)
+        px = np.clip(x, (cc + c0) * cs, (cc + c0 + 1) * cs)
+        py = np.clip(y, (rr + r0) * cs, (rr + r0 + 1) * cs)
+        w, h = self.shape[1] * cs, self.shape[0] * cs
+        px = np.concatenate([px, [0.0, w, x, x]])
+        py = np.concatenate([py, [y, y, 0.0, h]])
+        dx, dy = x - px, y - py
+        d = np.hypot(dx, dy)
+        near = (d < mine) & (d > 1e-9)
+        if not near.any():
+            return None
+        vx = float(np.sum(dx[near] / d[near] ** 2))
+        vy = float(np.sum(dy[near] / d[near] ** 2))
+        n = math.hypot(vx, vy)
+        if n < 1e-9:
+            return None
+        tx = min(max(x + vx / n * ESCAPE_M, 0.5 * cs), w - 0.5 * cs)
+        ty = min(max(y + vy / n * ESCAPE_M, 0.5 * cs), h - 0.5 * cs)
+        return (tx, ty)
+
+    def _probe(self, states: np.ndarray) -> tuple[float, float] | None:
+        """After repeated stops without progress (wedged between other robots, which it
+        cannot see), a short move in the next direction of a fan that starts opposite to
+        where it was heading: one of them leads away from everything touching it."""
+        cs = self.task.cell_size
+        x, y = self._pose
+        occupied = inflate(states == CellState.OCCUPIED, self._offsets)
+        here = cell_of(x, y, cs, self.shape)
+        n = len(_FAN)
+        for k in range(n):
+            turn = _FAN[(self._stuck - STUCK_AFTER + k) % n]
+            a = self._heading + math.pi + turn
+            tx, ty = x + math.cos(a) * PROBE_M, y + math.sin(a) * PROBE_M
+            cell = cell_of(tx, ty, cs, self.shape)
+            inside = cs / 2 <= tx <= self.shape[1] * cs - cs / 2 and (
+                cs / 2 <= ty <= self.shape[0] * cs - cs / 2)
+            if inside and cell != here and not occupied[cell]:
+                return (tx, ty)
+        return None
+
+    def _cover(self, now: float, commands: list[WorldCommand]) -> None:
+        assert self._worlds is not None
+        states = self.map.states()
+        if self._stuck >= STUCK_AFTER and not self._moving:
+            target = self._probe(states)
+            if target is not None:
+                self._path = None
+                self._goal = None
+                commands.append(follow([target]))
+                self._moving = True
+                return
+        if self._escapes < MAX_ESCAPES and not self._moving:
+            target = self._escape(states)
+            if target is not None:
+                self._escapes += 1
+                self._path = None
+                self._goal = None
+                commands.append(follow([target]))
+                self._moving = True
+                return
+        extra = self._blocked_for_planning(now, states)
+        here = cell_of(*self._pose, self.task.cell_size, self.shape)
+        if self._path is not None and self._goal is not None and self._moving:
+            still_unknown = states[self._goal] == CellState.UNKNOWN
+            blocked = (states == CellState.OCCUPIED) | extra
+            rest = _remaining(self._path, here)
+            if still_unknown and first_blocked_step(blocked, self._path, rest) < 0:
+                return  # keep going
+        tile_m2 = self._worlds.worlds[self.local_world].area_m2(self.task.cell_size)
+        if self.available_m2() <= MIN_UNEXPLORED_FRACTION * tile_m2:
+            self._finish(commands)
+            return
+        step = next_goal(states, self._worlds, self.local_world, here, extra_blocked=extra)
+        if isinstance(step, CoverageDone) and self._avoid:
+            # Perhaps only the spots it is avoiding hem it in: forget them and look again.
+            self._avoid.clear()
+            extra = self._blocked_for_planning(now, states)
+            step = next_goal(states, self._worlds, self.local_world, here, extra_blocked=extra)
+        if isinstance(step, CoverageDone):
+            self._finish(commands)
+            return
+        self._escapes = 0
+        self._path = step.path
+        self._goal = step.cell
+        pts = thin(step.path.cells)
+        if not pts:
+            return
+        commands.append(follow(to_metres(pts, self.task.cell_size)))
+        self._moving = True
+
+    def _finish(self, commands: list[WorldCommand]) -> None:
+        self._path = None
+        self._goal = None
+        if self._moving:
+            commands.append(Halt())
+            self._moving = False
+        self._set_mode("done")
+
+    # -- patches ----------------------------------------------------------------------------
+
+    def _patches(self, now: float, mails: list[tuple[str, TeamBody]]) -> None:
+        resend_after = RESEND_PERIODS * self.task.period_s
+        for seq in sorted(self._unacked):
+            sent = self._unacked[seq]
+            if now - sent.at >= resend_after - 1e-9:
+                sent.at = now
+                self._send(sent.body, mails)
+        patch = self.map.take_patch()
+        if patch.is_empty:
+            return
+        body = patch_body(patch, self.map.states())
+        self._unacked[body.seq] = _Sent(body, now)
+        self._send(body, mails)
+
+    def _send(self, body: Patch, mails: list[tuple[str, TeamBody]]) -> None:
+        self.tally.sent += 1
+        mails.append((self.manager, body))
+        if self.planner and self.planner != self.manager:
+            mails.append((self.planner, body))
+
+    def _wake(self, now: float) -> float:
+        wake = self._next_report
+        if self.mode in ("route", "cover"):
+            if now < self._resume_at - 1e-6:
+                wake = min(wake, self._resume_at)
+            elif self._moving and self.mode == "cover":
+                wake = min(wake, now + CHECK_PERIOD)
+        return wake if wake > now + 1e-6 else NO_WAKE
+
+
+def _remaining(path: GridPath, here: Cell) -> int:
+    """Index of the path cell nearest to the robot (where the rest of the path starts)."""
+    best, k = math.inf, 0
+    for i, c in enumerate(path.cells):
+        d = (c[0] - here[0]) ** 2 + (c[1] - here[1]) ** 2
+        if d < best:
+            best, k = d, i
+    return k

@@ -1,0 +1,360 @@
+"""The manager's brain (the grandmother, paper §4 and §6): devolve the worker tasks, keep the
+global map, and run feedback coordination every T_m.
+
+Per release:
+
+* every :class:`~protocol.team.Patch` is merged into the global map and acknowledged
+  (:class:`~protocol.team.PatchAck`) — merged first, so nothing acknowledged is lost;
+* :class:`~protocol.team.Achievement` reports are kept for their interval;
+  :class:`~protocol.team.Progress` from planners is kept (rules 5 and 6 read it).
+
+Every T_m (at ``k·T_m + grace``, once the workers' reports sent at ``k·T_m`` are in):
+``record_interval`` + ``assess`` (eq 7–15; CF needs the runtime's ``failed`` set), one
+``failure_detected`` record per (robot, kind, task), :class:`~protocol.team.TaskScores` to
+the planners when ``task_score_feedback``, and — when ``tr_feedback`` — a reallocation
+(§6.2) if a failure was found or explorers sit idle with no suitable local world left
+(fewer unexplored local worlds than explorers, or only bog worlds and no tracked explorer).
+Rule 5 gets ``needs_drive = {"explorer": "tracked"}`` while bog local worlds remain, rule 6
+``remaining = {"explorer": unexplored local worlds}``.  Robots whose tasks (or planner /
+explorer links) changed get a new ``Assign`` with a higher epoch.
+
+Decisions: a readmitted robot (pulse back after a complete failure) is told it holds no
+task and becomes a spare again: its column of the capability matrix is restored (minus
+tasks it partially failed).  A new planner is sent the global map as one patch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.coordination import Allocation, Monitor, MonitorState, Report, devolve, reallocate
+from agents.coordination.monitoring import Assessment, Verdict
+from agents.coordination.team import MonitoringConfig, TeamConfig
+from agents.exploration import CellState, OccupancyMap
+from agents.roles.base import Record, StepInput, StepOutput
+from agents.roles.common import encode_cells, map_patch
+from protocol.team import (
+    Achievement,
+    Assign,
+    GroupTask,
+    Patch,
+    PatchAck,
+    Progress,
+    TaskScores,
+    TeamBody,
+)
+
+_KIND = {
+    Verdict.COMPLETE_FAILURE: "CF",
+    Verdict.PARTIAL_FAILURE: "PF",
+    Verdict.POOR_PERFORMANCE: "PP",
+}
+
+
+def monitoring_for(team: TeamConfig, task: GroupTask) -> TeamConfig:
+    """The team file with the scenario's T_m and threshold overrides applied."""
+    m = team.monitoring
+    cfg = MonitoringConfig(
+        period=task.period_s,
+        tes_threshold=m.tes_threshold if task.tes_threshold is None else task.tes_threshold,
+        otes_threshold=m.otes_threshold if task.otes_threshold is None else task.otes_threshold,
+    )
+    return team.model_copy(update={"monitoring": cfg})
+
+
+@dataclass(frozen=True, slots=True)
+class _Link:
+    tasks: tuple[str, ...]
+    planner: str
+    explorers: tuple[str, ...]
+
+
+@dataclass(slots=True)
+class ManagerBrain:
+    """The grandmother: ``ManagerBrain(name, team, task)``."""
+
+    name: str
+    team: TeamConfig
+    task: GroupTask
+    map: OccupancyMap = field(init=False)
+    allocation: Allocation | None = None
+    monitor: Monitor = field(init=False)
+    state: MonitorState = field(init=False)
+    epoch: int = 0
+    workers_employed: dict[str, set[str]] = field(default_factory=dict)
+    complete: bool = False
+    assessments: list[Assessment] = field(default_factory=list)
+    _initial: Allocation | None = None
+    _links: dict[str, _Link] = field(default_factory=dict)
+    _reports: dict[int, dict[str, Achievement]] = field(default_factory=dict)
+    _progress: dict[str, Progress] = field(default_factory=dict)
+    _detected: set[tuple[str, str, str]] = field(default_factory=set)
+    _pf: set[tuple[str, str]] = field(default_factory=set)
+    _due: float = 0.0
+    _interval: int = 0
+    _explored: dict[str, float] = field(default_factory=dict)
+    _work: dict[str, float] = field(default_factory=dict)
+    _map_seq: int = 0
+
+    def __post_init__(self) -> None:
+        self.team = monitoring_for(self.team, self.task)
+        self.map = OccupancyMap((self.task.rows, self.task.cols), self.task.cell_size,
+                                source=self.name)
+        self.monitor = Monitor.from_team(self.team)
+        self.state = self.monitor.start()
+
+    @property
+    def period(self) -> float:
+        return self.task.period_s
+
+    @property
+    def grace(self) -> float:
+        """Sim seconds after a boundary at which the interval's reports are assessed."""
+        return min(0.5, 0.05 * self.period)
+
+    # -- the step ---------------------------------------------------------------------------
+
+    def step(self, inp: StepInput) -> StepOutput:
+        mails: list[tuple[str, TeamBody]] = []
+        records: list[Record] = []
+        if self.allocation is None:
+            self._devolve(inp.now, mails, records)
+        for sender, body in inp.mails:
+            if isinstance(body, Patch):
+                try:
+                    self.map.merge(map_patch(sender, body, self.map.shape))
+                except ValueError as exc:
+                    records.append(Record("bad_patch", sender, cause="manager",
+                                          detail=str(exc)))
+                    continue
+                mails.append((sender, PatchAck(seq=body.seq)))
+            elif isinstance(body, Achievement):
+                self._reports.setdefault(body.interval, {})[sender] = body
+            elif isinstance(body, Progress):
+                self._progress[sender] = body
+                if body.finished and not self.complete and self._is_planner(sender):
+                    self.complete = True
+                    records.append(Record("exploration_complete", self.name, cause=sender,
+                                          detail=json.dumps(self.employed_counts())))
+        for robot in sorted(inp.readmitted):
+            self._readmit(robot, mails, records)
+        while inp.now >= self._due - 1e-9:
+            self._interval += 1
+            self._feedback(inp.now, inp.failed, mails, records)
+            self._due = (self._interval + 1) * self.period + self.grace
+        return StepOutput(mails=tuple(mails), wake_at=self._due, records=tuple(records))
+
+    def employed_counts(self) -> dict[str, int]:
+        """How many workers ever held each task (the paper's Fig 4)."""
+        return {t: len(rs) for t, rs in sorted(self.workers_employed.items())}
+
+    def _is_planner(self, robot: str) -> bool:
+        return self.allocation is not None and robot in self.allocation.assignment.get(
+            "planner", ())
+
+    # -- allocation -------------------------------------------------------------------------
+
+    def _devolve(self, now: float, mails: list[tuple[str, TeamBody]],
+                 records: list[Record]) -> None:
+        self.allocation = devolve(self.team, exclude=[self.name])
+        self._initial = self.allocation
+        self._due = self.period + self.grace
+        records.append(Record("devolved", self.name, detail=json.dumps(
+            {t: list(self.allocation.assignment[t]) for t in self.allocation.task_order})))
+        self._send_links(self.allocation, "devolution", mails, force=True)
+
+    def _links_of(self, a: Allocation) -> dict[str, _Link]:
+        planners = tuple(sorted(a.assignment.get("planner", ())))
+        explorers = tuple(sorted(a.assignment.get("explorer", ())))
+        sup: dict[str, str] = {}
+        team_of: dict[str, list[str]] = {p: [] for p in planners}
+        for k, e in enumerate(explorers):
+            if planners:
+                p = planners[k % len(planners)]
+                sup[e] = p
+                team_of[p].append(e)
+        out = {}
+        for r in a.robots:
+            tasks = a.tasks_of(r)
+            out[r] = _Link(
+                tasks=tasks,
+                planner=sup.get(r, "") if "explorer" in tasks else "",
+                explorers=tuple(team_of.get(r, ())) if "planner" in tasks else (),
+            )
+        return out
+
+    def _send_links(self, a: Allocation, reason: str, mails: list[tuple[str, TeamBody]],
+                    *, force: bool = False, only: Mapping[str, str] | None = None) -> None:
+        links = self._links_of(a)
+        changed = [r for r in sorted(links) if force or self._links.get(r) != links[r]]
+        if not changed:
+            return
+        self.epoch += 1
+        for r in changed:
+            link = links[r]
+            old = self._links.get(r)
+            if "planner" in link.tasks and (old is None or "planner" not in old.tasks):
+                self._send_map(r, mails)
+            util = a.utilisation.get(r, {})
+            why = (only or {}).get(r, reason)
+            mails.append((r, Assign(
+                epoch=self.epoch,
+                tasks=link.tasks,
+                utilisation={t: u.as_dict() for t, u in sorted(util.items())},
+                planner=link.planner,
+                explorers=link.explorers,
+                task_score_feedback=self.task.task_score_feedback,
+                reason=why[:512],
+                task=self.task,
+            )))
+            for t in link.tasks:
+                self.workers_employed.setdefault(t, set()).add(r)
+        self._links = links
+
+    def _send_map(self, robot: str, mails: list[tuple[str, TeamBody]]) -> None:
+        states = self.map.states().reshape(-1)
+        known = np.flatnonzero(states != CellState.UNKNOWN)
+        if known.size == 0:
+            return
+        self._map_seq += 1
+        mails.append((robot, Patch(seq=self._map_seq, cells=encode_cells(known),
+                                   states=states[known].astype(np.int8).tobytes())))
+
+    def _readmit(self, robot: str, mails: list[tuple[str, TeamBody]],
+                 records: list[Record]) -> None:
+        a, first = self.allocation, self._initial
+        if a is None or first is None or robot not in a.robots:
+            return
+        j = a.robots.index(robot)
+        capable = a.capable.copy()
+        capable[:, j] = first.capable[:, j]
+        for r, t in self._pf:
+            if r == robot:
+                capable[a.tasks.index(t), j] = False
+        self.allocation = dataclasses.replace(a, capable=capable)
+        self.epoch += 1
+        self._links[robot] = _Link((), "", ())
+        mails.append((robot, Assign(epoch=self.epoch, tasks=(), reason="readmitted: spare",
+                                    task=self.task)))
+        records.append(Record("readmitted", robot, detail="spare"))
+
+    # -- feedback coordination --------------------------------------------------------------
+
+    def _reports_for(self, interval: int, a: Allocation) -> list[Report]:
+        out: list[Report] = []
+        got = self._reports.pop(interval, {})
+        for old in [k for k in self._reports if k < interval]:
+            del self._reports[old]
+        for robot in sorted(got):
+            rep = got[robot]
+            held = set(a.tasks_of(robot))
+            by_task: dict[str, tuple[dict[str, dict[str, float]], dict[str, dict[str, float]]]] = {}
+            for e in rep.entries:
+                if e.task not in held:
+                    continue
+                keys = self.monitor.schemas[e.task].keys
+                if (e.category, e.sub) not in keys:
+                    continue
+                ach, exp = by_task.setdefault(e.task, ({}, {}))
+                ach.setdefault(e.category, {})[e.sub] = e.value
+                exp.setdefault(e.category, {})[e.sub] = e.expected
+                if e.task == "explorer" and e.category == "sense" and e.sub == "area":
+                    self._explored[robot] = self._explored.get(robot, 0.0) + e.value
+            if "explorer" in held:
+                self._work[robot] = self._work.get(robot, 0.0) + rep.work_s.get("explorer", 0.0)
+            for t in sorted(by_task):
+                ach, exp = by_task[t]
+                out.append(Report(robot, t, ach, exp))
+        return out
+
+    def _feedback(self, now: float, failed: frozenset[str], mails: list[tuple[str, TeamBody]],
+                  records: list[Record]) -> None:
+        a = self.allocation
+        assert a is not None
+        self.state = self.monitor.record_interval(self.state, self._reports_for(self._interval, a))
+        assessment = self.monitor.assess(self.state, a.assignment, pulse_lost=failed)
+        self.assessments.append(assessment)
+        failures = assessment.failures()
+        for (robot, task), verdict in sorted(failures.items()):
+            key = (robot, _KIND[verdict], task)
+            if key not in self._detected:
+                self._detected.add(key)
+                records.append(Record("failure_detected", robot, cause=_KIND[verdict],
+                                      detail=task))
+            if verdict is Verdict.PARTIAL_FAILURE:
+                self._pf.add((robot, task))
+        held = {r for rs in a.assignment.values() for r in rs}
+        for robot in sorted(failed - held):
+            key = (robot, "CF", "")
+            if robot in a.robots and key not in self._detected and not any(
+                    k[0] == robot and k[1] == "CF" for k in self._detected):
+                self._detected.add(key)
+                records.append(Record("failure_detected", robot, cause="CF", detail="spare"))
+        if self.task.task_score_feedback:
+            scores = assessment.task_scores("explorer")
+            explorers = sorted(scores)
+            body = TaskScores(
+                epoch=self.epoch,
+                scores={r: scores[r] for r in explorers},
+                rates={r: self._explored.get(r, 0.0) / self._work[r]
+                       for r in explorers if self._work.get(r, 0.0) > 0},
+                explored={r: self._explored.get(r, 0.0) for r in explorers},
+                active_time={r: self._work.get(r, 0.0) for r in explorers},
+            )
+            for p in sorted(a.assignment.get("planner", ())):
+                mails.append((p, body))
+        if not self.task.tr_feedback or self.complete:
+            return
+        progress = self._merged_progress(a)
+        idle = self._idle_trigger(a, progress, failed)
+        if not failures and not idle:
+            return
+        needs = {"explorer": "tracked"} if progress and progress.bog_local_worlds else {}
+        remaining = {"explorer": progress.unexplored_local_worlds} if progress else {}
+        result = reallocate(a, assessment, needs_drive=needs,  # type: ignore[arg-type]
+                            remaining=remaining, complete_failures=sorted(failed))
+        self.allocation = result.allocation
+        why: dict[str, str] = {}
+        for ch in result.changes:
+            if ch.verdict is Verdict.COMPLETE_FAILURE and not ch.before:
+                continue  # handled when it failed
+            detail = f"{ch.outcome.value}: {'; '.join(ch.reasons)}"
+            why[ch.robot] = detail
+            cause = _KIND.get(ch.verdict, "") if ch.verdict is not None else (
+                "idle" if idle else "")
+            records.append(Record("reallocation", ch.robot, cause=cause, detail=detail[:4000]))
+        self._send_links(result.allocation, "reallocation", mails, only=why)
+
+    def _merged_progress(self, a: Allocation) -> Progress | None:
+        got = [self._progress[p] for p in sorted(a.assignment.get("planner", ()))
+               if p in self._progress]
+        if not got:
+            return None
+        return Progress(
+            unexplored_local_worlds=sum(p.unexplored_local_worlds for p in got),
+            bog_local_worlds=sum(p.bog_local_worlds for p in got),
+            idle_explorers=tuple(sorted({e for p in got for e in p.idle_explorers})),
+            finished=all(p.finished for p in got),
+        )
+
+    def _idle_trigger(self, a: Allocation, progress: Progress | None,
+                      failed: frozenset[str]) -> bool:
+        """Idle explorers with no suitable local world left (§6: remove or replace them)."""
+        if progress is None or not progress.idle_explorers:
+            return False
+        explorers = a.assignment.get("explorer", ())
+        if progress.unexplored_local_worlds < len(explorers):
+            return True
+        if progress.bog_local_worlds:
+            tracked = {r.name for r in self.team.robots if r.drive == "tracked"}
+            employed = any(e in tracked for e in explorers)
+            i = a.tasks.index("explorer")
+            available = any(a.capable[i, j] and r in tracked and r not in failed
+                            for j, r in enumerate(a.robots))
+            return not employed and available
+        return False

@@ -1,0 +1,459 @@
+"""The planner's brain (paper §5): hold the map of the area, cut it into local worlds,
+assign them to explorers and guide each one there with two-tier A*.
+
+Decisions:
+
+* **Tiling** is fixed when the planner takes the task, from its explorers' capabilities
+  (memory and laser range, :meth:`LocalWorlds.from_capabilities`; all explorer-capable
+  workers of the team if it has no explorers yet), so local-world ids never change.
+* **Open local worlds.**  A local world is open while its reachable unknown area (on the
+  planner's merged map) exceeds :data:`MIN_UNEXPLORED_FRACTION` of it and no explorer has
+  reported it done (an explorer says done when no unknown cell is reachable for its
+  footprint, which the planner's cell-level test cannot see).  ``finished`` = none open.
+* **Who asks.**  An explorer asks for work with ``ExplorerState(done=True)`` or
+  ``ExplorerState(local_world=-1)``; it is answered at once (``AreaAssign``, −1 if nothing
+  suitable is free).  Explorers told −1 are reconsidered every T_m and whenever the
+  explorer set changes.
+* **Bog** local worlds go only to tracked explorers when the planner has one (rule 5
+  context); without one, wheeled explorers may take them.
+* **Policies** (``GroupTask.policy``): ``"paper"`` — :func:`assign_local_worlds`
+  (utility − cost, uf_j from TS (eq 6) with task-score feedback, ECT (eq 16) when local
+  worlds run short); ``"frontier-nearest"`` — every idle explorer takes the open local
+  world nearest to it, whether or not another explorer has it (no coordination);
+  ``"frontier-coordinated"`` — Burgard et al. (2005): explorers in name order take the
+  world maximising ``U − cost``, and every assigned target lowers the utility of the open
+  worlds around it by ``P(d) = max(0, 1 − d / (1.5·side))``.
+* **Routes** are two-tier A* paths on the planner's map, obstacles grown by the explorer's
+  footprint, unknown cells free, to the world's cell nearest its centre that is not
+  blocked; an empty route if none is found (the explorer then plans by itself).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.coordination.team import RobotConfig, TeamConfig
+from agents.exploration import (
+    NO_WORLD,
+    AssignmentConfig,
+    CellState,
+    LocalWorlds,
+    NoPath,
+    OccupancyMap,
+    TwoTierPlanner,
+    WorkerCapabilities,
+    assign_local_worlds,
+)
+from agents.exploration import ExplorerState as Candidate
+from agents.exploration.grid import Cell
+from agents.roles.achievement import SWATH_EFFICIENCY, PlannerTally
+from agents.roles.base import NO_WAKE, Record, StepInput, StepOutput
+from agents.roles.common import (
+    BoolArray,
+    bog_mask,
+    cell_of,
+    clearance_cells,
+    encode_cells,
+    inflate,
+    map_patch,
+    next_boundary,
+    route_points,
+    thin,
+    to_metres,
+)
+from protocol.team import (
+    AreaAssign,
+    ExplorerState,
+    GroupTask,
+    Patch,
+    Progress,
+    TaskScores,
+    TeamBody,
+)
+
+MIN_UNEXPLORED_FRACTION = 0.02
+"""A local world with less reachable unknown area than this share of it counts as explored."""
+COST_WEIGHT = 1.0
+"""m² of unexplored area one metre of travel is worth (utility − cost)."""
+
+
+@dataclass(slots=True)
+class _Explorer:
+    cell: Cell
+    world: int = -1  # assigned local world (−1: none)
+    asking: bool = False  # wants a local world
+    told_none: bool = False  # was answered −1 and waits
+    answered: bool = True  # acknowledged the last AreaAssign
+
+
+@dataclass(slots=True)
+class PlannerBrain:
+    """The planner task of worker ``name``."""
+
+    name: str
+    team: TeamConfig
+    task: GroupTask
+    manager: str
+    explorers: tuple[str, ...] = ()
+    map: OccupancyMap = field(init=False)
+    worlds: LocalWorlds = field(init=False)
+    tally: PlannerTally = field(default_factory=PlannerTally)
+    finished: bool = False
+    _info: dict[str, _Explorer] = field(default_factory=dict)
+    _early: dict[str, ExplorerState] = field(default_factory=dict)
+    _closed: set[int] = field(default_factory=set)
+    _special: tuple[bool, ...] = ()
+    _bog: BoolArray = field(init=False)
+    _scores: TaskScores | None = None
+    _epoch: int = 0
+    _next_report: float = -1.0
+    _last_progress: Progress | None = None
+    _unexplored: tuple[float, ...] = ()
+    _stale: bool = True
+    _reconsider: bool = True
+    _last: float | None = None
+    _work_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        shape = (self.task.rows, self.task.cols)
+        self.map = OccupancyMap(shape, self.task.cell_size, source=self.name)
+        caps = [self._robot(n) for n in self.explorers] or [
+            r for r in self.team.workers if _can_explore(self.team, r)
+        ] or list(self.team.workers)
+        self.worlds = LocalWorlds.from_capabilities(
+            shape, self.task.cell_size,
+            [WorkerCapabilities(max(r.capabilities.proc.memory, 1.0),
+                                max(r.laser_range, self.task.cell_size)) for r in caps],
+        )
+        self._bog = bog_mask(self.task)
+        self._special = self.worlds.needs_special_drive(self._bog)
+        self.set_explorers(self.explorers)
+
+    # -- the public face --------------------------------------------------------------------
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.task.rows, self.task.cols)
+
+    def _robot(self, name: str) -> RobotConfig:
+        return self.team.robot(name)
+
+    def set_explorers(self, explorers: Sequence[str]) -> None:
+        """The manager changed the team this planner supervises."""
+        self.explorers = tuple(sorted(explorers))
+        start = cell_of(self.task.start_x, self.task.start_y, self.task.cell_size, self.shape)
+        for gone in sorted(set(self._info) - set(self.explorers)):
+            del self._info[gone]
+        for new in self.explorers:
+            if new not in self._info:
+                self._info[new] = _Explorer(cell=start)
+                early = self._early.pop(new, None)
+                if early is not None:
+                    self._on_state(new, early)
+        self._reconsider = True
+
+    def close_interval(self) -> tuple[PlannerTally, float]:
+        out, self.tally = self.tally, PlannerTally()
+        out_work, self._work_s = self._work_s, 0.0
+        return out, out_work
+
+    def step(self, inp: StepInput) -> StepOutput:
+        now = inp.now
+        if self._last is not None:
+            self._work_s += max(now - self._last, 0.0)
+        self._last = now
+        mails: list[tuple[str, TeamBody]] = []
+        records: list[Record] = []
+        for sender, body in inp.mails:
+            if isinstance(body, Patch):
+                try:
+                    if self.map.merge(map_patch(sender, body, self.shape)):
+                        self._stale = True
+                except ValueError as exc:
+                    records.append(Record("bad_patch", sender, cause="planner",
+                                          detail=str(exc)))
+            elif isinstance(body, ExplorerState):
+                if sender in self._info:
+                    self._on_state(sender, body)
+                else:
+                    self._early[sender] = body
+            elif isinstance(body, TaskScores):
+                self._scores = body
+        boundary = now >= self._next_report - 1e-9
+        if boundary:
+            self._next_report = next_boundary(now, self.task.period_s)
+            self._reconsider = True
+        asking = [n for n, e in self._info.items() if e.asking]
+        waiting = [n for n, e in self._info.items() if e.world < 0 and not e.asking]
+        if asking or (self._reconsider and waiting):
+            self._assign(now, mails, records)
+        self._reconsider = False
+        if boundary or self._stale_progress_needed():
+            progress = self._progress()
+            if boundary or progress != self._last_progress:
+                mails.append((self.manager, progress))
+                self._last_progress = progress
+            if progress.finished and not self.finished:
+                self.finished = True
+                records.append(Record("planner_finished", self.name))
+        return StepOutput(mails=tuple(mails), wake_at=self._next_report if
+                          self._next_report > now else NO_WAKE, records=tuple(records))
+
+    # -- explorers' reports -----------------------------------------------------------------
+
+    def _on_state(self, name: str, body: ExplorerState) -> None:
+        e = self._info[name]
+        e.cell = cell_of(body.x, body.y, self.task.cell_size, self.shape)
+        if body.done:
+            if body.local_world >= 0:
+                self._closed.add(body.local_world)
+                self._stale = True
+            if e.world == body.local_world or e.world < 0:
+                e.world = -1
+                if not e.asking:
+                    self.tally.requested += 1
+                e.asking = True
+                e.told_none = False
+            return
+        if body.local_world < 0:
+            if e.world < 0 and not e.asking and not e.told_none:
+                self.tally.requested += 1
+                e.asking = True
+            elif e.world >= 0 and e.answered:
+                # It lost its world (e.g. a restart): ask again.
+                e.world = -1
+                self.tally.requested += 1
+                e.asking = True
+            return
+        if e.world == body.local_world:
+            if not e.answered:
+                e.answered = True
+                self.tally.answered += 1
+        elif e.world < 0 and not e.asking and self._holder(body.local_world) is None:
+            # Taken over from another planner: keep the world it is exploring.
+            e.world = body.local_world
+            e.answered = True
+
+    def _holder(self, world: int) -> str | None:
+        for n in sorted(self._info):
+            if self._info[n].world == world:
+                return n
+        return None
+
+    def _stale_progress_needed(self) -> bool:
+        return self._stale and self._last_progress is not None and not self.finished
+
+    # -- local worlds -----------------------------------------------------------------------
+
+    def unexplored(self) -> tuple[float, ...]:
+        """Per local world, reachable unexplored m² (0 for worlds reported done)."""
+        if self._stale or len(self._unexplored) != len(self.worlds):
+            seeds = tuple(sorted({e.cell for e in self._info.values()}))
+            start = cell_of(self.task.start_x, self.task.start_y, self.task.cell_size,
+                            self.shape)
+            raw = self.worlds.unexplored_area_m2(self.map.states(), (*seeds, start))
+            self._unexplored = tuple(0.0 if w in self._closed else a
+                                     for w, a in enumerate(raw))
+            self._stale = False
+        return self._unexplored
+
+    def _min_m2(self, world: int) -> float:
+        return MIN_UNEXPLORED_FRACTION * self.worlds.worlds[world].area_m2(self.task.cell_size)
+
+    def open_worlds(self) -> list[int]:
+        un = self.unexplored()
+        return [w for w in range(len(self.worlds)) if un[w] > self._min_m2(w)]
+
+    def _progress(self) -> Progress:
+        opened = self.open_worlds()
+        idle = tuple(n for n, e in sorted(self._info.items()) if e.world < 0)
+        return Progress(
+            unexplored_local_worlds=len(opened),
+            bog_local_worlds=sum(1 for w in opened if self._special[w]),
+            idle_explorers=idle,
+            finished=not opened,
+        )
+
+    def _candidates(self) -> list[Candidate]:
+        out = []
+        ts = self._scores.scores if (self._scores and self.task.task_score_feedback) else {}
+        sc = self._scores
+        for n in self.explorers:
+            e = self._info[n]
+            r = self._robot(n)
+            rate = SWATH_EFFICIENCY * 2.0 * r.laser_range * r.speed
+            out.append(Candidate(
+                name=n,
+                cell=e.cell,
+                current_world=e.world if e.world >= 0 else NO_WORLD,
+                task_score=max(float(ts.get(n, 1.0)), 1e-3),
+                exploration_time_s=float(sc.active_time.get(n, 0.0)) if sc else 0.0,
+                explored_area_m2=float(sc.explored.get(n, 0.0)) if sc else 0.0,
+                predicted_rate_m2_per_s=max(rate, 1e-6),
+                special_drive=r.drive == "tracked",
+            ))
+        return out
+
+    def _choose(self) -> dict[str, int]:
+        """Explorer → local world for the explorers without one (−1: nothing for it)."""
+        un = self.unexplored()
+        opened = set(self.open_worlds())
+        area = [un[w] if w in opened else 0.0 for w in range(len(self.worlds))]
+        cands = self._candidates()
+        has_tracked = any(c.special_drive for c in cands)
+        special = self._special if has_tracked else None
+        idle = [c for c in cands if c.current_world is NO_WORLD]
+        policy = self.task.policy
+        if policy == "frontier-nearest":
+            return {c.name: self._nearest(c, opened) for c in idle}
+        if policy == "frontier-coordinated":
+            return self._coordinated(cands, area, special)
+        cfg = AssignmentConfig(
+            cost_weight_m2_per_m=COST_WEIGHT,
+            task_score_feedback=self.task.task_score_feedback,
+            monitor_period_s=self.task.period_s,
+            min_unexplored_m2=0.0,
+        )
+        result = assign_local_worlds(self.worlds, area, cands, cfg, needs_special_drive=special)
+        out: dict[str, int] = {}
+        for c in idle:
+            w = result.world_of(c.name)
+            out[c.name] = w if isinstance(w, int) else -1
+        return out
+
+    def _dist_m(self, cell: Cell, world: int) -> float:
+        wr, wc = self.worlds.worlds[world].centre
+        return math.hypot(wr - cell[0], wc - cell[1]) * self.task.cell_size
+
+    def _nearest(self, c: Candidate, opened: set[int]) -> int:
+        ok = [w for w in sorted(opened) if c.special_drive or not self._special[w]] or sorted(
+            opened)
+        if not ok:
+            return -1
+        return min(ok, key=lambda w: (self._dist_m(c.cell, w), w))
+
+    def _coordinated(self, cands: list[Candidate], area: list[float],
+                     special: tuple[bool, ...] | None) -> dict[str, int]:
+        utility = list(area)
+        reach = 1.5 * self.worlds.side_m
+
+        def reduce_around(target: int) -> None:
+            tr, tc = self.worlds.worlds[target].centre
+            for w in range(len(utility)):
+                wr, wc = self.worlds.worlds[w].centre
+                d = math.hypot(tr - wr, tc - wc) * self.task.cell_size
+                if w == target:
+                    utility[w] = 0.0
+                else:
+                    utility[w] *= 1.0 - max(0.0, 1.0 - d / reach)  # Burgard's P(d)
+
+        for c in cands:
+            if isinstance(c.current_world, int):
+                reduce_around(c.current_world)
+        out: dict[str, int] = {}
+        for c in sorted((c for c in cands if c.current_world is NO_WORLD),
+                        key=lambda c: c.name):
+            best: tuple[float, int] | None = None
+            for w in range(len(utility)):
+                if utility[w] <= 0 or (special is not None and special[w]
+                                       and not c.special_drive):
+                    continue
+                score = utility[w] - COST_WEIGHT * self._dist_m(c.cell, w)
+                if best is None or (-score, w) < (-best[0], best[1]):
+                    best = (score, w)
+            out[c.name] = -1 if best is None else best[1]
+            if best is not None:
+                reduce_around(best[1])
+        return out
+
+    def _assign(self, now: float, mails: list[tuple[str, TeamBody]],
+                records: list[Record]) -> None:
+        choice = self._choose()
+        for name in sorted(choice):
+            e = self._info[name]
+            w = choice[name]
+            was_asking = e.asking
+            e.asking = False
+            if w < 0:
+                if e.told_none and not was_asking:
+                    continue
+                e.told_none = True
+                body = AreaAssign(epoch=self._next_epoch(), local_world=-1,
+                                  side_cells=self.worlds.side_cells)
+            else:
+                e.world = w
+                e.told_none = False
+                e.answered = False
+                body = self._area_assign(name, e.cell, w)
+                self.tally.sent += 1
+                records.append(Record("area_assigned", name, cause=self.name,
+                                      detail=f"local world {w} ({len(body.route)} waypoints)"))
+            if was_asking:
+                self.tally.made += 1
+            mails.append((name, body))
+
+    def _next_epoch(self) -> int:
+        self._epoch += 1
+        return self._epoch
+
+    def _area_assign(self, name: str, start: Cell, world: int) -> AreaAssign:
+        robot = self._robot(name)
+        states = self.map.states()
+        occupied = states == CellState.OCCUPIED
+        offsets = clearance_cells(robot.capabilities.act.base_size or 0.2, self.task.cell_size)
+        blocked = inflate(occupied, offsets)
+        if robot.drive != "tracked" and not self._special[world]:
+            blocked |= self._bog
+        for dr, dc in offsets:  # the robot stands here
+            r, c = start[0] + dr, start[1] + dc
+            if 0 <= r < self.shape[0] and 0 <= c < self.shape[1] and not occupied[r, c]:
+                blocked[r, c] = False
+        tile = self.worlds.worlds[world]
+        goal = _goal_cell(blocked, states, tile.bounds)
+        route: list[tuple[float, float]] = []
+        if goal is not None:
+            res = TwoTierPlanner(blocked, self.worlds).plan(start, goal)
+            if not isinstance(res, NoPath):
+                route = to_metres(thin(res.path.cells), self.task.cell_size)
+        m = self.worlds.side_cells // 2
+        r0, c0 = max(tile.row0 - m, 0), max(tile.col0 - m, 0)
+        r1, c1 = min(tile.row1 + m, self.shape[0]), min(tile.col1 + m, self.shape[1])
+        window = np.zeros(self.shape, dtype=np.bool_)
+        window[r0:r1, c0:c1] = True
+        known = np.flatnonzero((window & (states != CellState.UNKNOWN)).reshape(-1))
+        return AreaAssign(
+            epoch=self._next_epoch(),
+            local_world=world,
+            route=route_points(route),
+            side_cells=self.worlds.side_cells,
+            cells=encode_cells(known),
+            states=states.reshape(-1)[known].astype(np.int8).tobytes(),
+        )
+
+
+def _goal_cell(blocked: BoolArray, states: np.ndarray,
+               bounds: tuple[int, int, int, int]) -> Cell | None:
+    """The tile's unblocked cell nearest its centre, preferring known-free cells."""
+    r0, c0, r1, c1 = bounds
+    sub = ~blocked[r0:r1, c0:c1]
+    if not sub.any():
+        return None
+    known_free = sub & (states[r0:r1, c0:c1] == CellState.FREE)
+    pick = known_free if known_free.any() else sub
+    rr, cc = np.nonzero(pick)
+    cr, cc0 = (r1 - r0 - 1) / 2.0, (c1 - c0 - 1) / 2.0
+    d = (rr - cr) ** 2 + (cc - cc0) ** 2
+    k = int(np.lexsort((cc, rr, d))[0])
+    return (int(rr[k]) + r0, int(cc[k]) + c0)
+
+
+def _can_explore(team: TeamConfig, robot: RobotConfig) -> bool:
+    try:
+        req = team.task("explorer").requires
+    except KeyError:
+        return True
+    return all(robot.capabilities.get(t, s) >= v for t, s, v in req.items())

@@ -1,0 +1,142 @@
+"""A worker robot's brain (a mother or a daughter): idle until its first
+:class:`~protocol.team.Assign`, then the planner and/or explorer task it holds.
+
+The worker routes mails to its task brains, merges their outputs, follows re-assignments
+(an ``Assign`` with a higher epoch; older ones are ignored) and, every T_m, sends the
+manager one :class:`~protocol.team.Achievement` with RA/RA′ for each task it held over the
+interval (eq 7; definitions in :mod:`agents.roles.achievement`).  An explorer whose task
+is taken away halts its body.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from agents.coordination.team import TeamConfig
+from agents.roles.base import NO_WAKE, Record, StepInput, StepOutput
+from agents.roles.common import interval_index, next_boundary
+from agents.roles.explorer import ExplorerBrain
+from agents.roles.planner import PlannerBrain
+from protocol.messages import WorldCommand
+from protocol.team import (
+    Achievement,
+    AchievementEntry,
+    AreaAssign,
+    Assign,
+    ExplorerState,
+    GroupTask,
+    Patch,
+    PatchAck,
+    Progress,
+    TaskScores,
+    TeamBody,
+)
+
+
+@dataclass(slots=True)
+class WorkerBrain:
+    """One worker: ``WorkerBrain(name, team)``."""
+
+    name: str
+    team: TeamConfig
+    manager: str = ""
+    epoch: int = -1
+    tasks: tuple[str, ...] = ()
+    task: GroupTask | None = None
+    planner: PlannerBrain | None = None
+    explorer: ExplorerBrain | None = None
+    _next_report: float = -1.0
+    _t0: float = 0.0
+    _assigns: list[Assign] = field(default_factory=list)
+
+    def step(self, inp: StepInput) -> StepOutput:
+        now = inp.now
+        commands: list[WorldCommand] = []
+        records: list[Record] = []
+        to_planner: list[tuple[str, TeamBody]] = []
+        to_explorer: list[tuple[str, TeamBody]] = []
+        for sender, body in inp.mails:
+            if isinstance(body, Assign):
+                if body.epoch > self.epoch:
+                    self._apply(sender, body, now, commands, records)
+            elif isinstance(body, ExplorerState | TaskScores | Patch | Progress):
+                to_planner.append((sender, body))
+            elif isinstance(body, AreaAssign | PatchAck):
+                to_explorer.append((sender, body))
+        mails: list[tuple[str, TeamBody]] = []
+        wakes: list[float] = []
+        if self.planner is not None:
+            out = self.planner.step(StepInput(inp.step, now, tuple(to_planner)))
+            mails += out.mails
+            records += out.records
+            wakes.append(out.wake_at)
+        if self.explorer is not None:
+            out = self.explorer.step(StepInput(inp.step, now, tuple(to_explorer), inp.obs))
+            mails += out.mails
+            commands += out.commands
+            records += out.records
+            wakes.append(out.wake_at)
+        if self.manager and self._next_report >= 0 and now >= self._next_report - 1e-9:
+            report = self._achievement(now)
+            if report is not None:
+                mails.append((self.manager, report))
+            self._t0 = now
+            self._next_report = next_boundary(now, self._period)
+        if self._next_report > now:
+            wakes.append(self._next_report)
+        future = [w for w in wakes if w > now]
+        return StepOutput(mails=tuple(mails), commands=tuple(commands),
+                          wake_at=min(future) if future else NO_WAKE, records=tuple(records))
+
+    @property
+    def _period(self) -> float:
+        return self.task.period_s if self.task is not None else self.team.monitoring.period
+
+    def _apply(self, sender: str, body: Assign, now: float, commands: list[WorldCommand],
+               records: list[Record]) -> None:
+        self.epoch = body.epoch
+        self.manager = sender
+        if body.task is not None:
+            self.task = body.task
+        before = self.tasks
+        self.tasks = tuple(body.tasks)
+        task = self.task
+        if "planner" in self.tasks and task is not None:
+            if self.planner is None:
+                self.planner = PlannerBrain(self.name, self.team, task, sender,
+                                            tuple(body.explorers))
+            else:
+                self.planner.set_explorers(body.explorers)
+        elif self.planner is not None:
+            self.planner = None
+        if "explorer" in self.tasks and task is not None:
+            if self.explorer is None:
+                self.explorer = ExplorerBrain(self.name, self.team.robot(self.name), task,
+                                              sender, body.planner)
+            else:
+                self.explorer.set_planner(body.planner)
+        elif self.explorer is not None:
+            commands += self.explorer.stop()
+            self.explorer = None
+        if self._next_report < 0:
+            self._next_report = next_boundary(now, self._period)
+            self._t0 = now
+        if before != self.tasks:
+            records.append(Record("tasks", self.name, cause=f"epoch {body.epoch}",
+                                  detail=",".join(self.tasks) or "spare"))
+
+    def _achievement(self, now: float) -> Achievement | None:
+        entries: list[AchievementEntry] = []
+        work: dict[str, float] = {}
+        if self.planner is not None:
+            tally, t = self.planner.close_interval()
+            entries += tally.entries()
+            work["planner"] = t
+        if self.explorer is not None:
+            et = self.explorer.close_interval()
+            entries += et.entries(self.explorer.robot)
+            work["explorer"] = et.t_work
+        if not entries:
+            return None
+        return Achievement(interval=interval_index(now, self._period), t0=self._t0, t1=now,
+                           entries=tuple(entries), work_s=work)
