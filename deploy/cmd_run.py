@@ -55,6 +55,20 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser(
+        "demo",
+        help="the embedded default scenario, paced to about 2 minutes, with progress",
+        description="Run the embedded default scenario (1 planner, 3 explorers and spares on a "
+        "generated 10 %% obstacle, 5 %% bog world, with a scripted poor performer, a partial "
+        "failure and a kill), one process per robot, paced to finish in about --minutes, "
+        "showing explored %%, failures and reallocations; writes a run directory.",
+    )
+    p.add_argument("--minutes", type=float, default=2.0, help="target wall time (default 2)")
+    p.add_argument("--speed", type=_speed, help="override the pacing ('max' or sim s per wall s)")
+    p.add_argument("--out", type=Path, help="run directory (default: ./runs/demo-<time>)")
+    p.add_argument("--hosting", choices=("processes", "tasks"), default="processes")
+    p.set_defaults(func=cmd_demo)
+
     p = sub.add_parser("scenario", help="scenario files")
     ssub = p.add_subparsers(dest="scenario_cmd", metavar="CMD", required=True)
     q = ssub.add_parser("show", help="print the embedded default scenario (a starting point)")
@@ -142,6 +156,56 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
     print(
         f"  results: {out / 'results.json'}  map: {out / 'map.png'}  events: {out / 'events.jsonl'}"
     )
+
+
+def demo_speed(scenario: Scenario, minutes: float) -> float:
+    """Pacing for the demo: the expected exploration time (3 × the lower bound of the
+    default team's initial explorers, a rough figure from our runs) over the target."""
+    from agents.coordination import devolve, select_manager
+    from deploy.run import lower_bound_s, make_world
+    from deploy.scenario import resolve_team
+
+    with tempfile.TemporaryDirectory() as tmp:
+        _, team = resolve_team(scenario, None, Path(tmp))
+    world = make_world(scenario, scenario.seed, None)
+    alloc = devolve(team, exclude=[select_manager(team)])
+    lb = lower_bound_s(world, team, list(alloc.assignment.get("explorer", ())))
+    return max(1.0, round(3.0 * lb / (60.0 * minutes), 1))
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    if not args.minutes > 0:
+        raise CliError(f"--minutes must be > 0, got {args.minutes}")
+    scenario = default_scenario()
+    speed = args.speed if args.speed is not None else demo_speed(scenario, args.minutes)
+    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    print(
+        f"fcoord demo: {scenario.name} scenario, seed {scenario.seed}, speed {speed} sim s per "
+        f"wall s, {args.hosting}; run directory {out}"
+    )
+    for f in scenario.failures:
+        extra = (
+            f" x{f.factor}"
+            if f.kind == "poor_performance"
+            else (f" ({f.mode})" if f.kind == "partial_failure" else " (SIGKILL)")
+        )
+        print(f"  scripted: {f.kind}{extra} of {f.robot} at {f.at_s:.0f} s")
+    opts = RunOptions(
+        scenario=scenario,
+        out=out,
+        seed=scenario.seed,
+        hosting=args.hosting,
+        speed=speed,
+        progress=_progress_line,
+    )
+    t0 = time.monotonic()
+    try:
+        results = run_sync(opts)
+    except RunError as exc:
+        raise CliError(f"{exc} (run directory: {out})") from exc
+    sys.stderr.write("\n")
+    _summary(results, out, time.monotonic() - t0)
+    return 0
 
 
 def cmd_scenario_show(args: argparse.Namespace) -> int:

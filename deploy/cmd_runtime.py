@@ -175,15 +175,6 @@ def register(sub: Any, bench_sub: Any) -> None:
             q.add_argument("--factor", type=float, required=True, help="0 < F <= 1")
         q.set_defaults(func=cmd_inject)
 
-    p = sub.add_parser(
-        "demo", help="run the embedded default team for a while and report what the manager saw"
-    )
-    p.add_argument(
-        "--duration", type=_positive(float), default=8.0, help="wall seconds (default 8)"
-    )
-    p.add_argument("--run-dir", type=Path, help="default: a new temporary directory")
-    p.set_defaults(func=cmd_demo)
-
     b = bench_sub.add_parser("detection", help="kill→CF and hang→CF latency over real processes")
     b.add_argument(
         "--kills", type=_positive(int), default=5, help="workers to kill and to hang, each"
@@ -408,38 +399,6 @@ def cmd_inject(args: argparse.Namespace) -> int:
         )
     except DeployError as exc:
         raise CliError(str(exc)) from exc
-    return 0
-
-
-# --- demo -----------------------------------------------------------------------------------------
-async def _demo(run_dir: Path, duration: float) -> None:
-    options = DeployOptions(run_dir=run_dir)
-    async with Deployment(options) as d:
-        d.on_event = _print_event
-        for ev in d.events:
-            _print_event(ev)
-        print(
-            f"default team deployed ({len(d.children)} processes); running {duration:.0f} s",
-            flush=True,
-        )
-        await asyncio.sleep(duration / 2)
-        victim = sorted(c.name for c in d.children.values() if c.tier == "daughter")[-1]
-        print(f"demo: killing {victim} (SIGKILL)", flush=True)
-        d.signal(victim, signal.SIGKILL)
-        await asyncio.sleep(duration / 2)
-        table = await d.health()
-        print("\nwhat the manager saw:")
-        for e in table.entries:
-            print(f"  {e.robot:<6} {e.tier:<12} {e.role:<10} {e.health}")
-    print(f"\nrun directory: {run_dir} (agents.json, events.jsonl, logs/)")
-
-
-def cmd_demo(args: argparse.Namespace) -> int:
-    run_dir = args.run_dir or Path(tempfile.mkdtemp(prefix="fcoord-demo-"))
-    try:
-        asyncio.run(_demo(run_dir, args.duration))
-    except* DeployError as group:
-        raise CliError(str(group.exceptions[0])) from None
     return 0
 
 
