@@ -38,6 +38,7 @@ from enum import IntEnum
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from agents.exploration.grid import Cell
 
@@ -206,8 +207,8 @@ class OccupancyMap:
             source=self.source,
             seq=self._seq,
             shape=self.shape,
-            indices=tuple(int(i) for i in idx),
-            deltas=tuple(int(d) for d in deltas),
+            indices=tuple(idx.tolist()),
+            deltas=tuple(deltas.tolist()),
         )
         self._pending.fill(0)
         self._pending_mask.fill(False)
@@ -291,9 +292,7 @@ class OccupancyGridExport:
     data: tuple[int, ...]
 
 
-def reachable_unknown(
-    states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()
-) -> npt.NDArray[np.bool_]:
+def reachable_unknown(states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()) -> npt.NDArray[np.bool_]:
     """Unknown cells that could still be observed: the unknown-cell policy for "unexplored".
 
     A cell counts if it is unknown and 4-connected through non-occupied cells (free or
@@ -321,55 +320,17 @@ def connected_to(
 ) -> npt.NDArray[np.bool_]:
     """Cells of ``passable`` 4-connected (through ``passable``) to a ``seeds & passable`` cell.
 
-    Run-length union-find: each row is cut into runs of passable cells, runs that overlap
-    a run of the row above are joined, and the runs whose component holds a seed are
-    filled.  The Python work is proportional to the number of runs, not of cells.
+    Connected-component labelling (``scipy.ndimage.label``, 4-connectivity) and the
+    components that hold a seed; C speed, so a 384 × 384 map takes about a millisecond.
     """
     p = np.asarray(passable, dtype=np.bool_)
     sd = np.asarray(seeds, dtype=np.bool_) & p
-    h, w = p.shape
-    pad = np.zeros((h, w + 2), dtype=np.int8)
-    pad[:, 1:-1] = p
-    d = np.diff(pad, axis=1)
-    seed_cum = np.zeros((h, w + 1), dtype=np.int64)
-    np.cumsum(sd, axis=1, out=seed_cum[:, 1:])
-    parent: list[int] = []
-    runs: list[tuple[int, int, int]] = []  # (row, start, end) with end exclusive
+    if not sd.any():
+        return np.zeros(p.shape, dtype=np.bool_)
+    labels, _ = ndimage.label(p, structure=_FOUR)
+    keep = np.unique(labels[sd])
+    keep = keep[keep > 0]
+    return np.asarray(np.isin(labels, keep) & p, dtype=np.bool_)
 
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
 
-    prev: list[tuple[int, int, int]] = []  # (start, end, run id) of the row above
-    for r in range(h):
-        starts = np.flatnonzero(d[r] == 1).tolist()
-        ends = np.flatnonzero(d[r] == -1).tolist()
-        cur: list[tuple[int, int, int]] = []
-        j = 0
-        for s0, e0 in zip(starts, ends, strict=True):
-            rid = len(runs)
-            runs.append((r, s0, e0))
-            parent.append(rid)
-            # Join every run above that shares a column with [s0, e0).
-            while j < len(prev) and prev[j][1] <= s0:
-                j += 1
-            k = j
-            while k < len(prev) and prev[k][0] < e0:
-                a, b = find(prev[k][2]), find(rid)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
-                k += 1
-            cur.append((s0, e0, rid))
-        prev = cur
-    seeded: set[int] = set()
-    for rid, (r, s0, e0) in enumerate(runs):
-        if seed_cum[r, e0] > seed_cum[r, s0]:
-            seeded.add(find(rid))
-    out = np.zeros((h, w), dtype=np.bool_)
-    if seeded:
-        for rid, (r, s0, e0) in enumerate(runs):
-            if find(rid) in seeded:
-                out[r, s0:e0] = True
-    return out
+_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=np.bool_)
