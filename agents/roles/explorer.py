@@ -43,7 +43,9 @@ from agents.exploration import (
     CellState,
     CoverageDone,
     GridPath,
+    GridPlanner,
     LocalWorlds,
+    NoPath,
     OccupancyMap,
     first_blocked_step,
     next_goal,
@@ -181,6 +183,7 @@ class ExplorerBrain:
         """A new supervising planner: tell it where we are at the next release."""
         if planner != self.planner:
             self.planner = planner
+            self._epoch = -1  # area-assignment epochs count per planner
             self._state_dirty = True
 
     def stop(self) -> tuple[WorldCommand, ...]:
@@ -482,22 +485,23 @@ class ExplorerBrain:
                 return
         extra = self._blocked_for_planning(now, states)
         here = cell_of(*self._pose, self.task.cell_size, self.shape)
-        if self._path is not None and self._goal is not None and self._moving:
-            still_unknown = states[self._goal] == CellState.UNKNOWN
+        if self._path is not None and self._moving:
+            still_wanted = self._goal is None or states[self._goal] == CellState.UNKNOWN
             blocked = (states == CellState.OCCUPIED) | extra
             rest = _remaining(self._path, here)
-            if still_unknown and first_blocked_step(blocked, self._path, rest) < 0:
+            if still_wanted and first_blocked_step(blocked, self._path, rest) < 0:
                 return  # keep going
+        if not self._near_world(here):
+            self._travel(states, extra, here, commands)
+            return
         tile_m2 = self._worlds.worlds[self.local_world].area_m2(self.task.cell_size)
         if self.available_m2() <= MIN_UNEXPLORED_FRACTION * tile_m2:
             self._finish(commands)
             return
         step = next_goal(states, self._worlds, self.local_world, here, extra_blocked=extra)
         if isinstance(step, CoverageDone) and self._avoid:
-            # Perhaps only the spots it is avoiding hem it in: forget them and look again.
-            self._avoid.clear()
-            extra = self._blocked_for_planning(now, states)
-            step = next_goal(states, self._worlds, self.local_world, here, extra_blocked=extra)
+            self._hemmed_in(now)
+            return
         if isinstance(step, CoverageDone):
             self._finish(commands)
             return
@@ -509,6 +513,41 @@ class ExplorerBrain:
             return
         commands.append(follow(to_metres(pts, self.task.cell_size)))
         self._moving = True
+
+    def _hemmed_in(self, now: float) -> None:
+        """No way on but through spots it avoids: the robots there may move, so forget the
+        oldest spot and try again shortly (nothing is declared done while spots remain)."""
+        self._avoid.pop(0)
+        self._resume_at = now + PROBE_PAUSE_S
+
+    def _near_world(self, cell: Cell) -> bool:
+        """Within half a local-world side of its local world (where coverage plans)."""
+        assert self._worlds is not None
+        t = self._worlds.worlds[self.local_world]
+        m = self._worlds.side_cells // 2
+        return t.row0 - m <= cell[0] < t.row1 + m and t.col0 - m <= cell[1] < t.col1 + m
+
+    def _travel(self, states: np.ndarray, extra: BoolArray, here: Cell,
+                commands: list[WorldCommand]) -> None:
+        """Far from its local world (the route ended short): A* on its own map into it."""
+        assert self._worlds is not None
+        tile = self._worlds.worlds[self.local_world]
+        blocked = (states == CellState.OCCUPIED) | extra
+        blocked[here] = False
+        centre = (int(tile.centre[0]), int(tile.centre[1]))
+        res = GridPlanner(blocked).plan_to_region(here, tile.bounds, centre)
+        if isinstance(res, NoPath) and self._avoid:
+            self._hemmed_in(self._last_or(0.0))
+            return
+        if isinstance(res, NoPath):
+            self._finish(commands)  # its local world cannot be reached
+            return
+        self._path = res
+        self._goal = None
+        pts = thin(res.cells)
+        if pts:
+            commands.append(follow(to_metres(pts, self.task.cell_size)))
+            self._moving = True
 
     def _finish(self, commands: list[WorldCommand]) -> None:
         self._path = None
@@ -545,7 +584,7 @@ class ExplorerBrain:
         if self.mode in ("route", "cover"):
             if now < self._resume_at - 1e-6:
                 wake = min(wake, self._resume_at)
-            elif self._moving and self.mode == "cover":
+            elif self.mode == "cover":  # moving: re-check; still: try again soon
                 wake = min(wake, now + CHECK_PERIOD)
         return wake if wake > now + 1e-6 else NO_WAKE
 

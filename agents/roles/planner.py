@@ -10,8 +10,10 @@ Decisions:
   planner's merged map) exceeds :data:`MIN_UNEXPLORED_FRACTION` of it and no explorer has
   reported it done (an explorer says done when no unknown cell is reachable for its
   footprint, which the planner's cell-level test cannot see).  ``finished`` = none open.
-* **Who asks.**  An explorer asks for work with ``ExplorerState(done=True)`` or
-  ``ExplorerState(local_world=-1)``; it is answered at once (``AreaAssign``, −1 if nothing
+* **Who asks.**  The planner plans only for explorers it has heard from (a planner that
+  takes over learns first which local worlds its explorers hold).  An explorer asks for
+  work with ``ExplorerState(done=True)`` or ``ExplorerState(local_world=-1)``; it is
+  answered at once (``AreaAssign``, −1 if nothing
   suitable is free).  Explorers told −1 are reconsidered every T_m and whenever the
   explorer set changes.
 * **Bog** local worlds go only to tracked explorers when the planner has one (rule 5
@@ -88,6 +90,7 @@ class _Explorer:
     asking: bool = False  # wants a local world
     told_none: bool = False  # was answered −1 and waits
     answered: bool = True  # acknowledged the last AreaAssign
+    heard: bool = False  # has reported to this planner (where it is, what it holds)
 
 
 @dataclass(slots=True)
@@ -188,7 +191,8 @@ class PlannerBrain:
             self._next_report = next_boundary(now, self.task.period_s)
             self._reconsider = True
         asking = [n for n, e in self._info.items() if e.asking]
-        waiting = [n for n, e in self._info.items() if e.world < 0 and not e.asking]
+        waiting = [n for n, e in self._info.items()
+                   if e.world < 0 and not e.asking and e.heard]
         if asking or (self._reconsider and waiting):
             self._assign(now, mails, records)
         self._reconsider = False
@@ -207,6 +211,7 @@ class PlannerBrain:
 
     def _on_state(self, name: str, body: ExplorerState) -> None:
         e = self._info[name]
+        e.heard = True
         e.cell = cell_of(body.x, body.y, self.task.cell_size, self.shape)
         if body.done:
             if body.local_world >= 0:
@@ -306,7 +311,7 @@ class PlannerBrain:
         cands = self._candidates()
         has_tracked = any(c.special_drive for c in cands)
         special = self._special if has_tracked else None
-        idle = [c for c in cands if c.current_world is NO_WORLD]
+        idle = [c for c in cands if c.current_world is NO_WORLD and self._info[c.name].heard]
         policy = self.task.policy
         if policy == "frontier-nearest":
             return {c.name: self._nearest(c, opened) for c in idle}
@@ -355,8 +360,8 @@ class PlannerBrain:
             if isinstance(c.current_world, int):
                 reduce_around(c.current_world)
         out: dict[str, int] = {}
-        for c in sorted((c for c in cands if c.current_world is NO_WORLD),
-                        key=lambda c: c.name):
+        for c in sorted((c for c in cands if c.current_world is NO_WORLD
+                         and self._info[c.name].heard), key=lambda c: c.name):
             best: tuple[float, int] | None = None
             for w in range(len(utility)):
                 if utility[w] <= 0 or (special is not None and special[w]

@@ -54,7 +54,7 @@ def test_poor_performer_is_detected_ranked_last_and_replaced() -> None:
 
 
 def test_healthy_explorers_stay_above_otes_threshold_and_degraded_falls_below() -> None:
-    h, mgr = run(Fault(0.0, "d3", "degrade", 0.3), tr_feedback=False,
+    _h, mgr = run(Fault(0.0, "d3", "degrade", 0.3), tr_feedback=False,
                  task_score_feedback=False, until=200.0)
     otes = mgr.team.monitoring.otes_threshold
     for a in mgr.assessments[:5]:
@@ -68,7 +68,7 @@ def test_healthy_explorers_stay_above_otes_threshold_and_degraded_falls_below() 
 
 
 def test_dead_sensor_is_a_partial_failure_and_loses_the_explorer_task() -> None:
-    h, mgr = run(Fault(20.0, "d2", "sensor"))
+    h, _mgr = run(Fault(20.0, "d2", "sensor"))
     found = [d for d in detections(h) if d[1] == "d2"]
     assert found[0][2] == "PF" and found[0][3] == "explorer"
     assert found[0][0] <= 20.0 + 2 * T_M + 1.0
@@ -121,7 +121,7 @@ def test_switches_off_failures_recorded_but_nothing_reallocated() -> None:
 
 @pytest.mark.parametrize("fault", ["sensor", "drive"])
 def test_partial_failure_tes_below_threshold(fault: str) -> None:
-    h, mgr = run(Fault(20.0, "d2", fault), tr_feedback=False, task_score_feedback=False,
+    _h, mgr = run(Fault(20.0, "d2", fault), tr_feedback=False, task_score_feedback=False,
                  until=60.0)
     tes_t = mgr.team.monitoring.tes_threshold
     after = [a.pair("d2", "explorer") for a in mgr.assessments if a.interval >= 4]
