@@ -16,8 +16,8 @@ Decisions:
   answered at once (``AreaAssign``, −1 if nothing
   suitable is free).  Explorers told −1 are reconsidered every T_m and whenever the
   explorer set changes.
-* **Bog** local worlds go only to tracked explorers when the planner has one (rule 5
-  context); without one, wheeled explorers may take them.
+* **Bog** local worlds (more than :data:`BOG_FRACTION` bog) go only to tracked explorers
+  when the planner has one (rule 5 context); without one, wheeled explorers may take them.
 * **Policies** (``GroupTask.policy``): ``"paper"`` — :func:`assign_local_worlds`
   (utility − cost, uf_j from TS (eq 6) with task-score feedback, ECT (eq 16) when local
   worlds run short); ``"frontier-nearest"`` — every idle explorer takes the open local
@@ -79,6 +79,9 @@ from protocol.team import (
 
 MIN_UNEXPLORED_FRACTION = 0.02
 """A local world with less reachable unknown area than this share of it counts as explored."""
+BOG_FRACTION = 0.1
+"""A local world needs a bog-rated (tracked) drive when more than this share of it is bog;
+with less, wheeled explorers go round the bog."""
 COST_WEIGHT = 1.0
 """m² of unexplored area one metre of travel is worth (utility − cost)."""
 
@@ -117,6 +120,7 @@ class PlannerBrain:
     _last_progress: Progress | None = None
     _unexplored: tuple[float, ...] = ()
     _stale: bool = True
+    _progress_dirty: bool = False  # an explorer finished / the team or assignments changed
     _reconsider: bool = True
     _last: float | None = None
     _work_s: float = 0.0
@@ -133,7 +137,7 @@ class PlannerBrain:
                                 max(r.laser_range, self.task.cell_size)) for r in caps],
         )
         self._bog = bog_mask(self.task)
-        self._special = self.worlds.needs_special_drive(self._bog)
+        self._special = self.worlds.needs_special_drive(self._bog, min_fraction=BOG_FRACTION)
         self.set_explorers(self.explorers)
 
     # -- the public face --------------------------------------------------------------------
@@ -158,6 +162,7 @@ class PlannerBrain:
                 if early is not None:
                     self._on_state(new, early)
         self._reconsider = True
+        self._progress_dirty = True
 
     def close_interval(self) -> tuple[PlannerTally, float]:
         out, self.tally = self.tally, PlannerTally()
@@ -196,7 +201,9 @@ class PlannerBrain:
         if asking or (self._reconsider and waiting):
             self._assign(now, mails, records)
         self._reconsider = False
-        if boundary or self._stale_progress_needed():
+        if boundary or (self._progress_dirty and self._last_progress is not None
+                        and not self.finished):
+            self._progress_dirty = False
             progress = self._progress()
             if boundary or progress != self._last_progress:
                 mails.append((self.manager, progress))
@@ -217,6 +224,7 @@ class PlannerBrain:
             if body.local_world >= 0:
                 self._closed.add(body.local_world)
                 self._stale = True
+                self._progress_dirty = True
             if e.world == body.local_world or e.world < 0:
                 e.world = -1
                 if not e.asking:
@@ -248,9 +256,6 @@ class PlannerBrain:
             if self._info[n].world == world:
                 return n
         return None
-
-    def _stale_progress_needed(self) -> bool:
-        return self._stale and self._last_progress is not None and not self.finished
 
     # -- local worlds -----------------------------------------------------------------------
 
@@ -378,6 +383,7 @@ class PlannerBrain:
     def _assign(self, now: float, mails: list[tuple[str, TeamBody]],
                 records: list[Record]) -> None:
         choice = self._choose()
+        self._progress_dirty = True
         for name in sorted(choice):
             e = self._info[name]
             w = choice[name]

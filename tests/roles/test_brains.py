@@ -1,0 +1,297 @@
+"""Each brain on its own, fed by hand: the manager's devolution, acknowledgements, CF and
+readmission; the planner's assignments; the worker's task changes; the explorer's patches."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.coordination import load_default_team
+from agents.exploration import OccupancyMap
+from agents.roles.base import StepInput, StepOutput
+from agents.roles.common import decode_cells, encode_cells, pack_bog, patch_body
+from agents.roles.explorer import ExplorerBrain
+from agents.roles.manager import ManagerBrain
+from agents.roles.planner import PlannerBrain
+from agents.roles.worker import WorkerBrain
+from protocol.messages import FollowPath, Halt, RobotObs
+from protocol.team import (
+    Achievement,
+    AreaAssign,
+    Assign,
+    ExplorerState,
+    GroupTask,
+    Patch,
+    PatchAck,
+    Progress,
+    TeamBody,
+)
+from tests.roles.harness import finished, team_harness
+
+TEAM = load_default_team()
+
+
+def task(n: int = 80, bog: np.ndarray | None = None, **kw: object) -> GroupTask:
+    bits = pack_bog(bog) if bog is not None else b""
+    return GroupTask(rows=n, cols=n, cell_size=0.1, start_x=n * 0.05, start_y=n * 0.05,
+                     bog_bits=bits, **kw)  # type: ignore[arg-type]
+
+
+def mails_to(out: StepOutput, kind: type) -> dict[str, TeamBody]:
+    return {to: b for to, b in out.mails if isinstance(b, kind)}
+
+
+# -- manager ---------------------------------------------------------------------------------
+
+
+def test_manager_devolves_to_every_worker() -> None:
+    mgr = ManagerBrain("gm", TEAM, task())
+    out = mgr.step(StepInput(0, 0.0))
+    assigns = mails_to(out, Assign)
+    assert sorted(assigns) == ["d1", "d2", "d3", "d4", "d5", "d6", "m1", "m2"]
+    assert assigns["m1"].tasks == ("planner",)
+    assert assigns["m1"].explorers == ("d1", "d2", "d3")
+    assert assigns["d1"].tasks == ("explorer",) and assigns["d1"].planner == "m1"
+    assert assigns["d4"].tasks == ()  # a spare
+    assert {a.epoch for a in assigns.values()} == {1}
+    assert all(a.task is not None for a in assigns.values())
+    assert "explorer" in assigns["d1"].utilisation
+    (rec,) = [r for r in out.records if r.event == "devolved"]
+    assert json.loads(rec.detail)["planner"] == ["m1"]
+    assert out.wake_at == pytest.approx(10.0 + mgr.grace)
+
+
+def test_manager_acknowledges_and_merges_patches_once() -> None:
+    t = task()
+    mgr = ManagerBrain("gm", TEAM, t)
+    mgr.step(StepInput(0, 0.0))
+    own = OccupancyMap((80, 80), 0.1, source="d1")
+    own.update_scan([1, 1], [1, 2], [2], [2])
+    body = patch_body(own.take_patch(), own.states())
+    out = mgr.step(StepInput(1, 1.0, mails=(("d1", body),)))
+    assert out.mails == (("d1", PatchAck(seq=body.seq)),)
+    before = mgr.map.logodds()
+    out = mgr.step(StepInput(2, 2.0, mails=(("d1", body),)))  # resent: acked, not re-merged
+    assert out.mails == (("d1", PatchAck(seq=body.seq)),)
+    assert np.array_equal(mgr.map.logodds(), before)
+    assert mgr.map.states()[2, 2] == 100 and mgr.map.states()[1, 1] == 0
+
+
+def test_manager_complete_failure_then_readmission() -> None:
+    mgr = ManagerBrain("gm", TEAM, task())
+    mgr.step(StepInput(0, 0.0))
+    out = mgr.step(StepInput(1, 10.5, failed=frozenset({"d1"})))
+    cf = [r for r in out.records if r.event == "failure_detected"]
+    # Nobody reported in this bare test: only d1 has no pulse, so only d1 is CF.
+    assert [(r.robot, r.cause) for r in cf] == [("d1", "CF")]
+    assigns = mails_to(out, Assign)
+    assert assigns["d1"].tasks == ()
+    assert any("explorer" in a.tasks for r, a in assigns.items() if r != "d1")
+    assert "d1" not in mgr.allocation.assignment["explorer"]  # type: ignore[union-attr]
+    # Handled once: the next interval records nothing new for d1.
+    out = mgr.step(StepInput(2, 20.5, failed=frozenset({"d1"})))
+    assert not [r for r in out.records if r.robot == "d1"]
+    # Its pulse comes back: a spare again, and a capable one.
+    out = mgr.step(StepInput(3, 21.0, readmitted=frozenset({"d1"})))
+    assert mails_to(out, Assign)["d1"].tasks == ()
+    assert [r.event for r in out.records if r.robot == "d1"] == ["readmitted"]
+    i = mgr.allocation.tasks.index("explorer")  # type: ignore[union-attr]
+    assert mgr.allocation.capable[i, mgr.allocation.robots.index("d1")]  # type: ignore[union-attr]
+
+
+def test_manager_records_completion_once() -> None:
+    mgr = ManagerBrain("gm", TEAM, task())
+    mgr.step(StepInput(0, 0.0))
+    done = Progress(unexplored_local_worlds=0, bog_local_worlds=0, finished=True)
+    out = mgr.step(StepInput(1, 5.0, mails=(("m1", done),)))
+    assert [r.event for r in out.records] == ["exploration_complete"]
+    assert mgr.complete
+    out = mgr.step(StepInput(2, 6.0, mails=(("m1", done),)))
+    assert not out.records
+
+
+# -- planner ---------------------------------------------------------------------------------
+
+
+def planner(t: GroupTask, explorers: tuple[str, ...]) -> PlannerBrain:
+    return PlannerBrain("m1", TEAM, t, "gm", explorers)
+
+
+def ask(names: tuple[str, ...], x: float = 4.0, y: float = 4.0) -> tuple[tuple[str, TeamBody], ...]:
+    return tuple((n, ExplorerState(local_world=-1, done=False, x=x, y=y)) for n in names)
+
+
+def test_planner_gives_each_explorer_its_own_local_world_with_a_route() -> None:
+    t = task(120)
+    p = planner(t, ("d1", "d2", "d3"))
+    assert len(p.worlds) == 9  # 12 m / 4 m tiles (3.5 m laser: side ≤ 49 cells → 40)
+    out = p.step(StepInput(0, 0.5, mails=ask(("d1", "d2", "d3"), 6.0, 6.0)))
+    areas = mails_to(out, AreaAssign)
+    worlds = [a.local_world for a in areas.values()]
+    assert sorted(areas) == ["d1", "d2", "d3"]
+    assert len(set(worlds)) == 3 and min(worlds) >= 0
+    for a in areas.values():
+        assert a.side_cells == p.worlds.side_cells
+        assert all(0 <= q.x <= 12 and 0 <= q.y <= 12 for q in a.route)
+        # The route ends in the assigned local world.
+        end = a.route[-1]
+        assert p.worlds.world_at((int(end.y / 0.1), int(end.x / 0.1))) == a.local_world
+    assert p.tally.requested == 3 and p.tally.made == 3 and p.tally.sent == 3
+    # They answer: the planner counts its assignments acknowledged.
+    answers = tuple((n, ExplorerState(local_world=areas[n].local_world, done=False,
+                                      x=6.0, y=6.0)) for n in areas)
+    p.step(StepInput(1, 1.0, mails=answers))
+    assert p.tally.answered == 3
+
+
+def test_planner_reassigns_when_done_and_reports_progress() -> None:
+    t = task(80)
+    p = planner(t, ("d1",))
+    out = p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    first = mails_to(out, AreaAssign)["d1"].local_world
+    assert mails_to(out, Progress)["gm"].unexplored_local_worlds == 4
+    out = p.step(StepInput(1, 3.0, mails=(("d1", ExplorerState(local_world=first, done=True,
+                                                                x=4.0, y=4.0)),)))
+    second = mails_to(out, AreaAssign)["d1"].local_world
+    assert second not in (first, -1)
+    prog = mails_to(out, Progress)["gm"]
+    assert prog.unexplored_local_worlds == 3 and not prog.finished
+
+
+def test_planner_keeps_bog_worlds_for_tracked_explorers() -> None:
+    bog = np.zeros((80, 80), dtype=np.bool_)
+    bog[40:, 40:] = True  # local world 3 is all bog
+    t = task(80, bog)
+    p = planner(t, ("d1", "d2", "d6"))
+    out = p.step(StepInput(0, 0.0, mails=ask(("d1", "d2", "d6"))))
+    areas = {n: a.local_world for n, a in mails_to(out, AreaAssign).items()}
+    assert p._special == (False, False, False, True)
+    assert areas["d1"] != 3 and areas["d2"] != 3
+    prog = mails_to(out, Progress)["gm"]
+    assert prog.bog_local_worlds == 1
+
+
+def test_planner_without_tracked_explorer_lets_wheeled_ones_into_bog() -> None:
+    bog = np.zeros((80, 80), dtype=np.bool_)
+    bog[:, :] = True
+    p = planner(task(80, bog), ("d1",))
+    out = p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    assert mails_to(out, AreaAssign)["d1"].local_world >= 0
+
+
+@pytest.mark.parametrize("policy", ["frontier-nearest", "frontier-coordinated"])
+def test_planner_policies(policy: str) -> None:
+    p = planner(task(120, policy=policy), ("d1", "d2"))
+    out = p.step(StepInput(0, 0.0, mails=ask(("d1", "d2"), 1.0, 1.0)))
+    worlds = [a.local_world for a in mails_to(out, AreaAssign).values()]
+    if policy == "frontier-nearest":
+        assert worlds == [0, 0]  # both take the nearest: no coordination
+    else:
+        assert len(set(worlds)) == 2 and 0 in worlds  # the second avoids the first's area
+
+
+def test_planner_adopts_the_worlds_explorers_hold_when_it_takes_over() -> None:
+    p = planner(task(80), ("d1", "d2"))
+    held = (("d1", ExplorerState(local_world=2, done=False, x=2.0, y=6.0)),
+            ("d2", ExplorerState(local_world=-1, done=False, x=4.0, y=4.0)))
+    out = p.step(StepInput(0, 0.0, mails=held))
+    areas = mails_to(out, AreaAssign)
+    assert "d1" not in areas  # keeps exploring its world
+    assert areas["d2"].local_world not in (2, -1)
+
+
+# -- worker and explorer ----------------------------------------------------------------------
+
+
+def test_worker_idles_until_assigned_then_follows_reassignment() -> None:
+    t = task(80)
+    w = WorkerBrain("d1", TEAM)
+    obs = RobotObs(x=4.0, y=4.0, heading=0.0, moving=False)
+    assert w.step(StepInput(0, 0.0, obs=obs)).mails == ()
+    out = w.step(StepInput(1, 0.0, mails=(("gm", Assign(epoch=1, tasks=("explorer",),
+                                                         planner="m1", task=t)),), obs=obs))
+    assert w.explorer is not None
+    assert mails_to(out, ExplorerState)["m1"].local_world == -1  # asks its planner for work
+    # An old epoch is ignored; a newer one that drops the task halts the body.
+    out = w.step(StepInput(2, 1.0, mails=(("gm", Assign(epoch=0, tasks=(), task=t)),), obs=obs))
+    assert w.explorer is not None
+    out = w.step(StepInput(3, 2.0, mails=(("gm", Assign(epoch=2, tasks=(), task=t)),), obs=obs))
+    assert w.explorer is None and Halt() in out.commands
+    # The boundary report covers the interval in which it held the task.
+    out = w.step(StepInput(4, 10.0, obs=obs))
+    assert not mails_to(out, Achievement)  # holds no task now: nothing to report
+
+
+def test_worker_reports_achievement_every_interval() -> None:
+    t = task(80)
+    w = WorkerBrain("m1", TEAM)
+    w.step(StepInput(0, 0.0, mails=(("gm", Assign(epoch=1, tasks=("planner",),
+                                                  explorers=("d1",), task=t)),)))
+    out = w.step(StepInput(1, 10.0))
+    (rep,) = mails_to(out, Achievement).values()
+    assert isinstance(rep, Achievement) and rep.interval == 1 and rep.t1 == 10.0
+    assert {(e.task, e.category, e.sub) for e in rep.entries} == {
+        ("planner", "plan", "plans"), ("planner", "comm", "acked")}
+    assert out.wake_at == 20.0
+
+
+def test_explorer_patches_until_acknowledged() -> None:
+    t = task(80, period_s=10.0)
+    e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
+    free = np.array([4 * 80 + 4, 4 * 80 + 5], dtype=np.int64)
+    hit = np.array([4 * 80 + 6], dtype=np.int64)
+    obs = RobotObs(x=0.45, y=0.45, heading=0.0, moving=False, free_cells=encode_cells(free),
+                   hit_cells=encode_cells(hit), scans=1)
+    out = e.step(StepInput(0, 0.0, obs=obs))
+    patches = [(to, b) for to, b in out.mails if isinstance(b, Patch)]
+    assert [to for to, _ in patches] == ["gm", "m1"]
+    body = patches[0][1]
+    assert isinstance(body, Patch)
+    assert sorted(decode_cells(body.cells).tolist()) == sorted([*free.tolist(), *hit.tolist()])
+    still = RobotObs(x=0.45, y=0.45, heading=0.0, moving=False)
+    # Not acknowledged: resent after 2 T_m, to both.
+    out = e.step(StepInput(1, 19.0, obs=still))
+    assert not [b for _, b in out.mails if isinstance(b, Patch)]
+    out = e.step(StepInput(2, 20.0, obs=still))
+    assert [b.seq for _, b in out.mails if isinstance(b, Patch)] == [body.seq, body.seq]
+    # Acknowledged: never again.
+    e.step(StepInput(3, 21.0, mails=(("gm", PatchAck(seq=body.seq)),), obs=still))
+    out = e.step(StepInput(4, 60.0, obs=still))
+    assert not [b for _, b in out.mails if isinstance(b, Patch)]
+
+
+def test_explorer_with_a_dead_laser_holds_still() -> None:
+    t = task(80)
+    e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
+    e.step(StepInput(0, 0.0, obs=RobotObs(x=4.0, y=4.0, heading=0.0, moving=False)))
+    out = e.step(StepInput(1, 0.5, mails=(("m1", AreaAssign(epoch=1, local_world=0,
+                                                            side_cells=40)),),
+                           obs=RobotObs(x=4.0, y=4.0, heading=0.0, moving=False)))
+    assert any(isinstance(c, FollowPath) for c in out.commands)
+    out = e.step(StepInput(2, 1.5, obs=RobotObs(x=3.8, y=3.8, heading=0.0, moving=True,
+                                                distance=0.3, scans=2)))
+    assert e.mode == "blind" and Halt() in out.commands
+    assert [r.event for r in out.records] == ["sensor_silent"]
+
+
+# -- the team on other policies and on bog -----------------------------------------------------
+
+
+@pytest.mark.parametrize("policy", ["frontier-nearest", "frontier-coordinated"])
+def test_team_explores_with_other_policies(policy: str) -> None:
+    h, mgr = team_harness(TEAM, size_m=8.0, seed=2, policy=policy)
+    h.run(600.0, stop=finished)
+    assert finished(h)
+    assert h.coverage(mgr.map.states()) > 0.97
+
+
+def test_bog_world_promotes_the_tracked_robot() -> None:
+    h, mgr = team_harness(TEAM, size_m=12.0, seed=7, bog=0.05)
+    h.run(600.0, stop=finished)
+    promoted = [r for r in h.events("reallocation")
+                if r.record.robot == "d6" and "rule 5" in r.record.detail]
+    assert promoted
+    assert "d6" in mgr.workers_employed["explorer"]
+    assert finished(h)
