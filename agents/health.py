@@ -81,6 +81,7 @@ class _Entry:
     health: Health = Health.UNKNOWN
     last_pulse_wall: float = -1.0
     token: bool = False
+    failed_at: float = -1.0  # wall time of the last move to FAILED
 
 
 @dataclass(slots=True)
@@ -108,6 +109,25 @@ class HealthTracker:
     def last_pulse(self, robot: str) -> float:
         return self._entries[robot].last_pulse_wall
 
+    def gone(self, wall: float, grace: float) -> frozenset[str]:
+        """Robots to treat as completely failed for coordination: seen once and now without
+        a liveliness token, or failed by pulse timeout for more than ``grace`` wall seconds.
+
+        A robot whose pulses were merely late (a loaded machine) and came back within the
+        grace never reaches the coordination layer, so a slow host cannot make two runs
+        of the same scenario decide differently; a real hang (SIGSTOP) loses its token
+        after its lease anyway, and a hang inside Python is caught by the grace.
+        """
+        out = set()
+        for robot, e in self._entries.items():
+            if e.health is Health.UNKNOWN:
+                continue
+            if not e.token and e.health is Health.FAILED:
+                out.add(robot)
+            elif e.health is Health.FAILED and wall - e.failed_at > grace:
+                out.add(robot)
+        return frozenset(out)
+
     def snapshot(self) -> dict[str, Health]:
         return {r: e.health for r, e in self._entries.items()}
 
@@ -121,6 +141,8 @@ class HealthTracker:
             raise IllegalTransition(
                 f"{robot}: {fact.value} in state {entry.health.value}"
             ) from None
+        if new is Health.FAILED and entry.health is not Health.FAILED:
+            entry.failed_at = wall
         entry.health = new
         if not event:
             return None

@@ -57,6 +57,7 @@ class Manager:
     pulse_period: float = 0.1
     miss_limit: int = 3
     check_period: float = 0.01  # wall seconds between pulse-deadline checks
+    hang_grace: float = 2.0  # wall seconds a pulse-timeout must last to reach coordination
     brain_factory: BrainFactory = default_manager_brain
     team: TeamConfig | None = None
     task: GroupTask | None = None
@@ -114,8 +115,7 @@ class Manager:
         """Robots the runtime saw fail completely, and those re-admitted since (for the brain)."""
         if self.tracker is None:
             return frozenset(), frozenset()
-        failed = frozenset(r for r, h in self.tracker.snapshot().items() if h is Health.FAILED)
-        return failed, frozenset(self.readmitted)
+        return self.tracker.gone(time.time(), self.hang_grace), frozenset(self.readmitted)
 
     def _on_output(self, inp: StepInput, out: StepOutput) -> None:
         rt = self._rt

@@ -76,3 +76,17 @@ def test_table_is_total_over_states_and_facts() -> None:
 def test_bad_parameters_name_the_field(kw: dict[str, float], field: str) -> None:
     with pytest.raises(ValueError, match=field):
         HealthTracker(("d1",), **kw)  # type: ignore[arg-type]
+
+
+def test_gone_ignores_late_pulses_that_come_back_but_not_lost_tokens() -> None:
+    t = tracker()
+    t.on_token("d1", True, 0.0, 0.0)
+    t.on_pulse("d1", 0.0, 0.0)
+    t.on_token("d2", True, 0.0, 0.0)
+    t.on_pulse("d2", 0.0, 0.0)
+    t.check(0.5, 0.0)  # both failed by pulse timeout at 0.5 s (token still there)
+    assert t.gone(1.0, grace=2.0) == frozenset()  # not yet: it may be a slow host
+    t.on_pulse("d1", 1.2, 0.0)  # d1 was only late: readmitted, never "gone"
+    assert t.gone(3.0, grace=2.0) == {"d2"}  # d2 stayed silent for longer than the grace
+    t.on_token("d1", False, 3.1, 0.0)  # d1's token goes: gone at once
+    assert t.gone(3.1, grace=2.0) == {"d1", "d2"}
