@@ -5,7 +5,9 @@ Sub-categories (the team file's ``achievement_weights``)
     planner
         ``plan.plans``   plans made (local-world assignments, incl. "none left") vs plans
                          requested (explorers asking for work) in the interval;
-        ``comm.acked``   area assignments answered by the explorer vs area assignments sent.
+        ``comm.acked``   area assignments answered by the explorer vs area assignments sent,
+                         each counted in the interval its answer came in (or in which it
+                         went a whole T_m unanswered);
     explorer
         ``sense.area``   m² the robot newly mapped itself vs the best case: what it would
                          have mapped at its nominal speed, ``area · v_nom·t_cmd / distance``
@@ -35,7 +37,7 @@ below TES_T = 0.15 (PF).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from agents.coordination.team import RobotConfig
 from protocol.team import AchievementEntry
@@ -94,7 +96,6 @@ class PlannerTally:
     made: int = 0
     sent: int = 0
     answered: int = 0
-    pending: set[str] = field(default_factory=set)
 
     def entries(self, task: str = "planner") -> tuple[AchievementEntry, ...]:
         return (

@@ -18,7 +18,12 @@ Rule 5 gets ``needs_drive = {"explorer": "tracked"}`` while bog local worlds rem
 ``remaining = {"explorer": unexplored local worlds}``.  Robots whose tasks (or planner /
 explorer links) changed get a new ``Assign`` with a higher epoch.
 
-Decisions: a readmitted robot (pulse back after a complete failure) is told it holds no
+Decisions: ORA/ORA′ (eq 8–9) integrate the last :data:`OTES_WINDOW` intervals ("N task
+monitoring time intervals"; ``otes_window=None``: all of them), so a robot that starts to
+perform poorly mid-run falls below OTES_T within a few T_m instead of after many times
+its healthy history; robots with no data in the window keep their all-time OTES for the
+re-ranking (a poor performer that left its task does not get its full value back).  A
+readmitted robot (pulse back after a complete failure) is told it holds no
 task and becomes a spare again: its column of the capability matrix is restored (minus
 tasks it partially failed).  A new planner is sent the global map as one patch.
 """
@@ -48,6 +53,9 @@ from protocol.team import (
     TaskScores,
     TeamBody,
 )
+
+OTES_WINDOW = 3
+"""Monitoring intervals that ORA/ORA′ (eq 8–9), hence OTES and TS, integrate over."""
 
 _KIND = {
     Verdict.COMPLETE_FAILURE: "CF",
@@ -89,6 +97,8 @@ class ManagerBrain:
     workers_employed: dict[str, set[str]] = field(default_factory=dict)
     complete: bool = False
     assessments: list[Assessment] = field(default_factory=list)
+    otes_window: int | None = OTES_WINDOW
+    _recent: list[list[Report]] = field(default_factory=list)
     _initial: Allocation | None = None
     _links: dict[str, _Link] = field(default_factory=dict)
     _reports: dict[int, dict[str, Achievement]] = field(default_factory=dict)
@@ -276,8 +286,9 @@ class ManagerBrain:
                   records: list[Record]) -> None:
         a = self.allocation
         assert a is not None
-        self.state = self.monitor.record_interval(self.state, self._reports_for(self._interval, a))
-        assessment = self.monitor.assess(self.state, a.assignment, pulse_lost=failed)
+        reports = self._reports_for(self._interval, a)
+        self.state = self.monitor.record_interval(self.state, reports)
+        assessment = self._assess(reports, a, failed)
         self.assessments.append(assessment)
         failures = assessment.failures()
         for (robot, task), verdict in sorted(failures.items()):
@@ -329,6 +340,30 @@ class ManagerBrain:
                 "idle" if idle else "")
             records.append(Record("reallocation", ch.robot, cause=cause, detail=detail[:4000]))
         self._send_links(result.allocation, "reallocation", mails, only=why)
+
+    def _assess(self, reports: list[Report], a: Allocation,
+                failed: frozenset[str]) -> Assessment:
+        """eq 11–15 over the window (see the module docstring)."""
+        if self.otes_window is None:
+            return self.monitor.assess(self.state, a.assignment, pulse_lost=failed)
+        self._recent = [*self._recent, reports][-self.otes_window:]
+        window = self.monitor.start()
+        for batch in self._recent:
+            window = self.monitor.record_interval(window, batch)
+        recent = self.monitor.assess(window, a.assignment, pulse_lost=failed)
+        full = self.monitor.assess(self.state, a.assignment, pulse_lost=failed)
+        seen = set(zip(recent.history_tasks, recent.history_robots, strict=True))
+        keep = [k for k, tr in enumerate(zip(full.history_tasks, full.history_robots,
+                                             strict=True)) if tr not in seen]
+        return dataclasses.replace(
+            recent,
+            interval=self._interval,
+            history_tasks=recent.history_tasks + tuple(full.history_tasks[k] for k in keep),
+            history_robots=recent.history_robots + tuple(full.history_robots[k] for k in keep),
+            history_otes_ind=np.concatenate([recent.history_otes_ind,
+                                             full.history_otes_ind[keep]]),
+            history_judged=np.concatenate([recent.history_judged, full.history_judged[keep]]),
+        )
 
     def _merged_progress(self, a: Allocation) -> Progress | None:
         got = [self._progress[p] for p in sorted(a.assignment.get("planner", ()))

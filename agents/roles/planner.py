@@ -16,8 +16,10 @@ Decisions:
   answered at once (``AreaAssign``, −1 if nothing
   suitable is free).  Explorers told −1 are reconsidered every T_m and whenever the
   explorer set changes.
-* **Bog** local worlds (more than :data:`BOG_FRACTION` bog) go only to tracked explorers
-  when the planner has one (rule 5 context); without one, wheeled explorers may take them.
+* **Bog** local worlds (more than :data:`BOG_FRACTION` bog) go to tracked explorers.  A
+  wheeled explorer left with only bog worlds is told −1 and reported idle, so the manager
+  can bring a tracked robot in (rule 5); after :data:`BOG_WAIT_PERIODS` · T_m it is sent
+  into the bog after all.
 * **Policies** (``GroupTask.policy``): ``"paper"`` — :func:`assign_local_worlds`
   (utility − cost, uf_j from TS (eq 6) with task-score feedback, ECT (eq 16) when local
   worlds run short); ``"frontier-nearest"`` — every idle explorer takes the open local
@@ -79,6 +81,8 @@ from protocol.team import (
 
 MIN_UNEXPLORED_FRACTION = 0.02
 """A local world with less reachable unknown area than this share of it counts as explored."""
+BOG_WAIT_PERIODS = 2.0
+"""T_m a wheeled explorer waits with only bog worlds left before it is sent into bog."""
 BOG_FRACTION = 0.1
 """A local world needs a bog-rated (tracked) drive when more than this share of it is bog;
 with less, wheeled explorers go round the bog."""
@@ -94,6 +98,7 @@ class _Explorer:
     told_none: bool = False  # was answered −1 and waits
     answered: bool = True  # acknowledged the last AreaAssign
     heard: bool = False  # has reported to this planner (where it is, what it holds)
+    idle_since: float = 0.0  # sim seconds: when it last lost (or never had) a local world
 
 
 @dataclass(slots=True)
@@ -124,6 +129,7 @@ class PlannerBrain:
     _reconsider: bool = True
     _last: float | None = None
     _work_s: float = 0.0
+    _awaiting: dict[str, float] = field(default_factory=dict)  # explorer → AreaAssign sent at
 
     def __post_init__(self) -> None:
         shape = (self.task.rows, self.task.cols)
@@ -191,6 +197,10 @@ class PlannerBrain:
                     self._early[sender] = body
             elif isinstance(body, TaskScores):
                 self._scores = body
+        for n in sorted(self._awaiting):  # unanswered for a whole T_m: counted as lost
+            if n not in self._info or now - self._awaiting[n] >= self.task.period_s - 1e-9:
+                del self._awaiting[n]
+                self.tally.sent += 1
         boundary = now >= self._next_report - 1e-9
         if boundary:
             self._next_report = next_boundary(now, self.task.period_s)
@@ -226,6 +236,8 @@ class PlannerBrain:
                 self._stale = True
                 self._progress_dirty = True
             if e.world == body.local_world or e.world < 0:
+                if e.world >= 0 or not e.asking:
+                    e.idle_since = self._last if self._last is not None else 0.0
                 e.world = -1
                 if not e.asking:
                     self.tally.requested += 1
@@ -236,6 +248,7 @@ class PlannerBrain:
             if e.world < 0 and not e.asking and not e.told_none:
                 self.tally.requested += 1
                 e.asking = True
+                e.idle_since = self._last if self._last is not None else 0.0
             elif e.world >= 0 and e.answered:
                 # It lost its world (e.g. a restart): ask again.
                 e.world = -1
@@ -245,7 +258,9 @@ class PlannerBrain:
         if e.world == body.local_world:
             if not e.answered:
                 e.answered = True
-                self.tally.answered += 1
+                if self._awaiting.pop(name, None) is not None:
+                    self.tally.sent += 1
+                    self.tally.answered += 1
         elif e.world < 0 and not e.asking and self._holder(body.local_world) is None:
             # Taken over from another planner: keep the world it is exploring.
             e.world = body.local_world
@@ -308,31 +323,41 @@ class PlannerBrain:
             ))
         return out
 
-    def _choose(self) -> dict[str, int]:
+    def _choose(self, now: float) -> dict[str, int]:
         """Explorer → local world for the explorers without one (−1: nothing for it)."""
         un = self.unexplored()
         opened = set(self.open_worlds())
         area = [un[w] if w in opened else 0.0 for w in range(len(self.worlds))]
         cands = self._candidates()
-        has_tracked = any(c.special_drive for c in cands)
-        special = self._special if has_tracked else None
         idle = [c for c in cands if c.current_world is NO_WORLD and self._info[c.name].heard]
         policy = self.task.policy
         if policy == "frontier-nearest":
             return {c.name: self._nearest(c, opened) for c in idle}
         if policy == "frontier-coordinated":
-            return self._coordinated(cands, area, special)
+            return self._coordinated(cands, area, self._special)
         cfg = AssignmentConfig(
             cost_weight_m2_per_m=COST_WEIGHT,
             task_score_feedback=self.task.task_score_feedback,
             monitor_period_s=self.task.period_s,
             min_unexplored_m2=0.0,
         )
-        result = assign_local_worlds(self.worlds, area, cands, cfg, needs_special_drive=special)
+        result = assign_local_worlds(self.worlds, area, cands, cfg,
+                                     needs_special_drive=self._special)
         out: dict[str, int] = {}
         for c in idle:
             w = result.world_of(c.name)
             out[c.name] = w if isinstance(w, int) else -1
+        # Bog worlds nobody rated for bog took: wheeled explorers that have waited long
+        # enough for the manager to bring a tracked one in (rule 5) may take them after all.
+        late = [c for c in idle if out[c.name] < 0 and not c.special_drive
+                and now - self._info[c.name].idle_since >= BOG_WAIT_PERIODS * self.task.period_s]
+        taken = set(result.assigned_worlds()) | {w for w, _ in result.reserved}
+        left = [a if (w not in taken and self._special[w]) else 0.0 for w, a in enumerate(area)]
+        if late and any(left):
+            fallback = assign_local_worlds(self.worlds, left, late, cfg)
+            for c in late:
+                w = fallback.world_of(c.name)
+                out[c.name] = w if isinstance(w, int) else -1
         return out
 
     def _dist_m(self, cell: Cell, world: int) -> float:
@@ -382,7 +407,7 @@ class PlannerBrain:
 
     def _assign(self, now: float, mails: list[tuple[str, TeamBody]],
                 records: list[Record]) -> None:
-        choice = self._choose()
+        choice = self._choose(now)
         self._progress_dirty = True
         for name in sorted(choice):
             e = self._info[name]
@@ -400,7 +425,7 @@ class PlannerBrain:
                 e.told_none = False
                 e.answered = False
                 body = self._area_assign(name, e.cell, w)
-                self.tally.sent += 1
+                self._awaiting[name] = now
                 records.append(Record("area_assigned", name, cause=self.name,
                                       detail=f"local world {w} ({len(body.route)} waypoints)"))
             if was_asking:

@@ -138,12 +138,13 @@ def test_planner_gives_each_explorer_its_own_local_world_with_a_route() -> None:
         # The route ends in the assigned local world.
         end = a.route[-1]
         assert p.worlds.world_at((int(end.y / 0.1), int(end.x / 0.1))) == a.local_world
-    assert p.tally.requested == 3 and p.tally.made == 3 and p.tally.sent == 3
-    # They answer: the planner counts its assignments acknowledged.
+    assert p.tally.requested == 3 and p.tally.made == 3
+    # They answer: the planner counts its assignments sent and acknowledged (in the interval
+    # the answers come in).
     answers = tuple((n, ExplorerState(local_world=areas[n].local_world, done=False,
                                       x=6.0, y=6.0)) for n in areas)
     p.step(StepInput(1, 1.0, mails=answers))
-    assert p.tally.answered == 3
+    assert p.tally.sent == 3 and p.tally.answered == 3
 
 
 def test_planner_reassigns_when_done_and_reports_progress() -> None:
@@ -173,11 +174,17 @@ def test_planner_keeps_bog_worlds_for_tracked_explorers() -> None:
     assert prog.bog_local_worlds == 1
 
 
-def test_planner_without_tracked_explorer_lets_wheeled_ones_into_bog() -> None:
+def test_planner_sends_wheeled_explorers_into_bog_only_after_waiting() -> None:
     bog = np.zeros((80, 80), dtype=np.bool_)
     bog[:, :] = True
     p = planner(task(80, bog), ("d1",))
     out = p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    # Only bog left and no tracked explorer: idle, so the manager may promote one (rule 5).
+    assert mails_to(out, AreaAssign)["d1"].local_world == -1
+    assert mails_to(out, Progress)["gm"].idle_explorers == ("d1",)
+    out = p.step(StepInput(1, 10.0))
+    assert "d1" not in mails_to(out, AreaAssign)
+    out = p.step(StepInput(2, 20.0))  # waited 2 T_m: into the bog after all
     assert mails_to(out, AreaAssign)["d1"].local_world >= 0
 
 

@@ -53,6 +53,14 @@ def test_poor_performer_is_detected_ranked_last_and_replaced() -> None:
     assert mgr.employed_counts()["explorer"] >= 4
 
 
+def test_poor_performance_that_starts_mid_run_is_detected_within_a_few_intervals() -> None:
+    h, _ = run(Fault(30.0, "d1", "degrade", 0.3), tr_feedback=False,
+               task_score_feedback=False, until=120.0)
+    found = [d for d in detections(h) if d[1] == "d1"]
+    assert found and found[0][2] == "PP"
+    assert found[0][0] <= 30.0 + 4 * T_M + 1.0
+
+
 def test_healthy_explorers_stay_above_otes_threshold_and_degraded_falls_below() -> None:
     _h, mgr = run(Fault(0.0, "d3", "degrade", 0.3), tr_feedback=False,
                  task_score_feedback=False, until=200.0)
