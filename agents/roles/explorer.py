@@ -74,7 +74,7 @@ from protocol.team import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck,
 
 Mode = Literal["idle", "route", "cover", "done", "blind"]
 
-CHECK_PERIOD = 1.0
+CHECK_PERIOD = 2.0
 """Sim seconds between the explorer's re-checks of its goal and path while it moves."""
 AVOID_S = 60.0
 """Sim seconds a spot where the robot was stopped stays out of its plans."""

@@ -21,8 +21,9 @@ explorer links) changed get a new ``Assign`` with a higher epoch.
 Decisions: ORA/ORA′ (eq 8–9) integrate the last :data:`OTES_WINDOW` intervals ("N task
 monitoring time intervals"; ``otes_window=None``: all of them), so a robot that starts to
 perform poorly mid-run falls below OTES_T within a few T_m instead of after many times
-its healthy history; robots with no data in the window keep their all-time OTES for the
-re-ranking (a poor performer that left its task does not get its full value back).  A
+its healthy history; robots with no data in the window keep the last OTES they were judged
+with for the re-ranking (a poor performer that left its task does not get its full value
+back).  A
 readmitted robot (pulse back after a complete failure) is told it holds no
 task and becomes a spare again: its column of the capability matrix is restored (minus
 tasks it partially failed).  A new planner is sent the global map as one patch.
@@ -99,6 +100,7 @@ class ManagerBrain:
     assessments: list[Assessment] = field(default_factory=list)
     otes_window: int | None = OTES_WINDOW
     _recent: list[list[Report]] = field(default_factory=list)
+    _last_otes: dict[tuple[str, str], float] = field(default_factory=dict)
     _initial: Allocation | None = None
     _links: dict[str, _Link] = field(default_factory=dict)
     _reports: dict[int, dict[str, Achievement]] = field(default_factory=dict)
@@ -351,18 +353,22 @@ class ManagerBrain:
         for batch in self._recent:
             window = self.monitor.record_interval(window, batch)
         recent = self.monitor.assess(window, a.assignment, pulse_lost=failed)
-        full = self.monitor.assess(self.state, a.assignment, pulse_lost=failed)
+        for t, r, v, ok in zip(recent.history_tasks, recent.history_robots,
+                               recent.history_otes_ind.tolist(),
+                               recent.history_judged.tolist(), strict=True):
+            if ok:
+                self._last_otes[(t, r)] = v
         seen = set(zip(recent.history_tasks, recent.history_robots, strict=True))
-        keep = [k for k, tr in enumerate(zip(full.history_tasks, full.history_robots,
-                                             strict=True)) if tr not in seen]
+        old = sorted(k for k in self._last_otes if k not in seen)
         return dataclasses.replace(
             recent,
             interval=self._interval,
-            history_tasks=recent.history_tasks + tuple(full.history_tasks[k] for k in keep),
-            history_robots=recent.history_robots + tuple(full.history_robots[k] for k in keep),
+            history_tasks=recent.history_tasks + tuple(t for t, _ in old),
+            history_robots=recent.history_robots + tuple(r for _, r in old),
             history_otes_ind=np.concatenate([recent.history_otes_ind,
-                                             full.history_otes_ind[keep]]),
-            history_judged=np.concatenate([recent.history_judged, full.history_judged[keep]]),
+                                             np.array([self._last_otes[k] for k in old])]),
+            history_judged=np.concatenate([recent.history_judged,
+                                           np.ones(len(old), dtype=np.bool_)]),
         )
 
     def _merged_progress(self, a: Allocation) -> Progress | None:
