@@ -1,0 +1,140 @@
+"""The exploring team, live: real processes (or tasks) over real Zenoh on 127.0.0.1.
+
+Each test runs a small scenario end to end with ``deploy.run`` — the same driver as
+``fcoord run`` — and checks what the manager recorded and what the world saw.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from deploy.run import RunOptions, run_sync
+from deploy.scenario import parse_scenario
+
+pytestmark = pytest.mark.integration
+
+T_M = 10.0
+
+
+def small_scenario(
+    failures: str = "", tr: bool = True, ts: bool = True, timeout: float = 3000, size: float = 9.6
+) -> str:
+    return f"""
+name = "small"
+seed = 3
+[world]
+size_m = {size}
+cell_size = 0.1
+obstacles = 0.05
+bog = 0.0
+[team]
+quantities = {{ explorer = 2 }}
+[run]
+timeout_s = {timeout}
+[feedback]
+tr_feedback = {str(tr).lower()}
+task_score_feedback = {str(ts).lower()}
+period_s = {T_M}
+{failures}
+"""
+
+
+def run(tmp_path: Path, text: str, hosting: str = "processes", seed: int = 3) -> dict[str, Any]:
+    scenario = parse_scenario(text, source="test")
+    out = tmp_path / f"run-{hosting}-{seed}"
+    return run_sync(RunOptions(scenario=scenario, out=out, seed=seed, hosting=hosting))
+
+
+def events(out: Path) -> list[dict[str, Any]]:
+    return [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines() if x.strip()]
+
+
+def roles_after(out: Path, t: float) -> dict[str, list[str]]:
+    """Who held which task after sim time ``t`` (the manager's last ``roles`` event)."""
+    held: dict[str, list[str]] = {}
+    for e in events(out):
+        if e["event"] == "roles" and e["sim_time"] >= t:
+            held = json.loads(e["detail"])["roles"]
+    return held
+
+
+def test_healthy_team_explores_to_completion(tmp_path: Path) -> None:
+    r = run(tmp_path, small_scenario())
+    assert not r["timed_out"], r
+    assert r["explored_fraction"] > 0.9
+    assert r["failures_detected"] == []
+    assert r["workers_employed"]["planner"] == 1
+    assert (tmp_path / "run-processes-3" / "map.png").stat().st_size > 10_000
+
+
+def test_killed_explorer_is_replaced_and_its_acknowledged_cells_survive(tmp_path: Path) -> None:
+    text = small_scenario('[[failures]]\nkind = "complete_failure"\nrobot = "d3"\nat_s = 60\n')
+    r = run(tmp_path, text)
+    out = tmp_path / "run-processes-3"
+    cf = [f for f in r["failures_detected"] if f["robot"] == "d3"]
+    assert cf and cf[0]["kind"] == "CF" and cf[0]["sim_time_s"] <= 60 + 2 * T_M
+    assert r["workers_employed"]["explorer"] >= 3  # a spare was brought in
+    assert not r["timed_out"], r
+    acked = np.load(out / "acked" / "d3.npy")
+    states = np.load(out / "global_map.npy").ravel()
+    assert acked.size > 0, "d3 had reported nothing before it died"
+    assert np.all(states[acked] != -1), "the manager lost cells it had acknowledged from d3"
+
+
+def test_degraded_explorer_detected_as_poor_performer_and_replaced(tmp_path: Path) -> None:
+    text = small_scenario(
+        '[[failures]]\nkind = "poor_performance"\nrobot = "d1"\nat_s = 20\nfactor = 0.3\n',
+        size=16.0,
+    )
+    r = run(tmp_path, text)
+    out = tmp_path / "run-processes-3"
+    pp = [f for f in r["failures_detected"] if f["robot"] == "d1" and f["kind"] == "PP"]
+    assert pp, r["failures_detected"]
+    # OTES sums the good intervals before the fault too, so it takes several T_m to sink.
+    assert pp[0]["sim_time_s"] <= 20 + 12 * T_M
+    assert "explorer" not in roles_after(out, pp[0]["sim_time_s"]).get("d1", [])
+    assert r["workers_employed"]["explorer"] >= 3  # a spare took over
+
+
+def test_dead_sensor_is_a_partial_failure_and_loses_the_explorer_task(tmp_path: Path) -> None:
+    text = small_scenario(
+        '[[failures]]\nkind = "partial_failure"\nrobot = "d1"\nmode = "sensor"\nat_s = 20\n',
+        size=16.0,
+    )
+    r = run(tmp_path, text)
+    out = tmp_path / "run-processes-3"
+    pf = [f for f in r["failures_detected"] if f["robot"] == "d1" and f["kind"] == "PF"]
+    assert pf, r["failures_detected"]
+    assert pf[0]["sim_time_s"] <= 20 + 3 * T_M
+    assert "explorer" not in roles_after(out, pf[0]["sim_time_s"]).get("d1", [])
+
+
+def test_switches_off_record_failures_but_never_reallocate(tmp_path: Path) -> None:
+    text = small_scenario(
+        '[[failures]]\nkind = "partial_failure"\nrobot = "d1"\nmode = "drive"\nat_s = 40\n',
+        tr=False,
+        ts=False,
+        timeout=600,
+    )
+    r = run(tmp_path, text)
+    assert any(f["robot"] == "d1" and f["kind"] == "PF" for f in r["failures_detected"])
+    assert r["reallocations"] == 0
+    assert r["workers_employed"]["explorer"] == 2
+
+
+def test_same_seed_same_results_in_both_hostings(tmp_path: Path) -> None:
+    text = small_scenario(
+        '[[failures]]\nkind = "complete_failure"\nrobot = "d3"\nat_s = 50\n', timeout=400
+    )
+    a = run(tmp_path, text, hosting="processes")
+    b = run(tmp_path, text, hosting="tasks")
+    for r in (a, b):
+        r.pop("timing")
+        for f in r.get("failures_injected", []):
+            f.pop("detect_ms", None)
+    assert a == b
