@@ -22,8 +22,9 @@ Sub-categories (the team file's ``achievement_weights``)
 
     ``t_work`` is the time the explorer had a job (a local world to reach or cover),
     ``t_cmd`` the time with a path commanded, ``t_blind`` the time with work while its scans
-    returned nothing.  A robot with nothing to do expects 0 and is
-    not judged (see :mod:`agents.coordination.monitoring`).  Time spent waiting for other
+    returned nothing.  A wheeled explorer's time on bog is left out (it is not rated for
+    that terrain; reallocation rule 5 deals with bog).  A robot with nothing to do expects
+    0 and is not judged (see :mod:`agents.coordination.monitoring`).  Time spent waiting for other
     robots to clear the way is not expected to map anything.
 
 Why these discriminate (with the team file's weights, sense 0.9 / act 0.1): a healthy

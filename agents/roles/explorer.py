@@ -155,6 +155,7 @@ class ExplorerBrain:
     _escapes: int = 0
     _stuck: int = 0
     _dt: float = 0.0
+    _bogged: bool = False
     _heading: float = 0.0  # radians (atan2(d_row, d_col)) it was heading when stopped
     _unacked: dict[int, _Sent] = field(default_factory=dict)
     _next_report: float = -1.0
@@ -219,7 +220,7 @@ class ExplorerBrain:
 
     def step(self, inp: StepInput) -> StepOutput:
         now = inp.now
-        self._account(now)
+        self._account(now, inp.obs)
         mails: list[tuple[str, TeamBody]] = []
         commands: list[WorldCommand] = []
         records: list[Record] = []
@@ -253,23 +254,37 @@ class ExplorerBrain:
             self._state_dirty = True
         self.mode = mode
 
-    def _account(self, now: float) -> None:
+    def _account(self, now: float, obs: RobotObs | None) -> None:
+        """Time since the last release, by what the explorer was doing (set then).  A
+        wheeled explorer's time on bog is not judged (terrain it is not rated for is rule
+        5's business, not a fault of the robot), except for a dead laser."""
+        self._bogged = obs is not None and self._wheeled_on_bog(obs)
         if self._last is not None:
             dt = max(now - self._last, 0.0)
-            if self.has_work:
-                self.tally.t_work += dt
+            self._dt = dt
             if self.mode == "blind":
                 self.tally.t_blind += dt
-            self._dt = dt
-            if self._moving:
-                self.tally.t_cmd += dt
+            if not self._bogged:
+                if self.has_work:
+                    self.tally.t_work += dt
+                if self._moving:
+                    self.tally.t_cmd += dt
         self._last = now
+
+    def _wheeled_on_bog(self, obs: RobotObs) -> bool:
+        if self.robot.drive == "tracked" or not self._bog.any():
+            return False
+        cs = self.task.cell_size
+        (x0, y0), (x1, y1) = self._pose, (obs.x, obs.y)
+        return any(bool(self._bog[cell_of(x, y, cs, self.shape)])
+                   for x, y in ((x0, y0), ((x0 + x1) / 2, (y0 + y1) / 2), (x1, y1)))
 
     def _observe(self, obs: RobotObs, commands: list[WorldCommand],
                  records: list[Record]) -> None:
         self._pose = (obs.x, obs.y)
         self._moving = obs.moving
-        self.tally.distance_m += obs.distance
+        if not self._bogged:
+            self.tally.distance_m += obs.distance
         free = decode_cells(obs.free_cells)
         hit = decode_cells(obs.hit_cells)
         if free.size or hit.size:
@@ -278,7 +293,8 @@ class ExplorerBrain:
             before = int(np.count_nonzero(self.map.unknown_mask().reshape(-1)[seen]))
             cols = self.task.cols
             self.map.update_scan(free // cols, free % cols, hit // cols, hit % cols)
-            self.tally.area_m2 += before * self.task.cell_size**2
+            if not self._bogged:
+                self.tally.area_m2 += before * self.task.cell_size**2
         elif obs.scans:
             self._blind_scans += obs.scans
             if self.mode in ("route", "cover"):
@@ -584,7 +600,7 @@ class ExplorerBrain:
         if self.mode in ("route", "cover"):
             if now < self._resume_at - 1e-6:
                 wake = min(wake, self._resume_at)
-            elif self.mode == "cover":  # moving: re-check; still: try again soon
+            elif self.mode == "cover" or self._moving:  # re-check; still: try again soon
                 wake = min(wake, now + CHECK_PERIOD)
         return wake if wake > now + 1e-6 else NO_WAKE
 

@@ -16,6 +16,8 @@ Decisions:
   answered at once (``AreaAssign``, −1 if nothing
   suitable is free).  Explorers told −1 are reconsidered every T_m and whenever the
   explorer set changes.
+* **Explored under its feet.**  An explorer still on a local world that the merged map
+  shows explored (other explorers saw the rest) after a whole T_m gets another one.
 * **Bog** local worlds (more than :data:`BOG_FRACTION` bog) go to tracked explorers.  A
   wheeled explorer left with only bog worlds is told −1 and reported idle, so the manager
   can bring a tracked robot in (rule 5); after :data:`BOG_WAIT_PERIODS` · T_m it is sent
@@ -99,6 +101,7 @@ class _Explorer:
     answered: bool = True  # acknowledged the last AreaAssign
     heard: bool = False  # has reported to this planner (where it is, what it holds)
     idle_since: float = 0.0  # sim seconds: when it last lost (or never had) a local world
+    assigned_at: float = 0.0  # sim seconds: when it got its current local world
 
 
 @dataclass(slots=True)
@@ -205,6 +208,8 @@ class PlannerBrain:
         if boundary:
             self._next_report = next_boundary(now, self.task.period_s)
             self._reconsider = True
+        if boundary:
+            self._retire_explored(now)
         asking = [n for n, e in self._info.items() if e.asking]
         waiting = [n for n, e in self._info.items()
                    if e.world < 0 and not e.asking and e.heard]
@@ -265,6 +270,22 @@ class PlannerBrain:
             # Taken over from another planner: keep the world it is exploring.
             e.world = body.local_world
             e.answered = True
+
+    def _retire_explored(self, now: float) -> None:
+        """An explorer still on a local world the merged map shows explored (others saw the
+        rest; its own map does not know) for a whole T_m is given another one."""
+        opened = set(self.open_worlds())
+        for n in sorted(self._info):
+            e = self._info[n]
+            if (e.world >= 0 and e.world not in opened and e.answered
+                    and now - e.assigned_at >= self.task.period_s - 1e-9):
+                self._closed.add(e.world)
+                e.world = -1
+                e.asking = True
+                e.told_none = False
+                e.idle_since = now
+                self.tally.requested += 1
+                self._progress_dirty = True
 
     def _holder(self, world: int) -> str | None:
         for n in sorted(self._info):
@@ -422,6 +443,7 @@ class PlannerBrain:
                                   side_cells=self.worlds.side_cells)
             else:
                 e.world = w
+                e.assigned_at = now
                 e.told_none = False
                 e.answered = False
                 body = self._area_assign(name, e.cell, w)

@@ -70,7 +70,7 @@ class Harness:
     specs: dict[str, RobotSpec]
     faults: list[Fault] = field(default_factory=list)
     scan_period: float = 0.5
-    spacing_m: float = 1.0  # bodies start on a grid of this pitch around the start
+    spacing_m: float = 1.2  # bodies start on a grid of this pitch around the start
     sim: Sim = field(init=False)
     step_no: int = 0
     records: list[Logged] = field(default_factory=list)

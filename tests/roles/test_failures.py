@@ -13,7 +13,7 @@ from protocol.team import Assign, Patch, PatchAck
 from tests.roles.harness import Fault, Harness, finished, team_harness
 
 TEAM = load_default_team()
-WORLD = {"size_m": 12.0, "obstacles": 0.05, "seed": 7}
+WORLD = {"size_m": 16.0, "obstacles": 0.05, "seed": 2}  # ~110 sim s to explore when healthy
 T_M = 10.0
 
 
