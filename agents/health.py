@@ -109,6 +109,13 @@ class HealthTracker:
     def last_pulse(self, robot: str) -> float:
         return self._entries[robot].last_pulse_wall
 
+    def forgive(self, seconds: float) -> None:
+        """The observer itself was stalled for ``seconds``: do not count that against
+        anyone's pulses (their pulses may be waiting in our inbox)."""
+        for e in self._entries.values():
+            if e.last_pulse_wall >= 0:
+                e.last_pulse_wall += seconds
+
     def gone(self, wall: float, grace: float) -> frozenset[str]:
         """Robots to treat as completely failed for coordination: seen once and now without
         a liveliness token, or failed by pulse timeout for more than ``grace`` wall seconds.

@@ -88,6 +88,7 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
         )
     tier = robots[options.robot].tier
     if tier == "grandmother":
+        import agents.roles.manager
         from agents.manager import Manager
 
         role = Manager(
@@ -96,6 +97,7 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
             miss_limit=options.miss_limit,
         )
     else:
+        import agents.roles.worker  # noqa: F401 - import now, not inside the running loop
         from agents.worker import Worker
 
         role = Worker(tier=tier, team=team)

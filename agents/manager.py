@@ -106,8 +106,16 @@ class Manager:
 
     async def _check_loop(self, rt: Runtime) -> None:
         assert self.tracker is not None
+        last = time.time()
         while True:
-            for ev in self.tracker.check(time.time(), rt.sim_time):
+            now = time.time()
+            lag = now - last - self.check_period
+            if lag > self.pulse_period:
+                # Our own loop was stalled: we did not listen, so nobody missed a pulse.
+                log.warning("manager stalled for %.0f ms; not counted against pulses", lag * 1000)
+                self.tracker.forgive(lag)
+            last = now
+            for ev in self.tracker.check(now, rt.sim_time):
                 self.record(ev)
             await asyncio.sleep(self.check_period)
 

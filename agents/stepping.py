@@ -109,7 +109,9 @@ class Stepper:
             failed=failed,
             readmitted=readmitted,
         )
-        out = self.brain.step(inp)
+        # In a thread: a long planning step must not stop this agent's pulses (the GIL
+        # is handed back every few ms), and the step is awaited, so order is unchanged.
+        out = await asyncio.to_thread(self.brain.step, inp)
         if self.on_output is not None:
             self.on_output(inp, out)
         sent: dict[str, int] = defaultdict(int)

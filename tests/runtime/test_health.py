@@ -90,3 +90,12 @@ def test_gone_ignores_late_pulses_that_come_back_but_not_lost_tokens() -> None:
     assert t.gone(3.0, grace=2.0) == {"d2"}  # d2 stayed silent for longer than the grace
     t.on_token("d1", False, 3.1, 0.0)  # d1's token goes: gone at once
     assert t.gone(3.1, grace=2.0) == {"d1", "d2"}
+
+
+def test_forgive_discounts_the_observers_own_stall() -> None:
+    t = tracker()
+    t.on_pulse("d1", 0.0, 0.0)
+    t.forgive(0.5)  # we were frozen for 0.5 s: d1's last pulse counts as seen at 0.5 s
+    assert t.check(0.64, 0.0) == []  # 0.14 s of silence only
+    [ev] = t.check(0.81, 0.0)
+    assert ev.event == "complete_failure"
