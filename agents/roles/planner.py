@@ -83,6 +83,8 @@ from protocol.team import (
 
 MIN_UNEXPLORED_FRACTION = 0.02
 """A local world with less reachable unknown area than this share of it counts as explored."""
+SILENT_PERIODS = 2.0
+"""T_m without an ExplorerState after which the planner stops planning for an explorer."""
 BOG_WAIT_PERIODS = 2.0
 """T_m a wheeled explorer waits with only bog worlds left before it is sent into bog."""
 BOG_FRACTION = 0.1
@@ -102,6 +104,7 @@ class _Explorer:
     heard: bool = False  # has reported to this planner (where it is, what it holds)
     idle_since: float = 0.0  # sim seconds: when it last lost (or never had) a local world
     assigned_at: float = 0.0  # sim seconds: when it got its current local world
+    last_heard: float = 0.0  # sim seconds: its last ExplorerState
 
 
 @dataclass(slots=True)
@@ -234,6 +237,7 @@ class PlannerBrain:
     def _on_state(self, name: str, body: ExplorerState) -> None:
         e = self._info[name]
         e.heard = True
+        e.last_heard = self._last if self._last is not None else 0.0
         e.cell = cell_of(body.x, body.y, self.task.cell_size, self.shape)
         if body.done:
             if body.local_world >= 0:
@@ -271,6 +275,11 @@ class PlannerBrain:
             e.world = body.local_world
             e.answered = True
 
+    def _silent(self, e: _Explorer, now: float) -> bool:
+        """Not heard from for :data:`SILENT_PERIODS` · T_m (explorers report every T_m): not
+        planned for (it may be dead; only the manager reallocates)."""
+        return now - e.last_heard > SILENT_PERIODS * self.task.period_s
+
     def _retire_explored(self, now: float) -> None:
         """An explorer still on a local world the merged map shows explored (others saw the
         rest; its own map does not know) for a whole T_m is given another one."""
@@ -278,6 +287,7 @@ class PlannerBrain:
         for n in sorted(self._info):
             e = self._info[n]
             if (e.world >= 0 and e.world not in opened and e.answered
+                    and not self._silent(e, now)
                     and now - e.assigned_at >= self.task.period_s - 1e-9):
                 self._closed.add(e.world)
                 e.world = -1
@@ -350,12 +360,13 @@ class PlannerBrain:
         opened = set(self.open_worlds())
         area = [un[w] if w in opened else 0.0 for w in range(len(self.worlds))]
         cands = self._candidates()
-        idle = [c for c in cands if c.current_world is NO_WORLD and self._info[c.name].heard]
+        idle = [c for c in cands if c.current_world is NO_WORLD and self._info[c.name].heard
+                and not self._silent(self._info[c.name], now)]
         policy = self.task.policy
         if policy == "frontier-nearest":
             return {c.name: self._nearest(c, opened) for c in idle}
         if policy == "frontier-coordinated":
-            return self._coordinated(cands, area, self._special)
+            return self._coordinated(cands, area, self._special, now)
         cfg = AssignmentConfig(
             cost_weight_m2_per_m=COST_WEIGHT,
             task_score_feedback=self.task.task_score_feedback,
@@ -393,7 +404,7 @@ class PlannerBrain:
         return min(ok, key=lambda w: (self._dist_m(c.cell, w), w))
 
     def _coordinated(self, cands: list[Candidate], area: list[float],
-                     special: tuple[bool, ...] | None) -> dict[str, int]:
+                     special: tuple[bool, ...] | None, now: float) -> dict[str, int]:
         utility = list(area)
         reach = 1.5 * self.worlds.side_m
 
@@ -412,7 +423,9 @@ class PlannerBrain:
                 reduce_around(c.current_world)
         out: dict[str, int] = {}
         for c in sorted((c for c in cands if c.current_world is NO_WORLD
-                         and self._info[c.name].heard), key=lambda c: c.name):
+                         and self._info[c.name].heard
+                         and not self._silent(self._info[c.name], now)),
+                        key=lambda c: c.name):
             best: tuple[float, int] | None = None
             for w in range(len(utility)):
                 if utility[w] <= 0 or (special is not None and special[w]
