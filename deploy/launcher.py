@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import os
 import shutil
 import signal
@@ -131,6 +132,7 @@ class Deployment:
     _subs: list[Any] = field(default_factory=list)
     _loop: asyncio.AbstractEventLoop | None = None
     _router: Any = None
+    _log_handler: logging.FileHandler | None = None
     _live: set[str] = field(default_factory=set)
     _event_waiters: list[tuple[Callable[[Event], bool], asyncio.Future[Event]]] = field(
         default_factory=list
@@ -239,6 +241,14 @@ class Deployment:
             zenoh.open, zenoh_config("router", listen=(self.endpoint,))
         )
         self._router = router
+        # Agents hosted here log to one file, as processes would to theirs.
+        handler = logging.FileHandler(self._log("agents"), encoding="utf-8")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        fl = logging.getLogger("fcoord")
+        fl.addHandler(handler)
+        fl.setLevel(logging.INFO)
+        fl.propagate = False
+        self._log_handler = handler
         self.children["router"] = Child(
             "router", "router", "router", task=asyncio.create_task(_forever(), name="router")
         )
@@ -427,9 +437,10 @@ class Deployment:
             session, self.session = self.session, None
             with contextlib.suppress(Exception):
                 session.close()
+        # The manager first, so that it records no "failures" of robots we are stopping.
         groups = [
-            [c for c in self.children.values() if c.tier in ("mother", "daughter")],
             [c for c in self.children.values() if c.tier == "grandmother" or c.name == "base"],
+            [c for c in self.children.values() if c.tier in ("mother", "daughter")],
             [c for c in self.children.values() if c.name == "world"],
             [c for c in self.children.values() if c.name == "router"],
         ]
@@ -456,6 +467,12 @@ class Deployment:
                 with contextlib.suppress(ProcessLookupError):
                     c.proc.kill()
                 await asyncio.to_thread(c.proc.wait)
+        if any(c.name == "router" for c in group) and self._log_handler is not None:
+            fl = logging.getLogger("fcoord")
+            fl.removeHandler(self._log_handler)
+            fl.propagate = True
+            self._log_handler.close()
+            self._log_handler = None
         if any(c.name == "router" for c in group) and self._router is not None:
             router, self._router = self._router, None
             with contextlib.suppress(Exception):

@@ -49,6 +49,7 @@ from protocol.messages import (
     WorldStatus,
 )
 from worldsim.pacing import Pacer, Speed
+from worldsim.placement import park
 from worldsim.robots import FollowPath as SimFollow
 from worldsim.robots import RobotSpec, Stop
 from worldsim.schedule import Scheduler
@@ -132,8 +133,8 @@ class SteppedWorld:
 
     def __post_init__(self) -> None:
         self.sim = Sim(self.world, seed=self.seed)
+        park(self.sim, self.bodies)
         for spec in self.bodies:
-            self.sim.add_robot(spec)
             self._obs[spec.name] = _ObsBuffer()
         self.sched = Scheduler(tuple(sorted(self.participants)), quantum=self.quantum)
         self._bp = sorted(b for b in self.breakpoints if b >= 0)
@@ -361,14 +362,8 @@ class SteppedWorld:
         hit = np.unique(np.concatenate(buf.hit)) if buf.hit else np.zeros(0, np.int32)
         seen = np.unique(np.concatenate(buf.free)) if buf.free else np.zeros(0, np.int32)
         free = np.setdiff1d(seen, hit, assume_unique=True)
-        chunks = self.sim._bodies[name].trail
-        new = chunks[buf.trail_from :]
-        dist = 0.0
-        if new:
-            pts = np.concatenate(new, axis=0)[:, 1:3]
-            if buf.trail_from > 0:
-                pts = np.vstack([chunks[buf.trail_from - 1][-1:, 1:3], pts])
-            dist = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
+        pts = self.sim.trail_since(name, buf.trail_from)[:, 1:3]
+        dist = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
         obs = RobotObs(
             x=st.pose.x,
             y=st.pose.y,
@@ -381,7 +376,7 @@ class SteppedWorld:
             hit_cells=hit.astype("<i4").tobytes(),
             scans=buf.scans,
         )
-        self._obs[name] = _ObsBuffer(trail_from=len(chunks))
+        self._obs[name] = _ObsBuffer(trail_from=self.sim.trail_length(name))
         return obs
 
     # --- control -----------------------------------------------------------------------------

@@ -309,6 +309,21 @@ class Sim:
         """The robot's trail: rows ``(t, x, y, theta)`` in time order (ground truth)."""
         return np.concatenate(self._body(name).trail, axis=0)
 
+    def trail_length(self, name: str) -> int:
+        """How many trail pieces the robot has so far (a cursor for :meth:`trail_since`)."""
+        return len(self._body(name).trail)
+
+    def trail_since(self, name: str, cursor: int) -> FloatArray:
+        """Trail rows ``(t, x, y, theta)`` from piece ``cursor`` on, with the last row before
+        it prepended (so consecutive windows join up); for odometry between releases."""
+        chunks = self._body(name).trail
+        new = chunks[cursor:]
+        if not new:
+            return np.zeros((0, 4))
+        if cursor > 0:
+            new = [chunks[cursor - 1][-1:], *new]
+        return np.concatenate(new, axis=0)
+
     def trail(self, name: str) -> list[Pose]:
         """The robot's trail as poses (ground truth)."""
         return [Pose(float(x), float(y), float(th)) for _, x, y, th in self.trail_array(name)]

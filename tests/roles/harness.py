@@ -32,7 +32,8 @@ from protocol.messages import FollowPath as WireFollow
 from protocol.messages import Halt, RobotObs
 from protocol.team import GroupTask, TeamBody
 from worldsim.generate import generate_world
-from worldsim.robots import EventKind, FollowPath, Pose, RobotSpec, Stop
+from worldsim.placement import park
+from worldsim.robots import EventKind, FollowPath, RobotSpec, Stop
 from worldsim.sim import Sim
 from worldsim.world import World
 
@@ -85,15 +86,8 @@ class Harness:
 
     def __post_init__(self) -> None:
         self.sim = Sim(self.world, seed=0)
-        spots = iter(_spots(self.world.start, self.spacing_m))
+        park(self.sim, list(self.specs.values()), self.spacing_m)
         for name in sorted(self.specs):
-            while True:
-                x, y = next(spots)
-                try:
-                    self.sim.add_robot(self.specs[name], Pose(x, y, 0.0))
-                    break
-                except ValueError:
-                    continue
             self._bodies[name] = _Body(trail_rows=len(self.sim.trail_array(name)))
         self.faults = sorted(self.faults, key=lambda f: (f.time, f.robot))
 
@@ -246,16 +240,6 @@ class Harness:
         known = brain_map != -1
         ex = self.world.explorable
         return float(np.count_nonzero(known & ex)) / max(int(np.count_nonzero(ex)), 1)
-
-
-def _spots(start: tuple[float, float], pitch: float) -> Iterable[tuple[float, float]]:
-    """Grid points around ``start``, ring by ring (ties in row-major order)."""
-    sx, sy = start
-    for ring in range(0, 64):
-        for i in range(-ring, ring + 1):
-            for j in range(-ring, ring + 1):
-                if max(abs(i), abs(j)) == ring:
-                    yield (sx + j * pitch, sy + i * pitch)
 
 
 def group_task(world: World, **switches: object) -> GroupTask:
