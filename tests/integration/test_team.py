@@ -73,11 +73,13 @@ def test_healthy_team_explores_to_completion(tmp_path: Path) -> None:
 
 
 def test_killed_explorer_is_replaced_and_its_acknowledged_cells_survive(tmp_path: Path) -> None:
-    text = small_scenario('[[failures]]\nkind = "complete_failure"\nrobot = "d3"\nat_s = 60\n')
+    text = small_scenario(
+        '[[failures]]\nkind = "complete_failure"\nrobot = "d3"\nat_s = 20\n', size=12.8
+    )
     r = run(tmp_path, text)
     out = tmp_path / "run-processes-3"
     cf = [f for f in r["failures_detected"] if f["robot"] == "d3"]
-    assert cf and cf[0]["kind"] == "CF" and cf[0]["sim_time_s"] <= 60 + 2 * T_M
+    assert cf and cf[0]["kind"] == "CF" and cf[0]["sim_time_s"] <= 20 + 2 * T_M
     assert r["workers_employed"]["explorer"] >= 3  # a spare was brought in
     assert not r["timed_out"], r
     acked = np.load(out / "acked" / "d3.npy")
@@ -116,10 +118,11 @@ def test_dead_sensor_is_a_partial_failure_and_loses_the_explorer_task(tmp_path: 
 
 def test_switches_off_record_failures_but_never_reallocate(tmp_path: Path) -> None:
     text = small_scenario(
-        '[[failures]]\nkind = "partial_failure"\nrobot = "d1"\nmode = "drive"\nat_s = 40\n',
+        '[[failures]]\nkind = "partial_failure"\nrobot = "d1"\nmode = "drive"\nat_s = 15\n',
         tr=False,
         ts=False,
         timeout=600,
+        size=12.8,
     )
     r = run(tmp_path, text)
     assert any(f["robot"] == "d1" and f["kind"] == "PF" for f in r["failures_detected"])
@@ -129,7 +132,7 @@ def test_switches_off_record_failures_but_never_reallocate(tmp_path: Path) -> No
 
 def test_same_seed_same_results_in_both_hostings(tmp_path: Path) -> None:
     text = small_scenario(
-        '[[failures]]\nkind = "complete_failure"\nrobot = "d3"\nat_s = 50\n', timeout=400
+        '[[failures]]\nkind = "complete_failure"\nrobot = "d3"\nat_s = 20\n', timeout=400
     )
     a = run(tmp_path, text, hosting="processes")
     b = run(tmp_path, text, hosting="tasks")
