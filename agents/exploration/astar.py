@@ -145,7 +145,21 @@ class GridPlanner:
     (used by coverage).  All take and return ``(row, col)`` cells of this mask.
     """
 
-    __slots__ = ("_colof", "_free", "_free_np", "_h", "_legal", "_movesets", "_rowof", "_w", "_wp")
+    __slots__ = (
+        "_closed",
+        "_colof",
+        "_free",
+        "_free_np",
+        "_g",
+        "_goal",
+        "_h",
+        "_legal",
+        "_movesets",
+        "_parent",
+        "_rowof",
+        "_w",
+        "_wp",
+    )
 
     def __init__(self, blocked: npt.ArrayLike) -> None:
         b = np.asarray(blocked, dtype=np.bool_)
@@ -182,6 +196,13 @@ class GridPlanner:
         idx = np.arange(hp * wp)
         self._rowof: list[int] = (idx // wp).tolist()
         self._colof: list[int] = (idx % wp).tolist()
+        # Scratch reused by every query; a search resets only the cells it touched, so a
+        # short query on a big map costs what it explores, not the map's size.
+        n = hp * wp
+        self._g: list[float] = [_INF] * n
+        self._parent: list[int] = [-1] * n
+        self._closed = bytearray(n)
+        self._goal = bytearray(n)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -210,12 +231,15 @@ class GridPlanner:
             return NoPath(start, goal, "start cell is blocked")
         if not free[gi]:
             return NoPath(start, goal, "goal cell is blocked")
-        target = bytearray(len(free))
+        target = self._goal
         target[gi] = 1
-        found, expanded, parent = self._search(s, target, goal, 1.0)
-        if found < 0:
+        try:
+            _, expanded, path = self._search(s, target, goal, 1.0)
+        finally:
+            target[gi] = 0
+        if path is None:
             return NoPath(start, goal, "goal not reachable from start", expanded)
-        return self._build(found, parent, expanded)
+        return path
 
     def plan_to_region(
         self, start: Cell, region: tuple[int, int, int, int], aim: Cell
@@ -239,10 +263,10 @@ class GridPlanner:
         t = np.zeros_like(self._free_np)
         t[r0 + 1 : r1 + 1, c0 + 1 : c1 + 1] = self._free_np[r0 + 1 : r1 + 1, c0 + 1 : c1 + 1]
         target = bytearray(t.tobytes())
-        found, expanded, parent = self._search(self._idx(start), target, aim, 1.0)
-        if found < 0:
+        _, expanded, path = self._search(self._idx(start), target, aim, 1.0)
+        if path is None:
             return NoPath(start, goal_repr, "region not reachable from start", expanded)
-        return self._build(found, parent, expanded)
+        return path
 
     def nearest(self, start: Cell, targets: npt.ArrayLike) -> PathResult:
         """Dijkstra (octile costs) from ``start`` to the closest cell where ``targets`` is true.
@@ -262,10 +286,10 @@ class GridPlanner:
         if not padded.any():
             return NoPath(start, start, "no free target cells")
         target = bytearray(padded.tobytes())
-        found, expanded, parent = self._search(self._idx(start), target, start, 0.0)
-        if found < 0:
+        _, expanded, path = self._search(self._idx(start), target, start, 0.0)
+        if path is None:
             return NoPath(start, start, "no target cell reachable from start", expanded)
-        return self._build(found, parent, expanded)
+        return path
 
     # -- the search ------------------------------------------------------------------------
 
@@ -274,8 +298,8 @@ class GridPlanner:
 
     def _search(
         self, s: int, target: bytearray, aim: Cell, hw: float
-    ) -> tuple[int, int, list[int]]:
-        """Core A*: returns (found padded index or -1, cells expanded, parent list).
+    ) -> tuple[int, int, GridPath | None]:
+        """Core A*: returns (found padded index or -1, cells expanded, the path or None).
 
         ``target`` marks goal cells (padded indices; callers mask it with ``free``).  With
         ``hw = 1`` the octile heuristic toward ``aim`` is used (A*); ``hw = 0`` is Dijkstra.
@@ -283,18 +307,11 @@ class GridPlanner:
         g is already optimal, so ``ng < g[n]`` never holds for it.
         """
         n_cells = len(self._free)
-        g = [_INF] * n_cells
-        parent = [-1] * n_cells
-        closed = bytearray(n_cells)
-        legal = self._legal
-        movesets = self._movesets
-        rowof = self._rowof
-        colof = self._colof
+        g = self._g
+        parent = self._parent
+        closed = self._closed
+        touched: list[int] = [s]
         gr, gc = aim[0] + 1, aim[1] + 1
-        k = _K
-        heappush = heapq.heappush
-        heappop = heapq.heappop
-
         # Heap key f + eps * h: ties on f go to the smaller h (deeper cells first).  The
         # true f values are a + b sqrt2 (integers a, b; b < n_cells + h + w), so two distinct
         # ones differ by more than 1 / (2.83 (n_cells + h + w)) > eps * h_max = 1 / (4
@@ -303,6 +320,38 @@ class GridPlanner:
         eps = 1.0 / (4.0 * n_cells * (self._h + self._w + 4))
         g[s] = 0.0
         heap: list[tuple[float, int]] = [(0.0, s)]
+        try:
+            found, expanded = self._loop(heap, target, gr, gc, eps, touched, hw)
+            path = self._build(found, parent, expanded) if found >= 0 else None
+        finally:
+            for i in touched:
+                g[i] = _INF
+                parent[i] = -1
+                closed[i] = 0
+        return found, expanded, path
+
+    def _loop(
+        self,
+        heap: list[tuple[float, int]],
+        target: bytearray,
+        gr: int,
+        gc: int,
+        eps: float,
+        touched: list[int],
+        hw: float,
+    ) -> tuple[int, int]:
+        """The A* (``hw`` = 1) or Dijkstra (``hw`` = 0) loop over the shared scratch."""
+        g = self._g
+        parent = self._parent
+        closed = self._closed
+        legal = self._legal
+        movesets = self._movesets
+        rowof = self._rowof
+        colof = self._colof
+        k = _K
+        heappush = heapq.heappush
+        heappop = heapq.heappop
+        touch = touched.append
         expanded = 0
         if hw:
             while heap:
@@ -310,14 +359,17 @@ class GridPlanner:
                 if closed[i]:
                     continue
                 if target[i]:
-                    return i, expanded, parent
+                    return i, expanded
                 closed[i] = 1
                 expanded += 1
                 gi = g[i]
                 for off, cost in movesets[legal[i]]:
                     n = i + off
                     ng = gi + cost
-                    if ng < g[n]:
+                    gn = g[n]
+                    if ng < gn:
+                        if gn == _INF:
+                            touch(n)
                         g[n] = ng
                         parent[n] = i
                         dr = rowof[n] - gr
@@ -334,18 +386,21 @@ class GridPlanner:
                 if closed[i]:
                     continue
                 if target[i]:
-                    return i, expanded, parent
+                    return i, expanded
                 closed[i] = 1
                 expanded += 1
                 gi = g[i]
                 for off, cost in movesets[legal[i]]:
                     n = i + off
                     ng = gi + cost
-                    if ng < g[n]:
+                    gn = g[n]
+                    if ng < gn:
+                        if gn == _INF:
+                            touch(n)
                         g[n] = ng
                         parent[n] = i
                         heappush(heap, (ng, n))
-        return -1, expanded, parent
+        return -1, expanded
 
     def _build(self, found: int, parent: list[int], expanded: int) -> GridPath:
         wp = self._wp
