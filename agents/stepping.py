@@ -38,6 +38,8 @@ class Stepper:
     on_output: Callable[[StepInput, StepOutput], None] | None = None
     step: int = -1
     rejected: list[Rejected] = field(default_factory=list)
+    resent: int = 0
+    _last: tuple[list[Mail], Done] | None = None
     _ticks: asyncio.Queue[Tick] = field(default_factory=asyncio.Queue)
     _mail: dict[str, list[Mail]] = field(default_factory=lambda: defaultdict(list))
     _mail_arrived: asyncio.Event = field(default_factory=asyncio.Event)
@@ -57,8 +59,11 @@ class Stepper:
                 continue
         while True:
             tick = await self._ticks.get()
+            if tick.step == self.step and self._last is not None:
+                self._resend(rt)  # our answer was lost: the same mails and Done again
+                continue
             if tick.step <= self.step:
-                continue  # a duplicate release
+                continue  # an old release
             await self._release(rt, tick)
 
     def _on_tick(self, key: str, message: Message) -> None:
@@ -115,21 +120,28 @@ class Stepper:
         if self.on_output is not None:
             self.on_output(inp, out)
         sent: dict[str, int] = defaultdict(int)
+        outbox: list[Mail] = []
         for to, body in out.mails:
             seq = self._seq[to]
             self._seq[to] = seq + 1
-            rt.publish(
-                rt.keys.mail(rt.name, to),
-                Mail(sender=rt.name, to=to, step=tick.step, seq=seq, body=body),
-            )
+            outbox.append(Mail(sender=rt.name, to=to, step=tick.step, seq=seq, body=body))
             sent[to] += 1
-        rt.publish(
-            rt.keys.act(rt.name),
-            Done(
-                sender=rt.name,
-                step=tick.step,
-                sent=dict(sent),
-                commands=out.commands,
-                wake_at=out.wake_at,
-            ),
+        done = Done(
+            sender=rt.name,
+            step=tick.step,
+            sent=dict(sent),
+            commands=out.commands,
+            wake_at=out.wake_at,
         )
+        self._last = (outbox, done)
+        self._resend(rt, count=False)
+
+    def _resend(self, rt: Runtime, count: bool = True) -> None:
+        """Publish the last release's mails and Done (receivers drop duplicate mails)."""
+        assert self._last is not None
+        mails, done = self._last
+        for m in mails:
+            rt.publish(rt.keys.mail(rt.name, m.to), m)
+        rt.publish(rt.keys.act(rt.name), done)
+        if count:
+            self.resent += 1

@@ -279,6 +279,7 @@ class Deployment:
         )
         config, agent_role = build(options)
         task = asyncio.create_task(serve(config, agent_role, handle_signals=False), name=name)
+        task.add_done_callback(_log_task_end)
         self.children[name] = Child(name, tier, role, task=task)
 
     def _agent_cmd(self, name: str, args: list[str]) -> list[str]:
@@ -516,6 +517,14 @@ def load_run(run_dir: Path) -> dict[str, Any]:
             f"{doc.get('launcher_pid')} is gone)"
         )
     return doc
+
+
+def _log_task_end(task: asyncio.Task[None]) -> None:
+    """A task-hosted agent that dies of an exception says so, as a process would."""
+    if not task.cancelled() and task.exception() is not None:
+        logging.getLogger("fcoord.launcher").error(
+            "agent %s died", task.get_name(), exc_info=task.exception()
+        )
 
 
 async def _forever() -> None:

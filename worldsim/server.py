@@ -115,6 +115,7 @@ class SteppedWorld:
     out_dir: Path | None = None
     ready_timeout: float = 60.0  # wall seconds to wait for every participant's first Done
     done_timeout: float = 30.0  # wall seconds to wait for one release's Done
+    resend_period: float = 1.0  # wall seconds before a release is sent again
     status_period: float = 0.5  # wall seconds between progress reports
     sim: Sim = field(init=False)
     sched: Scheduler = field(init=False)
@@ -129,6 +130,7 @@ class SteppedWorld:
     rejected_commands: int = 0
     _complete: bool = False
     releases: int = 0
+    resent: int = 0
     wall: dict[str, float] = field(default_factory=lambda: {"release": 0.0, "physics": 0.0})
 
     def __post_init__(self) -> None:
@@ -251,19 +253,28 @@ class SteppedWorld:
         self.step += 1
         self._dones.clear()
         rt.sim_time = self.sim.now
+        ticks: dict[str, Tick] = {}
         for name in due:
             expect = self.sched.release(name)
-            tick = Tick(
+            ticks[name] = Tick(
                 sender="world",
                 step=self.step,
                 sim_time=self.sim.now,
                 expect=expect,
                 obs=self._observe(name),
             )
-            rt.publish(rt.keys.obs(name), tick)
+            rt.publish(rt.keys.obs(name), ticks[name])
         deadline = time.monotonic() + self.done_timeout
+        resend_at = time.monotonic() + self.resend_period
         while self.sched.waiting:
             self._changed.clear()
+            if time.monotonic() > resend_at:
+                # Zenoh drops under congestion (and across a reconnect): release again
+                # whoever has not answered; an agent that did answers with its Done again.
+                for name in sorted(self.sched.waiting):
+                    rt.publish(rt.keys.obs(name), ticks[name])
+                self.resent += len(self.sched.waiting)
+                resend_at = time.monotonic() + self.resend_period
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 late = sorted(self.sched.waiting)
@@ -277,7 +288,7 @@ class SteppedWorld:
                     self.sched.vanish(n)
                 break
             try:
-                async with asyncio.timeout(min(remaining, 0.5)):
+                async with asyncio.timeout(min(remaining, 0.25)):
                     await self._changed.wait()
             except TimeoutError:
                 pass
@@ -475,6 +486,7 @@ class SteppedWorld:
             "coverage": cov.fraction,
             "rejected_commands": self.rejected_commands,
             "releases": self.releases,
+            "resent_releases": self.resent,
             "wall_release_s": round(self.wall["release"], 3),
             "wall_physics_s": round(self.wall["physics"], 3),
         }
