@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from worldsim.generate import generate_world
@@ -91,6 +91,8 @@ grids = st.integers(3, 16).flatmap(
     max_range=st.floats(0.0, 3.0),
     snap=st.booleans(),
 )
+# y = 0.5 m sits on a cell boundary where 0.5 // 0.1 and floor(0.5 / 0.1) disagree (found in CI).
+@example(grid=[[False] * 10] * 10, fx=0.0, fy=0.5, theta=0.0, max_range=0.0, snap=False)
 def test_rays_stop_at_obstacles_and_never_see_through(
     grid: list[list[bool]], fx: float, fy: float, theta: float, max_range: float, snap: bool
 ) -> None:
@@ -102,7 +104,7 @@ def test_rays_stop_at_obstacles_and_never_see_through(
         x = (math.floor(x / cs) + 0.5) * cs
         y = (math.floor(y / cs) + 0.5) * cs
         theta = round(theta / (math.pi / 4)) * (math.pi / 4)
-    r0, c0 = int(y // cs), int(x // cs)
+    r0, c0 = math.floor(y / cs), math.floor(x / cs)  # the world convention (world_to_cell)
     if occ[r0, c0]:
         occ[r0, c0] = False
     rc = RayCaster(occ, cs)
