@@ -159,7 +159,7 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
 
 
 def demo_speed(scenario: Scenario, minutes: float) -> float:
-    """Pacing for the demo: the expected exploration time (8 × the lower bound of the
+    """Pacing for the demo: the expected exploration time (5.4 × the lower bound of the
     default team's initial explorers, a rough figure from our runs) over the target."""
     from agents.coordination import devolve, select_manager
     from deploy.run import lower_bound_s, make_world
@@ -170,7 +170,7 @@ def demo_speed(scenario: Scenario, minutes: float) -> float:
     world = make_world(scenario, scenario.seed, None)
     alloc = devolve(team, exclude=[select_manager(team)])
     lb = lower_bound_s(world, team, list(alloc.assignment.get("explorer", ())))
-    return max(1.0, round(8.0 * lb / (60.0 * minutes), 1))
+    return max(1.0, round(5.4 * lb / (60.0 * minutes), 1))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

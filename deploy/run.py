@@ -339,21 +339,26 @@ def render_map(out: Path, world: World, results: dict[str, Any]) -> None:
     fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
     ax.imshow(rgb, extent=ext, interpolation="nearest")
     colours = plt.get_cmap("tab10")
-    failed = {f["robot"]: f for f in results.get("failures_detected", [])}
     for i, (name, tr) in enumerate(sorted(trails.items())):
         if len(tr) < 2:
             continue
         ax.plot(tr[:, 1], tr[:, 2], lw=0.8, color=colours(i % 10), label=name)
-        if name in failed:
-            ax.plot(tr[-1, 1], tr[-1, 2], "x", ms=10, mew=2, color="red")
-            ax.annotate(
-                f"{name} {failed[name]['kind']}",
-                (tr[-1, 1], tr[-1, 2]),
-                color="red",
-                fontsize=8,
-                xytext=(4, 4),
-                textcoords="offset points",
-            )
+    for f in results.get("failures_detected", []):
+        path = trails.get(f["robot"])
+        if path is None or not len(path):
+            continue
+        # Where the robot was when the manager detected the failure.
+        at = np.searchsorted(path[:, 0], f["sim_time_s"], side="right") - 1
+        k = int(np.clip(at, 0, len(path) - 1))
+        ax.plot(path[k, 1], path[k, 2], "x", ms=10, mew=2, color="red")
+        ax.annotate(
+            f"{f['robot']} {f['kind']} {f['sim_time_s']:.0f} s",
+            (path[k, 1], path[k, 2]),
+            color="red",
+            fontsize=8,
+            xytext=(4, 4),
+            textcoords="offset points",
+        )
     status = "timed out" if results["timed_out"] else "complete"
     ax.set_title(
         f"{results['scenario']} seed {results['seed']}: {status} at "
