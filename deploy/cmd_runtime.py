@@ -12,11 +12,14 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from deploy.cli import CliError
 from deploy.launcher import DeployError, Deployment, DeployOptions, load_run, pid_alive
 from protocol.messages import Event, HealthTable
+
+if TYPE_CHECKING:
+    from agents.main import AgentOptions
 
 
 def _positive(kind: type[float] | type[int]) -> Any:
@@ -187,29 +190,36 @@ def register(sub: Any, bench_sub: Any) -> None:
 
 
 # --- agent ---------------------------------------------------------------------------------
+def agent_options(args: argparse.Namespace) -> AgentOptions:
+    """The ``agent`` command's parsed arguments as :class:`AgentOptions` (also used by the
+    launcher to host agents as tasks through the very same parser)."""
+    from agents.main import AgentOptions
+
+    return AgentOptions(
+        robot=args.robot,
+        team=args.team,
+        team_id=args.team_id,
+        connect=tuple(args.connect or ("tcp/127.0.0.1:7447",)),
+        mode=args.mode,
+        pulse_period=args.pulse_period,
+        miss_limit=args.miss_limit,
+        lease_ms=args.lease_ms,
+        events=args.events,
+        speed=args.speed,
+        scenario=args.scenario,
+        out_dir=args.out,
+        zenoh_cfg=tuple(args.cfg),
+        exit_with_parent=args.exit_with_parent,
+        log_level=args.log_level,
+    )
+
+
 def cmd_agent(args: argparse.Namespace) -> int:
     from agents.coordination.team import TeamConfigError
-    from agents.main import AgentOptions, run_agent
+    from agents.main import run_agent
 
     try:
-        options = AgentOptions(
-            robot=args.robot,
-            team=args.team,
-            team_id=args.team_id,
-            connect=tuple(args.connect or ("tcp/127.0.0.1:7447",)),
-            mode=args.mode,
-            pulse_period=args.pulse_period,
-            miss_limit=args.miss_limit,
-            lease_ms=args.lease_ms,
-            events=args.events,
-            speed=args.speed,
-            scenario=args.scenario,
-            out_dir=args.out,
-            zenoh_cfg=tuple(args.cfg),
-            exit_with_parent=args.exit_with_parent,
-            log_level=args.log_level,
-        )
-        return run_agent(options)
+        return run_agent(agent_options(args))
     except (TeamConfigError, ValueError) as exc:
         raise CliError(str(exc)) from exc
 

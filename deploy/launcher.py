@@ -257,26 +257,15 @@ class Deployment:
         self, name: str, tier: str, role: str, team_file: Path, extra: list[str]
     ) -> None:
         """Run one agent as a task here, through the same argument parser as a process."""
-        from agents.main import AgentOptions, build
+        from agents.main import build
         from agents.runtime import serve
         from deploy.cli import build_parser
+        from deploy.cmd_runtime import agent_options
 
         args = build_parser().parse_args(
             ["agent", "--robot", name, *self._common(team_file)[:-2], *extra]
         )
-        options = AgentOptions(
-            robot=args.robot,
-            team=args.team,
-            team_id=args.team_id,
-            connect=tuple(args.connect),
-            pulse_period=args.pulse_period,
-            miss_limit=args.miss_limit,
-            lease_ms=args.lease_ms,
-            events=args.events,
-            speed=args.speed,
-            scenario=args.scenario,
-            out_dir=args.out,
-        )
+        options = agent_options(args)
         config, agent_role = build(options)
         task = asyncio.create_task(serve(config, agent_role, handle_signals=False), name=name)
         task.add_done_callback(_log_task_end)

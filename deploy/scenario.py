@@ -66,6 +66,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from agents.coordination.team import TeamConfig, default_team_path, load_team
+from deploy.toml_out import to_toml
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(ge=0, le=0.9)]
@@ -224,39 +225,8 @@ def resolve_team(
         if task.get("name") in q:
             task["quantity"] = q[task["name"]]
     patched = out / "team.toml"
-    patched.write_text(_to_toml(doc), encoding="utf-8")
+    patched.write_text(to_toml(doc, header=f"{path.name} with quantities {q}"), encoding="utf-8")
     return patched, load_team(patched)
-
-
-def _to_toml(doc: dict[str, object]) -> str:
-    """A small TOML writer for team files (tables, arrays of tables, scalars, inline dicts)."""
-
-    def scalar(v: object) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(scalar(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{json.dumps(k)} = {scalar(x)}" for k, x in v.items()) + " }"
-        raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-    lines: list[str] = []
-    for key, value in doc.items():
-        if not isinstance(value, dict | list) or (isinstance(value, list) and not value):
-            lines.append(f"{key} = {scalar(value)}")
-    for key, value in doc.items():
-        if isinstance(value, dict):
-            lines.append(f"\n[{key}]")
-            lines += [f"{json.dumps(k)} = {scalar(v)}" for k, v in value.items()]
-        elif isinstance(value, list) and value and all(isinstance(x, dict) for x in value):
-            for item in value:
-                lines.append(f"\n[[{key}]]")
-                lines += [f"{json.dumps(k)} = {scalar(v)}" for k, v in item.items()]
-    return "\n".join(lines) + "\n"
 
 
 def draw_failures(scenario: Scenario, team: TeamConfig, seed: int) -> tuple[Failure, ...]:

@@ -7,10 +7,9 @@ names its directory ``OUT/runs/<id>``; its scenario is written there as ``input.
 
 from __future__ import annotations
 
-import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 from deploy.experiments.configs import (
     DEFAULT_SETTINGS,
@@ -23,6 +22,7 @@ from deploy.experiments.configs import (
     table1_scenario,
 )
 from deploy.scenario import Scenario
+from deploy.toml_out import to_toml
 
 ExperimentKind = Literal["table1", "baselines"]
 
@@ -165,39 +165,8 @@ def baselines_plan(
 
 
 # --- scenario → TOML (what `fcoord run` reads) ------------------------------------------------
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
 def scenario_to_toml(scenario: Scenario) -> str:
     """The scenario as a TOML file that :func:`deploy.scenario.parse_scenario` reads back
     to an equal ``Scenario`` (``None`` fields are left out: they are the defaults)."""
     doc = scenario.model_dump(mode="json", exclude_none=True)
-    lines = ["# written by fcoord experiment"]
-    tables: list[tuple[str, dict[str, Any]]] = []
-    arrays: list[tuple[str, list[dict[str, Any]]]] = []
-    for key, value in doc.items():
-        if isinstance(value, dict):
-            tables.append((key, value))
-        elif isinstance(value, list) and value and all(isinstance(x, dict) for x in value):
-            arrays.append((key, value))
-        else:
-            lines.append(f"{key} = {_toml_value(value)}")
-    for key, table in tables:
-        lines.append(f"\n[{key}]")
-        lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in table.items()]
-    for key, items in arrays:
-        for item in items:
-            lines.append(f"\n[[{key}]]")
-            lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in item.items()]
-    return "\n".join(lines) + "\n"
+    return to_toml(doc, header="written by fcoord experiment")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from collections.abc import AsyncIterator
 from pathlib import Path
 
@@ -53,3 +55,10 @@ async def deployment(tmp_path: Path, small_team: Path) -> AsyncIterator[Deployme
     run = tmp_path / "run"
     async with Deployment(DeployOptions(run_dir=run, team_path=small_team)) as d:
         yield d
+
+
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    """Run ``fcoord ARGS…`` as a separate process, as a user would."""
+    return subprocess.run(
+        [sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=60
+    )

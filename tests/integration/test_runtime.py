@@ -18,7 +18,7 @@ import pytest
 from deploy.launcher import Deployment, pid_alive
 from protocol.codec import encode
 from protocol.messages import Command, Event, Pulse
-from tests.integration.conftest import ROBOTS
+from tests.integration.conftest import ROBOTS, cli
 
 pytestmark = pytest.mark.integration
 
@@ -43,18 +43,12 @@ async def _all_alive(d: Deployment, robots: tuple[str, ...] = ROBOTS, within: fl
         await asyncio.sleep(0.1)
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=60
-    )
-
-
 async def test_deploy_all_alive_and_status_agrees_with_manager(deployment: Deployment) -> None:
     d = deployment
     await _all_alive(d)
     doc = json.loads((d.run_dir / "agents.json").read_text())
     assert set(ROBOTS) | {"world", "router", "base"} <= set(doc["agents"])
-    proc = await asyncio.to_thread(_cli, "status", "--run-dir", str(d.run_dir), "--json")
+    proc = await asyncio.to_thread(cli, "status", "--run-dir", str(d.run_dir), "--json")
     assert proc.returncode == 0, proc.stderr
     status = json.loads(proc.stdout)
     assert status["manager_answered"]
@@ -70,7 +64,7 @@ async def test_sigkill_gives_exactly_one_cf_by_liveliness(deployment: Deployment
     d = deployment
     await _all_alive(d)
     t0 = time.time()
-    proc = await asyncio.to_thread(_cli, "inject", "kill", "d2", "--run-dir", str(d.run_dir))
+    proc = await asyncio.to_thread(cli, "inject", "kill", "d2", "--run-dir", str(d.run_dir))
     assert proc.returncode == 0, proc.stderr
     ev = await d.wait_event(_cf("d2"), within=5.0)  # type: ignore[arg-type]
     assert ev.cause == "liveliness"
@@ -101,7 +95,7 @@ async def test_blocked_event_loop_fails_by_pulse_timeout(deployment: Deployment)
     d = deployment
     await _all_alive(d)
     proc = await asyncio.to_thread(
-        _cli, "inject", "stall", "d3", "--seconds", "1.5", "--run-dir", str(d.run_dir)
+        cli, "inject", "stall", "d3", "--seconds", "1.5", "--run-dir", str(d.run_dir)
     )
     assert proc.returncode == 0, proc.stderr
     ev = await d.wait_event(_cf("d3"), within=5.0)  # type: ignore[arg-type]
@@ -188,20 +182,20 @@ def test_sigterm_to_deploy_leaves_no_process(tmp_path: Path, small_team: Path) -
 
 
 def test_inject_unknown_robot_or_dead_run_dir_exits_2(tmp_path: Path) -> None:
-    proc = _cli("inject", "kill", "nobody", "--run-dir", str(tmp_path))
+    proc = cli("inject", "kill", "nobody", "--run-dir", str(tmp_path))
     assert proc.returncode == 2
     assert "not a run directory" in proc.stderr
     (tmp_path / "agents.json").write_text(
         json.dumps({"launcher_pid": 2**22 + 12345, "agents": {}, "team_id": "x", "router": ""})
     )
-    proc = _cli("status", "--run-dir", str(tmp_path))
+    proc = cli("status", "--run-dir", str(tmp_path))
     assert proc.returncode == 2
     assert "not running" in proc.stderr
 
 
 async def test_inject_unknown_robot_in_live_run(deployment: Deployment) -> None:
     proc = await asyncio.to_thread(
-        _cli, "inject", "kill", "nobody", "--run-dir", str(deployment.run_dir)
+        cli, "inject", "kill", "nobody", "--run-dir", str(deployment.run_dir)
     )
     assert proc.returncode == 2
     assert "no agent 'nobody'" in proc.stderr

@@ -16,6 +16,7 @@ from agents.runtime import zenoh_config
 from protocol.codec import decode, encode
 from protocol.keys import Keys
 from protocol.messages import Done, Fault, Rejected, WorldControl
+from tests.integration.conftest import cli
 
 pytestmark = pytest.mark.integration
 
@@ -36,12 +37,6 @@ period_s = 10.0
 """
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=60
-    )
-
-
 def test_faults_and_refusals_on_a_running_world(tmp_path: Path) -> None:
     scenario = tmp_path / "paced.toml"
     scenario.write_text(SCENARIO, encoding="utf-8")
@@ -60,9 +55,9 @@ def test_faults_and_refusals_on_a_running_world(tmp_path: Path) -> None:
             time.sleep(0.2)
         time.sleep(2.0)  # let the world start stepping
         for args in (("degrade", "d1", "--factor", "0.5"), ("sensor-fault", "d3")):
-            done = _cli("inject", *args, "--run-dir", str(out))
+            done = cli("inject", *args, "--run-dir", str(out))
             assert done.returncode == 0, done.stderr
-        bad = _cli("inject", "degrade", "d1", "--factor", "1.5", "--run-dir", str(out))
+        bad = cli("inject", "degrade", "d1", "--factor", "1.5", "--run-dir", str(out))
         assert bad.returncode == 2 and "factor" in bad.stderr
 
         doc = json.loads((out / "agents.json").read_text())
