@@ -352,6 +352,7 @@ class GridPlanner:
         heappush = heapq.heappush
         heappop = heapq.heappop
         touch = touched.append
+        one_eps = 1.0 + eps  # key f + eps * h = g + h * (1 + eps)
         expanded = 0
         if hw:
             while heap:
@@ -366,10 +367,8 @@ class GridPlanner:
                 for off, cost in movesets[legal[i]]:
                     n = i + off
                     ng = gi + cost
-                    gn = g[n]
-                    if ng < gn:
-                        if gn == _INF:
-                            touch(n)
+                    if ng < g[n]:
+                        touch(n)  # duplicates are harmless: the reset is idempotent
                         g[n] = ng
                         parent[n] = i
                         dr = rowof[n] - gr
@@ -378,8 +377,7 @@ class GridPlanner:
                         dc = colof[n] - gc
                         if dc < 0:
                             dc = -dc
-                        h = dr + dc + k * (dr if dr < dc else dc)
-                        heappush(heap, (ng + h + eps * h, n))
+                        heappush(heap, (ng + (dr + dc + k * (dr if dr < dc else dc)) * one_eps, n))
         else:
             while heap:
                 i = heappop(heap)[1]
@@ -393,10 +391,8 @@ class GridPlanner:
                 for off, cost in movesets[legal[i]]:
                     n = i + off
                     ng = gi + cost
-                    gn = g[n]
-                    if ng < gn:
-                        if gn == _INF:
-                            touch(n)
+                    if ng < g[n]:
+                        touch(n)
                         g[n] = ng
                         parent[n] = i
                         heappush(heap, (ng, n))
