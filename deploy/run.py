@@ -221,7 +221,8 @@ def _progress(st: WorldStatus, d: Deployment) -> dict[str, Any]:
         "sim_time_s": st.sim_time,
         "coverage": detail.get("coverage"),
         "failures": sum(1 for e in d.events if e.event == "failure_detected"),
-        "reallocations": sum(1 for e in d.events if e.event == "reallocation"),
+        # Rounds of reallocation (one per feedback step that changed tasks), as results.json.
+        "reallocations": len({round(e.sim_time, 6) for e in d.events if e.event == "reallocation"}),
     }
 
 
