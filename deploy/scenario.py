@@ -65,7 +65,12 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agents.coordination.team import TeamConfig, default_team_path, load_team
+from agents.coordination.team import (
+    TeamConfig,
+    default_team_path,
+    describe_validation,
+    load_team,
+)
 from deploy.toml_out import to_toml
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -143,13 +148,6 @@ class Scenario(_Strict):
     random_failures: RandomFailures = RandomFailures()
 
 
-def _loc(loc: tuple[int | str, ...]) -> str:
-    out = ""
-    for p in loc:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
-    return out or "(top level)"
-
-
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     try:
         data = tomllib.loads(text)
@@ -158,8 +156,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        lines = [f"{source}: {_loc(e['loc'])}: {e['msg']}" for e in exc.errors()]
-        raise ScenarioError("\n".join(lines)) from None
+        raise ScenarioError(describe_validation(exc, source)) from None
 
 
 def load_scenario(path: Path | str) -> Scenario:

@@ -321,17 +321,22 @@ def parse_team(text: str, source: str = "<string>") -> TeamConfig:
     try:
         return TeamConfig.model_validate(raw)
     except ValidationError as exc:
-        lines = []
-        for err in exc.errors(include_url=False):
-            loc = _format_loc(tuple(err["loc"]))
-            msg = err["msg"]
-            if err["type"] == "extra_forbidden":
-                msg = "unknown field"
-            elif err["type"] == "missing":
-                msg = "required field is missing"
-            got = "" if err["type"] == "missing" else f" (got {err.get('input')!r})"
-            lines.append(f"{source}: {loc}: {msg}{got}")
-        raise TeamConfigError("\n".join(lines)) from None
+        raise TeamConfigError(describe_validation(exc, source)) from None
+
+
+def describe_validation(exc: ValidationError, source: str) -> str:
+    """One ``source: field.path: what was wrong (got …)`` line per fault (config files)."""
+    lines = []
+    for err in exc.errors(include_url=False):
+        loc = _format_loc(tuple(err["loc"]))
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        elif err["type"] == "missing":
+            msg = "required field is missing"
+        got = "" if err["type"] == "missing" else f" (got {err.get('input')!r})"
+        lines.append(f"{source}: {loc}: {msg}{got}")
+    return "\n".join(lines)
 
 
 def load_team(path: str | Path) -> TeamConfig:
