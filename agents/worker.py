@@ -70,7 +70,7 @@ class Worker:
     def on_command(self, key: str, message: Message) -> None:
         if not isinstance(message, Command) or message.target != self._name_of(key):
             return
-        if key.split("/")[2] not in ("manager", "operator"):
+        if self._rt is None or self._rt.keys.sender_of(key) not in ("manager", "operator"):
             return
         log.info("command %s from %s", message.action, message.sender)
         if message.action == "stop":

@@ -19,7 +19,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -221,9 +221,15 @@ def _progress(st: WorldStatus, d: Deployment) -> dict[str, Any]:
         "sim_time_s": st.sim_time,
         "coverage": detail.get("coverage"),
         "failures": sum(1 for e in d.events if e.event == "failure_detected"),
-        # Rounds of reallocation (one per feedback step that changed tasks), as results.json.
-        "reallocations": len({round(e.sim_time, 6) for e in d.events if e.event == "reallocation"}),
+        "reallocations": reallocation_rounds(
+            e.sim_time for e in d.events if e.event == "reallocation"
+        ),
     }
+
+
+def reallocation_rounds(times: Iterable[float]) -> int:
+    """Rounds of reallocation: one per feedback step (sim time) that changed any task."""
+    return len({round(t, 6) for t in times})
 
 
 def read_events(path: Path) -> list[dict[str, Any]]:
@@ -274,8 +280,8 @@ def collect_results(
         for e in events
         if e["event"] == "failure_detected"
     ]
-    realloc_rounds = sorted(
-        {round(e["sim_time"], 6) for e in events if e["event"] == "reallocation"}
+    realloc_rounds = reallocation_rounds(
+        e["sim_time"] for e in events if e["event"] == "reallocation"
     )
     lb = lower_bound_s(world, team, first_explorers)
     return {
@@ -290,7 +296,7 @@ def collect_results(
         "workers_employed_names": {k: sorted(v) for k, v in employed.items()},
         "failures_injected": injected,
         "failures_detected": failures,
-        "reallocations": len(realloc_rounds),
+        "reallocations": realloc_rounds,
         "reallocation_changes": sum(1 for e in events if e["event"] == "reallocation"),
         "tr_feedback": resolved.tr_feedback,
         "task_score_feedback": resolved.task_score_feedback,

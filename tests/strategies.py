@@ -32,14 +32,6 @@ STRATEGIES: dict[type, st.SearchStrategy[object]] = {
         action=st.sampled_from(["stop", "resume", "shutdown", "stall"]),
         seconds=st.floats(min_value=0.0, max_value=60.0),
     ),
-    m.Handover: st.builds(
-        m.Handover,
-        sender=names,
-        manager=names,
-        group_task=st.just("explore"),
-        team_toml=short_text,
-        seq=counts,
-    ),
     m.HandoverAck: st.builds(m.HandoverAck, sender=names, seq=counts),
     m.Clock: st.builds(
         m.Clock,

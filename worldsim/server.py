@@ -64,8 +64,10 @@ class ClockWorld:
     speed: float = 1.0  # sim seconds per wall second
     publish_period: float = 0.1  # wall seconds
     live: set[str] = field(default_factory=set)
+    _rt: Runtime | None = None
 
     async def run(self, rt: Runtime) -> None:
+        self._rt = rt
         if self.speed <= 0:
             raise ValueError(f"speed must be > 0, got {self.speed}")
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
@@ -76,7 +78,9 @@ class ClockWorld:
             await asyncio.sleep(self.publish_period)
 
     def on_token(self, key: str, present: bool) -> None:
-        robot = key.split("/")[2]
+        if self._rt is None:
+            return
+        robot = self._rt.keys.sender_of(key)
         if present and robot not in self.live:
             self.live.add(robot)
             log.info("agent %s appeared (%d live)", robot, len(self.live))
@@ -159,7 +163,9 @@ class SteppedWorld:
         self._changed.set()
 
     def on_token(self, key: str, present: bool) -> None:
-        name = key.split("/")[2]
+        if self._rt is None:
+            return
+        name = self._rt.keys.sender_of(key)
         slot = self.sched.slots.get(name)
         if slot is None or present or not slot.live:
             return
@@ -417,18 +423,7 @@ class SteppedWorld:
                 log.warning("fault for unknown robot %s refused", f.robot)
                 continue
             try:
-                if f.fault == "degrade":
-                    self.sim.degrade(f.robot, f.factor)
-                elif f.fault == "sensor":
-                    self.sim.sensor_fault(f.robot)
-                elif f.fault == "drive":
-                    self.sim.drive_fault(f.robot)
-                elif f.fault == "kill":
-                    self.sim.kill(f.robot)
-                else:
-                    self.sim.degrade(f.robot, 1.0)
-                    self.sim.sensor_fault(f.robot, False)
-                    self.sim.drive_fault(f.robot, False)
+                self.sim.apply_fault(f.robot, f.fault, f.factor)
             except ValueError as exc:
                 self.rejected_commands += 1
                 log.warning("fault %s on %s refused: %s", f.fault, f.robot, exc)

@@ -355,6 +355,25 @@ class Sim:
         """Partial failure: scans return nothing (``failed``) or work again."""
         self._live(name).sensor_ok = not failed
 
+    def apply_fault(self, name: str, fault: str, factor: float = 1.0) -> None:
+        """One of the fault models by name: ``degrade`` (by ``factor``), ``sensor``,
+        ``drive``, ``kill``, or ``clear`` (heal degrade, sensor and drive).  The one
+        dispatcher the world server and test harnesses share; ``ValueError`` otherwise."""
+        if fault == "degrade":
+            self.degrade(name, factor)
+        elif fault == "sensor":
+            self.sensor_fault(name)
+        elif fault == "drive":
+            self.drive_fault(name)
+        elif fault == "kill":
+            self.kill(name)
+        elif fault == "clear":
+            self.degrade(name, 1.0)
+            self.sensor_fault(name, False)
+            self.drive_fault(name, False)
+        else:
+            raise ValueError(f"unknown fault {fault!r} (degrade, sensor, drive, kill, clear)")
+
     def kill(self, name: str) -> None:
         """Complete failure: the robot stops for good and stays as an obstacle."""
         b = self._live(name)

@@ -62,3 +62,12 @@ def cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=60
     )
+
+
+def reap(proc: subprocess.Popen[str]) -> None:
+    """Make sure a CLI subprocess a test started is gone and its pipe closed."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    if proc.stdout is not None:
+        proc.stdout.close()

@@ -18,7 +18,7 @@ import pytest
 from deploy.launcher import Deployment, pid_alive
 from protocol.codec import encode
 from protocol.messages import Command, Event, Pulse
-from tests.integration.conftest import ROBOTS, cli
+from tests.integration.conftest import ROBOTS, cli, reap
 
 pytestmark = pytest.mark.integration
 
@@ -172,11 +172,7 @@ def test_sigterm_to_deploy_leaves_no_process(tmp_path: Path, small_team: Path) -
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()
+        reap(proc)
     time.sleep(0.2)
     assert [p for p in pids if pid_alive(p)] == []
 

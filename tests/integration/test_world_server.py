@@ -16,7 +16,7 @@ from agents.runtime import zenoh_config
 from protocol.codec import decode, encode
 from protocol.keys import Keys
 from protocol.messages import Done, Fault, Rejected, WorldControl
-from tests.integration.conftest import cli
+from tests.integration.conftest import cli, reap
 
 pytestmark = pytest.mark.integration
 
@@ -82,11 +82,7 @@ def test_faults_and_refusals_on_a_running_world(tmp_path: Path) -> None:
         assert rejected and "not a participant" in rejected[0].reason
         assert proc.wait(timeout=300) == 0
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()
+        reap(proc)
     log = (out / "logs" / "world.log").read_text()
     assert "fault degrade (factor 0.50) on d1" in log
     assert "fault sensor (factor 1.00) on d3" in log

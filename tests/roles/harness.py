@@ -217,18 +217,10 @@ class Harness:
     def _apply_faults(self) -> None:
         while self.faults and self.faults[0].time <= self.now + 1e-9:
             f = self.faults.pop(0)
-            if f.kind == "degrade":
-                self.sim.degrade(f.robot, f.factor)
-            elif f.kind == "sensor":
-                self.sim.sensor_fault(f.robot)
-            elif f.kind == "drive":
-                self.sim.drive_fault(f.robot)
-            elif f.kind == "kill":
-                self.sim.kill(f.robot)
+            self.sim.apply_fault(f.robot, f.kind, f.factor)
+            if f.kind == "kill":
                 self.dead.add(f.robot)
                 self._inbox.pop(f.robot, None)
-            else:
-                raise ValueError(f"unknown fault kind {f.kind!r}")
 
     # -- reading ----------------------------------------------------------------------------
 
