@@ -21,7 +21,10 @@ Unknown cells (the planners' policy)
 Speed
     The grid is stored once as a padded ``bytearray`` (a one-cell blocked border, so no
     bounds checks), cells are flat ints, the eight neighbour offsets are precomputed, and
-    g-scores, parents and the closed set are flat lists / a ``bytearray``.
+    g-scores, parents and the closed set are flat lists / a ``bytearray``.  The best child
+    of an expansion skips the heap when its key beats the current one (a "heap bypass",
+    exact: it is the cell the heap would pop next), and a search resets only the cells it
+    expanded or left in the heap.
 
 The result is a :class:`GridPath` or an explicit :class:`NoPath`, never ``None``.
 """
@@ -146,6 +149,7 @@ class GridPlanner:
     """
 
     __slots__ = (
+        "_cellof",
         "_closed",
         "_colof",
         "_free",
@@ -196,7 +200,11 @@ class GridPlanner:
         idx = np.arange(hp * wp)
         self._rowof: list[int] = (idx // wp).tolist()
         self._colof: list[int] = (idx % wp).tolist()
-        # Scratch reused by every query; a search resets only the cells it touched, so a
+        # Each padded index's (row, col) in the unpadded grid, built once for path output.
+        self._cellof: list[Cell] = list(
+            zip((idx // wp - 1).tolist(), (idx % wp - 1).tolist(), strict=True)
+        )
+        # Scratch reused by every query; a search resets only the cells it wrote, so a
         # short query on a big map costs what it explores, not the map's size.
         n = hp * wp
         self._g: list[float] = [_INF] * n
@@ -310,7 +318,7 @@ class GridPlanner:
         g = self._g
         parent = self._parent
         closed = self._closed
-        touched: list[int] = [s]
+        done: list[int] = []
         gr, gc = aim[0] + 1, aim[1] + 1
         # Heap key f + eps * h: ties on f go to the smaller h (deeper cells first).  The
         # true f values are a + b sqrt2 (integers a, b; b < n_cells + h + w), so two distinct
@@ -319,15 +327,29 @@ class GridPlanner:
         # (f, h) tuple would tie-break on float rounding noise instead.
         eps = 1.0 / (4.0 * n_cells * (self._h + self._w + 4))
         g[s] = 0.0
+        # Parents are not reset between searches: every cell on the path back from the
+        # goal had its parent written by this search, and the chain ends at ``s``.
+        parent[s] = -1
         heap: list[tuple[float, int]] = [(0.0, s)]
         try:
-            found, expanded = self._loop(heap, target, gr, gc, eps, touched, hw)
-            path = self._build(found, parent, expanded) if found >= 0 else None
-        finally:
-            for i in touched:
-                g[i] = _INF
-                parent[i] = -1
-                closed[i] = 0
+            found, expanded = self._loop(heap, target, gr, gc, eps, done, hw)
+        except BaseException:
+            g[:] = [_INF] * len(g)  # interrupted mid-search: reset everything
+            closed[:] = bytes(len(closed))
+            raise
+        path = self._build(found, parent, expanded) if found >= 0 else None
+        # Reset what this search wrote.  Every cell whose g was set is still in the heap,
+        # was expanded (``done``), is the cell found, or is the start: a cell leaves the
+        # heap only by a pop, and a pop or a bypass either expands it or returns it.
+        # Recording expansions rather than every g write keeps appends off the inner loop.
+        for i in done:
+            g[i] = _INF
+            closed[i] = 0
+        for _, i in heap:
+            g[i] = _INF
+        g[s] = _INF
+        if found >= 0:
+            g[found] = _INF
         return found, expanded, path
 
     def _loop(
@@ -337,7 +359,7 @@ class GridPlanner:
         gr: int,
         gc: int,
         eps: float,
-        touched: list[int],
+        done: list[int],
         hw: float,
     ) -> tuple[int, int]:
         """The A* (``hw`` = 1) or Dijkstra (``hw`` = 0) loop over the shared scratch."""
@@ -351,33 +373,55 @@ class GridPlanner:
         k = _K
         heappush = heapq.heappush
         heappop = heapq.heappop
-        touch = touched.append
+        close = done.append
         one_eps = 1.0 + eps  # key f + eps * h = g + h * (1 + eps)
         expanded = 0
         if hw:
-            while heap:
-                i = heappop(heap)[1]
-                if closed[i]:
-                    continue
-                if target[i]:
-                    return i, expanded
-                closed[i] = 1
-                expanded += 1
-                gi = g[i]
-                for off, cost in movesets[legal[i]]:
-                    n = i + off
-                    ng = gi + cost
-                    if ng < g[n]:
-                        touch(n)  # duplicates are harmless: the reset is idempotent
-                        g[n] = ng
-                        parent[n] = i
-                        dr = rowof[n] - gr
-                        if dr < 0:
-                            dr = -dr
-                        dc = colof[n] - gc
-                        if dc < 0:
-                            dc = -dc
-                        heappush(heap, (ng + (dr + dc + k * (dr if dr < dc else dc)) * one_eps, n))
+            # Heap bypass: the child with the smallest key, if that key is below the key of
+            # the cell just expanded, is expanded next without a push and a pop.  Every key
+            # left in the heap is >= the current key (it was the minimum, or beat the
+            # minimum), so this is exactly the cell the heap would have popped next; on open
+            # ground, where the best child continues along the heuristic's straight line,
+            # it saves one push and one pop per expansion.  The tie-break term eps * h makes
+            # such a child's key smaller by eps * step cost, far above float rounding.
+            key, i = heappop(heap)
+            while True:
+                if not closed[i]:
+                    if target[i]:
+                        return i, expanded
+                    closed[i] = 1
+                    close(i)
+                    expanded += 1
+                    gi = g[i]
+                    bn = -1
+                    bk = key
+                    for off, cost in movesets[legal[i]]:
+                        n = i + off
+                        ng = gi + cost
+                        if ng < g[n]:
+                            g[n] = ng
+                            parent[n] = i
+                            dr = rowof[n] - gr
+                            if dr < 0:
+                                dr = -dr
+                            dc = colof[n] - gc
+                            if dc < 0:
+                                dc = -dc
+                            nk = ng + (dr + dc + k * (dr if dr < dc else dc)) * one_eps
+                            if nk < bk:
+                                if bn >= 0:
+                                    heappush(heap, (bk, bn))
+                                bk = nk
+                                bn = n
+                            else:
+                                heappush(heap, (nk, n))
+                    if bn >= 0:
+                        key = bk
+                        i = bn
+                        continue
+                if not heap:
+                    break
+                key, i = heappop(heap)
         else:
             while heap:
                 i = heappop(heap)[1]
@@ -386,13 +430,13 @@ class GridPlanner:
                 if target[i]:
                     return i, expanded
                 closed[i] = 1
+                close(i)
                 expanded += 1
                 gi = g[i]
                 for off, cost in movesets[legal[i]]:
                     n = i + off
                     ng = gi + cost
                     if ng < g[n]:
-                        touch(n)
                         g[n] = ng
                         parent[n] = i
                         heappush(heap, (ng, n))
@@ -400,13 +444,13 @@ class GridPlanner:
 
     def _build(self, found: int, parent: list[int], expanded: int) -> GridPath:
         wp = self._wp
-        rowof = self._rowof
-        colof = self._colof
+        cellof = self._cellof
         out: list[Cell] = []
+        append = out.append
         diag = 0
         i = found
         while True:
-            out.append((rowof[i] - 1, colof[i] - 1))
+            append(cellof[i])
             p = parent[i]
             if p < 0:
                 break

@@ -156,3 +156,25 @@ def test_astar_matches_reference_dijkstra(
         assert res.length == pytest.approx(ref, abs=1e-9)
         assert step_error(blocked, res.cells) is None
         assert res.start == start and res.goal == goal
+
+
+def test_a_reused_planner_answers_like_a_fresh_one() -> None:
+    """The scratch (g, parents, closed set) a query leaves behind never leaks into the next:
+    one planner answering a mixed stream of plan / nearest / no-path queries gives the same
+    paths as a fresh planner per query."""
+    rng = np.random.default_rng(3)
+    for trial in range(12):
+        blocked = rng.random((30, 40)) < (0.1 + 0.03 * trial)
+        planner = GridPlanner(blocked)
+        free = np.argwhere(~blocked)
+        for _ in range(40):
+            a, b = (tuple(int(v) for v in free[k]) for k in rng.choice(len(free), 2))
+            got, want = planner.plan(a, b), GridPlanner(blocked).plan(a, b)
+            assert type(got) is type(want)
+            if isinstance(got, GridPath) and isinstance(want, GridPath):
+                assert got.cells == want.cells
+            targets = rng.random(blocked.shape) < 0.01
+            near, near_want = planner.nearest(a, targets), GridPlanner(blocked).nearest(a, targets)
+            assert type(near) is type(near_want)
+            if isinstance(near, GridPath) and isinstance(near_want, GridPath):
+                assert near.cells == near_want.cells
