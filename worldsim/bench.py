@@ -8,8 +8,12 @@
   (collision-free paths planned beforehand, untimed, between random goals a few metres
   apart; the next path is commanded at each done/blocked event, handled as the superstep
   server would: ``advance_until(..., until_event=True)``) and scanning at 10 Hz with the
-  default scanner.  ``physics_only_sim_s_per_wall_s`` is the same without
-  scans.  The ray count per sim second is reported, since scans dominate the cost.
+  default scanner and scan model (the grid model; its per-world table is built before the
+  clock starts, like the tours, and its build time is reported as
+  ``scanner.table_build_s``).  Every scan's ranges and hits are computed.
+  ``physics_with_cells_sim_s_per_wall_s`` also lists every scan's seen cells and updates
+  ground-truth coverage after each advance; ``physics_only_sim_s_per_wall_s`` is the same
+  team without scans.  The ray count per sim second is reported.
 """
 
 from __future__ import annotations
@@ -147,10 +151,17 @@ def _resume(start: tuple[float, float], leg: Path, x: float, y: float) -> Path:
 
 
 def _run_team(
-    world: World, sim_seconds: float, scan_period: float | None, seed: int
+    world: World,
+    sim_seconds: float,
+    scan_period: float | None,
+    seed: int,
+    *,
+    read_cells: bool = False,
 ) -> tuple[float, float, int, int]:
     """4 robots, one per quadrant, follow planned tours for ``sim_seconds``; a blocked robot
-    waits 1 s and resumes its path.
+    waits 1 s and resumes its path.  Every scan's ranges and hits are computed; with
+    ``read_cells`` every scan's seen cells are also listed and ground-truth coverage is
+    brought up to date after each advance (what the world server does for its robots).
 
     Returns (wall seconds, fraction of robot-time spent moving, rays cast, events).
     """
@@ -164,6 +175,8 @@ def _run_team(
     for i, n in enumerate(names):
         start, tours[n] = _tour(world, free, boxes[i], legs=12, seed=seed + i)
         sim.add_robot(RobotSpec(n), Pose(*start))
+    if scan_period is not None:
+        sim.prepare_scans()  # per-world set-up, like planning the tours (timed on its own)
     nxt = dict.fromkeys(names, 0)
     leg_start: dict[str, tuple[float, float]] = {}
     current: dict[str, Path] = {}
@@ -177,7 +190,8 @@ def _run_team(
         sim.command(name, FollowPath(leg))
 
     moving_time = 0.0
-    rays = 0
+    rays = rays_seen = 0
+    covered = 0.0
     n_events = 0
     t0 = time.perf_counter()
     for n in names:
@@ -190,6 +204,9 @@ def _run_team(
         res = sim.advance_until(until, until_event=True, scan_period=scan_period)
         moving_time += moving * (sim.now - t_start)
         rays += res.scans.n_rays
+        if read_cells:
+            rays_seen += res.scans.seen_rows.size
+            covered = sim.coverage().seen_m2
         n_events += len(res.events)
         for ev in res.events:
             if ev.kind is EventKind.PATH_DONE:
@@ -202,6 +219,8 @@ def _run_team(
                 p = sim.pose(n)
                 sim.command(n, FollowPath(_resume(leg_start[n], current[n], p.x, p.y)))
     wall = time.perf_counter() - t0
+    if read_cells and not (rays_seen >= rays and covered > 0):
+        raise RuntimeError("the benchmark's scans saw no cells")
     return wall, moving_time / (4 * sim_seconds), rays, n_events
 
 
@@ -217,6 +236,8 @@ def bench_physics(
     out["physics_moving_fraction"] = moving
     out["physics_rays_per_sim_s"] = rays / sim_seconds
     out["physics_events_per_sim_s"] = events / sim_seconds
+    runs = [_run_team(world, sim_seconds, 0.1, seed, read_cells=True) for _ in range(repeats)]
+    out["physics_with_cells_sim_s_per_wall_s"] = sim_seconds / min(runs)[0]
     runs = [_run_team(world, sim_seconds * 10, None, seed) for _ in range(repeats)]
     wall0, moving0, _, events0 = min(runs)
     out["physics_only_sim_s_per_wall_s"] = sim_seconds * 10 / wall0
@@ -228,11 +249,18 @@ def bench_physics(
 def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     """All world benchmarks as one JSON-able dict."""
     world = generate_world(obstacle_density=0.10, bog_fraction=0.05, seed=seed)
+    probe = Sim(world)
+    probe.add_robot(RobotSpec("x"))
+    t0 = time.perf_counter()
+    probe.prepare_scans()
+    build_s = time.perf_counter() - t0
     res: dict[str, Any] = {
         "world": {"rows": world.rows, "cols": world.cols, "obstacles": 0.10, "bog": 0.05},
         "scanner": {
             "rays_per_scan": int(RobotSpec("x").ray_offsets().size),
             "range_m": RobotSpec("x").sensor_range_m,
+            "model": probe.config.scan_model,
+            "table_build_s": round(build_s, 3),
         },
     }
     res.update(bench_rays(world, seconds=0.2 if quick else 1.0, seed=seed))

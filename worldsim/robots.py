@@ -7,8 +7,8 @@ Units: metres, sim seconds, radians; headings as in :mod:`worldsim.world` (from 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Literal
 
@@ -196,6 +196,10 @@ def empty_scan(robot: str, time: float, pose: Pose, max_range_m: float) -> ScanR
     return ScanResult(robot, time, pose, max_range_m, f, f, np.zeros(0, np.bool_), (i, i), (i, i))
 
 
+CellLists = tuple[IntArray, IntArray, IntArray, IntArray, IntArray]
+"""``(hit_rows, hit_cols, seen_start, seen_rows, seen_cols)`` of a :class:`ScanBatch`."""
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class ScanBatch:
     """Many scans held as flat arrays; :class:`ScanResult` objects are built on demand.
@@ -204,6 +208,10 @@ class ScanBatch:
     its rays are ``ray_start[k]:ray_start[k+1]`` of ``angles``/``ranges``/``hit`` and its seen
     cells ``seen_start[k]:seen_start[k+1]`` of ``seen_rows``/``seen_cols``.  ``failed[k]`` marks
     a failed sensor (no rays).
+
+    The cell lists (hit cells, seen cells) come from ``cell_lists``, called at most once and
+    only when one of them is read: listing every seen cell costs more than the ranges, and
+    many consumers (a benchmark, a robot that only needs ranges) never read them.
     """
 
     robots: tuple[str, ...]
@@ -217,11 +225,36 @@ class ScanBatch:
     angles: FloatArray
     ranges: FloatArray
     hit: BoolArray
-    hit_rows: IntArray
-    hit_cols: IntArray
-    seen_start: IntArray
-    seen_rows: IntArray
-    seen_cols: IntArray
+    cell_lists: Callable[[], CellLists]
+    _memo: list[CellLists] = field(default_factory=list, repr=False)
+
+    def _cells(self) -> CellLists:
+        if not self._memo:
+            self._memo.append(self.cell_lists())
+        return self._memo[0]
+
+    @property
+    def hit_rows(self) -> IntArray:
+        """Per ray, the row of the obstacle cell hit (−1 where no hit)."""
+        return self._cells()[0]
+
+    @property
+    def hit_cols(self) -> IntArray:
+        """Per ray, the column of the obstacle cell hit (−1 where no hit)."""
+        return self._cells()[1]
+
+    @property
+    def seen_start(self) -> IntArray:
+        """Scan ``k``'s seen cells are ``seen_start[k]:seen_start[k+1]``."""
+        return self._cells()[2]
+
+    @property
+    def seen_rows(self) -> IntArray:
+        return self._cells()[3]
+
+    @property
+    def seen_cols(self) -> IntArray:
+        return self._cells()[4]
 
     def __len__(self) -> int:
         return len(self.robots)
@@ -235,7 +268,8 @@ class ScanBatch:
         if self.failed[k]:
             return empty_scan(name, t, pose, mr)
         a, b = int(self.ray_start[k]), int(self.ray_start[k + 1])
-        s, e = int(self.seen_start[k]), int(self.seen_start[k + 1])
+        hit_rows, hit_cols, seen_start, seen_rows, seen_cols = self._cells()
+        s, e = int(seen_start[k]), int(seen_start[k + 1])
         hit = self.hit[a:b]
         return ScanResult(
             robot=name,
@@ -245,8 +279,8 @@ class ScanBatch:
             angles=self.angles[a:b],
             ranges=self.ranges[a:b],
             hit=hit,
-            cells_seen=(self.seen_rows[s:e], self.seen_cols[s:e]),
-            cells_hit=(self.hit_rows[a:b][hit], self.hit_cols[a:b][hit]),
+            cells_seen=(seen_rows[s:e], seen_cols[s:e]),
+            cells_hit=(hit_rows[a:b][hit], hit_cols[a:b][hit]),
         )
 
     def __iter__(self) -> Iterator[ScanResult]:
@@ -269,7 +303,7 @@ def empty_batch() -> ScanBatch:
     i = np.zeros(0, dtype=np.intp)
     z = np.zeros(1, dtype=np.intp)
     b = np.zeros(0, dtype=np.bool_)
-    return ScanBatch((), f, f, f, f, f, b, z, f, f, b, i, i, z, i, i)
+    return ScanBatch((), f, f, f, f, f, b, z, f, f, b, lambda: (i, i, z, i, i))
 
 
 @dataclass(frozen=True, slots=True)

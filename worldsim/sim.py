@@ -28,10 +28,21 @@ Motion model
 
 Scans
 -----
-Rays at ``heading + spec.ray_offsets()`` from the body centre, cast exactly on the static grid
-(robots are not seen).  Optional Gaussian range noise (``range_noise_std_m``) from the sim's
-seeded generator, clipped to ``[0, max range]``; the cells seen are those of the true rays.
-Every scan marks its cells in the ground-truth coverage grid.
+Rays at ``heading + spec.ray_offsets()`` on the static grid (robots are not seen), in one of
+two models (``SimConfig.scan_model``):
+
+* ``"grid"`` (default): rays start at the centre of the robot's cell and their headings are
+  rounded to one of ``scan_bins`` directions (180: the default scanner's 2° step); each scan
+  is a table look-up, exactly what the exact caster gives from that start and heading
+  (:mod:`worldsim.scantable`).  About 20× the exact model's speed, which is what lets 4
+  robots scan at 10 Hz thousands of times faster than real time.
+* ``"exact"``: rays from the body's true centre and heading, cast one by one
+  (:mod:`worldsim.raycast`).
+
+Optional Gaussian range noise (``range_noise_std_m``) from the sim's seeded generator,
+clipped to ``[0, max range]``; the cells seen are those of the true rays.  Scans report the
+body's true pose.  Every scan counts for ground-truth coverage (the grid model records its
+rays and marks them, deduplicated, when coverage is read).
 """
 
 from __future__ import annotations
@@ -39,6 +50,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -47,6 +59,7 @@ from worldsim.geometry import Clearance, effective_radius
 from worldsim.raycast import RayCaster
 from worldsim.robots import (
     BoolArray,
+    CellLists,
     Command,
     CommandError,
     Coverage,
@@ -65,9 +78,11 @@ from worldsim.robots import (
     Stop,
     empty_batch,
 )
+from worldsim.scantable import ScanTable
 from worldsim.world import World
 
 _EPS_T = 1e-12
+_NO_RAYS = np.zeros(0, dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +94,10 @@ class SimConfig:
     ``path_sample_m``: spacing of plan samples in metres (``None``: half a cell).
     ``range_noise_std_m``: standard deviation of Gaussian range noise (0: none).
     ``max_chunk``: time-grid points processed per vectorised chunk.
+    ``scan_model``: ``"grid"`` (rays from the cell centre at headings rounded to one of
+    ``scan_bins`` directions, answered from per-world tables, :mod:`worldsim.scantable`) or
+    ``"exact"`` (rays from the true pose, cast one by one, :mod:`worldsim.raycast`).
+    ``scan_bins``: directions of the grid model (180: 2°, the default scanner's step).
     """
 
     bog_factor: float = 0.3
@@ -86,6 +105,8 @@ class SimConfig:
     path_sample_m: float | None = None
     range_noise_std_m: float = 0.0
     max_chunk: int = 512
+    scan_model: Literal["grid", "exact"] = "grid"
+    scan_bins: int = 180
 
     def __post_init__(self) -> None:
         if not (0 < self.bog_factor <= 1):
@@ -98,6 +119,10 @@ class SimConfig:
             raise ValueError(f"range_noise_std_m must be >= 0, got {self.range_noise_std_m}")
         if self.max_chunk < 2:
             raise ValueError(f"max_chunk must be >= 2, got {self.max_chunk}")
+        if self.scan_model not in ("grid", "exact"):
+            raise ValueError(f"scan_model must be 'grid' or 'exact', got {self.scan_model!r}")
+        if self.scan_bins < 4:
+            raise ValueError(f"scan_bins must be >= 4, got {self.scan_bins}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,6 +221,34 @@ class _Body:
         return Pose(self.x, self.y, self.theta)
 
 
+@dataclass(frozen=True, slots=True)
+class _Shots:
+    """Scans to take: scan ``k`` by ``bodies[body[k]]`` at ``times[k]`` from ``(x, y, theta)``."""
+
+    bodies: list[_Body]
+    times: FloatArray
+    body: IntArray
+    x: FloatArray
+    y: FloatArray
+    theta: FloatArray
+
+    @staticmethod
+    def one(t: float, b: _Body, x: float, y: float, theta: float) -> _Shots:
+        return _Shots([b], np.array([t]), np.zeros(1, np.intp), np.array([x]), np.array([y]),
+                      np.array([theta]))  # fmt: skip
+
+    @staticmethod
+    def join(bodies: list[_Body], parts: list[tuple[FloatArray, IntArray, FloatArray,
+             FloatArray, FloatArray]]) -> _Shots:  # fmt: skip
+        if not parts:
+            z = np.zeros(0)
+            return _Shots(bodies, z, np.zeros(0, np.intp), z, z, z)
+        if len(parts) == 1:
+            return _Shots(bodies, *parts[0])
+        cols = [np.concatenate([p[k] for p in parts]) for k in range(5)]
+        return _Shots(bodies, cols[0], cols[1].astype(np.intp), cols[2], cols[3], cols[4])
+
+
 class Sim:
     """The simulated world with robots in it (see module docstring)."""
 
@@ -203,6 +256,8 @@ class Sim:
         self.world = world
         self.config = config or SimConfig()
         self._caster = RayCaster(world.occupied, world.cell_size)
+        self._table: ScanTable | None = None
+        self._offset_cache: dict[tuple[float, float], FloatArray] = {}
         self._clear = Clearance(world.occupied, world.cell_size)
         self._ds = self.config.path_sample_m or world.cell_size / 2.0
         self.reset(seed)
@@ -216,6 +271,12 @@ class Sim:
         self._bodies: dict[str, _Body] = {}
         self._pending: list[Event] = []
         self._seen = np.zeros(self.world.occupied.shape, dtype=np.bool_)
+        # Grid-model rays not yet marked in ``_seen`` (per batch: start cell and rays per
+        # scan, then per ray bin, table code, cells in range, hit), marked (deduplicated)
+        # when coverage is read.
+        self._cov_pending: list[
+            tuple[IntArray, IntArray, IntArray, IntArray, IntArray, BoolArray]
+        ] = []
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -328,12 +389,36 @@ class Sim:
         """The robot's trail as poses (ground truth)."""
         return [Pose(float(x), float(y), float(th)) for _, x, y, th in self.trail_array(name)]
 
+    def _mark_pending(self) -> None:
+        """Mark the grid-model rays taken since the last call in ``_seen``.
+
+        Rays are deduplicated first: a robot scanning at 10 Hz repeats the same (cell,
+        direction, length) rays many times, and each distinct ray's cells are marked once.
+        """
+        if not self._cov_pending:
+            return
+        table = self._table
+        assert table is not None
+        pend = self._cov_pending
+        self._cov_pending = []
+        flat = np.concatenate([np.repeat(p[0], p[1]) for p in pend])
+        bins = np.concatenate([p[2] for p in pend])
+        last = np.concatenate([table.seen(p[3], p[4], p[5]) for p in pend])
+        width = table.k_max + 2
+        key = np.unique((flat * table.n_bins + bins) * width + (last + 1))
+        ray_key, last_u = np.divmod(key, width)
+        flat_u, bins_u = np.divmod(ray_key, table.n_bins)
+        _, rows, cols = table.cells(flat_u, bins_u, last_u - 1)
+        self._seen[rows, cols] = True
+
     def seen_mask(self) -> BoolArray:
         """Cells seen by any scan so far (a copy; ground truth)."""
+        self._mark_pending()
         return self._seen.copy()
 
     def coverage(self) -> Coverage:
         """Explorable area seen by any robot's scans (ground truth, m²)."""
+        self._mark_pending()
         a = self.world.cell_area_m2
         seen = float(np.count_nonzero(self._seen & self.world.explorable)) * a
         return Coverage(seen_m2=seen, explorable_m2=self.world.explorable_area_m2)
@@ -519,53 +604,147 @@ class Sim:
         """One line scan by a live robot from its current pose (empty if its sensor failed)."""
         b = self._live(name)
         self._sync(b)
-        batch = self._scan_batch([(self.now, name, b.x, b.y, b.theta)])
+        batch = self._scan_batch(_Shots.one(self.now, b, b.x, b.y, b.theta))
         return batch[0]
 
-    def _scan_batch(self, shots: Sequence[tuple[float, str, float, float, float]]) -> ScanBatch:
-        """Cast all ``(time, robot, x, y, theta)`` scans at once and mark coverage."""
-        if not shots:
+    def prepare_scans(self) -> float:
+        """Build the grid model's table for every direction and the bodies' sensor ranges
+        now, rather than bin by bin during the first scans; returns the table's range in
+        metres (0 with the exact model, which needs no table)."""
+        if self.config.scan_model != "grid":
+            return 0.0
+        t = self._grid_table(max([0.0, *(b.spec.sensor_range_m for b in self._bodies.values())]))
+        t.build_all()
+        return t.range_m
+
+    def _grid_table(self, need_m: float) -> ScanTable:
+        """The grid model's table, (re)built to reach every body's sensor range."""
+        t = self._table
+        if t is None or t.range_m < need_m:
+            reach = max([need_m, *(b.spec.sensor_range_m for b in self._bodies.values())])
+            t = ScanTable(self.world.occupied, self.world.cell_size, self.config.scan_bins, reach)
+            self._table = t
+        return t
+
+    def _offsets(self, spec: RobotSpec) -> FloatArray:
+        """``spec.ray_offsets()``, one shared array per scanner geometry."""
+        key = (spec.fov_rad, spec.angular_step_rad)
+        got = self._offset_cache.get(key)
+        if got is None:
+            got = spec.ray_offsets()
+            self._offset_cache[key] = got
+        return got
+
+    def _scan_batch(self, shots: _Shots) -> ScanBatch:
+        """Cast all scans of ``shots`` at once (time then robot order) and record coverage."""
+        n_shots = shots.times.size
+        if n_shots == 0:
             return empty_batch()
-        specs = [self._bodies[s[1]].spec for s in shots]
-        failed = np.array([not self._bodies[s[1]].sensor_ok for s in shots], dtype=np.bool_)
-        offsets = [
-            np.zeros(0) if f else sp.ray_offsets() for sp, f in zip(specs, failed, strict=True)
-        ]
-        counts = np.array([o.size for o in offsets], dtype=np.intp)
-        ray_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.intp)
-        times = np.array([s[0] for s in shots], dtype=np.float64)
-        xs = np.array([s[2] for s in shots], dtype=np.float64)
-        ys = np.array([s[3] for s in shots], dtype=np.float64)
-        ths = np.array([s[4] for s in shots], dtype=np.float64)
-        mr = np.array([sp.sensor_range_m for sp in specs], dtype=np.float64)
-        scan_of_ray = np.repeat(np.arange(len(shots)), counts)
-        angles = np.concatenate(offsets) + ths[scan_of_ray]
-        angles = (angles + math.pi) % (2 * math.pi) - math.pi
-        hits = self._caster.cast(xs[scan_of_ray], ys[scan_of_ray], angles, mr[scan_of_ray])
-        ranges = hits.ranges
+        bodies = shots.bodies
+        offs = [self._offsets(b.spec) if b.sensor_ok else _NO_RAYS for b in bodies]
+        mr_body = np.array([b.spec.sensor_range_m for b in bodies], dtype=np.float64)
+        failed_body = np.array([not b.sensor_ok for b in bodies], dtype=np.bool_)
+        bidx = shots.body
+        mr = mr_body[bidx]
+        # One ray layout for every scan (same scanner, all sensors working: the usual case)
+        # needs no per-ray bookkeeping; otherwise rays are laid out scan by scan.
+        first = offs[0]
+        uniform = first.size > 0 and all(
+            o is first and b.spec.sensor_range_m == bodies[0].spec.sensor_range_m
+            for o, b in zip(offs, bodies, strict=True)
+        )
+        if uniform:
+            n = first.size
+            ray_start = np.arange(n_shots + 1, dtype=np.intp) * n
+            angles = (shots.theta[:, None] + first[None, :]).ravel()
+            body_of_ray = None
+        else:
+            per_body = np.array([o.size for o in offs], dtype=np.intp)
+            counts = per_body[bidx]
+            ray_start = np.zeros(n_shots + 1, dtype=np.intp)
+            np.cumsum(counts, out=ray_start[1:])
+            scan_of_ray = np.repeat(np.arange(n_shots), counts)
+            off_tab = np.zeros((len(bodies), max(int(per_body.max(initial=0)), 1)))
+            for i, o in enumerate(offs):
+                off_tab[i, : o.size] = o
+            j = np.arange(scan_of_ray.size) - ray_start[scan_of_ray]
+            body_of_ray = bidx[scan_of_ray]
+            angles = shots.theta[scan_of_ray] + off_tab[body_of_ray, j]
+
+        def ray_scans() -> IntArray:
+            return np.repeat(np.arange(n_shots), np.diff(ray_start))
+
+        mr_ray = np.repeat(mr, np.diff(ray_start)) if body_of_ray is not None else mr[0]
+        cs = self.world.cell_size
+        cell_lists: Callable[[], CellLists]
+        if self.config.scan_model == "grid":
+            table = self._grid_table(float(mr_body.max(initial=0.0)))
+            nb = table.n_bins
+            # floor(a * nb / 2π + 0.5) mod nb; angles >= -2π, so the shift keeps it positive
+            # and truncation is floor.
+            bins = (angles * (nb / (2 * math.pi)) + (2 * nb + 0.5)).astype(np.intp) % nb
+            angles = table.angles[bins]
+            rows = np.clip((shots.y / cs).astype(np.intp), 0, self.world.rows - 1)
+            cols = np.clip((shots.x / cs).astype(np.intp), 0, self.world.cols - 1)
+            per_scan = np.diff(ray_start)
+            flat_scan = rows * self.world.cols + cols
+            index = np.repeat(flat_scan * nb, per_scan) + bins
+            if body_of_ray is None:
+                n_in = table.n_within(float(mr[0]) / cs)[bins]
+            else:
+                n_in_tab = np.stack([table.n_within(float(r) / cs) for r in mr_body])
+                n_in = n_in_tab[body_of_ray, bins]
+            code, t_end, hit = table.look(index, bins, n_in, mr_ray / cs)
+            ranges = t_end * cs
+            self._cov_pending.append((flat_scan, per_scan, bins, code, n_in, hit))
+
+            def grid_cells() -> CellLists:
+                flat = np.repeat(flat_scan, per_scan)
+                ray, seen_rows, seen_cols = table.cells(flat, bins, table.seen(code, n_in, hit))
+                hr, hc = table.stop_cells(flat, bins, code)
+                seen_start = np.searchsorted(ray_scans()[ray], np.arange(n_shots + 1))
+                return (
+                    np.where(hit, hr, -1),
+                    np.where(hit, hc, -1),
+                    seen_start.astype(np.intp),
+                    seen_rows,
+                    seen_cols,
+                )
+
+            cell_lists = grid_cells
+        else:
+            angles = (angles + math.pi) % (2 * math.pi) - math.pi
+            scan_of_ray = ray_scans()
+            hits = self._caster.cast(shots.x[scan_of_ray], shots.y[scan_of_ray], angles, mr_ray)
+            ranges, hit = hits.ranges, hits.hit
+            seen_scan = scan_of_ray[hits.seen_ray]
+            seen_start = np.searchsorted(seen_scan, np.arange(n_shots + 1)).astype(np.intp)
+            self._seen[hits.seen_rows, hits.seen_cols] = True
+            lists: CellLists = (
+                hits.hit_rows, hits.hit_cols, seen_start, hits.seen_rows, hits.seen_cols
+            )
+
+            def exact_cells() -> CellLists:
+                return lists
+
+            cell_lists = exact_cells
         if self.config.range_noise_std_m > 0 and ranges.size:
             noise = self.rng.normal(0.0, self.config.range_noise_std_m, size=ranges.size)
-            ranges = np.clip(ranges + noise, 0.0, mr[scan_of_ray])
-        seen_scan = scan_of_ray[hits.seen_ray]
-        seen_start = np.searchsorted(seen_scan, np.arange(len(shots) + 1)).astype(np.intp)
-        self._seen[hits.seen_rows, hits.seen_cols] = True
+            ranges = np.clip(ranges + noise, 0.0, mr_ray)
+        names = [b.spec.name for b in bodies]
         return ScanBatch(
-            robots=tuple(s[1] for s in shots),
-            times=times,
-            x=xs,
-            y=ys,
-            theta=ths,
+            robots=tuple(names[i] for i in bidx.tolist()),
+            times=shots.times,
+            x=shots.x,
+            y=shots.y,
+            theta=shots.theta,
             max_range_m=mr,
-            failed=failed,
+            failed=failed_body[bidx],
             ray_start=ray_start,
             angles=angles,
             ranges=ranges,
-            hit=hits.hit,
-            hit_rows=hits.hit_rows,
-            hit_cols=hits.hit_cols,
-            seen_start=seen_start,
-            seen_rows=hits.seen_rows,
-            seen_cols=hits.seen_cols,
+            hit=hit,
+            cell_lists=cell_lists,
         )
 
     # ---- time -------------------------------------------------------------------------
@@ -594,12 +773,19 @@ class Sim:
             else:
                 self.command(name, c)
         res = self.advance_until(self.now + dt)
-        shots = []
-        for name in scanners:
-            b = self._bodies.get(name)
-            if b is not None and b.alive:
-                shots.append((self.now, name, b.x, b.y, b.theta))
-        batch = self._scan_batch(shots)
+        taking = [self._bodies[n] for n in scanners if n in self._bodies]
+        taking = [b for b in taking if b.alive]
+        k = len(taking)
+        batch = self._scan_batch(
+            _Shots(
+                taking,
+                np.full(k, self.now),
+                np.arange(k, dtype=np.intp),
+                np.array([b.x for b in taking], dtype=np.float64),
+                np.array([b.y for b in taking], dtype=np.float64),
+                np.array([b.theta for b in taking], dtype=np.float64),
+            )
+        )
         return StepResult(self.now, res.events, {s.robot: s for s in batch})
 
     def advance(self, dt: float) -> tuple[Event, ...]:
@@ -631,7 +817,8 @@ class Sim:
         for n in scan_names:
             self._body(n)
         events: list[Event] = []
-        shots: list[tuple[float, str, float, float, float]] = []
+        shots: list[tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]] = []
+        bodies = list(self._bodies.values())
         if self._pending:
             events.extend(self._pending)
             self._pending = []
@@ -653,7 +840,7 @@ class Sim:
             if reached >= t or (until_event and evs):
                 break
         events.sort(key=lambda e: e.time)
-        return AdvanceResult(self.now, tuple(events), self._scan_batch(shots))
+        return AdvanceResult(self.now, tuple(events), self._scan_batch(_Shots.join(bodies, shots)))
 
     def _grid(self, t_end: float, scan_times: FloatArray) -> tuple[FloatArray, BoolArray]:
         """The next chunk's time grid after ``now``: physics ticks (multiples of
@@ -673,15 +860,27 @@ class Sim:
         if sc.size == 0:
             grid = ticks if full else np.append(ticks, limit)
             return grid, np.zeros(grid.size, dtype=np.bool_)
-        grid = np.union1d(np.union1d(ticks, sc), [limit])
-        return grid, np.isin(grid, sc)
+        # Merge the sorted ticks, scan times and the end with one stable sort; equal times
+        # collapse to one grid point, a scan point if any of its copies is a scan time.
+        times = np.concatenate([ticks, sc, [limit]])
+        scan = np.concatenate(
+            [np.zeros(ticks.size, np.bool_), np.ones(sc.size, np.bool_), np.zeros(1, np.bool_)]
+        )
+        order = np.argsort(times, kind="stable")
+        times, scan = times[order], scan[order]
+        new = np.ones(times.size, dtype=np.bool_)
+        new[1:] = times[1:] != times[:-1]
+        group = np.cumsum(new) - 1
+        is_scan = np.zeros(int(group[-1]) + 1, dtype=np.bool_)
+        is_scan[group[scan]] = True
+        return times[new], is_scan
 
     def _run(
         self,
         t_end: float,
         scan_times: FloatArray,
         scan_names: tuple[str, ...],
-        shots: list[tuple[float, str, float, float, float]],
+        shots: list[tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]],
     ) -> tuple[float, list[Event]]:
         """Advance towards ``t_end`` by one chunk; return the time reached and events."""
         bodies = list(self._bodies.values())
@@ -735,17 +934,24 @@ class Sim:
                      pth[1 : k_stop + 1, i]], axis=1)  # fmt: skip
                 b.trail.append(seg)
             b.x, b.y, b.theta = float(px[k_stop, i]), float(py[k_stop, i]), float(pth[k_stop, i])
-        # Scans at scan times inside the committed part.
+        # Scans at scan times inside the committed part (time-major, then body order).
         if is_scan[:k_stop].any():
-            alive_scan = [
-                (i, nm) for i, nm in enumerate(names) if nm in scan_names and bodies[i].alive
-            ]
-            for kq in np.flatnonzero(is_scan[:k_stop]).tolist():
-                for i, nm in alive_scan:
-                    shots.append(
-                        (float(grid[kq]), nm, float(px[kq + 1, i]), float(py[kq + 1, i]),
-                         float(pth[kq + 1, i]))
-                    )  # fmt: skip
+            ib = np.array(
+                [i for i, nm in enumerate(names) if nm in scan_names and bodies[i].alive],
+                dtype=np.intp,
+            )
+            if ib.size:
+                kq = np.flatnonzero(is_scan[:k_stop])
+                rows = kq + 1
+                shots.append(
+                    (
+                        np.repeat(grid[kq], ib.size),
+                        np.tile(ib, kq.size),
+                        px[rows][:, ib].ravel(),
+                        py[rows][:, ib].ravel(),
+                        pth[rows][:, ib].ravel(),
+                    )
+                )
         self.now = t_reached
         for i in blocked:
             b = bodies[i]

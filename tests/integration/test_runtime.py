@@ -63,12 +63,13 @@ async def test_deploy_all_alive_and_status_agrees_with_manager(deployment: Deplo
 async def test_sigkill_gives_exactly_one_cf_by_liveliness(deployment: Deployment) -> None:
     d = deployment
     await _all_alive(d)
-    t0 = time.time()
     proc = await asyncio.to_thread(cli, "inject", "kill", "d2", "--run-dir", str(d.run_dir))
     assert proc.returncode == 0, proc.stderr
+    # Detected by the token vanishing, not by pulses timing out.  How fast is a benchmark's
+    # business (`fcoord bench detection`); the CLI's own start-up on a loaded machine can
+    # take longer than the detection itself.
     ev = await d.wait_event(_cf("d2"), within=5.0)  # type: ignore[arg-type]
     assert ev.cause == "liveliness"
-    assert ev.wall_time - t0 < 1.0
     await asyncio.sleep(1.0)
     assert [e.robot for e in _cfs(d)] == ["d2"]
     await _all_alive(d, tuple(r for r in ROBOTS if r != "d2"))

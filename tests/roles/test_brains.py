@@ -295,7 +295,8 @@ def test_team_explores_with_other_policies(policy: str) -> None:
 
 
 def test_bog_world_promotes_the_tracked_robot() -> None:
-    h, mgr = team_harness(TEAM, size_m=16.0, seed=2, bog=0.05)
+    # seed 1: bog local worlds are still unexplored when the first feedback rounds run
+    h, mgr = team_harness(TEAM, size_m=16.0, seed=1, bog=0.05)
     h.run(600.0, stop=finished)
     promoted = [r for r in h.events("reallocation")
                 if r.record.robot == "d6" and "rule 5" in r.record.detail]

@@ -1,0 +1,255 @@
+"""The grid scanner model: line scans answered from per-world first-hit tables.
+
+Why a second scan model
+    The exact caster (:mod:`worldsim.raycast`) walks every ray from the robot's true position;
+    at ~1 M rays/s it caps a 4-robot, 10 Hz, 91-ray simulation at ~130 sim s per wall s.  The
+    grid model makes two quantisations a 2° lidar on a 0.1 m grid hardly notices and turns a
+    scan into table look-ups:
+
+    * a ray starts at the centre of the cell the robot's centre is in (≤ 0.71 cell off);
+    * its heading is rounded to one of ``n_bins`` fixed directions ``b · 2π / n_bins`` (the
+      scanner's angular step, so the error is at most half a step).
+
+    From a cell centre, the cells a ray of direction ``b`` enters are the same offsets
+    ``(dr_k, dc_k)`` from every cell (the *template* of ``b``, with the parameter ``t_k`` at
+    which cell ``k`` is entered), so one pass over the grid per template step gives, for
+    every cell, the index of the first template cell that is occupied or off the grid:
+    ``first[b, row, col]``.  A scan is then one gather per ray, and the cells a ray saw are
+    a prefix of its template.  The templates are built with the exact caster's own stepping
+    rule (Amanatides–Woo, ``x`` first only when its crossing is strictly nearer), so the
+    result equals :class:`~worldsim.raycast.RayCaster` cast from the cell centre at the
+    quantised heading (``tests/worldsim/test_scantable.py`` checks this).  The one exception
+    is a direction through cell corners (from a centre: odd multiples of 45°, a bin only when
+    ``n_bins`` is a multiple of 8), where the caster's tie goes the way float rounding of its
+    start point does; the default 180 bins have no such direction.
+
+Cost
+    Building is ``n_bins × template length`` vectorised passes over the grid (about 1 s for
+    180 bins, 5 m range on 384 × 384) and ``n_bins`` bytes per cell (26 MB there); it is
+    done once per world and sensor range.  A look-up costs a few numpy operations per batch
+    of scans, whatever the range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+BoolArray = npt.NDArray[np.bool_]
+
+_HUGE = 1e30
+#: Refuse tables above this size (bytes): use the exact model on very large maps.
+MAX_TABLE_BYTES = 1 << 30
+
+
+def n_bins_for(step_rad: float) -> int:
+    """Heading bins for a scanner with angular step ``step_rad`` (bin width ≈ the step)."""
+    if not (step_rad > 0 and math.isfinite(step_rad)):
+        raise ValueError(f"angular step must be positive radians, got {step_rad}")
+    return max(1, round(2 * math.pi / step_rad))
+
+
+@dataclass(frozen=True, slots=True)
+class Template:
+    """The cells a ray of one direction enters from a cell centre, in order.
+
+    ``dr``/``dc``: offsets of entered cell ``k`` (``k = 0`` is the start cell); ``t``: the
+    ray parameter (cells) at which it is entered (``t[0] = 0``).
+    """
+
+    dr: IntArray
+    dc: IntArray
+    t: FloatArray
+
+
+def build_template(theta: float, range_cells: float) -> Template:
+    """Template of direction ``theta`` up to ``range_cells`` (the exact caster's stepping)."""
+    dx, dy = math.cos(theta), math.sin(theta)
+    tdx = min(1.0 / abs(dx), _HUGE) if dx != 0 else _HUGE
+    tdy = min(1.0 / abs(dy), _HUGE) if dy != 0 else _HUGE
+    sx = 1 if dx >= 0 else -1
+    sy = 1 if dy >= 0 else -1
+    tmx, tmy = 0.5 * tdx, 0.5 * tdy
+    r = c = 0
+    dr, dc, ts = [0], [0], [0.0]
+    while True:
+        if tmx < tmy:
+            t = tmx
+            if t > range_cells:
+                break
+            c += sx
+            tmx += tdx
+        else:
+            t = tmy
+            if t > range_cells:
+                break
+            r += sy
+            tmy += tdy
+        dr.append(r)
+        dc.append(c)
+        ts.append(t)
+    return Template(
+        np.array(dr, dtype=np.intp), np.array(dc, dtype=np.intp), np.array(ts, dtype=np.float64)
+    )
+
+
+class ScanTable:
+    """First-hit tables of one occupancy grid for ``n_bins`` directions up to ``range_m``.
+
+    Bins are built on first use, so a run only pays for the directions its robots look in.
+    """
+
+    def __init__(
+        self, occupied: npt.NDArray[np.bool_], cell_size: float, n_bins: int, range_m: float
+    ) -> None:
+        occ = np.asarray(occupied, dtype=np.bool_)
+        if occ.ndim != 2:
+            raise ValueError(f"occupied must be 2-D, got shape {occ.shape}")
+        if n_bins < 1:
+            raise ValueError(f"n_bins must be >= 1, got {n_bins}")
+        if not (range_m >= 0 and math.isfinite(range_m)):
+            raise ValueError(f"range_m must be finite metres >= 0, got {range_m}")
+        self.rows, self.cols = (int(v) for v in occ.shape)
+        self.cell_size = float(cell_size)
+        self.n_bins = n_bins
+        self.range_m = float(range_m)
+        self.range_cells = self.range_m / self.cell_size
+        self.templates = tuple(
+            build_template(b * 2 * math.pi / n_bins, self.range_cells) for b in range(n_bins)
+        )
+        self.length = np.array([tp.t.size for tp in self.templates], dtype=np.intp)
+        k_max = int(self.length.max())
+        # Entries are ``k | EDGE``: the index of the first stop, with a flag bit when that
+        # stop is the grid edge rather than an obstacle (so a look-up needs no second grid).
+        dtype = np.uint8 if k_max < 127 else np.uint16
+        self._edge = 128 if dtype == np.uint8 else 1 << 15
+        size = n_bins * self.rows * self.cols * np.dtype(dtype).itemsize
+        if size > MAX_TABLE_BYTES:
+            raise ValueError(
+                f"a grid scan table for {self.rows}x{self.cols} cells, {n_bins} bins and "
+                f"{range_m} m would take {size / 2**20:.0f} MiB; use scan_model='exact'"
+            )
+        # Template arrays padded to k_max (padding repeats the last entry; never read past
+        # a ray's own length).
+        self.k_max = k_max
+        # One spare column so a first-stop index equal to a template's length ("no stop")
+        # is a valid index: no clamping on the look-up path.
+        self.dr = np.zeros((n_bins, k_max + 1), dtype=np.intp)
+        self.dc = np.zeros((n_bins, k_max + 1), dtype=np.intp)
+        self.t = np.zeros((n_bins, k_max + 1), dtype=np.float64)
+        for b, tp in enumerate(self.templates):
+            n = tp.t.size
+            self.dr[b, :n], self.dc[b, :n], self.t[b, :n] = tp.dr, tp.dc, tp.t
+            self.dr[b, n:], self.dc[b, n:], self.t[b, n:] = tp.dr[-1], tp.dc[-1], tp.t[-1]
+        pad = int(max(np.abs(self.dr).max(initial=0), np.abs(self.dc).max(initial=0))) + 1
+        self._pad = pad
+        wp = self.cols + 2 * pad
+        self._wp = wp
+        blocked = np.ones((self.rows + 2 * pad, wp), dtype=np.bool_)
+        blocked[pad:-pad, pad:-pad] = occ
+        self._blocked = blocked
+        occ_p = np.zeros_like(blocked)
+        occ_p[pad:-pad, pad:-pad] = occ
+        self._occ_flat = occ_p.ravel()  # occupied on the grid; off-grid cells are not
+        self._doff_flat = (self.dr * wp + self.dc).ravel()  # offsets as padded flat indices
+        cell = np.arange(self.rows * self.cols)
+        self._pflat_of_cell = (cell // self.cols + pad) * wp + cell % self.cols + pad
+        self._t_flat = self.t.ravel()
+        # Stored cell-major, first[cell, bin]: the rays of one scan share a cell, so their
+        # look-ups fall in a few adjacent cache lines instead of one line per ray.
+        self._first = np.zeros((self.rows * self.cols, n_bins), dtype=dtype)
+        self._first_flat = self._first.reshape(-1)
+        self._built = np.zeros(n_bins, dtype=np.bool_)
+        self._all_built = False
+        self._n_within: dict[float, IntArray] = {}
+        wrapped = np.arange(n_bins) * (2 * math.pi / n_bins)
+        #: Each bin's direction in radians, wrapped to (-π, π].
+        self.angles = np.where(wrapped > math.pi, wrapped - 2 * math.pi, wrapped)
+
+    def _build(self, bins: IntArray) -> None:
+        if self._all_built or self._built[bins].all():
+            return
+        rows, cols, pad = self.rows, self.cols, self._pad
+        for b in np.unique(bins[~self._built[bins]]).tolist():
+            tp = self.templates[b]
+            first = np.full((rows, cols), tp.t.size, dtype=self._first.dtype)  # no stop
+            # Descending k: the last write, the smallest k, wins.
+            for k in range(tp.t.size - 1, -1, -1):
+                r0, c0 = pad + int(tp.dr[k]), pad + int(tp.dc[k])
+                first[self._blocked[r0 : r0 + rows, c0 : c0 + cols]] = k
+            flat = first.ravel()
+            k_stop = flat.astype(np.intp)
+            stop = self._pflat_of_cell + self._doff_flat[b * (self.k_max + 1) + k_stop]
+            edge = ~self._occ_flat[stop] & (k_stop < tp.t.size)
+            self._first[:, b] = flat | np.where(edge, self._edge, 0).astype(flat.dtype)
+            self._built[b] = True
+        self._all_built = bool(self._built.all())
+
+    def build_all(self) -> None:
+        """Build every bin now (benchmarks and servers that want no lazy cost later)."""
+        self._build(np.arange(self.n_bins, dtype=np.intp))
+
+    def n_within(self, range_cells: float) -> IntArray:
+        """Per bin, how many template cells a ray of ``range_cells`` can enter (``t <=``
+        range, as the exact caster counts crossings), start cell included."""
+        got = self._n_within.get(range_cells)
+        if got is None:
+            if range_cells > self.range_cells + 1e-9:
+                raise ValueError(
+                    f"range {range_cells} cells is beyond this table's {self.range_cells}"
+                )
+            got = np.array(
+                [np.searchsorted(tp.t, range_cells, "right") for tp in self.templates],
+                dtype=np.intp,
+            )
+            self._n_within[range_cells] = got
+        return got
+
+    def look(
+        self, index: IntArray, bins: IntArray, n_in: IntArray, range_cells: FloatArray | float
+    ) -> tuple[IntArray, FloatArray, BoolArray]:
+        """Per ray: ``index = start cell * n_bins + bin`` (start cell ``row * cols + col``, on
+        the grid), its bin, the template cells within its range (from :meth:`n_within`) and
+        its range in cells.
+
+        Returns ``(code, t_end, hit)``: the raw table entry (for :meth:`seen`), the ray
+        parameter (cells) where it stopped and whether an obstacle stopped it.  Rays stop at
+        the first occupied cell, at the grid edge (no hit; the edge cell is not seen) or at
+        their range.
+        """
+        self._build(bins)
+        code = self._first_flat[index]
+        k = code & (self._edge - 1)
+        stopped = k < n_in
+        hit = stopped & (code < self._edge)
+        t_end = np.where(stopped, self._t_flat[bins * (self.k_max + 1) + k], range_cells)
+        return code, t_end, hit
+
+    def seen(
+        self, code: IntArray, n_in: IntArray, hit: BoolArray
+    ) -> IntArray:
+        """Per ray, the index of its last seen template cell (from :meth:`look`'s results)."""
+        k = (code & (self._edge - 1)).astype(np.intp)
+        return np.where(k < n_in, k - 1 + hit, n_in - 1)
+
+    def stop_cells(
+        self, flat: IntArray, bins: IntArray, code: IntArray
+    ) -> tuple[IntArray, IntArray]:
+        """``(rows, cols)`` of the cell each ray stopped in (meaningful where it hit)."""
+        k = (code & (self._edge - 1)).astype(np.intp)
+        tk = bins * (self.k_max + 1) + k
+        return flat // self.cols + self.dr.ravel()[tk], flat % self.cols + self.dc.ravel()[tk]
+
+    def cells(
+        self, flat: IntArray, bins: IntArray, last: IntArray
+    ) -> tuple[IntArray, IntArray, IntArray]:
+        """Every cell rays saw: ``(ray, row, col)``, grouped by ray in ray order."""
+        k = np.arange(self.k_max + 1)
+        ray, col = np.nonzero(k[None, :] <= last[:, None])
+        b, f = bins[ray], flat[ray]
+        return ray, f // self.cols + self.dr[b, col], f % self.cols + self.dc[b, col]
