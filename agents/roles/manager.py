@@ -107,6 +107,10 @@ class ManagerBrain:
     _progress: dict[str, Progress] = field(default_factory=dict)
     _detected: set[tuple[str, str, str]] = field(default_factory=set)
     _pf: set[tuple[str, str]] = field(default_factory=set)
+    # Readmissions already handled.  The runtime reports a robot as readmitted for as long
+    # as it stays back; handling it again each step would strip any task it has since been
+    # given (a robot that fails again leaves the set and is handled anew when it returns).
+    _readmitted_seen: set[str] = field(default_factory=set)
     _due: float = 0.0
     _interval: int = 0
     _explored: dict[str, float] = field(default_factory=dict)
@@ -153,7 +157,9 @@ class ManagerBrain:
                     self.complete = True
                     records.append(Record("exploration_complete", self.name, cause=sender,
                                           detail=json.dumps(self.employed_counts())))
-        for robot in sorted(inp.readmitted):
+        self._readmitted_seen &= inp.readmitted
+        for robot in sorted(inp.readmitted - self._readmitted_seen):
+            self._readmitted_seen.add(robot)
             self._readmit(robot, mails, records)
         while inp.now >= self._due - 1e-9:
             self._interval += 1

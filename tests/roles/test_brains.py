@@ -99,6 +99,16 @@ def test_manager_complete_failure_then_readmission() -> None:
     assert [r.event for r in out.records if r.robot == "d1"] == ["readmitted"]
     i = mgr.allocation.tasks.index("explorer")  # type: ignore[union-attr]
     assert mgr.allocation.capable[i, mgr.allocation.robots.index("d1")]  # type: ignore[union-attr]
+    # The runtime keeps reporting d1 as readmitted while it stays back: handled only once,
+    # so a task it is given later is not taken away again.
+    epoch = mgr.epoch
+    out = mgr.step(StepInput(4, 21.5, readmitted=frozenset({"d1"})))
+    assert not [r for r in out.records if r.robot == "d1"] and "d1" not in mails_to(out, Assign)
+    assert mgr.epoch == epoch
+    # Fails again and comes back again: readmitted anew.
+    mgr.step(StepInput(5, 22.0, failed=frozenset({"d1"})))
+    out = mgr.step(StepInput(6, 22.5, readmitted=frozenset({"d1"})))
+    assert [r.event for r in out.records if r.robot == "d1"] == ["readmitted"]
 
 
 def test_manager_records_completion_once() -> None:
