@@ -249,7 +249,10 @@ class ScanTable:
         self, flat: IntArray, bins: IntArray, last: IntArray
     ) -> tuple[IntArray, IntArray, IntArray]:
         """Every cell rays saw: ``(ray, row, col)``, grouped by ray in ray order."""
-        k = np.arange(self.k_max + 1)
-        ray, col = np.nonzero(k[None, :] <= last[:, None])
-        b, f = bins[ray], flat[ray]
-        return ray, f // self.cols + self.dr[b, col], f % self.cols + self.dc[b, col]
+        n = np.maximum(last + 1, 0)
+        ray = np.repeat(np.arange(n.size), n)
+        start = np.cumsum(n) - n
+        # Index into the (bin, k) template tables: bin * (k_max + 1) + k, k = 0..last.
+        tk = np.arange(ray.size) + np.repeat(bins * (self.k_max + 1) - start, n)
+        f = np.repeat(flat, n)
+        return ray, f // self.cols + self.dr.ravel()[tk], f % self.cols + self.dc.ravel()[tk]
