@@ -167,6 +167,7 @@ class ScanTable:
         self._built = np.zeros(n_bins, dtype=np.bool_)
         self._all_built = False
         self._n_within: dict[float, IntArray] = {}
+        self._lut: dict[float, tuple[FloatArray, BoolArray]] = {}
         wrapped = np.arange(n_bins) * (2 * math.pi / n_bins)
         #: Each bin's direction in radians, wrapped to (-π, π].
         self.angles = np.where(wrapped > math.pi, wrapped - 2 * math.pi, wrapped)
@@ -229,6 +230,33 @@ class ScanTable:
         hit = stopped & (code < self._edge)
         t_end = np.where(stopped, self._t_flat[bins * (self.k_max + 1) + k], range_cells)
         return code, t_end, hit
+
+    def lut(self, range_cells: float) -> tuple[FloatArray, BoolArray] | None:
+        """For rays of one range: ``(t_end, hit)`` per ``bin * 256 + code`` (cached), so a
+        look-up is two gathers (:meth:`look_lut`); ``None`` for tables with 16-bit codes."""
+        if self._edge != 128:
+            return None
+        got = self._lut.get(range_cells)
+        if got is None:
+            codes = np.arange(256)
+            k = codes & 127
+            n_in = self.n_within(range_cells)
+            stopped = k[None, :] < n_in[:, None]
+            hit = stopped & (codes < 128)[None, :]
+            t = self.t[:, np.minimum(k, self.k_max)]
+            t_end = np.where(stopped, t, range_cells)
+            got = (t_end.ravel(), hit.ravel())
+            self._lut[range_cells] = got
+        return got
+
+    def look_lut(
+        self, index: IntArray, bins: IntArray, lut: tuple[FloatArray, BoolArray]
+    ) -> tuple[IntArray, FloatArray, BoolArray]:
+        """:meth:`look` for rays of one range, with that range's :meth:`lut`."""
+        self._build(bins)
+        code = self._first_flat[index]
+        tk = bins * 256 + code
+        return code, lut[0][tk], lut[1][tk]
 
     def seen(
         self, code: IntArray, n_in: IntArray, hit: BoolArray

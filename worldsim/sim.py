@@ -689,12 +689,17 @@ class Sim:
             per_scan = np.diff(ray_start)
             flat_scan = rows * self.world.cols + cols
             index = np.repeat(flat_scan * nb, per_scan) + bins
-            if body_of_ray is None:
+            lut = table.lut(float(mr[0]) / cs) if body_of_ray is None else None
+            if lut is not None:
+                code, t_end, hit = table.look_lut(index, bins, lut)
                 n_in = table.n_within(float(mr[0]) / cs)[bins]
             else:
-                n_in_tab = np.stack([table.n_within(float(r) / cs) for r in mr_body])
-                n_in = n_in_tab[body_of_ray, bins]
-            code, t_end, hit = table.look(index, bins, n_in, mr_ray / cs)
+                if body_of_ray is None:
+                    n_in = table.n_within(float(mr[0]) / cs)[bins]
+                else:
+                    n_in_tab = np.stack([table.n_within(float(r) / cs) for r in mr_body])
+                    n_in = n_in_tab[body_of_ray, bins]
+                code, t_end, hit = table.look(index, bins, n_in, mr_ray / cs)
             ranges = t_end * cs
             self._cov_pending.append((flat_scan, per_scan, bins, code, n_in, hit))
 
@@ -733,7 +738,7 @@ class Sim:
             ranges = np.clip(ranges + noise, 0.0, mr_ray)
         names = [b.spec.name for b in bodies]
         return ScanBatch(
-            robots=tuple(names[i] for i in bidx.tolist()),
+            robots=tuple(map(names.__getitem__, bidx.tolist())),
             times=shots.times,
             x=shots.x,
             y=shots.y,

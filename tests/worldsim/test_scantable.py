@@ -47,6 +47,16 @@ def _table_vs_caster(occ: np.ndarray, n_bins: int, range_m: float, seed: int) ->
     np.testing.assert_array_equal(ray, want.seen_ray)
     np.testing.assert_array_equal(sr, want.seen_rows)
     np.testing.assert_array_equal(sc, want.seen_cols)
+    # The one-range fast path (a per-range look-up table) answers the same.
+    one = float(r_m[0])
+    lut = table.lut(one / cs)
+    if lut is not None:
+        n_one = table.n_within(one / cs)[bins]
+        code1, t1, hit1 = table.look_lut(flat * n_bins + bins, bins, lut)
+        code2, t2, hit2 = table.look(flat * n_bins + bins, bins, n_one, one / cs)
+        np.testing.assert_array_equal(code1, code2)
+        np.testing.assert_array_equal(t1, t2)
+        np.testing.assert_array_equal(hit1, hit2)
 
 
 def test_equals_the_exact_caster_on_a_generated_world() -> None:
