@@ -139,6 +139,23 @@ def first_blocked_step(blocked: npt.NDArray[np.bool_], path: GridPath, from_inde
     return -1
 
 
+_MOVESET_CACHE: dict[int, tuple[tuple[tuple[int, float], ...], ...]] = {}
+
+
+def _movesets(wp: int) -> tuple[tuple[tuple[int, float], ...], ...]:
+    """Per legal-move mask, its (flat offset, cost) pairs on a padded grid ``wp`` wide."""
+    got = _MOVESET_CACHE.get(wp)
+    if got is None:
+        offsets = [dr * wp + dc for dr, dc in _MOVES]
+        costs = [SQRT2 if dr and dc else 1.0 for dr, dc in _MOVES]
+        got = tuple(
+            tuple((offsets[k], costs[k]) for k in range(8) if mask >> k & 1) for mask in range(256)
+        )
+        if len(_MOVESET_CACHE) < 64:
+            _MOVESET_CACHE[wp] = got
+    return got
+
+
 class GridPlanner:
     """A* over one fixed ``blocked[row, col]`` mask; build once, query many times.
 
@@ -149,7 +166,6 @@ class GridPlanner:
     """
 
     __slots__ = (
-        "_cellof",
         "_closed",
         "_colof",
         "_free",
@@ -192,18 +208,11 @@ class GridPlanner:
                 ok = ok & at(dr, 0) & at(0, dc)
             legal[1:-1, 1:-1] |= (ok.astype(np.uint8) << bit).astype(np.uint8)
         self._legal = bytearray(legal.tobytes())
-        offsets = [dr * wp + dc for dr, dc in _MOVES]
-        costs = [SQRT2 if dr and dc else 1.0 for dr, dc in _MOVES]
-        self._movesets = tuple(
-            tuple((offsets[k], costs[k]) for k in range(8) if mask >> k & 1) for mask in range(256)
-        )
-        idx = np.arange(hp * wp)
-        self._rowof: list[int] = (idx // wp).tolist()
-        self._colof: list[int] = (idx % wp).tolist()
-        # Each padded index's (row, col) in the unpadded grid, built once for path output.
-        self._cellof: list[Cell] = list(
-            zip((idx // wp - 1).tolist(), (idx % wp - 1).tolist(), strict=True)
-        )
+        self._movesets = _movesets(wp)
+        # Row and column of each padded index, for the heuristic: built on the first A*
+        # query (a planner used once for Dijkstra, as coverage does, never needs them).
+        self._rowof: list[int] = []
+        self._colof: list[int] = []
         # Scratch reused by every query; a search resets only the cells it wrote, so a
         # short query on a big map costs what it explores, not the map's size.
         n = hp * wp
@@ -315,6 +324,10 @@ class GridPlanner:
         g is already optimal, so ``ng < g[n]`` never holds for it.
         """
         n_cells = len(self._free)
+        if hw and not self._rowof:
+            idx = np.arange(n_cells)
+            self._rowof = (idx // self._wp).tolist()
+            self._colof = (idx % self._wp).tolist()
         g = self._g
         parent = self._parent
         closed = self._closed
@@ -444,13 +457,13 @@ class GridPlanner:
 
     def _build(self, found: int, parent: list[int], expanded: int) -> GridPath:
         wp = self._wp
-        cellof = self._cellof
         out: list[Cell] = []
         append = out.append
         diag = 0
         i = found
         while True:
-            append(cellof[i])
+            r, c = divmod(i, wp)
+            append((r - 1, c - 1))
             p = parent[i]
             if p < 0:
                 break
