@@ -107,10 +107,11 @@ class ManagerBrain:
     _progress: dict[str, Progress] = field(default_factory=dict)
     _detected: set[tuple[str, str, str]] = field(default_factory=set)
     _pf: set[tuple[str, str]] = field(default_factory=set)
-    # Readmissions already handled.  The runtime reports a robot as readmitted for as long
-    # as it stays back; handling it again each step would strip any task it has since been
-    # given (a robot that fails again leaves the set and is handled anew when it returns).
-    _readmitted_seen: set[str] = field(default_factory=set)
+    # Robots this brain was told had failed completely and that have not been readmitted
+    # since.  Only those are readmitted: the runtime reports a robot as readmitted for as
+    # long as it stays back, and also after a blip too short to have been reported failed
+    # (a pulse gap under the grace); readmitting those would strip tasks they still hold.
+    _failed_seen: set[str] = field(default_factory=set)
     _due: float = 0.0
     _interval: int = 0
     _explored: dict[str, float] = field(default_factory=dict)
@@ -157,9 +158,9 @@ class ManagerBrain:
                     self.complete = True
                     records.append(Record("exploration_complete", self.name, cause=sender,
                                           detail=json.dumps(self.employed_counts())))
-        self._readmitted_seen &= inp.readmitted
-        for robot in sorted(inp.readmitted - self._readmitted_seen):
-            self._readmitted_seen.add(robot)
+        self._failed_seen |= inp.failed
+        for robot in sorted((inp.readmitted & self._failed_seen) - inp.failed):
+            self._failed_seen.discard(robot)
             self._readmit(robot, mails, records)
         while inp.now >= self._due - 1e-9:
             self._interval += 1

@@ -20,6 +20,9 @@ from tests.integration.conftest import cli, reap
 
 pytestmark = pytest.mark.integration
 
+# Paced slowly enough (about 60 sim s of exploring at 5x, ~12 wall s) that the injections
+# below, each a CLI start-up that can take a second or two on a loaded machine, land while
+# the world is still stepping.
 SCENARIO = """
 name = "paced"
 seed = 5
@@ -31,7 +34,7 @@ bog = 0.0
 quantities = { explorer = 2 }
 [run]
 timeout_s = 400
-speed = 20
+speed = 5
 [feedback]
 period_s = 10.0
 """

@@ -111,6 +111,19 @@ def test_manager_complete_failure_then_readmission() -> None:
     assert [r.event for r in out.records if r.robot == "d1"] == ["readmitted"]
 
 
+def test_manager_ignores_a_readmission_it_never_saw_fail() -> None:
+    """A pulse gap shorter than the grace makes the runtime record a CF and a readmission,
+    but the brain was never told the robot failed: it keeps its task."""
+    mgr = ManagerBrain("gm", TEAM, task())
+    out = mgr.step(StepInput(0, 0.0))
+    explorers = set(mgr.allocation.assignment["explorer"])  # type: ignore[union-attr]
+    robot = sorted(explorers)[0]
+    out = mgr.step(StepInput(1, 1.5, readmitted=frozenset({robot})))
+    assert not [r for r in out.records if r.robot == robot]
+    assert robot not in mails_to(out, Assign)
+    assert robot in mgr.allocation.assignment["explorer"]  # type: ignore[union-attr]
+
+
 def test_manager_records_completion_once() -> None:
     mgr = ManagerBrain("gm", TEAM, task())
     mgr.step(StepInput(0, 0.0))
