@@ -932,13 +932,18 @@ class Sim:
                 blocked = [int(i) for i in np.flatnonzero(involved & moved)]
         t_reached = float(grid[k_stop - 1]) if k_stop > 0 else self.now
         # Commit poses and trails up to t_reached.
+        if k_stop > 0 and moving.any():
+            # One (k, 4, n) block for every body; each moving body keeps a (k, 4) view of it.
+            block = np.empty((k_stop, 4, n))
+            block[:, 0, :] = grid[:k_stop, None]
+            block[:, 1, :] = px[1 : k_stop + 1]
+            block[:, 2, :] = py[1 : k_stop + 1]
+            block[:, 3, :] = pth[1 : k_stop + 1]
+            for i in np.flatnonzero(moving).tolist():
+                bodies[i].trail.append(block[:, :, i])
+        last_x, last_y, last_th = px[k_stop].tolist(), py[k_stop].tolist(), pth[k_stop].tolist()
         for i, b in enumerate(bodies):
-            if moving[i] and k_stop > 0:
-                seg = np.stack(
-                    [grid[:k_stop], px[1 : k_stop + 1, i], py[1 : k_stop + 1, i],
-                     pth[1 : k_stop + 1, i]], axis=1)  # fmt: skip
-                b.trail.append(seg)
-            b.x, b.y, b.theta = float(px[k_stop, i]), float(py[k_stop, i]), float(pth[k_stop, i])
+            b.x, b.y, b.theta = last_x[i], last_y[i], last_th[i]
         # Scans at scan times inside the committed part (time-major, then body order).
         if is_scan[:k_stop].any():
             ib = np.array(
@@ -948,15 +953,12 @@ class Sim:
             if ib.size:
                 kq = np.flatnonzero(is_scan[:k_stop])
                 rows = kq + 1
-                shots.append(
-                    (
-                        np.repeat(grid[kq], ib.size),
-                        np.tile(ib, kq.size),
-                        px[rows][:, ib].ravel(),
-                        py[rows][:, ib].ravel(),
-                        pth[rows][:, ib].ravel(),
-                    )
-                )
+                if ib.size == n:  # every body scans (the usual case): no column gather
+                    sx, sy, sth = px[rows].ravel(), py[rows].ravel(), pth[rows].ravel()
+                else:
+                    sx, sy = px[rows][:, ib].ravel(), py[rows][:, ib].ravel()
+                    sth = pth[rows][:, ib].ravel()
+                shots.append((np.repeat(grid[kq], ib.size), np.tile(ib, kq.size), sx, sy, sth))
         self.now = t_reached
         for i in blocked:
             b = bodies[i]
