@@ -168,6 +168,10 @@ class ScanTable:
         self._all_built = False
         self._n_within: dict[float, IntArray] = {}
         self._lut: dict[float, tuple[FloatArray, BoolArray]] = {}
+        #: ``wrap[b + n_bins]`` is ``b mod n_bins`` for ``-n_bins <= b < 2 n_bins`` (a gather
+        #: is cheaper than a modulo); ``wrap256`` the same times 256 (a :meth:`lut` row).
+        self.wrap = np.arange(3 * n_bins, dtype=np.intp) % n_bins
+        self.wrap256 = self.wrap * 256
         wrapped = np.arange(n_bins) * (2 * math.pi / n_bins)
         #: Each bin's direction in radians, wrapped to (-π, π].
         self.angles = np.where(wrapped > math.pi, wrapped - 2 * math.pi, wrapped)
@@ -250,12 +254,17 @@ class ScanTable:
         return got
 
     def look_lut(
-        self, index: IntArray, bins: IntArray, lut: tuple[FloatArray, BoolArray]
+        self,
+        index: IntArray,
+        bins: IntArray,
+        lut: tuple[FloatArray, BoolArray],
+        row256: IntArray | None = None,
     ) -> tuple[IntArray, FloatArray, BoolArray]:
-        """:meth:`look` for rays of one range, with that range's :meth:`lut`."""
+        """:meth:`look` for rays of one range, with that range's :meth:`lut` (``row256``:
+        ``bins * 256`` if the caller has it)."""
         self._build(bins)
         code = self._first_flat[index]
-        tk = bins * 256 + code
+        tk = (bins * 256 if row256 is None else row256) + code
         return code, lut[0][tk], lut[1][tk]
 
     def seen(

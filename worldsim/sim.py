@@ -83,6 +83,14 @@ from worldsim.world import World
 
 _EPS_T = 1e-12
 _NO_RAYS = np.zeros(0, dtype=np.float64)
+_NOT_WHOLE = np.zeros(0, dtype=np.intp)
+
+
+def _n_in_of(table: ScanTable, n_in: IntArray | float, bins: IntArray) -> IntArray:
+    """Per-ray template cells within range: given, or from one range in cells."""
+    if isinstance(n_in, float):
+        return table.n_within(n_in)[bins]
+    return n_in
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,6 +266,8 @@ class Sim:
         self._caster = RayCaster(world.occupied, world.cell_size)
         self._table: ScanTable | None = None
         self._offset_cache: dict[tuple[float, float], FloatArray] = {}
+        # keyed by id() of an array in _offset_cache, which keeps it alive
+        self._offset_bin_cache: dict[tuple[int, int], IntArray] = {}
         self._clear = Clearance(world.occupied, world.cell_size)
         self._ds = self.config.path_sample_m or world.cell_size / 2.0
         self.reset(seed)
@@ -275,7 +285,7 @@ class Sim:
         # scan, then per ray bin, table code, cells in range, hit), marked (deduplicated)
         # when coverage is read.
         self._cov_pending: list[
-            tuple[IntArray, IntArray, IntArray, IntArray, IntArray, BoolArray]
+            tuple[IntArray, IntArray, IntArray, IntArray, IntArray | float, BoolArray]
         ] = []
 
     @property
@@ -403,7 +413,7 @@ class Sim:
         self._cov_pending = []
         flat = np.concatenate([np.repeat(p[0], p[1]) for p in pend])
         bins = np.concatenate([p[2] for p in pend])
-        last = np.concatenate([table.seen(p[3], p[4], p[5]) for p in pend])
+        last = np.concatenate([table.seen(p[3], _n_in_of(table, p[4], p[2]), p[5]) for p in pend])
         width = table.k_max + 2
         key = np.unique((flat * table.n_bins + bins) * width + (last + 1))
         ray_key, last_u = np.divmod(key, width)
@@ -626,6 +636,19 @@ class Sim:
             self._table = t
         return t
 
+    def _offset_bins(self, offsets: FloatArray, nb: int) -> IntArray | None:
+        """``offsets`` in whole bins, shifted by ``nb`` (for ``ScanTable.wrap``), or ``None``
+        if they are not whole bins."""
+        key = (id(offsets), nb)
+        got = self._offset_bin_cache.get(key)
+        if got is None:
+            f = offsets * (nb / (2 * math.pi))
+            r = np.rint(f)
+            ok = bool(np.all(np.abs(f - r) < 1e-6)) and bool(np.all(np.abs(r) <= nb))
+            got = (r.astype(np.intp) + nb) if ok else _NOT_WHOLE
+            self._offset_bin_cache[key] = got
+        return None if got is _NOT_WHOLE else got
+
     def _offsets(self, spec: RobotSpec) -> FloatArray:
         """``spec.ray_offsets()``, one shared array per scanner geometry."""
         key = (spec.fov_rad, spec.angular_step_rad)
@@ -656,8 +679,11 @@ class Sim:
         if uniform:
             n = first.size
             ray_start = np.arange(n_shots + 1, dtype=np.intp) * n
-            angles = (shots.theta[:, None] + first[None, :]).ravel()
             body_of_ray = None
+
+            def raw_angles() -> FloatArray:
+                out: FloatArray = (shots.theta[:, None] + first[None, :]).ravel()
+                return out
         else:
             per_body = np.array([o.size for o in offs], dtype=np.intp)
             counts = per_body[bidx]
@@ -669,7 +695,10 @@ class Sim:
                 off_tab[i, : o.size] = o
             j = np.arange(scan_of_ray.size) - ray_start[scan_of_ray]
             body_of_ray = bidx[scan_of_ray]
-            angles = shots.theta[scan_of_ray] + off_tab[body_of_ray, j]
+            laid_out: FloatArray = shots.theta[scan_of_ray] + off_tab[body_of_ray, j]
+
+            def raw_angles() -> FloatArray:
+                return laid_out
 
         def ray_scans() -> IntArray:
             return np.repeat(np.arange(n_shots), np.diff(ray_start))
@@ -680,32 +709,47 @@ class Sim:
         if self.config.scan_model == "grid":
             table = self._grid_table(float(mr_body.max(initial=0.0)))
             nb = table.n_bins
-            # floor(a * nb / 2π + 0.5) mod nb; angles >= -2π, so the shift keeps it positive
-            # and truncation is floor.
-            bins = (angles * (nb / (2 * math.pi)) + (2 * nb + 0.5)).astype(np.intp) % nb
-            angles = table.angles[bins]
             rows = np.clip((shots.y / cs).astype(np.intp), 0, self.world.rows - 1)
             cols = np.clip((shots.x / cs).astype(np.intp), 0, self.world.cols - 1)
             per_scan = np.diff(ray_start)
             flat_scan = rows * self.world.cols + cols
-            index = np.repeat(flat_scan * nb, per_scan) + bins
+            ob = self._offset_bins(first, nb) if uniform else None
             lut = table.lut(float(mr[0]) / cs) if body_of_ray is None else None
-            if lut is not None:
-                code, t_end, hit = table.look_lut(index, bins, lut)
-                n_in = table.n_within(float(mr[0]) / cs)[bins]
+            n_in: IntArray | float
+            if ob is not None and lut is not None:
+                # The scanner's offsets are whole bins (the default 2° step): round the
+                # heading once per scan and add the offsets, so no ray needs rounding.
+                hb = (shots.theta * (nb / (2 * math.pi)) + (2 * nb + 0.5)).astype(np.intp) % nb
+                shifted = hb[:, None] + ob[None, :]
+                bins = table.wrap[shifted].ravel()
+                index = ((flat_scan * nb)[:, None] + table.wrap[shifted]).ravel()
+                code, t_end, hit = table.look_lut(
+                    index, bins, lut, table.wrap256[shifted].ravel()
+                )
+                n_in = float(mr[0]) / cs  # resolved per bin only when cells are listed
             else:
+                # floor(a * nb / 2π + 0.5) mod nb; angles >= -2π, so the shift keeps it
+                # positive and truncation is floor.
+                scaled = raw_angles() * (nb / (2 * math.pi)) + (2 * nb + 0.5)
+                bins = scaled.astype(np.intp) % nb
+                index = np.repeat(flat_scan * nb, per_scan) + bins
                 if body_of_ray is None:
                     n_in = table.n_within(float(mr[0]) / cs)[bins]
                 else:
                     n_in_tab = np.stack([table.n_within(float(r) / cs) for r in mr_body])
                     n_in = n_in_tab[body_of_ray, bins]
-                code, t_end, hit = table.look(index, bins, n_in, mr_ray / cs)
+                if lut is not None:
+                    code, t_end, hit = table.look_lut(index, bins, lut)
+                else:
+                    code, t_end, hit = table.look(index, bins, n_in, mr_ray / cs)
+            angles = table.angles[bins]
             ranges = t_end * cs
             self._cov_pending.append((flat_scan, per_scan, bins, code, n_in, hit))
 
             def grid_cells() -> CellLists:
                 flat = np.repeat(flat_scan, per_scan)
-                ray, seen_rows, seen_cols = table.cells(flat, bins, table.seen(code, n_in, hit))
+                n_cells = _n_in_of(table, n_in, bins)
+                ray, seen_rows, seen_cols = table.cells(flat, bins, table.seen(code, n_cells, hit))
                 hr, hc = table.stop_cells(flat, bins, code)
                 seen_start = np.searchsorted(ray_scans()[ray], np.arange(n_shots + 1))
                 return (
@@ -718,7 +762,7 @@ class Sim:
 
             cell_lists = grid_cells
         else:
-            angles = (angles + math.pi) % (2 * math.pi) - math.pi
+            angles = (raw_angles() + math.pi) % (2 * math.pi) - math.pi
             scan_of_ray = ray_scans()
             hits = self._caster.cast(shots.x[scan_of_ray], shots.y[scan_of_ray], angles, mr_ray)
             ranges, hit = hits.ranges, hits.hit
