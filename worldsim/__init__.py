@@ -11,6 +11,8 @@ Pure core (no zenoh/asyncio/msgpack, no wall clock; time and seeds come from the
   ``Stop``, ``Scan``), ``Event``, ``ScanResult``/``ScanBatch``, ``Coverage``.
 * :mod:`worldsim.sim` — ``Sim``: bodies, motion, scans, faults and the sim clock
   (``step``/``advance``/``advance_until``).
+* :mod:`worldsim.scantable` — the default (grid) scan model: per-world first-hit tables,
+  equal to the exact caster from the cell centre at the quantised heading.
 * :mod:`worldsim.raycast`, :mod:`worldsim.geometry` — exact vectorised ray casting and disc
   clearance.
 * :mod:`worldsim.pacing` — ``Pacer`` (sim time vs an injected wall clock).
