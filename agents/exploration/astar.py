@@ -457,13 +457,17 @@ class GridPlanner:
 
     def _build(self, found: int, parent: list[int], expanded: int) -> GridPath:
         wp = self._wp
+        rowof, colof = self._rowof, self._colof
         out: list[Cell] = []
         append = out.append
         diag = 0
         i = found
         while True:
-            r, c = divmod(i, wp)
-            append((r - 1, c - 1))
+            if rowof:
+                append((rowof[i] - 1, colof[i] - 1))
+            else:  # a Dijkstra-only planner has no row/column tables
+                r, c = divmod(i, wp)
+                append((r - 1, c - 1))
             p = parent[i]
             if p < 0:
                 break
