@@ -86,6 +86,14 @@ _NO_RAYS = np.zeros(0, dtype=np.float64)
 _NOT_WHOLE = np.zeros(0, dtype=np.intp)
 
 
+def _cell_index(v: FloatArray, n: int) -> IntArray:
+    """``floor(v)`` clamped to ``0..n-1`` (``v`` in cells, as an index)."""
+    i = v.astype(np.intp)  # truncation: floor for v >= 0; negatives clamp to 0 below
+    np.minimum(i, n - 1, out=i)
+    np.maximum(i, 0, out=i)
+    return i
+
+
 def _n_in_of(table: ScanTable, n_in: IntArray | float, bins: IntArray) -> IntArray:
     """Per-ray template cells within range: given, or from one range in cells."""
     if isinstance(n_in, float):
@@ -189,7 +197,9 @@ class _Plan:
             return (np.full(n, self.xy[0, 0]), np.full(n, self.xy[0, 1]), np.full(n, th))
         x = np.interp(times, self.t, self.xy[:, 0])
         y = np.interp(times, self.t, self.xy[:, 1])
-        i = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.theta.size - 1)
+        i = np.searchsorted(self.t, times, side="right") - 1
+        np.minimum(i, self.theta.size - 1, out=i)  # ufuncs: cheaper than np.clip here
+        np.maximum(i, 0, out=i)
         return x, y, self.theta[i]
 
     def remainder(self, now: float) -> _Plan:
@@ -588,9 +598,9 @@ class Sim:
         terrain = np.ones(seg_len.size, dtype=np.float64)
         if b.spec.drive != "tracked" and seg_len.size:
             cs = self.world.cell_size
-            r = np.clip((mid[:, 1] / cs).astype(np.intp), 0, self.world.rows - 1)
-            c = np.clip((mid[:, 0] / cs).astype(np.intp), 0, self.world.cols - 1)
-            terrain[self.world.bog[r, c]] = self.config.bog_factor
+            mr_ = _cell_index(mid[:, 1] / cs, self.world.rows)
+            mc_ = _cell_index(mid[:, 0] / cs, self.world.cols)
+            terrain[self.world.bog[mr_, mc_]] = self.config.bog_factor
         plan = _Plan(xy, seg_len, terrain, theta, speed, end_kind, reason)
         plan.retime(self.now, b.factor)
         if seg_len.size == 0:
@@ -709,8 +719,8 @@ class Sim:
         if self.config.scan_model == "grid":
             table = self._grid_table(float(mr_body.max(initial=0.0)))
             nb = table.n_bins
-            rows = np.clip((shots.y / cs).astype(np.intp), 0, self.world.rows - 1)
-            cols = np.clip((shots.x / cs).astype(np.intp), 0, self.world.cols - 1)
+            rows = _cell_index(shots.y / cs, self.world.rows)
+            cols = _cell_index(shots.x / cs, self.world.cols)
             per_scan = np.diff(ray_start)
             flat_scan = rows * self.world.cols + cols
             ob = self._offset_bins(first, nb) if uniform else None
