@@ -934,6 +934,23 @@ class Sim:
         is_scan[group[scan]] = True
         return times[new], is_scan
 
+    def _may_meet(
+        self, bodies: list[_Body], px: FloatArray, py: FloatArray, grid: FloatArray
+    ) -> bool:
+        """Can any two bodies come within contact during this chunk?  A cheap bound before
+        the exact pairwise check: the distance between the boxes around two bodies'
+        positions is a lower bound on their distance, and contact needs less than the sum
+        of radii plus half of both bodies' largest step (the check's motion margin)."""
+        x0, x1 = px.min(axis=0), px.max(axis=0)
+        y0, y1 = py.min(axis=0), py.max(axis=0)
+        sx = np.maximum(np.maximum(x0[None, :] - x1[:, None], x0[:, None] - x1[None, :]), 0.0)
+        sy = np.maximum(np.maximum(y0[None, :] - y1[:, None], y0[:, None] - y1[None, :]), 0.0)
+        dt = max(float(grid[0]) - self.now, float(np.max(np.diff(grid), initial=0.0)))
+        reach = np.array([b.radius + b.spec.speed_mps * dt / 2.0 for b in bodies]) + 1e-9
+        near = sx * sx + sy * sy < (reach[:, None] + reach[None, :]) ** 2
+        np.fill_diagonal(near, False)
+        return bool(near.any())
+
     def _run(
         self,
         t_end: float,
@@ -963,7 +980,7 @@ class Sim:
                 px[1:, i], py[1:, i], pth[1:, i] = b.x, b.y, b.theta
         k_stop = kk  # commit up to grid index k_stop - 1 (i.e. rows 1..k_stop)
         blocked: list[int] = []
-        if n >= 2 and moving.any():
+        if n >= 2 and moving.any() and self._may_meet(bodies, px, py, grid):
             dx = np.diff(px, axis=0)
             dy = np.diff(py, axis=0)
             rx = px[1:, :, None] - px[1:, None, :]
