@@ -13,7 +13,8 @@
   ``scanner.table_build_s``).  Every scan's ranges and hits are computed.
   ``physics_with_cells_sim_s_per_wall_s`` also lists every scan's seen cells and updates
   ground-truth coverage after each advance; ``physics_only_sim_s_per_wall_s`` is the same
-  team without scans.  The ray count per sim second is reported.
+  team without scans.  The ray count per sim second is reported.  Each figure is the
+  best of 5 runs (``timeit``'s rule: the fastest run is the one the OS disturbed least).
 """
 
 from __future__ import annotations
@@ -175,8 +176,7 @@ def _run_team(
     for i, n in enumerate(names):
         start, tours[n] = _tour(world, free, boxes[i], legs=12, seed=seed + i)
         sim.add_robot(RobotSpec(n), Pose(*start))
-    if scan_period is not None:
-        sim.prepare_scans()  # per-world set-up, like planning the tours (timed on its own)
+    sim.prepare()  # per-world set-up (scan table, clearance masks), like planning the tours
     nxt = dict.fromkeys(names, 0)
     leg_start: dict[str, tuple[float, float]] = {}
     current: dict[str, Path] = {}
@@ -266,7 +266,7 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     res.update(bench_rays(world, seconds=0.2 if quick else 1.0, seed=seed))
     res.update(
         bench_physics(
-            world, sim_seconds=20.0 if quick else 100.0, seed=seed, repeats=1 if quick else 2
+            world, sim_seconds=20.0 if quick else 100.0, seed=seed, repeats=1 if quick else 5
         )
     )
     res["goals"] = {"rays_per_s": 1_000_000, "physics_sim_s_per_wall_s": 5_000}

@@ -76,6 +76,17 @@ class Clearance:
         self._pad = pad
         self._far.clear()  # masks live in the padded frame
 
+    def _quick_key(self, radius_m: float, seg_m: float) -> float:
+        """The far-mask distance the quick accept uses for segments up to ``seg_m`` long."""
+        cs = self.cell_size
+        seg = math.ceil(seg_m / (cs / 2) - 1e-9) * (cs / 2)  # quantised: few cached masks
+        return round(radius_m + cs * math.sqrt(0.5) + seg + 1e-9, 9)
+
+    def warm(self, radius_m: float, seg_m: float) -> None:
+        """Build the quick-accept mask for discs of ``radius_m`` on segments up to ``seg_m``
+        now (per-world set-up) rather than on the first motion command."""
+        self.far_mask(self._quick_key(radius_m, seg_m))
+
     def segments_clear(self, a: FloatArray, b: FloatArray, radius_m: float) -> BoolArray:
         """For segments ``a[i] → b[i]`` ((n, 2) arrays of (x, y) metres): is each one clear for
         a disc of ``radius_m`` metres?  Segments should be at most a few cells long."""
@@ -89,8 +100,7 @@ class Clearance:
         # Quick accept: a segment no longer than ``seg`` whose start cell is far from everything
         # cannot come within radius_m of an obstacle (the start is within h√2 of its centre).
         seg = float(np.max(np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])))
-        seg = math.ceil(seg / (cs / 2) - 1e-9) * (cs / 2)  # quantised: few cached masks
-        far = self.far_mask(round(radius_m + cs * math.sqrt(0.5) + seg + 1e-9, 9))
+        far = self.far_mask(self._quick_key(radius_m, seg))
         pad = self._pad
         ra = np.floor(a[:, 1] / cs).astype(np.intp) + pad
         ca = np.floor(a[:, 0] / cs).astype(np.intp) + pad

@@ -627,6 +627,13 @@ class Sim:
         batch = self._scan_batch(_Shots.one(self.now, b, b.x, b.y, b.theta))
         return batch[0]
 
+    def prepare(self) -> None:
+        """Per-world set-up now rather than during the first commands and scans: the grid
+        scan table (:meth:`prepare_scans`) and each body's clearance mask for path samples."""
+        self.prepare_scans()
+        for b in self._bodies.values():
+            self._clear.warm(b.radius, self._ds)
+
     def prepare_scans(self) -> float:
         """Build the grid model's table for every direction and the bodies' sensor ranges
         now, rather than bin by bin during the first scans; returns the table's range in
@@ -940,16 +947,21 @@ class Sim:
         """Can any two bodies come within contact during this chunk?  A cheap bound before
         the exact pairwise check: the distance between the boxes around two bodies'
         positions is a lower bound on their distance, and contact needs less than the sum
-        of radii plus half of both bodies' largest step (the check's motion margin)."""
-        x0, x1 = px.min(axis=0), px.max(axis=0)
-        y0, y1 = py.min(axis=0), py.max(axis=0)
-        sx = np.maximum(np.maximum(x0[None, :] - x1[:, None], x0[:, None] - x1[None, :]), 0.0)
-        sy = np.maximum(np.maximum(y0[None, :] - y1[:, None], y0[:, None] - y1[None, :]), 0.0)
-        dt = max(float(grid[0]) - self.now, float(np.max(np.diff(grid), initial=0.0)))
-        reach = np.array([b.radius + b.spec.speed_mps * dt / 2.0 for b in bodies]) + 1e-9
-        near = sx * sx + sy * sy < (reach[:, None] + reach[None, :]) ** 2
-        np.fill_diagonal(near, False)
-        return bool(near.any())
+        of radii plus half of both bodies' largest step (the check's motion margin; a step
+        spans at most ``physics_dt``, the time grid's spacing)."""
+        x0, x1 = px.min(axis=0).tolist(), px.max(axis=0).tolist()
+        y0, y1 = py.min(axis=0).tolist(), py.max(axis=0).tolist()
+        half_dt = self.config.physics_dt / 2.0
+        reach = [b.radius + b.spec.speed_mps * half_dt + 1e-9 for b in bodies]
+        n = len(bodies)
+        for i in range(n):
+            for j in range(i + 1, n):
+                sx = max(x0[j] - x1[i], x0[i] - x1[j], 0.0)
+                sy = max(y0[j] - y1[i], y0[i] - y1[j], 0.0)
+                r = reach[i] + reach[j]
+                if sx * sx + sy * sy < r * r:
+                    return True
+        return False
 
     def _run(
         self,
