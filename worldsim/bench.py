@@ -176,7 +176,8 @@ def _run_team(
     for i, n in enumerate(names):
         start, tours[n] = _tour(world, free, boxes[i], legs=12, seed=seed + i)
         sim.add_robot(RobotSpec(n), Pose(*start))
-    sim.prepare()  # per-world set-up (scan table, clearance masks), like planning the tours
+    # per-world set-up (clearance masks, the scan table if it scans), like the tours
+    sim.prepare(scans=scan_period is not None)
     nxt = dict.fromkeys(names, 0)
     leg_start: dict[str, tuple[float, float]] = {}
     current: dict[str, Path] = {}

@@ -83,7 +83,6 @@ from worldsim.world import World
 
 _EPS_T = 1e-12
 _NO_RAYS = np.zeros(0, dtype=np.float64)
-_NOT_WHOLE = np.zeros(0, dtype=np.intp)
 
 
 def _cell_index(v: FloatArray, n: int) -> IntArray:
@@ -275,9 +274,7 @@ class Sim:
         self.config = config or SimConfig()
         self._caster = RayCaster(world.occupied, world.cell_size)
         self._table: ScanTable | None = None
-        self._offset_cache: dict[tuple[float, float], FloatArray] = {}
-        # keyed by id() of an array in _offset_cache, which keeps it alive
-        self._offset_bin_cache: dict[tuple[int, int], IntArray] = {}
+        self._offset_cache: dict[tuple[float, float], tuple[FloatArray, IntArray | None]] = {}
         self._clear = Clearance(world.occupied, world.cell_size)
         self._ds = self.config.path_sample_m or world.cell_size / 2.0
         self.reset(seed)
@@ -627,10 +624,12 @@ class Sim:
         batch = self._scan_batch(_Shots.one(self.now, b, b.x, b.y, b.theta))
         return batch[0]
 
-    def prepare(self) -> None:
-        """Per-world set-up now rather than during the first commands and scans: the grid
-        scan table (:meth:`prepare_scans`) and each body's clearance mask for path samples."""
-        self.prepare_scans()
+    def prepare(self, *, scans: bool = True) -> None:
+        """Per-world set-up now rather than during the first commands and scans: each
+        body's clearance mask for path samples and (``scans``) the grid scan table
+        (:meth:`prepare_scans`)."""
+        if scans:
+            self.prepare_scans()
         for b in self._bodies.values():
             self._clear.warm(b.radius, self._ds)
 
@@ -653,25 +652,19 @@ class Sim:
             self._table = t
         return t
 
-    def _offset_bins(self, offsets: FloatArray, nb: int) -> IntArray | None:
-        """``offsets`` in whole bins, shifted by ``nb`` (for ``ScanTable.wrap``), or ``None``
-        if they are not whole bins."""
-        key = (id(offsets), nb)
-        got = self._offset_bin_cache.get(key)
-        if got is None:
-            f = offsets * (nb / (2 * math.pi))
-            r = np.rint(f)
-            ok = bool(np.all(np.abs(f - r) < 1e-6)) and bool(np.all(np.abs(r) <= nb))
-            got = (r.astype(np.intp) + nb) if ok else _NOT_WHOLE
-            self._offset_bin_cache[key] = got
-        return None if got is _NOT_WHOLE else got
-
-    def _offsets(self, spec: RobotSpec) -> FloatArray:
-        """``spec.ray_offsets()``, one shared array per scanner geometry."""
+    def _scanner(self, spec: RobotSpec) -> tuple[FloatArray, IntArray | None]:
+        """``spec.ray_offsets()`` (one shared array per scanner geometry) and the same
+        offsets in whole grid-model bins, shifted by ``scan_bins`` for ``ScanTable.wrap``
+        (``None`` if they are not whole bins)."""
         key = (spec.fov_rad, spec.angular_step_rad)
         got = self._offset_cache.get(key)
         if got is None:
-            got = spec.ray_offsets()
+            offsets = spec.ray_offsets()
+            nb = self.config.scan_bins
+            f = offsets * (nb / (2 * math.pi))
+            r = np.rint(f)
+            whole = bool(np.all(np.abs(f - r) < 1e-6)) and bool(np.all(np.abs(r) <= nb))
+            got = (offsets, r.astype(np.intp) + nb if whole else None)
             self._offset_cache[key] = got
         return got
 
@@ -681,7 +674,7 @@ class Sim:
         if n_shots == 0:
             return empty_batch()
         bodies = shots.bodies
-        offs = [self._offsets(b.spec) if b.sensor_ok else _NO_RAYS for b in bodies]
+        offs = [self._scanner(b.spec)[0] if b.sensor_ok else _NO_RAYS for b in bodies]
         mr_body = np.array([b.spec.sensor_range_m for b in bodies], dtype=np.float64)
         failed_body = np.array([not b.sensor_ok for b in bodies], dtype=np.bool_)
         bidx = shots.body
@@ -717,10 +710,12 @@ class Sim:
             def raw_angles() -> FloatArray:
                 return laid_out
 
-        def ray_scans() -> IntArray:
-            return np.repeat(np.arange(n_shots), np.diff(ray_start))
+        per_scan = np.diff(ray_start)
 
-        mr_ray = np.repeat(mr, np.diff(ray_start)) if body_of_ray is not None else mr[0]
+        def ray_scans() -> IntArray:
+            return np.repeat(np.arange(n_shots), per_scan)
+
+        mr_ray = np.repeat(mr, per_scan) if body_of_ray is not None else mr[0]
         cs = self.world.cell_size
         cell_lists: Callable[[], CellLists]
         if self.config.scan_model == "grid":
@@ -728,9 +723,8 @@ class Sim:
             nb = table.n_bins
             rows = _cell_index(shots.y / cs, self.world.rows)
             cols = _cell_index(shots.x / cs, self.world.cols)
-            per_scan = np.diff(ray_start)
             flat_scan = rows * self.world.cols + cols
-            ob = self._offset_bins(first, nb) if uniform else None
+            ob = self._scanner(bodies[0].spec)[1] if uniform else None
             lut = table.lut(float(mr[0]) / cs) if body_of_ray is None else None
             n_in: IntArray | float
             if ob is not None and lut is not None:
@@ -941,9 +935,7 @@ class Sim:
         is_scan[group[scan]] = True
         return times[new], is_scan
 
-    def _may_meet(
-        self, bodies: list[_Body], px: FloatArray, py: FloatArray, grid: FloatArray
-    ) -> bool:
+    def _may_meet(self, bodies: list[_Body], px: FloatArray, py: FloatArray) -> bool:
         """Can any two bodies come within contact during this chunk?  A cheap bound before
         the exact pairwise check: the distance between the boxes around two bodies'
         positions is a lower bound on their distance, and contact needs less than the sum
@@ -992,7 +984,7 @@ class Sim:
                 px[1:, i], py[1:, i], pth[1:, i] = b.x, b.y, b.theta
         k_stop = kk  # commit up to grid index k_stop - 1 (i.e. rows 1..k_stop)
         blocked: list[int] = []
-        if n >= 2 and moving.any() and self._may_meet(bodies, px, py, grid):
+        if n >= 2 and moving.any() and self._may_meet(bodies, px, py):
             dx = np.diff(px, axis=0)
             dy = np.diff(py, axis=0)
             rx = px[1:, :, None] - px[1:, None, :]
