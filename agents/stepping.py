@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from agents.roles.base import Brain, StepInput, StepOutput
 from agents.runtime import Runtime
 from protocol.messages import Done, Mail, Message, Rejected, Tick
+from protocol.team import wakes
 
 log = logging.getLogger("fcoord.stepping")
 
@@ -120,18 +121,23 @@ class Stepper:
         if self.on_output is not None:
             self.on_output(inp, out)
         sent: dict[str, int] = defaultdict(int)
+        lazy: dict[str, int] = defaultdict(int)
         outbox: list[Mail] = []
         for to, body in out.mails:
             seq = self._seq[to]
             self._seq[to] = seq + 1
             outbox.append(Mail(sender=rt.name, to=to, step=tick.step, seq=seq, body=body))
             sent[to] += 1
+            if not wakes(body):
+                lazy[to] += 1
         done = Done(
             sender=rt.name,
             step=tick.step,
             sent=dict(sent),
+            lazy=dict(lazy),
             commands=out.commands,
             wake_at=out.wake_at,
+            watch=out.watch,
         )
         self._last = (outbox, done)
         self._resend(rt, count=False)

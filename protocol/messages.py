@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.team import GroupTask, TeamBody
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -174,15 +174,47 @@ class Halt(BaseModel):
 WorldCommand = Annotated[FollowPath | Halt, Field(discriminator="op")]
 
 
+class Watch(BaseModel):
+    """Agent → world, with its ``Done``: release me early — as for a body event, on the
+    next ``align`` point of sim time — when one of my body's line scans sees any of the
+    ``seen`` cells (free or hit), ends on an obstacle in any of the ``hit`` cells, or is
+    taken from inside ``box`` (``x0, y0, x1, y1`` metres).  Holds until my next release.
+
+    This is how a moving explorer learns that its goal was seen, that its path is blocked
+    or that it has reached its local world without waking to poll for it.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    seen: Cells = b""
+    hit: Cells = b""
+    box: (
+        tuple[
+            Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)],
+            Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)],
+            Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)],
+            Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)],
+        ]
+        | None
+    ) = None
+
+    @property
+    def empty(self) -> bool:
+        return not self.seen and not self.hit and self.box is None
+
+
 class Done(_Message):
-    """Agent → world: finished ``step`` (``-1``: ready to start), mails sent per peer,
+    """Agent → world: finished ``step`` (``-1``: ready to start), mails sent per peer (and
+    how many of those need not wake the peer: ``lazy``, see :func:`protocol.team.wakes`),
     commands for its body, and when it wants to be released again (``-1``: on events only)."""
 
     kind: Literal["done"] = "done"
     step: Annotated[int, Field(ge=-1, le=2**62)]
     sent: dict[Name, Count] = Field(default_factory=dict)
+    lazy: dict[Name, Count] = Field(default_factory=dict)
     commands: tuple[WorldCommand, ...] = ()
     wake_at: Annotated[float, Field(ge=-1.0, le=1e9, allow_inf_nan=False)] = -1.0
+    watch: Watch | None = None
 
 
 class Fault(BaseModel):

@@ -162,6 +162,28 @@ TeamBody = Annotated[
     Assign | TaskScores | Achievement | Patch | PatchAck | AreaAssign | ExplorerState | Progress,
     Field(discriminator="type"),
 ]
+
+
+def wakes(body: _Body) -> bool:
+    """Whether a mail with this body must wake its receiver (at the next superstep), or may
+    wait for the receiver's next release for any other reason (its wake time, a body event,
+    another mail that wakes it).  Deferred mail is still delivered in (sender, seq) order
+    with the rest, so what a brain sees stays a function of the step order alone.
+
+    Deferred: acknowledgements (the sender resends after ``RESEND_PERIODS`` · T_m, far
+    longer than any receiver sleeps), map patches and achievement reports (read at the
+    receiver's next decision: the manager's T_m boundary, the planner's next assignment)
+    and progress that is not the end.  Everything that asks for a decision wakes.
+    Without this, an explorer's patch woke the manager, whose acknowledgement woke the
+    explorer, whose next patch woke the manager: a superstep every quantum for ever.
+    """
+    if isinstance(body, PatchAck | Patch | Achievement):
+        return False
+    if isinstance(body, Progress):
+        return body.finished
+    return True
+
+
 BODY_TYPES: tuple[type[_Body], ...] = (
     Assign,
     TaskScores,

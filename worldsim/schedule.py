@@ -7,7 +7,9 @@ the mails each one sent, and moves sim time to the next moment anything is due â
 physics runs in between with no round trip to any agent.
 
 Mail takes one ``quantum`` of sim time: a mail sent at step *k* (time *t*) is delivered
-at the first superstep at or after *t + quantum*.
+at the first superstep at or after *t + quantum* â€” or, if its sender marked it lazy
+(:func:`protocol.team.wakes`), at the receiver's first release at or after then for any
+other reason: lazy mail never causes a superstep by itself.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ class Scheduler:
     quantum: float = 0.1  # sim seconds a mail takes
     slots: dict[str, Slot] = field(default_factory=dict)
     pending: dict[str, dict[str, int]] = field(default_factory=lambda: defaultdict(dict))
+    urgent: dict[str, int] = field(default_factory=lambda: defaultdict(int))  # mails that wake
     waiting: set[str] = field(default_factory=set)  # released, Done not yet received
 
     def __post_init__(self) -> None:
@@ -54,13 +57,22 @@ class Scheduler:
             slot.live = False
         self.waiting.discard(name)
         self.pending.pop(name, None)
+        self.urgent.pop(name, None)
 
     def body_event(self, name: str) -> None:
         slot = self.slots.get(name)
         if slot is not None:
             slot.event = True
 
-    def done(self, name: str, sent: dict[str, int], wake_at: float) -> None:
+    def done(
+        self,
+        name: str,
+        sent: dict[str, int],
+        wake_at: float,
+        lazy: dict[str, int] | None = None,
+    ) -> None:
+        """``name`` finished its release: it sent ``sent[to]`` mails to each peer, of which
+        ``lazy[to]`` need not wake the peer."""
         slot = self.slots.get(name)
         if slot is None or name not in self.waiting:
             return
@@ -72,6 +84,9 @@ class Scheduler:
                 continue
             box = self.pending[to]
             box[name] = box.get(name, 0) + n
+            waking = n - min(max((lazy or {}).get(to, 0), 0), n)
+            if waking:
+                self.urgent[to] += waking
 
     # --- decisions ------------------------------------------------------------------------
     def live(self) -> list[str]:
@@ -81,7 +96,7 @@ class Scheduler:
         out = []
         for name in self.live():
             s = self.slots[name]
-            if s.wake_at <= now + EPS or s.event or self.pending.get(name):
+            if s.wake_at <= now + EPS or s.event or self.urgent.get(name):
                 out.append(name)
         return out
 
@@ -90,6 +105,7 @@ class Scheduler:
         s = self.slots[name]
         s.event = False
         self.waiting.add(name)
+        self.urgent.pop(name, None)
         return dict(sorted(self.pending.pop(name, {}).items()))
 
     def next_time(self, now: float) -> float:
@@ -97,7 +113,7 @@ class Scheduler:
         soonest = math.inf
         for name in self.live():
             s = self.slots[name]
-            if s.event or self.pending.get(name):
+            if s.event or self.urgent.get(name):
                 soonest = min(soonest, now + self.quantum)
             elif s.wake_at > now + EPS:
                 soonest = min(soonest, s.wake_at)

@@ -45,6 +45,7 @@ from protocol.messages import (
     Rejected,
     RobotObs,
     Tick,
+    Watch,
     WorldControl,
     WorldStatus,
 )
@@ -103,6 +104,52 @@ class _ObsBuffer:
 
 
 @dataclass(slots=True)
+class _Watching:
+    """A body's :class:`~protocol.messages.Watch` as cell masks (kept per body, reused)."""
+
+    seen_mask: npt.NDArray[np.bool_]
+    hit_mask: npt.NDArray[np.bool_]
+    seen: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    hit: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    box: tuple[float, float, float, float] | None = None
+    on: bool = False
+
+    def set(self, watch: Watch | None, n_cells: int) -> None:
+        self.clear()
+        if watch is None or watch.empty:
+            return
+        seen = np.frombuffer(watch.seen, dtype="<i4").astype(np.int64)
+        hit = np.frombuffer(watch.hit, dtype="<i4").astype(np.int64)
+        self.seen = seen[(seen >= 0) & (seen < n_cells)]
+        self.hit = hit[(hit >= 0) & (hit < n_cells)]
+        self.seen_mask[self.seen] = True
+        self.hit_mask[self.hit] = True
+        self.box = watch.box
+        self.on = True
+
+    def clear(self) -> None:
+        if self.on:
+            self.seen_mask[self.seen] = False
+            self.hit_mask[self.hit] = False
+            self.box = None
+            self.on = False
+
+    def fires(
+        self, x: float, y: float, seen: npt.NDArray[np.int64], hit: npt.NDArray[np.int64]
+    ) -> bool:
+        if not self.on:
+            return False
+        if self.box is not None:
+            x0, y0, x1, y1 = self.box
+            if x0 <= x < x1 and y0 <= y < y1:
+                return True
+        return bool(
+            (self.seen.size and seen.size and self.seen_mask[seen].any())
+            or (self.hit.size and hit.size and self.hit_mask[hit].any())
+        )
+
+
+@dataclass(slots=True)
 class SteppedWorld:
     """Superstep world over ``participants`` (every stepped agent), bodies for ``bodies``."""
 
@@ -126,6 +173,7 @@ class SteppedWorld:
     step: int = 0
     finished: str = ""
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
+    _watch: dict[str, _Watching] = field(default_factory=dict)
     _dones: dict[str, Done] = field(default_factory=dict)
     _changed: asyncio.Event = field(default_factory=asyncio.Event)
     _controls: list[WorldControl] = field(default_factory=list)
@@ -134,6 +182,7 @@ class SteppedWorld:
     rejected_commands: int = 0
     _complete: bool = False
     releases: int = 0
+    watch_wakes: int = 0
     resent: int = 0
     wall: dict[str, float] = field(default_factory=lambda: {"release": 0.0, "physics": 0.0})
 
@@ -159,7 +208,7 @@ class SteppedWorld:
             self.sched.ready(name)
         elif message.step == self.step and name in self.sched.waiting:
             self._dones[name] = message
-            self.sched.done(name, message.sent, message.wake_at)
+            self.sched.done(name, message.sent, message.wake_at, message.lazy)
         self._changed.set()
 
     def on_token(self, key: str, present: bool) -> None:
@@ -262,6 +311,9 @@ class SteppedWorld:
         ticks: dict[str, Tick] = {}
         for name in due:
             expect = self.sched.release(name)
+            w = self._watch.get(name)
+            if w is not None:
+                w.clear()
             ticks[name] = Tick(
                 sender="world",
                 step=self.step,
@@ -304,6 +356,12 @@ class SteppedWorld:
     def _command(self, name: str, done: Done) -> None:
         if name not in self._obs:
             return  # a brain without a body (the manager)
+        if done.watch is not None and not done.watch.empty:
+            n = self.world.rows * self.world.cols
+            w = self._watch.get(name)
+            if w is None:
+                w = self._watch[name] = _Watching(np.zeros(n, np.bool_), np.zeros(n, np.bool_))
+            w.set(done.watch, n)
         for cmd in done.commands:
             try:
                 if isinstance(cmd, FollowPath):
@@ -322,12 +380,28 @@ class SteppedWorld:
     def _advance(self, t: float) -> None:
         """Physics up to ``t``, stopping early for a body event — then on to the next
         multiple of ``align`` so that agents woken by events in the same window share one
-        superstep (fewer round trips; a body waits at most ``align`` for its agent)."""
-        res = self._advance_to(t, until_event=True)
-        if res and self.sim.now < t - 1e-9 and self.align > 0:
-            grid = math.ceil(self.sim.now / self.align - 1e-9) * self.align
-            if grid > self.sim.now + 1e-9:
-                self._advance_to(min(grid, t), until_event=False)
+        superstep (fewer round trips; a body waits at most ``align`` for its agent).
+
+        While a moving body has a watch, physics runs in windows that end on the ``align``
+        grid and the watches are checked after each: a watch that fires is an event."""
+        while True:
+            end = t
+            if self.align > 0 and self._watching():
+                grid = (math.floor(self.sim.now / self.align + 1e-9) + 1) * self.align
+                end = min(t, grid)
+            res = self._advance_to(end, until_event=True)
+            if res and self.sim.now < t - 1e-9 and self.align > 0:
+                grid = math.ceil(self.sim.now / self.align - 1e-9) * self.align
+                if grid > self.sim.now + 1e-9:
+                    self._advance_to(min(grid, t), until_event=False)
+            if res or self.sim.now >= t - 1e-9:
+                return
+
+    def _watching(self) -> bool:
+        return any(
+            w.on and n in self.sim.agents and self.sim.state(n).moving
+            for n, w in self._watch.items()
+        )
 
     def _advance_to(self, t: float, *, until_event: bool) -> int:
         scanners = [n for n in self._obs if n in self.sim.agents and self.sim.state(n).moving]
@@ -335,6 +409,7 @@ class SteppedWorld:
             t, until_event=until_event, scan_period=self.scan_period, scanners=scanners
         )
         cols = self.world.cols
+        fired: set[str] = set()
         for scan in res.scans:
             buf = self._obs.get(scan.robot)
             if buf is None:
@@ -342,10 +417,19 @@ class SteppedWorld:
             buf.scans += 1
             sr, sc = scan.cells_seen
             hr, hc = scan.cells_hit
+            seen = sr.astype(np.int64) * cols + sc
+            hit = hr.astype(np.int64) * cols + hc
             if sr.size:
-                buf.free.append((sr * cols + sc).astype(np.int32))
+                buf.free.append(seen.astype(np.int32))
             if hr.size:
-                buf.hit.append((hr * cols + hc).astype(np.int32))
+                buf.hit.append(hit.astype(np.int32))
+            w = self._watch.get(scan.robot)
+            if w is not None and w.fires(scan.pose.x, scan.pose.y, seen, hit):
+                w.clear()
+                fired.add(scan.robot)
+        for name in sorted(fired):
+            self.watch_wakes += 1
+            self.sched.body_event(name)
         for ev in res.events:
             buf = self._obs.get(ev.robot)
             if buf is None:
@@ -355,7 +439,7 @@ class SteppedWorld:
             else:
                 buf.blocked = True
             self.sched.body_event(ev.robot)
-        return len(res.events)
+        return len(res.events) + len(fired)
 
     def _refuse(self, robot: str, what: str, reason: str) -> None:
         """Count a refused command and tell its sender why."""
@@ -482,6 +566,7 @@ class SteppedWorld:
             "rejected_commands": self.rejected_commands,
             "releases": self.releases,
             "resent_releases": self.resent,
+            "watch_wakes": self.watch_wakes,
             "wall_release_s": round(self.wall["release"], 3),
             "wall_physics_s": round(self.wall["physics"], 3),
         }

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from protocol.messages import RobotObs, WorldCommand
+from protocol.messages import RobotObs, Watch, WorldCommand
 from protocol.team import TeamBody
 
 NO_WAKE = -1.0
@@ -38,6 +38,7 @@ class StepOutput:
     commands: tuple[WorldCommand, ...] = ()
     wake_at: float = NO_WAKE
     records: tuple[Record, ...] = field(default=())
+    watch: Watch | None = None  # wake me early on what my body senses (see Watch)
 
 
 class Brain(Protocol):

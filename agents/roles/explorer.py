@@ -16,9 +16,13 @@ Decisions:
 * **Planning.**  Goals come from :func:`~agents.exploration.next_goal` on the explorer's own
   map, optimistic through unknown cells.  Known obstacles are grown by the robot's
   footprint (:func:`~agents.roles.common.clearance_cells`) and the grid border is a wall,
-  as in the world's disc clearance check.  While moving the explorer wakes every
-  :data:`CHECK_PERIOD` s and replans when its goal cell has been seen or its path is
-  blocked by what it has learnt.  Wheeled explorers keep off bog outside a bog local world.
+  as in the world's disc clearance check.  The explorer replans when its goal cell has
+  been seen or its path is blocked by what it has learnt.  It does not poll for either:
+  with each path it hands the world a :class:`~protocol.messages.Watch` (the goal cell;
+  every cell whose obstacle would block the rest of the path; on a route, its local
+  world's box) and is released when a scan touches one.  Moves it cannot watch that way
+  (escapes, probes) are re-checked every :data:`CHECK_PERIOD` s.  Wheeled explorers keep
+  off bog outside a bog local world.
 * **Blocked.**  When the world stops the robot (another robot or an obstacle it had not
   mapped), the spot ahead is avoided for :data:`AVOID_S` s and it replans after a short,
   name-dependent pause (so two robots facing each other do not retry in lock-step).
@@ -69,13 +73,13 @@ from agents.roles.common import (
     to_metres,
 )
 from agents.roles.planner import MIN_UNEXPLORED_FRACTION
-from protocol.messages import Halt, RobotObs, WorldCommand
+from protocol.messages import Halt, RobotObs, Watch, WorldCommand
 from protocol.team import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck, TeamBody
 
 Mode = Literal["idle", "route", "cover", "done", "blind"]
 
 CHECK_PERIOD = 2.0
-"""Sim seconds between the explorer's re-checks of its goal and path while it moves."""
+"""Sim seconds between the explorer's re-checks while it moves without a watch."""
 AVOID_S = 60.0
 """Sim seconds a spot where the robot was stopped stays out of its plans."""
 OTHER_RADIUS_M = 0.3
@@ -242,8 +246,10 @@ class ExplorerBrain:
             mails.append((self.planner, ExplorerState(local_world=self.local_world,
                                                       done=self.mode == "done", x=x, y=y)))
             self._state_dirty = False
+        watch = self._watch()
         return StepOutput(mails=tuple(mails), commands=tuple(commands),
-                          wake_at=self._wake(now), records=tuple(records))
+                          wake_at=self._wake(now, watch is not None), records=tuple(records),
+                          watch=watch)
 
     # -- time and sensing -------------------------------------------------------------------
 
@@ -595,14 +601,47 @@ class ExplorerBrain:
         if self.planner and self.planner != self.manager:
             mails.append((self.planner, body))
 
-    def _wake(self, now: float) -> float:
+    def _wake(self, now: float, watched: bool) -> float:
         wake = self._next_report
         if self.mode in ("route", "cover"):
             if now < self._resume_at - 1e-6:
                 wake = min(wake, self._resume_at)
+            elif watched:
+                pass  # the world releases us when it matters
             elif self.mode == "cover" or self._moving:  # re-check; still: try again soon
                 wake = min(wake, now + CHECK_PERIOD)
         return wake if wake > now + 1e-6 else NO_WAKE
+
+    def _watch(self) -> Watch | None:
+        """What would make the explorer change its mind while it moves (see the module
+        docstring): the world wakes it when a scan touches any of it."""
+        if not self._moving or self.mode not in ("route", "cover"):
+            return None
+        cs = self.task.cell_size
+        if self.mode == "route":
+            if self._worlds is None or self.local_world < 0:
+                return None
+            t = self._worlds.worlds[self.local_world]
+            return Watch(box=(t.col0 * cs, t.row0 * cs, t.col1 * cs, t.row1 * cs))
+        if self._path is None:
+            return None  # an escape or a probe: polled
+        rows, cols = self.shape
+        here = cell_of(*self._pose, cs, self.shape)
+        rest = np.asarray(self._path.cells[_remaining(self._path, here):], dtype=np.int64)
+        off = np.asarray(self._offsets, dtype=np.int64).reshape(-1, 2)
+        if rest.size == 0:
+            return None
+        # A path cell p is blocked once a cell p + o (o a footprint offset, as in
+        # inflate()) is occupied: those cells, for every cell of the rest of the path, are
+        # what to watch for hits.
+        rr = (rest[:, None, 0] + off[None, :, 0]).reshape(-1)
+        cc = (rest[:, None, 1] + off[None, :, 1]).reshape(-1)
+        ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+        hit = np.unique(rr[ok] * cols + cc[ok]).astype("<i4")
+        seen = b""
+        if self._goal is not None:
+            seen = np.asarray([self._goal[0] * cols + self._goal[1]], dtype="<i4").tobytes()
+        return Watch(seen=seen, hit=hit.tobytes())
 
 
 def _remaining(path: GridPath, here: Cell) -> int:

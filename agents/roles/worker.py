@@ -65,6 +65,7 @@ class WorkerBrain:
                 to_explorer.append((sender, body))
         mails: list[tuple[str, TeamBody]] = []
         wakes: list[float] = []
+        watch = None
         if self.planner is not None:
             out = self.planner.step(StepInput(inp.step, now, tuple(to_planner)))
             mails += out.mails
@@ -76,6 +77,7 @@ class WorkerBrain:
             commands += out.commands
             records += out.records
             wakes.append(out.wake_at)
+            watch = out.watch
         if self.manager and self._next_report >= 0 and now >= self._next_report - 1e-9:
             report = self._achievement(now)
             if report is not None:
@@ -86,7 +88,8 @@ class WorkerBrain:
             wakes.append(self._next_report)
         future = [w for w in wakes if w > now]
         return StepOutput(mails=tuple(mails), commands=tuple(commands),
-                          wake_at=min(future) if future else NO_WAKE, records=tuple(records))
+                          wake_at=min(future) if future else NO_WAKE, records=tuple(records),
+                          watch=watch)
 
     @property
     def _period(self) -> float:

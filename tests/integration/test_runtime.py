@@ -17,7 +17,7 @@ import pytest
 
 from deploy.launcher import Deployment, pid_alive
 from protocol.codec import encode
-from protocol.messages import Command, Event, Pulse
+from protocol.messages import SCHEMA_VERSION, Command, Event, Pulse
 from tests.integration.conftest import ROBOTS, cli, reap
 
 pytestmark = pytest.mark.integration
@@ -115,9 +115,9 @@ async def test_malformed_and_foreign_messages_are_counted_and_dropped(
     bad_payloads = [
         b"\xc1\xc1 garbage",
         msgpack.packb({**good, "v": 42, "team": team}),
-        msgpack.packb({**good, "v": 1, "team": "other-team"}),
-        msgpack.packb({**good, "v": 1, "team": team, "seq": -5}),
-        msgpack.packb({"v": 1, "team": team, "kind": "teleport", "sender": "d1"}),
+        msgpack.packb({**good, "v": SCHEMA_VERSION, "team": "other-team"}),
+        msgpack.packb({**good, "v": SCHEMA_VERSION, "team": team, "seq": -5}),
+        msgpack.packb({"v": SCHEMA_VERSION, "team": team, "kind": "teleport", "sender": "d1"}),
         b"\x00" * (5 * 1024 * 1024),
         encode(Command(sender="operator", target="d1", action="shutdown"), "other-team"),
     ]

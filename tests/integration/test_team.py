@@ -70,6 +70,10 @@ def test_healthy_team_explores_to_completion(tmp_path: Path) -> None:
     assert r["failures_detected"] == []
     assert r["workers_employed"]["planner"] == 1
     assert (tmp_path / "run-processes-3" / "map.png").stat().st_size > 10_000
+    # Moving explorers were released by their watches (goal seen, path blocked, local
+    # world reached), not by polling: the world server honours Watch over real Zenoh.
+    truth = json.loads((tmp_path / "run-processes-3" / "truth.json").read_text())
+    assert truth["watch_wakes"] > 0
 
 
 def test_killed_explorer_is_replaced_and_its_acknowledged_cells_survive(tmp_path: Path) -> None:

@@ -5,10 +5,13 @@ Rules it follows (those of :mod:`agents.stepping` and the world scheduler):
 
 * A superstep releases every agent that is due — its ``wake_at`` has come, a body event
   happened (path finished / blocked) or mail is waiting — in name order.  Mail sent in a
-  superstep is delivered at the recipient's next release, in (sender, seq) order.
+  superstep is delivered at the recipient's next release, in (sender, seq) order; only
+  mail that wakes (:func:`protocol.team.wakes`) makes its recipient due.
 * Between supersteps the world runs physics up to the next wake time, fault or body event;
   bodies with an unfinished path scan every ``scan_period`` sim seconds (full circle, the
-  robot's laser range).
+  robot's laser range).  A brain's :class:`~protocol.messages.Watch` is checked after each
+  scan (physics then runs in ``scan_period`` windows) and, when it fires, releases the
+  brain at the end of that window, as the world server does.
 * Faults are scheduled by sim time: ``degrade`` (factor), ``sensor``, ``drive``, ``kill``.
   A killed robot is never released again, its mail is dropped, and it is in every later
   release's ``failed`` set.
@@ -29,8 +32,8 @@ from agents.roles.common import pack_bog
 from agents.roles.manager import ManagerBrain
 from agents.roles.worker import WorkerBrain
 from protocol.messages import FollowPath as WireFollow
-from protocol.messages import Halt, RobotObs
-from protocol.team import GroupTask, TeamBody
+from protocol.messages import Halt, RobotObs, Watch
+from protocol.team import GroupTask, TeamBody, wakes
 from worldsim.generate import generate_world
 from worldsim.placement import park
 from worldsim.robots import EventKind, FollowPath, RobotSpec, Stop
@@ -55,6 +58,8 @@ class _Body:
     blocked: bool = False
     has_path: bool = False
     trail_rows: int = 0
+    watch: Watch | None = None
+    woken: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,8 +120,8 @@ class Harness:
                 continue
             b = self._bodies.get(name)
             w = self._wake.get(name, NO_WAKE)
-            if (name not in self._started or self._inbox[name]
-                    or (b is not None and (b.done or b.blocked))
+            if (name not in self._started or any(wakes(m[2]) for m in self._inbox[name])
+                    or (b is not None and (b.done or b.blocked or b.woken))
                     or (w >= 0 and w <= self.now + 1e-9)):
                 out.append(name)
         return out
@@ -138,6 +143,9 @@ class Harness:
                 self.records.append(Logged(self.step_no, self.now, rec))
             for cmd in out.commands:
                 self._command(name, cmd)
+            b = self._bodies.get(name)
+            if b is not None:
+                b.watch = out.watch if out.watch is not None and not out.watch.empty else None
             for to, body in out.mails:
                 self.mail_log.append((self.now, name, to, body))
                 if to in self.dead or to not in self.brains:
@@ -163,6 +171,7 @@ class Harness:
                        free_cells=np.setdiff1d(free, hit).astype("<i4").tobytes(),
                        hit_cells=hit.astype("<i4").tobytes(), scans=b.scans)
         b.free, b.hit, b.scans, b.done, b.blocked = [], [], 0, False, False
+        b.watch, b.woken = None, False
         return obs
 
     def _command(self, name: str, cmd: object) -> None:
@@ -194,6 +203,8 @@ class Harness:
         t = self._next_time(until)
         scanners = [n for n, b in sorted(self._bodies.items())
                     if b.has_path and n not in self.dead]
+        if any(self._bodies[n].watch is not None for n in scanners):
+            t = min(t, (math.floor(self.now / self.scan_period + 1e-9) + 1) * self.scan_period)
         res = self.sim.advance_until(t, until_event=True, scan_period=self.scan_period,
                                      scanners=scanners)
         cols = self.world.cols
@@ -206,6 +217,10 @@ class Harness:
             hr, hc = scan.cells_hit
             if hr.size:
                 b.hit.append(hr.astype(np.int64) * cols + hc)
+            if b.watch is not None and _fires(b.watch, scan.pose.x, scan.pose.y,
+                                             rows.astype(np.int64) * cols + cs,
+                                             hr.astype(np.int64) * cols + hc):
+                b.woken = True
         for ev in res.events:
             b = self._bodies[ev.robot]
             b.has_path = False
@@ -232,6 +247,13 @@ class Harness:
         known = brain_map != -1
         ex = self.world.explorable
         return float(np.count_nonzero(known & ex)) / max(int(np.count_nonzero(ex)), 1)
+
+
+def _fires(w: Watch, x: float, y: float, seen: np.ndarray, hit: np.ndarray) -> bool:
+    if w.box is not None and w.box[0] <= x < w.box[2] and w.box[1] <= y < w.box[3]:
+        return True
+    return bool(np.isin(seen, np.frombuffer(w.seen, "<i4")).any()
+                or np.isin(hit, np.frombuffer(w.hit, "<i4")).any())
 
 
 def group_task(world: World, **switches: object) -> GroupTask:

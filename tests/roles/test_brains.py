@@ -25,6 +25,7 @@ from protocol.team import (
     GroupTask,
     Patch,
     PatchAck,
+    Point,
     Progress,
     TeamBody,
 )
@@ -292,6 +293,67 @@ def test_explorer_patches_until_acknowledged() -> None:
     assert not [b for _, b in out.mails if isinstance(b, Patch)]
 
 
+def test_explorer_hands_the_world_what_would_change_its_mind() -> None:
+    from agents.roles.explorer import CHECK_PERIOD
+
+    t = task(80, period_s=10.0)
+    e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
+    e.step(StepInput(0, 0.0, obs=RobotObs(x=4.0, y=4.0, heading=0.0, moving=False)))
+    # On a route: wake me when I am inside my local world (tile 0 of side 40: 0..4 m).
+    out = e.step(StepInput(1, 0.5, mails=(("m1", AreaAssign(
+        epoch=1, local_world=3, side_cells=40,
+        route=(Point(x=6.0, y=6.0),))),), obs=RobotObs(x=1.0, y=1.0, heading=0.0,
+                                                        moving=False)))
+    assert e.mode == "route" and out.watch is not None
+    tile = e._worlds.worlds[3]  # type: ignore[union-attr]
+    cs = t.cell_size
+    assert out.watch.box == (tile.col0 * cs, tile.row0 * cs, tile.col1 * cs, tile.row1 * cs)
+    assert out.wake_at == 10.0  # no polling: the next report is the next wake
+    # Covering: the goal cell, and every cell whose obstacle would block the rest of the path.
+    out = e.step(StepInput(2, 1.0, obs=RobotObs(x=6.05, y=6.05, heading=0.0, moving=False,
+                                                path_done=True)))
+    assert e.mode == "cover" and e._path is not None and e._goal is not None
+    assert out.watch is not None
+    assert decode_cells(out.watch.seen).tolist() == [e._goal[0] * 80 + e._goal[1]]
+    hit = set(decode_cells(out.watch.hit).tolist())
+    for r, c in e._path.cells[1:]:
+        for dr, dc in e._offsets:
+            if 0 <= r + dr < 80 and 0 <= c + dc < 80:
+                assert (r + dr) * 80 + c + dc in hit
+    assert out.wake_at == 10.0
+    # Moving on a path it cannot watch (an escape or a probe): it polls.
+    e._path = None
+    assert e._watch() is None
+    assert e._wake(2.0, watched=False) == 2.0 + CHECK_PERIOD
+
+
+def test_a_watch_wakes_the_explorer_before_its_path_ends() -> None:
+    """In the harness (the world server's rules) a watched explorer is released while its
+    body is still on its path: no mail, no body event, no report boundary, no poll."""
+    h, _mgr = team_harness(TEAM, size_m=8.0, seed=2)
+    inner = h.brains["d1"]
+    assert isinstance(inner, WorkerBrain)
+    woken: list[float] = []
+    asked = [0.0]  # the wake time of its last release
+
+    class Spy:
+        def step(self, inp: StepInput) -> StepOutput:
+            ex = inner.explorer
+            obs = inp.obs
+            if (ex is not None and obs is not None and ex._moving and obs.moving
+                    and not (obs.path_done or obs.blocked or inp.mails)
+                    and inp.now < asked[0] - 1e-6):
+                woken.append(inp.now)
+            out = inner.step(inp)
+            asked[0] = out.wake_at
+            return out
+
+    h.brains["d1"] = Spy()
+    h.run(300.0, stop=finished)
+    assert finished(h)
+    assert len(woken) >= 5, woken
+
+
 def test_explorer_with_a_dead_laser_holds_still() -> None:
     t = task(80)
     e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
@@ -318,8 +380,9 @@ def test_team_explores_with_other_policies(policy: str) -> None:
 
 
 def test_bog_world_promotes_the_tracked_robot() -> None:
-    # seed 1: bog local worlds are still unexplored when the first feedback rounds run
-    h, mgr = team_harness(TEAM, size_m=16.0, seed=1, bog=0.05)
+    # seed 2: bog local worlds are still unexplored when the first feedback rounds run (on
+    # other seeds the wheeled explorers may have covered them by then: nothing to promote)
+    h, mgr = team_harness(TEAM, size_m=16.0, seed=2, bog=0.05)
     h.run(600.0, stop=finished)
     promoted = [r for r in h.events("reallocation")
                 if r.record.robot == "d6" and "rule 5" in r.record.detail]
