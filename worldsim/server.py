@@ -95,8 +95,8 @@ class ClockWorld:
 class _ObsBuffer:
     """What a body sensed since its agent's last release."""
 
-    free: list[npt.NDArray[np.int32]] = field(default_factory=list)
-    hit: list[npt.NDArray[np.int32]] = field(default_factory=list)
+    free: list[npt.NDArray[np.int64]] = field(default_factory=list)  # flat cells seen
+    hit: list[npt.NDArray[np.int64]] = field(default_factory=list)  # flat cells hit
     scans: int = 0
     trail_from: int = 0  # index into the body's trail chunks at the last release
     path_done: bool = False
@@ -174,6 +174,7 @@ class SteppedWorld:
     finished: str = ""
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
     _watch: dict[str, _Watching] = field(default_factory=dict)
+    _scratch: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, np.bool_))
     _dones: dict[str, Done] = field(default_factory=dict)
     _changed: asyncio.Event = field(default_factory=asyncio.Event)
     _controls: list[WorldControl] = field(default_factory=list)
@@ -420,9 +421,9 @@ class SteppedWorld:
             seen = sr.astype(np.int64) * cols + sc
             hit = hr.astype(np.int64) * cols + hc
             if sr.size:
-                buf.free.append(seen.astype(np.int32))
+                buf.free.append(seen)
             if hr.size:
-                buf.hit.append(hit.astype(np.int32))
+                buf.hit.append(hit)
             w = self._watch.get(scan.robot)
             if w is not None and w.fires(scan.pose.x, scan.pose.y, seen, hit):
                 w.clear()
@@ -460,9 +461,20 @@ class SteppedWorld:
         if buf is None:
             return None
         st = self.sim.state(name)
-        hit = np.unique(np.concatenate(buf.hit)) if buf.hit else np.zeros(0, np.int32)
-        seen = np.unique(np.concatenate(buf.free)) if buf.free else np.zeros(0, np.int32)
-        free = np.setdiff1d(seen, hit, assume_unique=True)
+        # Distinct, sorted cells through a scratch mask: O(cells), where np.unique sorts or
+        # hashes (the lists repeat most cells many times over).
+        mask = self._scratch
+        if mask.size == 0:
+            mask = self._scratch = np.zeros(self.world.rows * self.world.cols, np.bool_)
+        hits = np.concatenate(buf.hit) if buf.hit else np.zeros(0, np.int64)
+        if buf.free:
+            mask[np.concatenate(buf.free)] = True
+        mask[hits] = False
+        free = np.flatnonzero(mask)
+        mask[free] = False
+        mask[hits] = True
+        hit = np.flatnonzero(mask)
+        mask[hit] = False
         pts = self.sim.trail_since(name, buf.trail_from)[:, 1:3]
         dist = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
         obs = RobotObs(

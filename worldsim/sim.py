@@ -288,12 +288,14 @@ class Sim:
         self._bodies: dict[str, _Body] = {}
         self._pending: list[Event] = []
         self._seen = np.zeros(self.world.occupied.shape, dtype=np.bool_)
-        # Grid-model rays not yet marked in ``_seen`` (per batch: start cell and rays per
-        # scan, then per ray bin, table code, cells in range, hit), marked (deduplicated)
-        # when coverage is read.
-        self._cov_pending: list[
-            tuple[IntArray, IntArray, IntArray, IntArray, IntArray | float, BoolArray]
-        ] = []
+        # Grid-model rays not yet marked in ``_seen`` (per batch, by serial: start cell and
+        # rays per scan, then per ray bin, table code, cells in range, hit), marked
+        # (deduplicated) when coverage is read — or at once, from the batch's own cell
+        # lists, when someone lists them (then they are not listed twice).
+        self._cov_pending: dict[
+            int, tuple[IntArray, IntArray, IntArray, IntArray, IntArray | float, BoolArray]
+        ] = {}
+        self._batches = 0
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -416,8 +418,8 @@ class Sim:
             return
         table = self._table
         assert table is not None
-        pend = self._cov_pending
-        self._cov_pending = []
+        pend = list(self._cov_pending.values())
+        self._cov_pending = {}
         flat = np.concatenate([np.repeat(p[0], p[1]) for p in pend])
         bins = np.concatenate([p[2] for p in pend])
         last = np.concatenate([table.seen(p[3], _n_in_of(table, p[4], p[2]), p[5]) for p in pend])
@@ -755,12 +757,16 @@ class Sim:
                     code, t_end, hit = table.look(index, bins, n_in, mr_ray / cs)
             angles = table.angles[bins]
             ranges = t_end * cs
-            self._cov_pending.append((flat_scan, per_scan, bins, code, n_in, hit))
+            serial = self._batches
+            self._batches += 1
+            self._cov_pending[serial] = (flat_scan, per_scan, bins, code, n_in, hit)
 
             def grid_cells() -> CellLists:
                 flat = np.repeat(flat_scan, per_scan)
                 n_cells = _n_in_of(table, n_in, bins)
                 ray, seen_rows, seen_cols = table.cells(flat, bins, table.seen(code, n_cells, hit))
+                if self._cov_pending.pop(serial, None) is not None:
+                    self._seen[seen_rows, seen_cols] = True
                 hr, hc = table.stop_cells(flat, bins, code)
                 seen_start = np.searchsorted(ray_scans()[ray], np.arange(n_shots + 1))
                 return (

@@ -107,6 +107,7 @@ class OccupancyMap:
         "_observed",
         "_pending",
         "_pending_mask",
+        "_revision",
         "_seq",
         "cell_size_m",
         "shape",
@@ -144,7 +145,13 @@ class OccupancyMap:
         self._pending = np.zeros(self.shape, dtype=np.int32)
         self._pending_mask = np.zeros(self.shape, dtype=np.bool_)
         self._seq = 0
+        self._revision = 0
         self._merged: dict[str, set[int]] = {}
+
+    @property
+    def revision(self) -> int:
+        """Counts the changes to the map's cells: equal revisions, equal :meth:`states`."""
+        return self._revision
 
     # -- sensing ------------------------------------------------------------------------
 
@@ -191,6 +198,8 @@ class OccupancyMap:
         new = flat[idx].astype(np.int32) + delta
         flat[idx] = np.clip(new, -self._clamp, self._clamp).astype(np.int16)
         self._observed.reshape(-1)[idx] = True
+        if idx.size:
+            self._revision += 1
 
     # -- patches ------------------------------------------------------------------------
 

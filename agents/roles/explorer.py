@@ -46,6 +46,7 @@ from agents.coordination.team import RobotConfig
 from agents.exploration import (
     CellState,
     CoverageDone,
+    CoverageStep,
     GridPath,
     GridPlanner,
     LocalWorlds,
@@ -165,6 +166,15 @@ class ExplorerBrain:
     _next_report: float = -1.0
     _state_dirty: bool = True
     _seeds: int = 0
+    _states_at: tuple[int, np.ndarray] | None = None  # (map revision, its states)
+    _decided: tuple[object, CoverageStep] | None = None  # see _cover
+
+    def _states(self) -> np.ndarray:
+        """The map's cell states (cached per map revision; read-only by convention)."""
+        rev = self.map.revision
+        if self._states_at is None or self._states_at[0] != rev:
+            self._states_at = (rev, self.map.states())
+        return self._states_at[1]
 
     def __post_init__(self) -> None:
         shape = (self.task.rows, self.task.cols)
@@ -211,7 +221,7 @@ class ExplorerBrain:
         m = self._worlds.side_cells
         r0, c0 = max(tile.row0 - m, 0), max(tile.col0 - m, 0)
         r1, c1 = min(tile.row1 + m, self.shape[0]), min(tile.col1 + m, self.shape[1])
-        states = self.map.states()[r0:r1, c0:c1]
+        states = self._states()[r0:r1, c0:c1]
         passable = ~inflate(states == CellState.OCCUPIED, self._offsets)
         here = cell_of(*self._pose, self.task.cell_size, self.shape)
         seed = np.zeros(states.shape, dtype=np.bool_)
@@ -487,7 +497,7 @@ class ExplorerBrain:
 
     def _cover(self, now: float, commands: list[WorldCommand]) -> None:
         assert self._worlds is not None
-        states = self.map.states()
+        states = self._states()
         if self._stuck >= STUCK_AFTER and not self._moving:
             target = self._probe(states)
             if target is not None:
@@ -505,25 +515,43 @@ class ExplorerBrain:
                 commands.append(follow([target]))
                 self._moving = True
                 return
-        extra = self._blocked_for_planning(now, states)
         here = cell_of(*self._pose, self.task.cell_size, self.shape)
+        self._avoid = [a for a in self._avoid if a.until > now]
+        extra_at: list[BoolArray] = []
+
+        def extra() -> BoolArray:
+            if not extra_at:
+                extra_at.append(self._blocked_for_planning(now, states))
+            return extra_at[0]
+
         if self._path is not None and self._moving:
             still_wanted = self._goal is None or states[self._goal] == CellState.UNKNOWN
-            blocked = (states == CellState.OCCUPIED) | extra
+            blocked = (states == CellState.OCCUPIED) | extra()
             rest = _remaining(self._path, here)
             if still_wanted and first_blocked_step(blocked, self._path, rest) < 0:
                 return  # keep going
         if not self._near_world(here):
-            self._travel(states, extra, here, commands)
+            self._travel(states, extra(), here, commands)
             return
-        tile_m2 = self._worlds.worlds[self.local_world].area_m2(self.task.cell_size)
-        if self.available_m2() <= MIN_UNEXPLORED_FRACTION * tile_m2:
-            self._finish(commands)
-            return
-        step = next_goal(states, self._worlds, self.local_world, here, extra_blocked=extra)
-        if isinstance(step, CoverageDone) and self._avoid:
-            self._hemmed_in(now)
-            return
+        # The decision below is a function of the map, the pose, the local world (and its
+        # tiling) and the spots avoided: when none changed (a stalled drive re-trying, say),
+        # it is the same, so it is reused rather than recomputed.
+        key = (self.map.revision, here, self.local_world, self._worlds.side_cells,
+               tuple(a.until for a in self._avoid))
+        step: CoverageStep
+        if self._decided is not None and self._decided[0] == key:
+            step = self._decided[1]
+        else:
+            tile_m2 = self._worlds.worlds[self.local_world].area_m2(self.task.cell_size)
+            if self.available_m2() <= MIN_UNEXPLORED_FRACTION * tile_m2:
+                step = CoverageDone(world=self.local_world, unreachable=0)
+            else:
+                step = next_goal(states, self._worlds, self.local_world, here,
+                                 extra_blocked=extra())
+                if isinstance(step, CoverageDone) and self._avoid:
+                    self._hemmed_in(now)
+                    return
+            self._decided = (key, step)
         if isinstance(step, CoverageDone):
             self._finish(commands)
             return
@@ -591,7 +619,7 @@ class ExplorerBrain:
         patch = self.map.take_patch()
         if patch.is_empty:
             return
-        body = patch_body(patch, self.map.states())
+        body = patch_body(patch, self._states())
         self._unacked[body.seq] = _Sent(body, now)
         self._send(body, mails)
 

@@ -5,11 +5,13 @@ The worker routes mails to its task brains, merges their outputs, follows re-ass
 (an ``Assign`` with a higher epoch; older ones are ignored) and, every T_m, sends the
 manager one :class:`~protocol.team.Achievement` with RA/RA′ for each task it held over the
 interval (eq 7; definitions in :mod:`agents.roles.achievement`).  An explorer whose task
-is taken away halts its body.
+is taken away halts its body.  A worker holding no task (a spare) has nothing to report
+and sleeps until mail comes.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from agents.coordination.team import TeamConfig
@@ -51,6 +53,11 @@ class WorkerBrain:
 
     def step(self, inp: StepInput) -> StepOutput:
         now = inp.now
+        if not self.tasks and 0 <= self._next_report <= now + 1e-9:
+            # A spare sleeps through the boundaries (it has nothing to report); on waking,
+            # its interval starts at the last boundary, as if it had woken at each one.
+            self._t0 = math.floor(now / self._period + 1e-9) * self._period
+            self._next_report = next_boundary(now, self._period)
         commands: list[WorldCommand] = []
         records: list[Record] = []
         to_planner: list[tuple[str, TeamBody]] = []
@@ -84,7 +91,7 @@ class WorkerBrain:
                 mails.append((self.manager, report))
             self._t0 = now
             self._next_report = next_boundary(now, self._period)
-        if self._next_report > now:
+        if self._next_report > now and self.tasks:
             wakes.append(self._next_report)
         future = [w for w in wakes if w > now]
         return StepOutput(mails=tuple(mails), commands=tuple(commands),

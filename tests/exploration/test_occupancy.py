@@ -30,6 +30,22 @@ def test_update_rule_hit_and_free() -> None:
     assert m.logodds()[0, 0] == -1 and m.logodds()[0, 3] == 2
 
 
+def test_revision_counts_changes_and_only_changes() -> None:
+    m = OccupancyMap((3, 4), 0.1, source="a")
+    r0 = m.revision
+    m.states()
+    m.take_patch()
+    m.update_scan([], [], [], [])
+    assert m.revision == r0  # reads, patches and empty scans change no cell
+    m.update_scan([0], [0], [], [])
+    assert m.revision > r0
+    r1 = m.revision
+    p = MapPatch("b", 1, (3, 4), (5,), (2,))
+    assert m.merge(p) and m.revision > r1
+    r2 = m.revision
+    assert not m.merge(p) and m.revision == r2  # a duplicate merges nothing
+
+
 def test_hit_wins_within_one_scan_and_duplicates_count_once() -> None:
     m = OccupancyMap((2, 2), 0.1)
     m.update_scan([0, 0, 0], [1, 1, 1], [0, 0], [1, 1])

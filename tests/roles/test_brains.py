@@ -255,6 +255,22 @@ def test_worker_idles_until_assigned_then_follows_reassignment() -> None:
     assert not mails_to(out, Achievement)  # holds no task now: nothing to report
 
 
+def test_a_spare_sleeps_through_boundaries_and_reports_once_it_works() -> None:
+    t = task(80, period_s=10.0)
+    w = WorkerBrain("d4", TEAM)
+    out = w.step(StepInput(0, 0.0, mails=(("gm", Assign(epoch=1, tasks=(), task=t)),)))
+    assert out.wake_at == -1.0  # nothing to report, nothing to do: mail only
+    # Woken by an assignment mid-interval (at 37 s): its first report covers 30..40 s.
+    obs = RobotObs(x=4.0, y=4.0, heading=0.0, moving=False)
+    out = w.step(StepInput(1, 37.0, mails=(("gm", Assign(epoch=2, tasks=("explorer",),
+                                                         planner="m1", task=t)),), obs=obs))
+    assert out.wake_at == 40.0
+    out = w.step(StepInput(2, 40.0, obs=obs))
+    (rep,) = mails_to(out, Achievement).values()
+    assert isinstance(rep, Achievement)
+    assert (rep.interval, rep.t0, rep.t1) == (4, 30.0, 40.0)
+
+
 def test_worker_reports_achievement_every_interval() -> None:
     t = task(80)
     w = WorkerBrain("m1", TEAM)
@@ -352,6 +368,38 @@ def test_a_watch_wakes_the_explorer_before_its_path_ends() -> None:
     h.run(300.0, stop=finished)
     assert finished(h)
     assert len(woken) >= 5, woken
+
+
+def test_a_stalled_explorer_reuses_its_decision_while_nothing_changes(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import agents.roles.explorer as explorer_module
+
+    calls: list[int] = []
+    real = explorer_module.next_goal
+
+    def counted(*a: object, **k: object) -> object:
+        calls.append(1)
+        return real(*a, **k)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(explorer_module, "next_goal", counted)
+    t = task(80)
+    e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
+    here = RobotObs(x=2.05, y=2.05, heading=0.0, moving=False)
+    e.step(StepInput(0, 0.0, obs=here))
+    out1 = e.step(StepInput(1, 0.5, mails=(("m1", AreaAssign(epoch=1, local_world=0,
+                                                             side_cells=40)),), obs=here))
+    assert len(calls) == 1 and any(isinstance(c, FollowPath) for c in out1.commands)
+    # The drive is stalled: it stands where it was and sees nothing new.
+    out2 = e.step(StepInput(2, 2.5, obs=here))
+    assert len(calls) == 1
+    assert [c for c in out2.commands if isinstance(c, FollowPath)] == [
+        c for c in out1.commands if isinstance(c, FollowPath)]
+    # News on the map: it decides again.
+    seen = encode_cells(np.array([21 * 80 + 25], dtype=np.int64))
+    e.step(StepInput(3, 4.5, obs=RobotObs(x=2.05, y=2.05, heading=0.0, moving=False,
+                                          free_cells=seen, scans=1)))
+    assert len(calls) == 2
 
 
 def test_explorer_with_a_dead_laser_holds_still() -> None:
