@@ -40,6 +40,7 @@ class AgentOptions:
     zenoh_cfg: tuple[tuple[str, str], ...] = ()
     exit_with_parent: int | None = None
     log_level: str = "INFO"
+    brain_thread: bool = True  # False: step the brain on the event loop (tasks hosting)
 
 
 def configure_logging(name: str, level: str) -> None:
@@ -95,12 +96,13 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
             events_path=options.events,
             pulse_period=options.pulse_period,
             miss_limit=options.miss_limit,
+            brain_thread=options.brain_thread,
         )
     else:
         import agents.roles.worker  # noqa: F401 - import now, not inside the running loop
         from agents.worker import Worker
 
-        role = Worker(tier=tier, team=team)
+        role = Worker(tier=tier, team=team, brain_thread=options.brain_thread)
     return AgentConfig(robot=options.robot, tier=tier, **common), role  # type: ignore[arg-type]
 
 

@@ -59,6 +59,7 @@ class Manager:
     check_period: float = 0.01  # wall seconds between pulse-deadline checks
     hang_grace: float = 2.0  # wall seconds a pulse-timeout must last to reach coordination
     brain_factory: BrainFactory = default_manager_brain
+    brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
     team: TeamConfig | None = None
     task: GroupTask | None = None
     tracker: HealthTracker | None = None
@@ -96,7 +97,12 @@ class Manager:
                 if self.task is not None:
                     brain = self.brain_factory(rt.name, self.team, self.task)
                     self._brain = brain
-                    stepper = Stepper(brain, health=self._health_facts, on_output=self._on_output)
+                    stepper = Stepper(
+                        brain,
+                        health=self._health_facts,
+                        on_output=self._on_output,
+                        in_thread=self.brain_thread,
+                    )
                     tg.create_task(stepper.run(rt))
         finally:
             if self._events_file is not None:

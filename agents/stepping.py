@@ -37,6 +37,11 @@ class Stepper:
     mail_wait: float = 5.0  # wall seconds to wait for mails the world says were sent
     health: Callable[[], tuple[frozenset[str], frozenset[str]]] | None = None
     on_output: Callable[[StepInput, StepOutput], None] | None = None
+    # Step the brain in a worker thread (the default): a long planning step must not stop
+    # this agent's pulses.  Agents hosted as tasks of one process share one GIL, and there a
+    # thread only competes with the event loop for it (measured 25-30 % slower); they step
+    # inline, and a step (milliseconds) delays the pulses by far less than the miss grace.
+    in_thread: bool = True
     step: int = -1
     rejected: list[Rejected] = field(default_factory=list)
     resent: int = 0
@@ -117,7 +122,10 @@ class Stepper:
         )
         # In a thread: a long planning step must not stop this agent's pulses (the GIL
         # is handed back every few ms), and the step is awaited, so order is unchanged.
-        out = await asyncio.to_thread(self.brain.step, inp)
+        if self.in_thread:
+            out = await asyncio.to_thread(self.brain.step, inp)
+        else:
+            out = self.brain.step(inp)
         if self.on_output is not None:
             self.on_output(inp, out)
         sent: dict[str, int] = defaultdict(int)

@@ -39,13 +39,14 @@ class Worker:
     status_period: float = 0.5  # wall seconds between status reports
     state: str = "idle"
     brain_factory: Callable[[str, TeamConfig | None], Brain] = default_worker_brain
+    brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
     _rt: Runtime | None = None
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
         rt.subscribe(rt.keys.cmd(rt.name), self.on_command)
         rt.subscribe(rt.keys.operator_cmd(rt.name), self.on_command)
-        stepper = Stepper(self.brain_factory(rt.name, self.team))
+        stepper = Stepper(self.brain_factory(rt.name, self.team), in_thread=self.brain_thread)
         async with asyncio.TaskGroup() as tg:
             tg.create_task(stepper.run(rt))
             tg.create_task(self._report_loop(rt))

@@ -103,6 +103,12 @@ def register_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, metavar="DIR", help="world: where ground truth goes")
     p.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
     p.add_argument("--log-level", default="INFO")
+    p.add_argument(
+        "--brain-inline",
+        action="store_true",
+        help="step the robot's brain on the event loop, not in a worker thread (what "
+        "--hosting tasks does: agents in one process share one GIL)",
+    )
     _add_timing(p)
     p.set_defaults(func=cmd_agent)
 
@@ -211,6 +217,7 @@ def agent_options(args: argparse.Namespace) -> AgentOptions:
         zenoh_cfg=tuple(args.cfg),
         exit_with_parent=args.exit_with_parent,
         log_level=args.log_level,
+        brain_thread=not args.brain_inline,
     )
 
 

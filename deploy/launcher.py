@@ -262,8 +262,9 @@ class Deployment:
         from deploy.cli import build_parser
         from deploy.cmd_runtime import agent_options
 
+        # --brain-inline: the agents here share one GIL (see Stepper.in_thread).
         args = build_parser().parse_args(
-            ["agent", "--robot", name, *self._common(team_file)[:-2], *extra]
+            ["agent", "--robot", name, *self._common(team_file)[:-2], *extra, "--brain-inline"]
         )
         options = agent_options(args)
         config, agent_role = build(options)
