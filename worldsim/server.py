@@ -162,6 +162,7 @@ class SteppedWorld:
     scan_period: float = 0.5  # sim seconds between line scans of a moving body
     quantum: float = 0.5  # sim seconds a mail takes
     align: float = 0.5  # body events wake their agents on this grid of sim time
+    watch_align: float = 1.0  # a fired watch wakes its agent on this grid of sim time
     seed: int = 0
     out_dir: Path | None = None
     ready_timeout: float = 60.0  # wall seconds to wait for every participant's first Done
@@ -383,13 +384,17 @@ class SteppedWorld:
         multiple of ``align`` so that agents woken by events in the same window share one
         superstep (fewer round trips; a body waits at most ``align`` for its agent).
 
-        While a moving body has a watch, physics runs in windows that end on the ``align``
-        grid and the watches are checked after each: a watch that fires is an event."""
+        While a moving body has a watch, physics runs in windows that end on the
+        ``watch_align`` grid and the watches are checked after each: a watch that fires is
+        an event for its body.  That grid is coarser than ``align``: an explorer whose goal
+        was seen is still driving somewhere useful, and with 1 s (against 0.5) the wakes of
+        several explorers share supersteps more often (c. 20 % fewer supersteps measured);
+        before watches, explorers polled every 2 s."""
         while True:
             end = t
-            if self.align > 0 and self._watching():
-                grid = (math.floor(self.sim.now / self.align + 1e-9) + 1) * self.align
-                end = min(t, grid)
+            if self.watch_align > 0 and self._watching():
+                w = self.watch_align
+                end = min(t, (math.floor(self.sim.now / w + 1e-9) + 1) * w)
             res = self._advance_to(end, until_event=True)
             if res and self.sim.now < t - 1e-9 and self.align > 0:
                 grid = math.ceil(self.sim.now / self.align - 1e-9) * self.align

@@ -10,7 +10,7 @@ Rules it follows (those of :mod:`agents.stepping` and the world scheduler):
 * Between supersteps the world runs physics up to the next wake time, fault or body event;
   bodies with an unfinished path scan every ``scan_period`` sim seconds (full circle, the
   robot's laser range).  A brain's :class:`~protocol.messages.Watch` is checked after each
-  scan (physics then runs in ``scan_period`` windows) and, when it fires, releases the
+  scan (physics then runs in ``watch_align`` windows) and, when it fires, releases the
   brain at the end of that window, as the world server does.
 * Faults are scheduled by sim time: ``degrade`` (factor), ``sensor``, ``drive``, ``kill``.
   A killed robot is never released again, its mail is dropped, and it is in every later
@@ -76,6 +76,7 @@ class Harness:
     specs: dict[str, RobotSpec]
     faults: list[Fault] = field(default_factory=list)
     scan_period: float = 0.5
+    watch_align: float = 1.0  # as the world server's: a fired watch wakes on this grid
     spacing_m: float = 1.2  # bodies start on a grid of this pitch around the start
     sim: Sim = field(init=False)
     step_no: int = 0
@@ -204,7 +205,8 @@ class Harness:
         scanners = [n for n, b in sorted(self._bodies.items())
                     if b.has_path and n not in self.dead]
         if any(self._bodies[n].watch is not None for n in scanners):
-            t = min(t, (math.floor(self.now / self.scan_period + 1e-9) + 1) * self.scan_period)
+            w = self.watch_align
+            t = min(t, (math.floor(self.now / w + 1e-9) + 1) * w)
         res = self.sim.advance_until(t, until_event=True, scan_period=self.scan_period,
                                      scanners=scanners)
         cols = self.world.cols
