@@ -41,6 +41,7 @@ class AgentOptions:
     exit_with_parent: int | None = None
     log_level: str = "INFO"
     brain_thread: bool = True  # False: step the brain on the event loop (tasks hosting)
+    scan_cache: Path | None = None  # world: keep built scan tables here
 
 
 def configure_logging(name: str, level: str) -> None:
@@ -77,7 +78,7 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
         from worldsim.server import ClockWorld
 
         if options.scenario is not None:
-            role = _stepped_world(options.scenario, team, options.out_dir)
+            role = _stepped_world(options.scenario, team, options.out_dir, options.scan_cache)
         else:
             role = ClockWorld(speed=options.speed)
         return AgentConfig(robot="world", tier="world", **common), role  # type: ignore[arg-type]
@@ -128,7 +129,9 @@ def _group_task(path: Path) -> GroupTask:
     )
 
 
-def _stepped_world(path: Path, team: TeamConfig, out_dir: Path | None) -> Role:
+def _stepped_world(
+    path: Path, team: TeamConfig, out_dir: Path | None, scan_cache: Path | None = None
+) -> Role:
     from deploy.scenario import load_resolved
     from worldsim.files import load_world
     from worldsim.server import SteppedWorld, body_spec
@@ -149,6 +152,7 @@ def _stepped_world(path: Path, team: TeamConfig, out_dir: Path | None) -> Role:
         breakpoints=res.breakpoints,
         seed=res.seed,
         out_dir=out_dir,
+        scan_cache=scan_cache,
     )
 
 

@@ -122,7 +122,13 @@ def _settings(args: argparse.Namespace) -> tuple[WorldSettings, list[int]]:
 
 
 def _run(plan: Plan, args: argparse.Namespace) -> int:
-    runner = SubprocessRunner(hosting=args.hosting, wall_limit_s=args.run_wall_limit)
+    # Every configuration of a seed and density runs on the same world: its line-scan
+    # table is built once and kept in OUT/scan-cache (about 26 MB per world).
+    runner = SubprocessRunner(
+        hosting=args.hosting,
+        wall_limit_s=args.run_wall_limit,
+        scan_cache=args.out / "scan-cache",
+    )
     print(
         f"{plan.kind}: {len(plan.runs)} runs ({len(plan.configs)} configurations × "
         f"{len(plan.densities)} densities × {len(plan.seeds)} seeds), {args.jobs} at a time "

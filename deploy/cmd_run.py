@@ -53,6 +53,13 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--out", type=Path, help="output directory (default: a new temporary one)")
     p.add_argument("--timeout", type=float, help="override the scenario's timeout (sim seconds)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument(
+        "--scan-cache",
+        type=Path,
+        metavar="DIR",
+        help="keep the world's line-scan table in DIR and reuse it for the same world "
+        "(experiments pass one; about 26 MB per 38.4 m world)",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -122,6 +129,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         hosting=args.hosting,
         speed=args.speed,
         progress=None if args.quiet else _progress_line,
+        scan_cache=args.scan_cache,
     )
     t0 = time.monotonic()
     try:

@@ -104,6 +104,13 @@ def register_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
     p.add_argument("--log-level", default="INFO")
     p.add_argument(
+        "--scan-cache",
+        type=Path,
+        metavar="DIR",
+        help="world: load the world's line-scan table from DIR if it was built before, "
+        "else build it and keep it there (about 26 MB per 384x384 world)",
+    )
+    p.add_argument(
         "--brain-inline",
         action="store_true",
         help="step the robot's brain on the event loop, not in a worker thread (what "
@@ -218,6 +225,7 @@ def agent_options(args: argparse.Namespace) -> AgentOptions:
         exit_with_parent=args.exit_with_parent,
         log_level=args.log_level,
         brain_thread=not args.brain_inline,
+        scan_cache=args.scan_cache,
     )
 
 

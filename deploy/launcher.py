@@ -59,6 +59,7 @@ class DeployOptions:
     grace: float = 3.0
     scenario: Path | None = None  # a resolved scenario: the world steps, the base hands it over
     hosting: str = "processes"  # or "tasks": every agent an asyncio task of this process
+    scan_cache: Path | None = None  # the world keeps built scan tables here
 
     def __post_init__(self) -> None:
         if self.hosting not in ("processes", "tasks"):
@@ -180,6 +181,8 @@ class Deployment:
 
         scenario = ["--scenario", str(opts.scenario)] if opts.scenario else []
         world_extra = [*scenario, "--out", str(run)] if opts.scenario else []
+        if opts.scan_cache is not None:
+            world_extra += ["--scan-cache", str(opts.scan_cache)]
         plan: list[tuple[str, str, str, list[str]]] = [
             ("world", "world", "world", ["--speed", str(opts.speed), *world_extra])
         ]

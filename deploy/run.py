@@ -55,6 +55,7 @@ class RunOptions:
     speed: float | str | None = None  # None: the scenario's
     wall_limit_s: float = 3600.0
     progress: Callable[[dict[str, Any]], None] | None = None
+    scan_cache: Path | None = None  # the world keeps built scan tables here
 
 
 def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
@@ -171,6 +172,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         scenario=scenario_json,
         hosting=opts.hosting,
         ready_timeout=120.0,
+        scan_cache=opts.scan_cache,
     )
     wall_run = 0.0
     async with Deployment(options) as d:

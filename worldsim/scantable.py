@@ -27,13 +27,18 @@ Cost
     Building is ``n_bins × template length`` vectorised passes over the grid (about 1 s for
     180 bins, 5 m range on 384 × 384) and ``n_bins`` bytes per cell (26 MB there); it is
     done once per world and sensor range.  A look-up costs a few numpy operations per batch
-    of scans, whatever the range.
+    of scans, whatever the range.  :meth:`ScanTable.save` and :meth:`ScanTable.load` keep a
+    built table in a cache directory under a digest of everything it depends on, so an
+    experiment that runs many configurations on one world builds it once.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -198,6 +203,45 @@ class ScanTable:
     def build_all(self) -> None:
         """Build every bin now (benchmarks and servers that want no lazy cost later)."""
         self._build(np.arange(self.n_bins, dtype=np.intp))
+
+    def digest(self) -> str:
+        """A hex digest of everything the table depends on (grid, cell size, bins, range
+        and this module's table format)."""
+        h = hashlib.sha256()
+        h.update(f"fcoord-scantable-1 {self.rows}x{self.cols} {self.cell_size!r} ".encode())
+        h.update(f"{self.n_bins} {self.range_m!r} {self._first.dtype.str}".encode())
+        h.update(np.packbits(self._occ_flat).tobytes())
+        return h.hexdigest()
+
+    def _cache_file(self, cache: Path) -> Path:
+        return cache / f"scantable-{self.digest()[:32]}.npy"
+
+    def save(self, cache: Path) -> Path:
+        """Build every bin and store the table in directory ``cache`` (created; written
+        to a temporary file and renamed, so parallel runs never see half a table)."""
+        self.build_all()
+        cache.mkdir(parents=True, exist_ok=True)
+        path = self._cache_file(cache)
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
+        np.save(tmp, self._first, allow_pickle=False)
+        tmp.replace(path)
+        return path
+
+    def load(self, cache: Path) -> bool:
+        """Take the whole table from directory ``cache`` if it holds this one; ``False``
+        (and nothing changed) if it does not or the file is unreadable or of another shape."""
+        path = self._cache_file(cache)
+        try:
+            first = np.load(path, allow_pickle=False)
+        except (OSError, ValueError):
+            return False
+        if first.shape != self._first.shape or first.dtype != self._first.dtype:
+            return False
+        self._first = first
+        self._first_flat = first.reshape(-1)
+        self._built[:] = True
+        self._all_built = True
+        return True
 
     def n_within(self, range_cells: float) -> IntArray:
         """Per bin, how many template cells a ray of ``range_cells`` can enter (``t <=``

@@ -169,6 +169,7 @@ class SteppedWorld:
     done_timeout: float = 30.0  # wall seconds to wait for one release's Done
     resend_period: float = 1.0  # wall seconds before a release is sent again
     status_period: float = 0.5  # wall seconds between progress reports
+    scan_cache: Path | None = None  # where built scan tables are kept (see Sim.prepare)
     sim: Sim = field(init=False)
     sched: Scheduler = field(init=False)
     step: int = 0
@@ -191,6 +192,7 @@ class SteppedWorld:
     def __post_init__(self) -> None:
         self.sim = Sim(self.world, seed=self.seed)
         park(self.sim, self.bodies)
+        self.sim.prepare(cache=self.scan_cache)  # before the first release, not in it
         for spec in self.bodies:
             self._obs[spec.name] = _ObsBuffer()
         self.sched = Scheduler(tuple(sorted(self.participants)), quantum=self.quantum)

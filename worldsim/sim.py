@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -626,23 +627,28 @@ class Sim:
         batch = self._scan_batch(_Shots.one(self.now, b, b.x, b.y, b.theta))
         return batch[0]
 
-    def prepare(self, *, scans: bool = True) -> None:
+    def prepare(self, *, scans: bool = True, cache: Path | None = None) -> None:
         """Per-world set-up now rather than during the first commands and scans: each
         body's clearance mask for path samples and (``scans``) the grid scan table
-        (:meth:`prepare_scans`)."""
+        (:meth:`prepare_scans`, with its ``cache``)."""
         if scans:
-            self.prepare_scans()
+            self.prepare_scans(cache)
         for b in self._bodies.values():
             self._clear.warm(b.radius, self._ds)
 
-    def prepare_scans(self) -> float:
+    def prepare_scans(self, cache: Path | None = None) -> float:
         """Build the grid model's table for every direction and the bodies' sensor ranges
         now, rather than bin by bin during the first scans; returns the table's range in
-        metres (0 with the exact model, which needs no table)."""
+        metres (0 with the exact model, which needs no table).  With ``cache`` (a
+        directory), a table built before for the same world and range is loaded from
+        there, and one built now is stored there."""
         if self.config.scan_model != "grid":
             return 0.0
         t = self._grid_table(max([0.0, *(b.spec.sensor_range_m for b in self._bodies.values())]))
-        t.build_all()
+        if cache is None:
+            t.build_all()
+        elif not t.load(cache):
+            t.save(cache)
         return t.range_m
 
     def _grid_table(self, need_m: float) -> ScanTable:

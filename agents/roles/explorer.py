@@ -23,6 +23,9 @@ Decisions:
   world's box) and is released when a scan touches one.  Moves it cannot watch that way
   (escapes, probes) are re-checked every :data:`CHECK_PERIOD` s.  Wheeled explorers keep
   off bog outside a bog local world.
+* **Stuck.**  A robot that re-tries and finds its map, pose and avoided spots unchanged
+  since its last decision (a stalled drive) re-issues that decision and stops polling: it
+  is woken again by mail, a body event or its next report boundary.
 * **Blocked.**  When the world stops the robot (another robot or an obstacle it had not
   mapped), the spot ahead is avoided for :data:`AVOID_S` s and it replans after a short,
   name-dependent pause (so two robots facing each other do not retry in lock-step).
@@ -167,7 +170,8 @@ class ExplorerBrain:
     _state_dirty: bool = True
     _seeds: int = 0
     _states_at: tuple[int, np.ndarray] | None = None  # (map revision, its states)
-    _decided: tuple[object, CoverageStep] | None = None  # see _cover
+    _decided: tuple[object, CoverageStep | GridPath | NoPath] | None = None  # see _cover
+    _unchanged: bool = False  # the last _cover found nothing changed since its decision
 
     def _states(self) -> np.ndarray:
         """The map's cell states (cached per map revision; read-only by convention)."""
@@ -530,17 +534,32 @@ class ExplorerBrain:
             rest = _remaining(self._path, here)
             if still_wanted and first_blocked_step(blocked, self._path, rest) < 0:
                 return  # keep going
-        if not self._near_world(here):
-            self._travel(states, extra(), here, commands)
-            return
         # The decision below is a function of the map, the pose, the local world (and its
         # tiling) and the spots avoided: when none changed (a stalled drive re-trying, say),
-        # it is the same, so it is reused rather than recomputed.
+        # it is the same, so it is reused rather than recomputed, and the explorer stops
+        # polling until something happens (see _wake).
+        near = self._near_world(here)
         key = (self.map.revision, here, self.local_world, self._worlds.side_cells,
-               tuple(a.until for a in self._avoid))
+               tuple(a.until for a in self._avoid), near)
+        self._unchanged = self._decided is not None and self._decided[0] == key
+        if not near:
+            travel: GridPath | NoPath | None
+            if self._unchanged and self._decided is not None:
+                decided = self._decided[1]
+                assert isinstance(decided, GridPath | NoPath)
+                travel = decided
+            else:
+                travel = self._travel_plan(states, extra(), here)
+                if travel is None:
+                    return
+                self._decided = (key, travel)
+            self._travel(travel, commands)
+            return
         step: CoverageStep
-        if self._decided is not None and self._decided[0] == key:
-            step = self._decided[1]
+        if self._unchanged and self._decided is not None:
+            got = self._decided[1]
+            assert not isinstance(got, GridPath | NoPath)
+            step = got
         else:
             tile_m2 = self._worlds.worlds[self.local_world].area_m2(self.task.cell_size)
             if self.available_m2() <= MIN_UNEXPLORED_FRACTION * tile_m2:
@@ -577,9 +596,10 @@ class ExplorerBrain:
         m = self._worlds.side_cells // 2
         return t.row0 - m <= cell[0] < t.row1 + m and t.col0 - m <= cell[1] < t.col1 + m
 
-    def _travel(self, states: np.ndarray, extra: BoolArray, here: Cell,
-                commands: list[WorldCommand]) -> None:
-        """Far from its local world (the route ended short): A* on its own map into it."""
+    def _travel_plan(self, states: np.ndarray, extra: BoolArray,
+                     here: Cell) -> GridPath | NoPath | None:
+        """Far from its local world (the route ended short): A* on its own map into it
+        (``None``: hemmed in by avoided spots, try again shortly)."""
         assert self._worlds is not None
         tile = self._worlds.worlds[self.local_world]
         blocked = (states == CellState.OCCUPIED) | extra
@@ -588,7 +608,10 @@ class ExplorerBrain:
         res = GridPlanner(blocked).plan_to_region(here, tile.bounds, centre)
         if isinstance(res, NoPath) and self._avoid:
             self._hemmed_in(self._last_or(0.0))
-            return
+            return None
+        return res
+
+    def _travel(self, res: GridPath | NoPath, commands: list[WorldCommand]) -> None:
         if isinstance(res, NoPath):
             self._finish(commands)  # its local world cannot be reached
             return
@@ -636,6 +659,8 @@ class ExplorerBrain:
                 wake = min(wake, self._resume_at)
             elif watched:
                 pass  # the world releases us when it matters
+            elif self._unchanged and not self._moving:
+                pass  # re-tried, nothing changed (a stalled drive): wait for news or the report
             elif self.mode == "cover" or self._moving:  # re-check; still: try again soon
                 wake = min(wake, now + CHECK_PERIOD)
         return wake if wake > now + 1e-6 else NO_WAKE

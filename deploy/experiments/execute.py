@@ -56,13 +56,19 @@ class RunRecord:
 class SubprocessRunner:
     """Runs one scenario as ``python -m deploy.cli run`` and returns its results.json."""
 
-    def __init__(self, hosting: str = "processes", wall_limit_s: float = 3600.0) -> None:
+    def __init__(
+        self,
+        hosting: str = "processes",
+        wall_limit_s: float = 3600.0,
+        scan_cache: Path | None = None,
+    ) -> None:
         if hosting not in ("processes", "tasks"):
             raise ValueError(f"hosting must be 'processes' or 'tasks', got {hosting!r}")
         if not wall_limit_s > 0:
             raise ValueError(f"wall_limit_s must be > 0, got {wall_limit_s}")
         self.hosting = hosting
         self.wall_limit_s = wall_limit_s
+        self.scan_cache = scan_cache
         self._live: dict[int, subprocess.Popen[bytes]] = {}
         self._lock = threading.Lock()
 
@@ -70,6 +76,7 @@ class SubprocessRunner:
         return [
             sys.executable, "-m", "deploy.cli", "run", str(toml), "--seed", str(seed),
             "--hosting", self.hosting, "--out", str(out_dir), "--quiet",
+            *(("--scan-cache", str(self.scan_cache)) if self.scan_cache else ()),
         ]  # fmt: skip
 
     def __call__(self, scenario: Scenario, seed: int, out_dir: Path) -> dict[str, Any]:

@@ -402,6 +402,30 @@ def test_a_stalled_explorer_reuses_its_decision_while_nothing_changes(
     assert len(calls) == 2
 
 
+def test_a_stalled_explorer_far_from_its_world_plans_its_way_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    calls: list[int] = []
+    real = ExplorerBrain._travel_plan
+
+    def counted(self: ExplorerBrain, *a: object) -> object:
+        calls.append(1)
+        return real(self, *a)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(ExplorerBrain, "_travel_plan", counted)
+    t = task(80)
+    e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
+    far = RobotObs(x=0.55, y=0.55, heading=0.0, moving=False)
+    e.step(StepInput(0, 0.0, obs=far))
+    out1 = e.step(StepInput(1, 0.5, mails=(("m1", AreaAssign(epoch=1, local_world=3,
+                                                             side_cells=20)),), obs=far))
+    assert len(calls) == 1 and any(isinstance(c, FollowPath) for c in out1.commands)
+    out2 = e.step(StepInput(2, 10.0, obs=far))  # stalled: woken by its report boundary
+    assert len(calls) == 1
+    assert [c for c in out2.commands if isinstance(c, FollowPath)] == [
+        c for c in out1.commands if isinstance(c, FollowPath)]
+
+
 def test_explorer_with_a_dead_laser_holds_still() -> None:
     t = task(80)
     e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")

@@ -5,6 +5,7 @@ lazily equals marking every scan's cells at once."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -138,3 +139,38 @@ def test_lazy_coverage_equals_marking_every_scan() -> None:
     assert sim.coverage().seen_m2 == pytest.approx(
         float((marked & w.explorable).sum()) * w.cell_area_m2
     )
+
+
+def test_a_cached_table_is_the_table_and_other_worlds_miss(tmp_path: Path) -> None:
+    w = generate_world(size_m=4.0, obstacle_density=0.1, bog_fraction=0.0, seed=3)
+    built = ScanTable(w.occupied, w.cell_size, 36, 1.5)
+    built.build_all()
+    cache = tmp_path / "cache"
+    fresh = ScanTable(w.occupied, w.cell_size, 36, 1.5)
+    assert not fresh.load(cache)  # nothing there yet
+    path = fresh.save(cache)
+    assert path.is_file() and not list(cache.glob("*.tmp.npy"))
+    again = ScanTable(w.occupied, w.cell_size, 36, 1.5)
+    assert again.load(cache)
+    assert np.array_equal(again._first, built._first)
+    # Another grid, range or bin count is another table.
+    other = w.occupied.copy()
+    other[0, 0] = not other[0, 0]
+    assert not ScanTable(other, w.cell_size, 36, 1.5).load(cache)
+    assert not ScanTable(w.occupied, w.cell_size, 36, 2.0).load(cache)
+    assert not ScanTable(w.occupied, w.cell_size, 72, 1.5).load(cache)
+    # A damaged file is a miss, not an error.
+    path.write_bytes(b"not a table")
+    assert not ScanTable(w.occupied, w.cell_size, 36, 1.5).load(cache)
+
+
+def test_sim_prepare_with_a_cache_scans_as_without(tmp_path: Path) -> None:
+    w = generate_world(size_m=4.0, obstacle_density=0.1, bog_fraction=0.0, seed=4)
+    spec = RobotSpec("r", speed_mps=0.3, sensor_range_m=1.5, fov_rad=2 * math.pi)
+    out = []
+    for cache in (None, tmp_path, tmp_path):  # built, then stored, then loaded
+        sim = Sim(w)
+        sim.add_robot(spec, Pose(2.05, 2.05, 0.3))
+        sim.prepare(cache=cache)
+        out.append(sim.scan("r").ranges)
+    assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])
