@@ -102,6 +102,7 @@ class Manager:
                         health=self._health_facts,
                         on_output=self._on_output,
                         in_thread=self.brain_thread,
+                        peers=tuple(r.name for r in self.team.robots if r.name != rt.name),
                     )
                     tg.create_task(stepper.run(rt))
         finally:

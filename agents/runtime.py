@@ -126,7 +126,7 @@ class Runtime:
     _session: Any = None
     _token: Any = None
     _pulse_pub: Any = None
-    _publishers: dict[str, Any] = field(default_factory=dict)
+    _publishers: dict[str, zenoh.Publisher] = field(default_factory=dict)
     _routes: list[_Route] = field(default_factory=list)
     _inbox: Inbox | None = None
     _stop: asyncio.Event = field(default_factory=asyncio.Event)
@@ -205,12 +205,18 @@ class Runtime:
 
     # --- publishing ------------------------------------------------------------------------
     def publish(self, key: str, message: Message) -> None:
+        self.declare(key).put(encode(message, self.config.team_id))
+        self.sent += 1
+
+    def declare(self, key: str) -> zenoh.Publisher:
+        """The publisher for ``key``, declared now if it is not yet.  Declaring ahead of the
+        first put matters: a put on a freshly declared publisher can be dropped before
+        Zenoh has matched it with the subscribers already there."""
         pub = self._publishers.get(key)
         if pub is None:
             pub = self._session.declare_publisher(key)
             self._publishers[key] = pub
-        pub.put(encode(message, self.config.team_id))
-        self.sent += 1
+        return pub
 
     def put_raw(self, key: str, payload: bytes) -> None:
         """Publish raw bytes (fault-injection tools and tests only)."""

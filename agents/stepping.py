@@ -33,7 +33,7 @@ log = logging.getLogger("fcoord.stepping")
 @dataclass(slots=True)
 class Stepper:
     brain: Brain
-    ready_period: float = 0.5  # wall seconds
+    ready_period: float = 0.05  # wall seconds (a lost first announcement costs one period)
     mail_wait: float = 5.0  # wall seconds to wait for mails the world says were sent
     health: Callable[[], tuple[frozenset[str], frozenset[str]]] | None = None
     on_output: Callable[[StepInput, StepOutput], None] | None = None
@@ -42,6 +42,7 @@ class Stepper:
     # thread only competes with the event loop for it (measured 25-30 % slower); they step
     # inline, and a step (milliseconds) delays the pulses by far less than the miss grace.
     in_thread: bool = True
+    peers: tuple[str, ...] = ()  # who this agent may mail (their keys are declared early)
     step: int = -1
     rejected: list[Rejected] = field(default_factory=list)
     resent: int = 0
@@ -55,6 +56,9 @@ class Stepper:
     async def run(self, rt: Runtime) -> None:
         rt.subscribe(rt.keys.obs(rt.name), self._on_tick)
         rt.subscribe(rt.keys.mail_to(rt.name), self._on_mail)
+        rt.declare(rt.keys.act(rt.name))
+        for peer in self.peers:
+            rt.declare(rt.keys.mail(rt.name, peer))  # see Runtime.declare
         while self._ticks.empty():
             rt.publish(rt.keys.act(rt.name), Done(sender=rt.name, step=-1))
             try:

@@ -167,7 +167,8 @@ class SteppedWorld:
     out_dir: Path | None = None
     ready_timeout: float = 60.0  # wall seconds to wait for every participant's first Done
     done_timeout: float = 30.0  # wall seconds to wait for one release's Done
-    resend_period: float = 1.0  # wall seconds before a release is sent again
+    resend_period: float = 1.0  # wall seconds between repeats of an unanswered release
+    first_resend: float = 0.2  # ... the first repeat (then doubling up to resend_period)
     status_period: float = 0.5  # wall seconds between progress reports
     scan_cache: Path | None = None  # where built scan tables are kept (see Sim.prepare)
     sim: Sim = field(init=False)
@@ -246,6 +247,8 @@ class SteppedWorld:
         rt.subscribe(rt.keys.world_control, self.on_control)
         rt.subscribe(rt.keys.events, self.on_event)
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
+        for name in self.sched.slots:
+            rt.declare(rt.keys.obs(name))  # see Runtime.declare
         await self._wait_ready()
         pacer = Pacer(self.speed, time.monotonic)
         last_status = 0.0
@@ -327,7 +330,11 @@ class SteppedWorld:
             )
             rt.publish(rt.keys.obs(name), ticks[name])
         deadline = time.monotonic() + self.done_timeout
-        resend_at = time.monotonic() + self.resend_period
+        # Repeats back off: a release lost at start-up (a put Zenoh dropped before it had
+        # matched the subscriber; 3 runs in 40 lost one) costs 0.2 s, not a whole period,
+        # while a robot that is merely slow to answer is not flooded.
+        gap = min(self.first_resend, self.resend_period)
+        resend_at = time.monotonic() + gap
         while self.sched.waiting:
             self._changed.clear()
             if time.monotonic() > resend_at:
@@ -336,7 +343,8 @@ class SteppedWorld:
                 for name in sorted(self.sched.waiting):
                     rt.publish(rt.keys.obs(name), ticks[name])
                 self.resent += len(self.sched.waiting)
-                resend_at = time.monotonic() + self.resend_period
+                gap = min(2 * gap, self.resend_period)
+                resend_at = time.monotonic() + gap
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 late = sorted(self.sched.waiting)
@@ -350,7 +358,8 @@ class SteppedWorld:
                     self.sched.vanish(n)
                 break
             try:
-                async with asyncio.timeout(min(remaining, 0.25)):
+                wait = min(remaining, max(resend_at - time.monotonic(), 0.005))
+                async with asyncio.timeout(wait):
                     await self._changed.wait()
             except TimeoutError:
                 pass
