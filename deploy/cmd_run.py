@@ -60,6 +60,11 @@ def register(sub: Any, bench_sub: Any) -> None:
         help="keep the world's line-scan table in DIR and reuse it for the same world "
         "(experiments pass one; about 26 MB per 38.4 m world)",
     )
+    p.add_argument(
+        "--no-map",
+        action="store_true",
+        help="do not draw OUT/map.png (experiments: drawing costs a matplotlib import)",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -130,6 +135,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         speed=args.speed,
         progress=None if args.quiet else _progress_line,
         scan_cache=args.scan_cache,
+        draw_map=not args.no_map,
     )
     t0 = time.monotonic()
     try:
@@ -161,9 +167,8 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
         f"  wall {wall:.1f} s (setup {t['setup_wall_s']:.1f} s), "
         f"{t['sim_seconds_per_wall_second']} sim s per wall s"
     )
-    print(
-        f"  results: {out / 'results.json'}  map: {out / 'map.png'}  events: {out / 'events.jsonl'}"
-    )
+    drawn = f"  map: {out / 'map.png'}" if (out / "map.png").is_file() else ""
+    print(f"  results: {out / 'results.json'}{drawn}  events: {out / 'events.jsonl'}")
 
 
 def demo_speed(scenario: Scenario, minutes: float) -> float:

@@ -56,6 +56,7 @@ class RunOptions:
     wall_limit_s: float = 3600.0
     progress: Callable[[dict[str, Any]], None] | None = None
     scan_cache: Path | None = None  # the world keeps built scan tables here
+    draw_map: bool = True  # write OUT/map.png
 
 
 def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
@@ -203,13 +204,15 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
                 if child is not None and child.poll() is not None and name == "world":
                     raise RunError(f"the world process died: see {out / 'logs' / 'world.log'}")
         wall_run = time.monotonic() - t_run
-        await asyncio.sleep(0.2)  # the manager's last events
+        if opts.hosting == "processes":
+            await asyncio.sleep(0.2)  # the manager process's last events reach its file
     results = collect_results(out, world, team, resolved, driver.injected, setup_s, wall_run)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
-    try:
-        render_map(out, world, results)
-    except Exception as exc:  # a picture must never lose the results
-        print(f"warning: map.png not written: {exc}", file=sys.stderr)
+    if opts.draw_map:
+        try:
+            render_map(out, world, results)
+        except Exception as exc:  # a picture must never lose the results
+            print(f"warning: map.png not written: {exc}", file=sys.stderr)
     return results
 
 

@@ -238,6 +238,7 @@ class ExplorerBrain:
 
     def step(self, inp: StepInput) -> StepOutput:
         now = inp.now
+        self._unchanged = False  # set by this step's _cover, read by its _wake
         self._account(now, inp.obs)
         mails: list[tuple[str, TeamBody]] = []
         commands: list[WorldCommand] = []

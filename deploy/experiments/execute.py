@@ -76,6 +76,9 @@ class SubprocessRunner:
         return [
             sys.executable, "-m", "deploy.cli", "run", str(toml), "--seed", str(seed),
             "--hosting", self.hosting, "--out", str(out_dir), "--quiet",
+            # No map.png per run: importing matplotlib costs ~0.5 s of each run's ~10 s;
+            # `fcoord run RUN/input.toml --seed S` redraws any run exactly.
+            "--no-map",
             *(("--scan-cache", str(self.scan_cache)) if self.scan_cache else ()),
         ]  # fmt: skip
 
