@@ -171,6 +171,7 @@ class ScanTable:
         self._first_flat = self._first.reshape(-1)
         self._built = np.zeros(n_bins, dtype=np.bool_)
         self._all_built = False
+        self._digest = ""
         self._n_within: dict[float, IntArray] = {}
         self._lut: dict[float, tuple[FloatArray, BoolArray]] = {}
         #: ``wrap[b + n_bins]`` is ``b mod n_bins`` for ``-n_bins <= b < 2 n_bins`` (a gather
@@ -206,12 +207,15 @@ class ScanTable:
 
     def digest(self) -> str:
         """A hex digest of everything the table depends on (grid, cell size, bins, range
-        and this module's table format)."""
+        and this module's table format); computed once."""
+        if self._digest:
+            return self._digest
         h = hashlib.sha256()
         h.update(f"fcoord-scantable-1 {self.rows}x{self.cols} {self.cell_size!r} ".encode())
         h.update(f"{self.n_bins} {self.range_m!r} {self._first.dtype.str}".encode())
         h.update(np.packbits(self._occ_flat).tobytes())
-        return h.hexdigest()
+        self._digest = h.hexdigest()
+        return self._digest
 
     def _cache_file(self, cache: Path) -> Path:
         return cache / f"scantable-{self.digest()[:32]}.npy"

@@ -18,6 +18,9 @@ import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 
+import numpy as np
+import numpy.typing as npt
+
 EPS = 1e-9
 
 
@@ -84,7 +87,7 @@ class Scheduler:
                 continue
             box = self.pending[to]
             box[name] = box.get(name, 0) + n
-            waking = n - min(max((lazy or {}).get(to, 0), 0), n)
+            waking = max(n - (lazy or {}).get(to, 0), 0)
             if waking:
                 self.urgent[to] += waking
 
@@ -120,3 +123,59 @@ class Scheduler:
             else:
                 soonest = min(soonest, now + self.quantum)
         return soonest
+
+
+class WatchMasks:
+    """One body's watch (``Watch`` on the wire): wake its agent when a line scan sees any
+    ``seen`` cell, ends on an obstacle in any ``hit`` cell, or is taken from inside ``box``
+    (``x0, y0, x1, y1`` metres, far edges excluded).  Cells are flat indices as
+    little-endian int32 bytes; ones off the grid are ignored.  The masks are kept and
+    reused: setting a watch marks its cells, clearing unmarks only those.
+    """
+
+    __slots__ = ("_box", "_hit", "_hit_mask", "_seen", "_seen_mask")
+
+    def __init__(self, n_cells: int) -> None:
+        self._seen_mask = np.zeros(n_cells, np.bool_)
+        self._hit_mask = np.zeros(n_cells, np.bool_)
+        self._seen = np.zeros(0, np.int64)
+        self._hit = np.zeros(0, np.int64)
+        self._box: tuple[float, float, float, float] | None = None
+
+    @property
+    def on(self) -> bool:
+        return bool(self._seen.size or self._hit.size or self._box is not None)
+
+    def set(
+        self, seen: bytes, hit: bytes, box: tuple[float, float, float, float] | None
+    ) -> None:
+        """Replace the watch (an empty one is none)."""
+        self.clear()
+        self._seen = self._cells(seen)
+        self._hit = self._cells(hit)
+        self._seen_mask[self._seen] = True
+        self._hit_mask[self._hit] = True
+        self._box = box
+
+    def _cells(self, raw: bytes) -> npt.NDArray[np.int64]:
+        c = np.frombuffer(raw, dtype="<i4").astype(np.int64)
+        return c[(c >= 0) & (c < self._seen_mask.size)]
+
+    def clear(self) -> None:
+        self._seen_mask[self._seen] = False
+        self._hit_mask[self._hit] = False
+        self._seen = self._hit = np.zeros(0, np.int64)
+        self._box = None
+
+    def fires(
+        self, x: float, y: float, seen: npt.NDArray[np.int64], hit: npt.NDArray[np.int64]
+    ) -> bool:
+        """Does a scan from ``(x, y)`` that saw ``seen`` and hit ``hit`` (flat cells)?"""
+        if self._box is not None:
+            x0, y0, x1, y1 = self._box
+            if x0 <= x < x1 and y0 <= y < y1:
+                return True
+        return bool(
+            (self._seen.size and seen.size and self._seen_mask[seen].any())
+            or (self._hit.size and hit.size and self._hit_mask[hit].any())
+        )

@@ -45,7 +45,6 @@ from protocol.messages import (
     Rejected,
     RobotObs,
     Tick,
-    Watch,
     WorldControl,
     WorldStatus,
 )
@@ -53,7 +52,7 @@ from worldsim.pacing import Pacer, Speed
 from worldsim.placement import park
 from worldsim.robots import FollowPath as SimFollow
 from worldsim.robots import RobotSpec, Stop
-from worldsim.schedule import Scheduler
+from worldsim.schedule import Scheduler, WatchMasks
 from worldsim.sim import Sim
 from worldsim.world import World
 
@@ -104,52 +103,6 @@ class _ObsBuffer:
 
 
 @dataclass(slots=True)
-class _Watching:
-    """A body's :class:`~protocol.messages.Watch` as cell masks (kept per body, reused)."""
-
-    seen_mask: npt.NDArray[np.bool_]
-    hit_mask: npt.NDArray[np.bool_]
-    seen: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    hit: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    box: tuple[float, float, float, float] | None = None
-    on: bool = False
-
-    def set(self, watch: Watch | None, n_cells: int) -> None:
-        self.clear()
-        if watch is None or watch.empty:
-            return
-        seen = np.frombuffer(watch.seen, dtype="<i4").astype(np.int64)
-        hit = np.frombuffer(watch.hit, dtype="<i4").astype(np.int64)
-        self.seen = seen[(seen >= 0) & (seen < n_cells)]
-        self.hit = hit[(hit >= 0) & (hit < n_cells)]
-        self.seen_mask[self.seen] = True
-        self.hit_mask[self.hit] = True
-        self.box = watch.box
-        self.on = True
-
-    def clear(self) -> None:
-        if self.on:
-            self.seen_mask[self.seen] = False
-            self.hit_mask[self.hit] = False
-            self.box = None
-            self.on = False
-
-    def fires(
-        self, x: float, y: float, seen: npt.NDArray[np.int64], hit: npt.NDArray[np.int64]
-    ) -> bool:
-        if not self.on:
-            return False
-        if self.box is not None:
-            x0, y0, x1, y1 = self.box
-            if x0 <= x < x1 and y0 <= y < y1:
-                return True
-        return bool(
-            (self.seen.size and seen.size and self.seen_mask[seen].any())
-            or (self.hit.size and hit.size and self.hit_mask[hit].any())
-        )
-
-
-@dataclass(slots=True)
 class SteppedWorld:
     """Superstep world over ``participants`` (every stepped agent), bodies for ``bodies``."""
 
@@ -176,7 +129,7 @@ class SteppedWorld:
     step: int = 0
     finished: str = ""
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
-    _watch: dict[str, _Watching] = field(default_factory=dict)
+    _watch: dict[str, WatchMasks] = field(default_factory=dict)
     _scratch: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, np.bool_))
     _dones: dict[str, Done] = field(default_factory=dict)
     _changed: asyncio.Event = field(default_factory=asyncio.Event)
@@ -369,12 +322,12 @@ class SteppedWorld:
     def _command(self, name: str, done: Done) -> None:
         if name not in self._obs:
             return  # a brain without a body (the manager)
-        if done.watch is not None and not done.watch.empty:
-            n = self.world.rows * self.world.cols
+        watch = done.watch
+        if watch is not None and not watch.empty:
             w = self._watch.get(name)
             if w is None:
-                w = self._watch[name] = _Watching(np.zeros(n, np.bool_), np.zeros(n, np.bool_))
-            w.set(done.watch, n)
+                w = self._watch[name] = WatchMasks(self.world.rows * self.world.cols)
+            w.set(watch.seen, watch.hit, watch.box)
         for cmd in done.commands:
             try:
                 if isinstance(cmd, FollowPath):

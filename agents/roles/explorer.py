@@ -432,11 +432,10 @@ class ExplorerBrain:
             return
         self._cover(now, commands)
 
-    def _blocked_for_planning(self, now: float, states: np.ndarray) -> BoolArray:
+    def _blocked_for_planning(self, states: np.ndarray) -> BoolArray:
         occupied = states == CellState.OCCUPIED
         extra: BoolArray = inflate(occupied, self._offsets) & ~occupied
-        self._avoid = [a for a in self._avoid if a.until > now]
-        for a in self._avoid:
+        for a in self._avoid:  # the expired ones were dropped by _cover
             extra |= a.cells
         if self.robot.drive != "tracked" and self._worlds is not None:
             tile = self._worlds.worlds[self.local_world]
@@ -526,7 +525,7 @@ class ExplorerBrain:
 
         def extra() -> BoolArray:
             if not extra_at:
-                extra_at.append(self._blocked_for_planning(now, states))
+                extra_at.append(self._blocked_for_planning(states))
             return extra_at[0]
 
         if self._path is not None and self._moving:

@@ -32,11 +32,12 @@ from agents.roles.common import pack_bog
 from agents.roles.manager import ManagerBrain
 from agents.roles.worker import WorkerBrain
 from protocol.messages import FollowPath as WireFollow
-from protocol.messages import Halt, RobotObs, Watch
+from protocol.messages import Halt, RobotObs
 from protocol.team import GroupTask, TeamBody, wakes
 from worldsim.generate import generate_world
 from worldsim.placement import park
 from worldsim.robots import EventKind, FollowPath, RobotSpec, Stop
+from worldsim.schedule import WatchMasks
 from worldsim.sim import Sim
 from worldsim.world import World
 
@@ -58,7 +59,7 @@ class _Body:
     blocked: bool = False
     has_path: bool = False
     trail_rows: int = 0
-    watch: Watch | None = None
+    watch: WatchMasks | None = None  # set with the world's size
     woken: bool = False
 
 
@@ -94,7 +95,8 @@ class Harness:
         self.sim = Sim(self.world, seed=0)
         park(self.sim, list(self.specs.values()), self.spacing_m)
         for name in sorted(self.specs):
-            self._bodies[name] = _Body(trail_rows=len(self.sim.trail_array(name)))
+            self._bodies[name] = _Body(trail_rows=len(self.sim.trail_array(name)),
+                                       watch=WatchMasks(self.world.rows * self.world.cols))
         self.faults = sorted(self.faults, key=lambda f: (f.time, f.robot))
 
     @property
@@ -146,7 +148,8 @@ class Harness:
                 self._command(name, cmd)
             b = self._bodies.get(name)
             if b is not None:
-                b.watch = out.watch if out.watch is not None and not out.watch.empty else None
+                if b.watch is not None and out.watch is not None:
+                    b.watch.set(out.watch.seen, out.watch.hit, out.watch.box)
             for to, body in out.mails:
                 self.mail_log.append((self.now, name, to, body))
                 if to in self.dead or to not in self.brains:
@@ -172,7 +175,9 @@ class Harness:
                        free_cells=np.setdiff1d(free, hit).astype("<i4").tobytes(),
                        hit_cells=hit.astype("<i4").tobytes(), scans=b.scans)
         b.free, b.hit, b.scans, b.done, b.blocked = [], [], 0, False, False
-        b.watch, b.woken = None, False
+        b.woken = False
+        if b.watch is not None:
+            b.watch.clear()
         return obs
 
     def _command(self, name: str, cmd: object) -> None:
@@ -204,7 +209,7 @@ class Harness:
         t = self._next_time(until)
         scanners = [n for n, b in sorted(self._bodies.items())
                     if b.has_path and n not in self.dead]
-        if any(self._bodies[n].watch is not None for n in scanners):
+        if any((w := self._bodies[n].watch) is not None and w.on for n in scanners):
             w = self.watch_align
             t = min(t, (math.floor(self.now / w + 1e-9) + 1) * w)
         res = self.sim.advance_until(t, until_event=True, scan_period=self.scan_period,
@@ -219,9 +224,9 @@ class Harness:
             hr, hc = scan.cells_hit
             if hr.size:
                 b.hit.append(hr.astype(np.int64) * cols + hc)
-            if b.watch is not None and _fires(b.watch, scan.pose.x, scan.pose.y,
-                                             rows.astype(np.int64) * cols + cs,
-                                             hr.astype(np.int64) * cols + hc):
+            if b.watch is not None and b.watch.fires(scan.pose.x, scan.pose.y,
+                                                     rows.astype(np.int64) * cols + cs,
+                                                     hr.astype(np.int64) * cols + hc):
                 b.woken = True
         for ev in res.events:
             b = self._bodies[ev.robot]
@@ -249,13 +254,6 @@ class Harness:
         known = brain_map != -1
         ex = self.world.explorable
         return float(np.count_nonzero(known & ex)) / max(int(np.count_nonzero(ex)), 1)
-
-
-def _fires(w: Watch, x: float, y: float, seen: np.ndarray, hit: np.ndarray) -> bool:
-    if w.box is not None and w.box[0] <= x < w.box[2] and w.box[1] <= y < w.box[3]:
-        return True
-    return bool(np.isin(seen, np.frombuffer(w.seen, "<i4")).any()
-                or np.isin(hit, np.frombuffer(w.hit, "<i4")).any())
 
 
 def group_task(world: World, **switches: object) -> GroupTask:

@@ -44,6 +44,19 @@ def mails_to(out: StepOutput, kind: type) -> dict[str, TeamBody]:
     return {to: b for to, b in out.mails if isinstance(b, kind)}
 
 
+def counting(monkeypatch: pytest.MonkeyPatch, owner: object, name: str) -> list[int]:
+    """Count calls of ``owner.name`` (a function or method), still calling it."""
+    calls: list[int] = []
+    real = getattr(owner, name)
+
+    def counted(*a: object, **k: object) -> object:
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(owner, name, counted)
+    return calls
+
+
 # -- manager ---------------------------------------------------------------------------------
 
 
@@ -375,14 +388,7 @@ def test_a_stalled_explorer_reuses_its_decision_while_nothing_changes(
 ) -> None:
     import agents.roles.explorer as explorer_module
 
-    calls: list[int] = []
-    real = explorer_module.next_goal
-
-    def counted(*a: object, **k: object) -> object:
-        calls.append(1)
-        return real(*a, **k)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(explorer_module, "next_goal", counted)
+    calls = counting(monkeypatch, explorer_module, "next_goal")
     t = task(80)
     e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
     here = RobotObs(x=2.05, y=2.05, heading=0.0, moving=False)
@@ -405,14 +411,7 @@ def test_a_stalled_explorer_reuses_its_decision_while_nothing_changes(
 def test_a_stalled_explorer_far_from_its_world_plans_its_way_once(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    calls: list[int] = []
-    real = ExplorerBrain._travel_plan
-
-    def counted(self: ExplorerBrain, *a: object) -> object:
-        calls.append(1)
-        return real(self, *a)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(ExplorerBrain, "_travel_plan", counted)
+    calls = counting(monkeypatch, ExplorerBrain, "_travel_plan")
     t = task(80)
     e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
     far = RobotObs(x=0.55, y=0.55, heading=0.0, moving=False)

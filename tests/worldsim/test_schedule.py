@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from protocol.team import Achievement, AreaAssign, ExplorerState, Patch, PatchAck, Progress, wakes
-from worldsim.schedule import Scheduler
+from worldsim.schedule import Scheduler, WatchMasks
 
 
 def started(*names: str) -> Scheduler:
@@ -13,15 +15,25 @@ def started(*names: str) -> Scheduler:
     for n in names:
         s.ready(n)
     for n in s.due(0.0):
-        s.release(n)
-        s.done(n, {}, wake_at=-1.0)  # sleep until something happens
+        answer(s, n)  # sleep until something happens
     return s
+
+
+def answer(
+    s: Scheduler,
+    name: str,
+    sent: dict[str, int] | None = None,
+    wake_at: float = -1.0,
+    lazy: dict[str, int] | None = None,
+) -> None:
+    """Release ``name`` and record its Done."""
+    s.release(name)
+    s.done(name, sent or {}, wake_at=wake_at, lazy=lazy)
 
 
 def test_waking_mail_makes_its_receiver_due_one_quantum_later() -> None:
     s = started("a", "b")
-    s.release("a")
-    s.done("a", {"b": 2}, wake_at=-1.0)
+    answer(s, "a", {"b": 2})
     assert s.next_time(1.0) == 1.5
     assert s.due(1.5) == ["b"]
     assert s.release("b") == {"a": 2}
@@ -29,13 +41,11 @@ def test_waking_mail_makes_its_receiver_due_one_quantum_later() -> None:
 
 def test_lazy_mail_waits_for_the_receivers_next_release() -> None:
     s = started("a", "b")
-    s.release("a")
-    s.done("a", {"b": 3}, wake_at=-1.0, lazy={"b": 3})
+    answer(s, "a", {"b": 3}, lazy={"b": 3})
     assert s.due(1.5) == []
     assert s.next_time(1.5) == math.inf  # nothing would ever wake b
     # b wakes for its own reasons later, or for a waking mail: then it gets everything.
-    s.release("a")
-    s.done("a", {"b": 1}, wake_at=-1.0)
+    answer(s, "a", {"b": 1})
     assert s.due(2.0) == ["b"]
     assert s.release("b") == {"a": 4}
     assert s.due(2.5) == []
@@ -43,10 +53,8 @@ def test_lazy_mail_waits_for_the_receivers_next_release() -> None:
 
 def test_lazy_mail_rides_along_with_a_wake_time() -> None:
     s = started("a", "b")
-    s.release("b")
-    s.done("b", {}, wake_at=10.0)
-    s.release("a")
-    s.done("a", {"b": 2}, wake_at=-1.0, lazy={"b": 2})
+    answer(s, "b", wake_at=10.0)
+    answer(s, "a", {"b": 2}, lazy={"b": 2})
     assert s.next_time(1.0) == 10.0
     assert s.due(10.0) == ["b"]
     assert s.release("b") == {"a": 2}
@@ -54,18 +62,15 @@ def test_lazy_mail_rides_along_with_a_wake_time() -> None:
 
 def test_a_lazy_count_above_the_sent_count_cannot_hide_waking_mail() -> None:
     s = started("a", "b")
-    s.release("a")
-    s.done("a", {"b": 1}, wake_at=-1.0, lazy={"b": 5})  # nonsense: treated as all lazy
+    answer(s, "a", {"b": 1}, lazy={"b": 5})  # nonsense: treated as all lazy
     assert s.due(1.0) == []
-    s.release("a")
-    s.done("a", {"b": 2}, wake_at=-1.0, lazy={"b": 1})
+    answer(s, "a", {"b": 2}, lazy={"b": 1})
     assert s.due(1.0) == ["b"]
 
 
 def test_a_vanished_agent_keeps_no_mail() -> None:
     s = started("a", "b")
-    s.release("a")
-    s.done("a", {"b": 1}, wake_at=-1.0)
+    answer(s, "a", {"b": 1})
     s.vanish("b")
     assert s.due(1.0) == [] and "b" not in s.pending and "b" not in s.urgent
 
@@ -84,33 +89,30 @@ def test_which_mails_wake() -> None:
 
 
 def test_a_watch_fires_on_its_box_its_seen_cells_and_its_hit_cells_only() -> None:
-    import numpy as np
-
-    from protocol.messages import Watch
-    from worldsim.server import _Watching
-
     n = 100
-    w = _Watching(np.zeros(n, np.bool_), np.zeros(n, np.bool_))
+    w = WatchMasks(n)
     none = np.zeros(0, np.int64)
 
     def cells(*c: int) -> np.ndarray:
         return np.asarray(c, dtype=np.int64)
 
+    def raw(*c: int) -> bytes:
+        return cells(*c).astype("<i4").tobytes()
+
     assert not w.fires(0.5, 0.5, cells(1, 2), cells(3))  # no watch yet
-    w.set(Watch(seen=cells(7).astype("<i4").tobytes(), hit=cells(20, 21).astype("<i4").tobytes(),
-                box=(2.0, 2.0, 3.0, 3.0)), n)
+    w.set(raw(7), raw(20, 21), (2.0, 2.0, 3.0, 3.0))
     assert not w.fires(0.5, 0.5, cells(1, 2, 20), cells(3))  # 20 seen, but not hit
     assert w.fires(0.5, 0.5, cells(7), none)  # the goal seen
     assert w.fires(0.5, 0.5, cells(21), cells(21))  # an obstacle on the path
     assert w.fires(2.5, 2.9, none, none)  # inside the box
     assert not w.fires(3.0, 2.5, none, none)  # the box's far edges are outside
     # A new watch replaces the old one entirely; clearing leaves nothing behind.
-    w.set(Watch(seen=cells(9).astype("<i4").tobytes()), n)
+    w.set(raw(9), b"", None)
     assert not w.fires(2.5, 2.5, cells(7), cells(21))
     assert w.fires(0.0, 0.0, cells(9), none)
     w.clear()
     assert not w.fires(0.0, 0.0, cells(9), none)
-    assert not w.seen_mask.any() and not w.hit_mask.any()
+    assert not w.on and not w._seen_mask.any() and not w._hit_mask.any()
     # Cells off the grid are ignored, not an error.
-    w.set(Watch(seen=cells(-1, 10_000, 5).astype("<i4").tobytes()), n)
+    w.set(raw(-1, 10_000, 5), b"", None)
     assert w.fires(0.0, 0.0, cells(5), none)
