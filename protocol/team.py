@@ -139,13 +139,20 @@ class AreaAssign(_Body):
 
 
 class ExplorerState(_Body):
-    """Explorer → planner: where it is and whether its local world is finished."""
+    """Explorer → planner: where it is and whether its local world is finished.
+
+    ``periodic``: sent only because a T_m boundary came, nothing changed since the last
+    one.  ``sent_at`` is the sim time it was sent: a report that asks nothing (see
+    :func:`wakes`) may be read a whole T_m later, and the planner's "not heard from" clock
+    must not run late by that much.  ``None`` (tests) means "when read"."""
 
     type: Literal["explorer_state"] = "explorer_state"
     local_world: Annotated[int, Field(ge=-1, le=10**6)]
     done: bool
     x: Real
     y: Real
+    periodic: bool = False
+    sent_at: Real | None = None
 
 
 class Progress(_Body):
@@ -176,11 +183,21 @@ def wakes(body: _Body) -> bool:
     and progress that is not the end.  Everything that asks for a decision wakes.
     Without this, an explorer's patch woke the manager, whose acknowledgement woke the
     explorer, whose next patch woke the manager: a superstep every quantum for ever.
+
+    Also deferred: task scores (the planner reads them only when it assigns, and whatever
+    wakes it to assign delivers them first) and an explorer's state that asks for nothing:
+    its answer to an assignment, and every periodic report (an explorer left without a
+    world is looked at again at the planner's own boundary anyway).  Both came one
+    quantum after every T_m boundary; waking the planner for them cost a superstep per
+    T_m in which it decided nothing — half of all supersteps once exploration has
+    stalled (a run that goes to its timeout).
     """
-    if isinstance(body, PatchAck | Patch | Achievement):
+    if isinstance(body, PatchAck | Patch | Achievement | TaskScores):
         return False
     if isinstance(body, Progress):
         return body.finished
+    if isinstance(body, ExplorerState):
+        return not body.periodic and (body.done or body.local_world < 0)
     return True
 
 

@@ -253,13 +253,14 @@ class ExplorerBrain:
                 self._on_area(body)
         self._act(now, inp.obs, commands)
         self._patches(now, mails)
-        if now >= self._next_report - 1e-9:
-            self._state_dirty = True
+        due = now >= self._next_report - 1e-9
+        if due:
             self._next_report = next_boundary(now, self.task.period_s)
-        if self._state_dirty and self.planner:
+        if (due or self._state_dirty) and self.planner:
             x, y = self._pose
-            mails.append((self.planner, ExplorerState(local_world=self.local_world,
-                                                      done=self.mode == "done", x=x, y=y)))
+            mails.append((self.planner, ExplorerState(
+                local_world=self.local_world, done=self.mode == "done", x=x, y=y,
+                periodic=not self._state_dirty, sent_at=now)))
             self._state_dirty = False
         watch = self._watch()
         return StepOutput(mails=tuple(mails), commands=tuple(commands),

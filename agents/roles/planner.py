@@ -237,7 +237,8 @@ class PlannerBrain:
     def _on_state(self, name: str, body: ExplorerState) -> None:
         e = self._info[name]
         e.heard = True
-        e.last_heard = self._last if self._last is not None else 0.0
+        heard = self._last if self._last is not None else 0.0
+        e.last_heard = max(e.last_heard, heard if body.sent_at is None else body.sent_at)
         e.cell = cell_of(body.x, body.y, self.task.cell_size, self.shape)
         if body.done:
             if body.local_world >= 0:

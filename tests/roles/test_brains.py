@@ -246,6 +246,20 @@ def test_planner_adopts_the_worlds_explorers_hold_when_it_takes_over() -> None:
     assert areas["d2"].local_world not in (2, -1)
 
 
+def test_planner_dates_a_late_read_report_by_when_it_was_sent() -> None:
+    """A periodic report does not wake the planner, so it may be read a T_m late; the
+    explorer counts as heard from when it sent it, not when the planner read it."""
+    p = planner(task(80), ("d1",))
+    p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    late = ExplorerState(local_world=-1, done=False, x=4.0, y=4.0, periodic=True, sent_at=10.0)
+    p.step(StepInput(1, 20.0, mails=(("d1", late),)))
+    assert p._info["d1"].last_heard == 10.0
+    assert p._silent(p._info["d1"], 30.5)  # 2 T_m after it was sent
+    undated = ExplorerState(local_world=-1, done=False, x=4.0, y=4.0)
+    p.step(StepInput(2, 30.0, mails=(("d1", undated),)))
+    assert p._info["d1"].last_heard == 30.0 and not p._silent(p._info["d1"], 30.5)
+
+
 # -- worker and explorer ----------------------------------------------------------------------
 
 
@@ -282,6 +296,23 @@ def test_a_spare_sleeps_through_boundaries_and_reports_once_it_works() -> None:
     (rep,) = mails_to(out, Achievement).values()
     assert isinstance(rep, Achievement)
     assert (rep.interval, rep.t0, rep.t1) == (4, 30.0, 40.0)
+
+
+def test_an_explorer_marks_a_report_with_nothing_new_as_periodic() -> None:
+    t = task(80, period_s=10.0)
+    w = WorkerBrain("d1", TEAM)
+    obs = RobotObs(x=4.0, y=4.0, heading=0.0, moving=False)
+    out = w.step(StepInput(0, 0.0, mails=(("gm", Assign(epoch=1, tasks=("explorer",),
+                                                         planner="m1", task=t)),), obs=obs))
+    first = mails_to(out, ExplorerState)["m1"]
+    assert isinstance(first, ExplorerState)
+    assert not first.periodic and first.sent_at == 0.0  # asks for a world: wakes
+    none = AreaAssign(epoch=1, local_world=-1)
+    w.step(StepInput(1, 1.0, mails=(("m1", none),), obs=obs))
+    out = w.step(StepInput(2, 10.0, obs=obs))
+    again = mails_to(out, ExplorerState)["m1"]
+    assert isinstance(again, ExplorerState)
+    assert again.periodic and again.local_world == -1 and again.sent_at == 10.0
 
 
 def test_worker_reports_achievement_every_interval() -> None:

@@ -6,7 +6,16 @@ import math
 
 import numpy as np
 
-from protocol.team import Achievement, AreaAssign, ExplorerState, Patch, PatchAck, Progress, wakes
+from protocol.team import (
+    Achievement,
+    AreaAssign,
+    ExplorerState,
+    Patch,
+    PatchAck,
+    Progress,
+    TaskScores,
+    wakes,
+)
 from worldsim.schedule import Scheduler, WatchMasks
 
 
@@ -83,6 +92,19 @@ def test_which_mails_wake() -> None:
     assert not wakes(PatchAck(seq=1))
     assert not wakes(Patch(seq=1, cells=b"", states=b""))
     assert not wakes(Achievement(interval=1, t0=0.0, t1=10.0, entries=()))
+    assert not wakes(TaskScores(epoch=1, scores={"d1": 0.5}))
+
+
+def test_an_explorer_state_wakes_its_planner_only_when_it_asks_for_a_world() -> None:
+    def state(world: int, done: bool, periodic: bool = False) -> ExplorerState:
+        return ExplorerState(local_world=world, done=done, x=0.0, y=0.0, periodic=periodic)
+
+    assert wakes(state(3, done=True))  # finished its world
+    assert wakes(state(-1, done=False))  # has none
+    assert not wakes(state(3, done=False))  # took the world it was given
+    # the same, repeated at a T_m boundary: the planner looks again at its own boundary
+    assert not wakes(state(3, done=True, periodic=True))
+    assert not wakes(state(-1, done=False, periodic=True))
 
 
 # -- a body's watch, as the world server keeps it ------------------------------------------------
