@@ -172,8 +172,9 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
 
 
 def demo_speed(scenario: Scenario, minutes: float) -> float:
-    """Pacing for the demo: the expected exploration time (5.4 × the lower bound of the
-    default team's initial explorers, a rough figure from our runs) over the target."""
+    """Pacing for the demo: the expected exploration time (7 × the lower bound of the
+    default team's initial explorers: the default scenario completes at 1 027 s against a
+    bound of 149 s) over the target."""
     from agents.coordination import devolve, select_manager
     from deploy.run import lower_bound_s, make_world
     from deploy.scenario import resolve_team
@@ -183,7 +184,7 @@ def demo_speed(scenario: Scenario, minutes: float) -> float:
     world = make_world(scenario, scenario.seed, None)
     alloc = devolve(team, exclude=[select_manager(team)])
     lb = lower_bound_s(world, team, list(alloc.assignment.get("explorer", ())))
-    return max(1.0, round(5.4 * lb / (60.0 * minutes), 1))
+    return max(1.0, round(7.0 * lb / (60.0 * minutes), 1))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

@@ -233,12 +233,16 @@ class SteppedWorld:
             if now >= self.timeout_s - 1e-9:
                 self.finished = "timeout"
                 break
-            delay = pacer.delay(t_next)
-            if delay > 0:
-                await asyncio.sleep(delay)
             t0 = time.perf_counter()
             self._advance(max(t_next, now))
             self.wall["physics"] += time.perf_counter() - t0
+            # Paced: wait for the sim time physics reached, not the one it aimed at.  An
+            # event stops it early, often seconds before the next scheduled time; sleeping
+            # for that one first released the event late, and every lag over the pacer's
+            # limit was given up for good (the demo ran 13 % slower than its pace).
+            delay = pacer.delay(self.sim.now)
+            if delay > 0:
+                await asyncio.sleep(delay)
         self.write_truth()
         while True:  # stay up (and keep answering status) until the driver stops us
             self._status(rt, "finished", detail=self.finished)
