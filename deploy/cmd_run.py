@@ -244,6 +244,7 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
             r = run_sync(opts)
         except RunError as exc:
             raise CliError(str(exc)) from exc
+        truth = json.loads((Path(tmp) / "truth.json").read_text(encoding="utf-8"))
     print(
         json.dumps(
             {
@@ -253,6 +254,12 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 "run_wall_s": r["timing"]["run_wall_s"],
                 "setup_wall_s": r["timing"]["setup_wall_s"],
                 "steps": r["steps"],
+                # where the run's wall time went: waiting for the released robots (their
+                # brains and the round trips) and the world's physics and sensing
+                "releases": truth["releases"],
+                "watch_wakes": truth["watch_wakes"],
+                "wall_release_s": truth["wall_release_s"],
+                "wall_physics_s": truth["wall_physics_s"],
                 "explored_fraction": r["explored_fraction"],
                 "timed_out": r["timed_out"],
                 "goal": 1000,

@@ -15,6 +15,7 @@ import pytest
 
 from deploy.run import RunOptions, run_sync
 from deploy.scenario import parse_scenario
+from tests.integration.conftest import cli
 
 pytestmark = pytest.mark.integration
 
@@ -145,3 +146,16 @@ def test_same_seed_same_results_in_both_hostings(tmp_path: Path) -> None:
         for f in r.get("failures_injected", []):
             f.pop("detect_ms", None)
     assert a == b
+
+
+def test_bench_team_reports_its_rate_and_where_the_wall_time_went() -> None:
+    done = cli("bench", "team", "--hosting", "tasks", "--timeout", "30")
+    assert done.returncode == 0, done.stderr
+    r = json.loads(done.stdout)
+    assert r["sim_s"] == 30.0 and r["timed_out"]
+    assert r["sim_seconds_per_wall_second"] == pytest.approx(30.0 / r["run_wall_s"], rel=0.02)
+    assert r["steps"] > 0 and r["releases"] >= r["steps"]
+    # measured by the world, which starts stepping as soon as every robot is ready (during
+    # the driver's set-up): both lie within set-up plus run
+    assert r["wall_release_s"] > 0 and r["wall_physics_s"] > 0
+    assert r["wall_release_s"] + r["wall_physics_s"] <= r["setup_wall_s"] + r["run_wall_s"]
