@@ -14,6 +14,7 @@ from pathlib import Path
 
 import msgpack
 import pytest
+import zenoh
 
 from deploy.launcher import Deployment, pid_alive
 from protocol.codec import encode
@@ -131,9 +132,12 @@ async def test_malformed_and_foreign_messages_are_counted_and_dropped(
         k.clock,
         k.events,
     ]
+    # Blocking puts: a burst with 5 MB payloads in it may overrun the default (dropping)
+    # congestion control, and a message Zenoh drops is one no agent could count.
+    block = zenoh.CongestionControl.BLOCK
     for key in subscribed:
         for payload in bad_payloads:
-            d.session.put(key, payload)
+            d.session.put(key, payload, congestion_control=block)
     # A well-formed pulse that lies about its sender.
     d.session.put(
         k.pulse("d1"), encode(Pulse(sender="d2", tier="daughter", seq=1, sim_time=0), team)
