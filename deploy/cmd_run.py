@@ -78,7 +78,12 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--minutes", type=float, default=2.0, help="target wall time (default 2)")
     p.add_argument("--speed", type=_speed, help="override the pacing ('max' or sim s per wall s)")
     p.add_argument("--out", type=Path, help="run directory (default: ./runs/demo-<time>)")
-    p.add_argument("--hosting", choices=("processes", "tasks"), default="processes")
+    p.add_argument(
+        "--hosting",
+        choices=("processes", "tasks"),
+        default="processes",
+        help="one OS process per robot (default) or one asyncio task per robot",
+    )
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("scenario", help="scenario files")
@@ -89,10 +94,24 @@ def register(sub: Any, bench_sub: Any) -> None:
     q.add_argument("file", type=Path)
     q.set_defaults(func=cmd_scenario_check)
 
-    b = bench_sub.add_parser("team", help="sim seconds per wall second of a live team")
-    b.add_argument("--hosting", choices=("processes", "tasks"), default="processes")
-    b.add_argument("--timeout", type=float, default=3000.0, help="sim seconds to run at most")
-    b.add_argument("--seed", type=int, default=1)
+    b = bench_sub.add_parser(
+        "team",
+        help="sim seconds per wall second of a live team",
+        description="Run the default scenario without its scripted failures (1 planner, 3 "
+        "explorers and spares, 38.4 m world) at full speed to completion and print one JSON "
+        "object: sim_seconds_per_wall_second (the goal is 1000), supersteps, releases, and "
+        "the wall seconds spent waiting for released robots and in physics.",
+    )
+    b.add_argument(
+        "--hosting",
+        choices=("processes", "tasks"),
+        default="processes",
+        help="one OS process per robot (default) or one asyncio task per robot",
+    )
+    b.add_argument(
+        "--timeout", type=float, default=3000.0, help="sim seconds to run at most (default 3000)"
+    )
+    b.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
     b.add_argument("--json", action="store_true", help="print JSON (the default)")
     b.set_defaults(func=cmd_bench_team)
 

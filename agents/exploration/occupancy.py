@@ -101,6 +101,7 @@ class OccupancyMap:
     __slots__ = (
         "_clamp",
         "_free_step",
+        "_has_pending",
         "_hit_step",
         "_logodds",
         "_merged",
@@ -144,6 +145,7 @@ class OccupancyMap:
         self._observed = np.zeros(self.shape, dtype=np.bool_)
         self._pending = np.zeros(self.shape, dtype=np.int32)
         self._pending_mask = np.zeros(self.shape, dtype=np.bool_)
+        self._has_pending = False  # an explorer takes a patch every step, most of them empty
         self._seq = 0
         self._revision = 0
         self._merged: dict[str, set[int]] = {}
@@ -181,6 +183,7 @@ class OccupancyMap:
         flat_pending = self._pending.reshape(-1)
         flat_pending[idx] += delta
         self._pending_mask.reshape(-1)[idx] = True
+        self._has_pending = self._has_pending or bool(idx.size)
         return int(idx.size)
 
     def _flat(self, rows: npt.ArrayLike, cols: npt.ArrayLike, name: str) -> npt.NDArray[np.int64]:
@@ -209,9 +212,13 @@ class OccupancyMap:
         Resets the pending set; the patch gets the next ``seq`` of this map's ``source``.
         Cells learnt through :meth:`merge` are never re-sent.
         """
-        idx = np.flatnonzero(self._pending_mask)
-        deltas = self._pending.reshape(-1)[idx]
         self._seq += 1
+        if not self._has_pending:
+            return MapPatch(source=self.source, seq=self._seq, shape=self.shape,
+                            indices=(), deltas=())
+        idx = np.flatnonzero(self._pending_mask)
+        flat = self._pending.reshape(-1)
+        deltas = flat[idx]
         patch = MapPatch(
             source=self.source,
             seq=self._seq,
@@ -219,8 +226,9 @@ class OccupancyMap:
             indices=tuple(idx.tolist()),
             deltas=tuple(deltas.tolist()),
         )
-        self._pending.fill(0)
-        self._pending_mask.fill(False)
+        flat[idx] = 0  # only what was written: cheaper than clearing the grid
+        self._pending_mask.reshape(-1)[idx] = False
+        self._has_pending = False
         return patch
 
     def merge(self, patch: MapPatch) -> bool:
