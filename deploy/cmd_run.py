@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import shutil
 import sys
 import tempfile
 import time
@@ -138,7 +140,7 @@ def _progress_line(p: dict[str, Any]) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     scenario, base = _load(args.scenario)
     if args.timeout is not None:
-        if args.timeout <= 0:
+        if not (args.timeout > 0 and math.isfinite(args.timeout)):
             raise CliError(f"--timeout must be > 0 sim seconds, got {args.timeout}")
         scenario = scenario.model_copy(
             update={"run": scenario.run.model_copy(update={"timeout_s": args.timeout})}
@@ -253,17 +255,20 @@ def cmd_scenario_check(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_team(args: argparse.Namespace) -> int:
+    if not (args.timeout > 0 and math.isfinite(args.timeout)):
+        raise CliError(f"--timeout must be > 0 sim seconds, got {args.timeout}")
     scenario = default_scenario().model_copy(update={"failures": ()})
     scenario = scenario.model_copy(
         update={"run": scenario.run.model_copy(update={"timeout_s": args.timeout, "speed": "max"})}
     )
-    with tempfile.TemporaryDirectory(prefix="fcoord-bench-team-") as tmp:
-        opts = RunOptions(scenario=scenario, out=Path(tmp), seed=args.seed, hosting=args.hosting)
-        try:
-            r = run_sync(opts)
-        except RunError as exc:
-            raise CliError(str(exc)) from exc
-        truth = json.loads((Path(tmp) / "truth.json").read_text(encoding="utf-8"))
+    tmp = Path(tempfile.mkdtemp(prefix="fcoord-bench-team-"))
+    opts = RunOptions(scenario=scenario, out=tmp, seed=args.seed, hosting=args.hosting)
+    try:
+        r = run_sync(opts)
+    except RunError as exc:  # its message may name a log in the run directory: keep it
+        raise CliError(f"{exc} (run directory kept: {tmp})") from exc
+    truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
+    shutil.rmtree(tmp, ignore_errors=True)
     print(
         json.dumps(
             {

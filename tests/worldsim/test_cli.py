@@ -64,3 +64,19 @@ def test_bench_world_quick(capsys: pytest.CaptureFixture[str]) -> None:
     out = json.loads(capsys.readouterr().out)
     assert out["rays_per_s"] > 0 and out["physics_sim_s_per_wall_s"] > 0
     assert out["physics_only_sim_s_per_wall_s"] > 0
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["bench", "team", "--timeout", "-5"],
+        ["bench", "team", "--timeout", "nan"],
+        ["run", "--timeout", "nan"],
+        ["run", "--timeout", "0"],
+    ],
+)
+def test_a_timeout_that_is_not_positive_is_refused_before_anything_starts(
+    args: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(args) == 2
+    assert "--timeout must be > 0 sim seconds" in capsys.readouterr().err
