@@ -187,10 +187,10 @@ def wakes(body: _Body) -> bool:
     Also deferred: task scores (the planner reads them only when it assigns, and whatever
     wakes it to assign delivers them first) and an explorer's state that asks for nothing:
     its answer to an assignment, and every periodic report (an explorer left without a
-    world is looked at again at the planner's own boundary anyway).  Both came one
-    quantum after every T_m boundary; waking the planner for them cost a superstep per
-    T_m in which it decided nothing — half of all supersteps once exploration has
-    stalled (a run that goes to its timeout).
+    world is looked at again at the planner's own boundary anyway).  Both came after
+    every T_m boundary and woke the planner to decide nothing: a release per T_m, and a
+    superstep of its own where the task scores came (they arrive a quantum after the
+    manager's step).  Table 1 runs take 15–20 % fewer supersteps without them.
     """
     if isinstance(body, PatchAck | Patch | Achievement | TaskScores):
         return False
