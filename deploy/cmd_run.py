@@ -281,6 +281,7 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 # where the run's wall time went: waiting for the released robots (their
                 # brains and the round trips) and the world's physics and sensing
                 "releases": truth["releases"],
+                "resent_releases": truth["resent_releases"],  # unanswered within 0.2 s+
                 "watch_wakes": truth["watch_wakes"],
                 "wall_release_s": truth["wall_release_s"],
                 "wall_physics_s": truth["wall_physics_s"],
