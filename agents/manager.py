@@ -102,7 +102,7 @@ class Manager:
                         health=self._health_facts,
                         on_output=self._on_output,
                         in_thread=self.brain_thread,
-                        peers=tuple(r.name for r in self.team.robots if r.name != rt.name),
+                        peers=self.team.peers_of(rt.name),
                     )
                     tg.create_task(stepper.run(rt))
         finally:

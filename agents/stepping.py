@@ -124,8 +124,7 @@ class Stepper:
             failed=failed,
             readmitted=readmitted,
         )
-        # In a thread: a long planning step must not stop this agent's pulses (the GIL
-        # is handed back every few ms), and the step is awaited, so order is unchanged.
+        # Awaited either way (see in_thread), so the order of steps is unchanged.
         if self.in_thread:
             out = await asyncio.to_thread(self.brain.step, inp)
         else:

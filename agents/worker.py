@@ -46,7 +46,7 @@ class Worker:
         self._rt = rt
         rt.subscribe(rt.keys.cmd(rt.name), self.on_command)
         rt.subscribe(rt.keys.operator_cmd(rt.name), self.on_command)
-        peers = tuple(r.name for r in self.team.robots if r.name != rt.name) if self.team else ()
+        peers = self.team.peers_of(rt.name) if self.team else ()
         stepper = Stepper(
             self.brain_factory(rt.name, self.team), in_thread=self.brain_thread, peers=peers
         )

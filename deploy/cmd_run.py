@@ -41,12 +41,7 @@ def register(sub: Any, bench_sub: Any) -> None:
     )
     p.add_argument("scenario", nargs="?", type=Path, help="scenario file (TOML)")
     p.add_argument("--seed", type=int, help="world and failure draw seed (default: the scenario's)")
-    p.add_argument(
-        "--hosting",
-        choices=("processes", "tasks"),
-        default="processes",
-        help="one OS process per robot (default) or one asyncio task per robot",
-    )
+    _add_hosting(p)
     p.add_argument(
         "--speed",
         type=_speed,
@@ -80,12 +75,7 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--minutes", type=float, default=2.0, help="target wall time (default 2)")
     p.add_argument("--speed", type=_speed, help="override the pacing ('max' or sim s per wall s)")
     p.add_argument("--out", type=Path, help="run directory (default: ./runs/demo-<time>)")
-    p.add_argument(
-        "--hosting",
-        choices=("processes", "tasks"),
-        default="processes",
-        help="one OS process per robot (default) or one asyncio task per robot",
-    )
+    _add_hosting(p)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("scenario", help="scenario files")
@@ -104,18 +94,27 @@ def register(sub: Any, bench_sub: Any) -> None:
         "object: sim_seconds_per_wall_second (the goal is 1000), supersteps, releases, and "
         "the wall seconds spent waiting for released robots and in physics.",
     )
-    b.add_argument(
-        "--hosting",
-        choices=("processes", "tasks"),
-        default="processes",
-        help="one OS process per robot (default) or one asyncio task per robot",
-    )
+    _add_hosting(b)
     b.add_argument(
         "--timeout", type=float, default=3000.0, help="sim seconds to run at most (default 3000)"
     )
     b.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
     b.add_argument("--json", action="store_true", help="print JSON (the default)")
     b.set_defaults(func=cmd_bench_team)
+
+
+def _add_hosting(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--hosting",
+        choices=("processes", "tasks"),
+        default="processes",
+        help="one OS process per robot (default) or one asyncio task per robot",
+    )
+
+
+def _check_timeout(timeout: float) -> None:
+    if not (timeout > 0 and math.isfinite(timeout)):
+        raise CliError(f"--timeout must be > 0 sim seconds, got {timeout}")
 
 
 def _load(path: Path | None) -> tuple[Scenario, Path | None]:
@@ -140,8 +139,7 @@ def _progress_line(p: dict[str, Any]) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     scenario, base = _load(args.scenario)
     if args.timeout is not None:
-        if not (args.timeout > 0 and math.isfinite(args.timeout)):
-            raise CliError(f"--timeout must be > 0 sim seconds, got {args.timeout}")
+        _check_timeout(args.timeout)
         scenario = scenario.model_copy(
             update={"run": scenario.run.model_copy(update={"timeout_s": args.timeout})}
         )
@@ -255,8 +253,7 @@ def cmd_scenario_check(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_team(args: argparse.Namespace) -> int:
-    if not (args.timeout > 0 and math.isfinite(args.timeout)):
-        raise CliError(f"--timeout must be > 0 sim seconds, got {args.timeout}")
+    _check_timeout(args.timeout)
     scenario = default_scenario().model_copy(update={"failures": ()})
     scenario = scenario.model_copy(
         update={"run": scenario.run.model_copy(update={"timeout_s": args.timeout, "speed": "max"})}

@@ -72,7 +72,8 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _port_open(port: int) -> bool:
+def port_open(port: int) -> bool:
+    """Does something accept TCP connections on 127.0.0.1:``port`` (a router, say)?"""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.settimeout(0.2)
         return s.connect_ex(("127.0.0.1", port)) == 0
@@ -172,7 +173,7 @@ class Deployment:
                 [sys.executable, "-m", "deploy.router", "--listen", self.endpoint],
             )
         deadline = time.monotonic() + 10
-        while not _port_open(port):
+        while not port_open(port):
             if self.children["router"].poll() is not None or time.monotonic() > deadline:
                 raise DeployError(
                     f"router did not start on {self.endpoint}: see {self._log('router')}"

@@ -283,6 +283,10 @@ class TeamConfig(_Frozen):
                 return robot
         raise KeyError(name)
 
+    def peers_of(self, name: str) -> tuple[str, ...]:
+        """Every other robot of the team: whom ``name`` may mail."""
+        return tuple(r.name for r in self.robots if r.name != name)
+
     def task(self, name: str) -> TaskConfig:
         """The task called ``name`` (KeyError if none)."""
         for task in self.tasks:

@@ -68,6 +68,7 @@ from agents.roles.common import (
     cell_of,
     clearance_cells,
     decode_cells,
+    encode_cells,
     follow,
     inflate,
     next_boundary,
@@ -691,11 +692,10 @@ class ExplorerBrain:
         rr = (rest[:, None, 0] + off[None, :, 0]).reshape(-1)
         cc = (rest[:, None, 1] + off[None, :, 1]).reshape(-1)
         ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
-        hit = np.unique(rr[ok] * cols + cc[ok]).astype("<i4")
-        seen = b""
-        if self._goal is not None:
-            seen = np.asarray([self._goal[0] * cols + self._goal[1]], dtype="<i4").tobytes()
-        return Watch(seen=seen, hit=hit.tobytes())
+        hit = encode_cells(np.unique(rr[ok] * cols + cc[ok]))
+        goal = self._goal
+        seen = b"" if goal is None else encode_cells([goal[0] * cols + goal[1]])
+        return Watch(seen=seen, hit=hit)
 
 
 def _remaining(path: GridPath, here: Cell) -> int:

@@ -43,6 +43,32 @@ capabilities.sense = {{ laser = 4.0 }}
 ROBOTS = ("gm", "m1", "d1", "d2", "d3")
 
 
+T_M = 10.0
+
+
+def small_scenario(
+    failures: str = "", tr: bool = True, ts: bool = True, timeout: float = 3000, size: float = 9.6
+) -> str:
+    return f"""
+name = "small"
+seed = 3
+[world]
+size_m = {size}
+cell_size = 0.1
+obstacles = 0.05
+bog = 0.0
+[team]
+quantities = {{ explorer = 2 }}
+[run]
+timeout_s = {timeout}
+[feedback]
+tr_feedback = {str(tr).lower()}
+task_score_feedback = {str(ts).lower()}
+period_s = {T_M}
+{failures}
+"""
+
+
 @pytest.fixture
 def small_team(tmp_path: Path) -> Path:
     path = tmp_path / "small_team.toml"

@@ -8,7 +8,6 @@ the run must come out as ``fcoord run`` gives it.
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -18,37 +17,19 @@ from typing import IO, Any
 
 import pytest
 
-from deploy.launcher import free_port
+from deploy.launcher import free_port, port_open
 from deploy.run import RunOptions, run_sync
 from deploy.scenario import parse_scenario
+from tests.integration.conftest import small_scenario
 
 pytestmark = pytest.mark.integration
-
-SCENARIO = """
-name = "split"
-seed = 3
-[world]
-size_m = 9.6
-obstacles = 0.05
-bog = 0.0
-[team]
-quantities = { explorer = 2 }
-[run]
-timeout_s = 3000
-[feedback]
-period_s = 10.0
-"""
 
 
 def _wait_port(port: int, within: float = 15.0) -> None:
     deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            s.settimeout(0.2)
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
+    while not port_open(port):
+        assert time.monotonic() < deadline, f"no router on port {port} after {within} s"
         time.sleep(0.1)
-    raise AssertionError(f"no router on port {port} after {within} s")
 
 
 def _truth(path: Path) -> dict[str, Any]:
@@ -62,7 +43,7 @@ def test_agents_started_by_hand_on_two_linked_routers_run_as_fcoord_run_does(
     # The reference run writes what the README says to copy: scenario.json (naming the
     # world files) and team.toml.
     ref = tmp_path / "ref"
-    scenario = parse_scenario(SCENARIO, source="test")
+    scenario = parse_scenario(small_scenario(), source="test")
     run_sync(RunOptions(scenario=scenario, out=ref, seed=3, hosting="tasks", draw_map=False))
     team = ref / "team.toml"
     robots = tomllib.loads(team.read_text(encoding="utf-8"))["robots"]

@@ -15,35 +15,9 @@ import pytest
 
 from deploy.run import RunOptions, run_sync
 from deploy.scenario import parse_scenario
-from tests.integration.conftest import cli
+from tests.integration.conftest import T_M, cli, small_scenario
 
 pytestmark = pytest.mark.integration
-
-T_M = 10.0
-
-
-def small_scenario(
-    failures: str = "", tr: bool = True, ts: bool = True, timeout: float = 3000, size: float = 9.6
-) -> str:
-    return f"""
-name = "small"
-seed = 3
-[world]
-size_m = {size}
-cell_size = 0.1
-obstacles = 0.05
-bog = 0.0
-[team]
-quantities = {{ explorer = 2 }}
-[run]
-timeout_s = {timeout}
-[feedback]
-tr_feedback = {str(tr).lower()}
-task_score_feedback = {str(ts).lower()}
-period_s = {T_M}
-{failures}
-"""
-
 
 def run(tmp_path: Path, text: str, hosting: str = "processes", seed: int = 3) -> dict[str, Any]:
     scenario = parse_scenario(text, source="test")

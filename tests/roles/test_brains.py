@@ -414,24 +414,34 @@ def test_a_watch_wakes_the_explorer_before_its_path_ends() -> None:
     assert len(woken) >= 5, woken
 
 
+def stalled_after_assignment(
+    obs: RobotObs, world: int, side: int, stall_at: float, calls: list[int]
+) -> tuple[ExplorerBrain, int]:
+    """An explorer assigned local world ``world`` at 0.5 s that is released again at
+    ``stall_at`` standing where it was: the second release re-issues the first one's path.
+    Returns the explorer and how many ``calls`` the assignment's release made."""
+    e = ExplorerBrain("d1", TEAM.robot("d1"), task(80), "gm", "m1")
+    e.step(StepInput(0, 0.0, obs=obs))
+    assign = AreaAssign(epoch=1, local_world=world, side_cells=side)
+    out1 = e.step(StepInput(1, 0.5, mails=(("m1", assign),), obs=obs))
+    after_assign = len(calls)
+    paths = [c for c in out1.commands if isinstance(c, FollowPath)]
+    assert paths
+    out2 = e.step(StepInput(2, stall_at, obs=obs))
+    assert [c for c in out2.commands if isinstance(c, FollowPath)] == paths
+    return e, after_assign
+
+
 def test_a_stalled_explorer_reuses_its_decision_while_nothing_changes(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     import agents.roles.explorer as explorer_module
 
     calls = counting(monkeypatch, explorer_module, "next_goal")
-    t = task(80)
-    e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
     here = RobotObs(x=2.05, y=2.05, heading=0.0, moving=False)
-    e.step(StepInput(0, 0.0, obs=here))
-    out1 = e.step(StepInput(1, 0.5, mails=(("m1", AreaAssign(epoch=1, local_world=0,
-                                                             side_cells=40)),), obs=here))
-    assert len(calls) == 1 and any(isinstance(c, FollowPath) for c in out1.commands)
     # The drive is stalled: it stands where it was and sees nothing new.
-    out2 = e.step(StepInput(2, 2.5, obs=here))
-    assert len(calls) == 1
-    assert [c for c in out2.commands if isinstance(c, FollowPath)] == [
-        c for c in out1.commands if isinstance(c, FollowPath)]
+    e, after_assign = stalled_after_assignment(here, 0, 40, 2.5, calls)
+    assert after_assign == 1 and len(calls) == 1
     # News on the map: it decides again.
     seen = encode_cells(np.array([21 * 80 + 25], dtype=np.int64))
     e.step(StepInput(3, 4.5, obs=RobotObs(x=2.05, y=2.05, heading=0.0, moving=False,
@@ -443,17 +453,10 @@ def test_a_stalled_explorer_far_from_its_world_plans_its_way_once(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     calls = counting(monkeypatch, ExplorerBrain, "_travel_plan")
-    t = task(80)
-    e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
     far = RobotObs(x=0.55, y=0.55, heading=0.0, moving=False)
-    e.step(StepInput(0, 0.0, obs=far))
-    out1 = e.step(StepInput(1, 0.5, mails=(("m1", AreaAssign(epoch=1, local_world=3,
-                                                             side_cells=20)),), obs=far))
-    assert len(calls) == 1 and any(isinstance(c, FollowPath) for c in out1.commands)
-    out2 = e.step(StepInput(2, 10.0, obs=far))  # stalled: woken by its report boundary
-    assert len(calls) == 1
-    assert [c for c in out2.commands if isinstance(c, FollowPath)] == [
-        c for c in out1.commands if isinstance(c, FollowPath)]
+    # stalled: woken by its report boundary
+    _, after_assign = stalled_after_assignment(far, 3, 20, 10.0, calls)
+    assert after_assign == 1 and len(calls) == 1
 
 
 def test_explorer_with_a_dead_laser_holds_still() -> None:
