@@ -12,6 +12,10 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from deploy.argtypes import CliError
+
+__all__ = ["CliError", "build_parser", "main"]
+
 # Each module owns a group of sub-commands.  Order is the order of ``--help``.
 COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_runtime",  # agent, deploy, status, inject, demo, bench detection
@@ -23,8 +27,6 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
-class CliError(Exception):
-    """A user-facing error: printed without a traceback, exit code 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

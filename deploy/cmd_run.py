@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from deploy.cli import CliError
-from deploy.run import RunError, RunOptions, run_sync
+from deploy.driver import RunError, RunOptions, run_sync
 from deploy.scenario import (
     Scenario,
     ScenarioError,
@@ -195,7 +195,7 @@ def demo_speed(scenario: Scenario, minutes: float) -> float:
     default team's initial explorers: the default scenario completes at 1 027 s against a
     bound of 149 s) over the target."""
     from agents.coordination import devolve, select_manager
-    from deploy.run import lower_bound_s, make_world
+    from deploy.driver import lower_bound_s, make_world
     from deploy.scenario import resolve_team
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -10,114 +10,15 @@ import signal
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from deploy.cli import CliError
+from deploy.agent import register_agent
+from deploy.argtypes import CliError, add_timing, positive
 from deploy.launcher import DeployError, Deployment, DeployOptions, load_run, pid_alive
-from protocol.messages import Event, HealthTable
-
-if TYPE_CHECKING:
-    from agents.main import AgentOptions
-
-
-def _positive(kind: type[float] | type[int]) -> Any:
-    def parse(text: str) -> float | int:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if value <= 0:
-            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-        return value
-
-    return parse
-
-
-def _cfg(text: str) -> tuple[str, str]:
-    key, sep, value = text.partition(":")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY:VALUE (JSON5 value), got {text!r}")
-    return key, value
-
-
-def _add_timing(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--pulse-period",
-        type=_positive(float),
-        default=0.1,
-        metavar="S",
-        help="pulse period in wall seconds (default 0.1)",
-    )
-    p.add_argument(
-        "--miss-limit",
-        type=_positive(int),
-        default=3,
-        metavar="N",
-        help="missed pulses before complete failure (default 3)",
-    )
-    p.add_argument(
-        "--lease-ms",
-        type=_positive(int),
-        default=1000,
-        metavar="MS",
-        help="Zenoh transport lease of every agent (default 1000)",
-    )
-
-
-def register_agent(p: argparse.ArgumentParser) -> None:
-    """The ``agent`` command's arguments (also used by ``python -m agents``)."""
-    p.add_argument("--robot", required=True, metavar="NAME")
-    p.add_argument("--team", required=True, type=Path, metavar="FILE", help="team file (TOML)")
-    p.add_argument(
-        "--team-id", default="default", help="key-space name of the team (default: default)"
-    )
-    p.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="Zenoh endpoint to connect to, repeatable (default tcp/127.0.0.1:7447)",
-    )
-    p.add_argument("--mode", choices=("client", "peer"), default="client")
-    p.add_argument(
-        "--events", type=Path, metavar="FILE", help="manager: append events here (JSON lines)"
-    )
-    p.add_argument(
-        "--speed", type=_positive(float), default=1.0, help="world: sim seconds per wall second"
-    )
-    p.add_argument(
-        "--cfg",
-        type=_cfg,
-        action="append",
-        default=[],
-        metavar="KEY:VALUE",
-        help="extra Zenoh config entry, e.g. transport/link/tx/lease:500",
-    )
-    p.add_argument(
-        "--scenario",
-        type=Path,
-        metavar="FILE",
-        help="world/base: the resolved scenario (RUN/scenario.json written by fcoord run)",
-    )
-    p.add_argument("--out", type=Path, metavar="DIR", help="world: where ground truth goes")
-    p.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
-    p.add_argument("--log-level", default="INFO")
-    p.add_argument(
-        "--scan-cache",
-        type=Path,
-        metavar="DIR",
-        help="world: load the world's line-scan table from DIR if it was built before, "
-        "else build it and keep it there (about 26 MB per 384x384 world)",
-    )
-    p.add_argument(
-        "--brain-inline",
-        action="store_true",
-        help="step the robot's brain on the event loop, not in a worker thread (what "
-        "--hosting tasks does: agents in one process share one GIL)",
-    )
-    _add_timing(p)
-    p.set_defaults(func=cmd_agent)
+from deploy.operator import ask_health, complete_failure_of, send
+from deploy.toml_out import to_toml
+from protocol.messages import Command, Event, Fault, HealthTable, WorldControl
 
 
 def register(sub: Any, bench_sub: Any) -> None:
@@ -125,7 +26,8 @@ def register(sub: Any, bench_sub: Any) -> None:
         "agent",
         help="run one agent (a robot, 'base' or 'world')",
         description="Run one agent process. NAME is a robot of the team file, "
-        "'base' (the base station) or 'world' (the world simulator).",
+        "'base' (the base station) or 'world' (the world simulator). "
+        "The same as python -m deploy.agent.",
     )
     register_agent(p)
 
@@ -149,10 +51,10 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--team-id", default="default")
     p.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
     p.add_argument(
-        "--speed", type=_positive(float), default=1.0, help="sim seconds per wall second"
+        "--speed", type=positive(float), default=1.0, help="sim seconds per wall second"
     )
-    p.add_argument("--duration", type=_positive(float), help="stop after this many wall seconds")
-    _add_timing(p)
+    p.add_argument("--duration", type=positive(float), help="stop after this many wall seconds")
+    add_timing(p)
     p.set_defaults(func=cmd_deploy)
 
     p = sub.add_parser(
@@ -176,7 +78,7 @@ def register(sub: Any, bench_sub: Any) -> None:
     q = isub.add_parser("stall", help="block the agent's event loop (pulses stop, token stays)")
     q.add_argument("robot", metavar="ROBOT")
     q.add_argument("--run-dir", type=Path, required=True, metavar="DIR")
-    q.add_argument("--seconds", type=_positive(float), default=2.0)
+    q.add_argument("--seconds", type=positive(float), default=2.0)
     q.set_defaults(func=cmd_inject)
     for name, what in (
         ("degrade", "poor performance: the world scales the robot's speed by --factor"),
@@ -193,50 +95,13 @@ def register(sub: Any, bench_sub: Any) -> None:
 
     b = bench_sub.add_parser("detection", help="kill→CF and hang→CF latency over real processes")
     b.add_argument(
-        "--kills", type=_positive(int), default=5, help="workers to kill and to hang, each"
+        "--kills", type=positive(int), default=5, help="workers to kill and to hang, each"
     )
     b.add_argument(
         "--json", action="store_true", help="print JSON (the default; kept for symmetry)"
     )
-    _add_timing(b)
+    add_timing(b)
     b.set_defaults(func=cmd_bench_detection)
-
-
-# --- agent ---------------------------------------------------------------------------------
-def agent_options(args: argparse.Namespace) -> AgentOptions:
-    """The ``agent`` command's parsed arguments as :class:`AgentOptions` (also used by the
-    launcher to host agents as tasks through the very same parser)."""
-    from agents.main import AgentOptions
-
-    return AgentOptions(
-        robot=args.robot,
-        team=args.team,
-        team_id=args.team_id,
-        connect=tuple(args.connect or ("tcp/127.0.0.1:7447",)),
-        mode=args.mode,
-        pulse_period=args.pulse_period,
-        miss_limit=args.miss_limit,
-        lease_ms=args.lease_ms,
-        events=args.events,
-        speed=args.speed,
-        scenario=args.scenario,
-        out_dir=args.out,
-        zenoh_cfg=tuple(args.cfg),
-        exit_with_parent=args.exit_with_parent,
-        log_level=args.log_level,
-        brain_thread=not args.brain_inline,
-        scan_cache=args.scan_cache,
-    )
-
-
-def cmd_agent(args: argparse.Namespace) -> int:
-    from agents.coordination.team import TeamConfigError
-    from agents.main import run_agent
-
-    try:
-        return run_agent(agent_options(args))
-    except (TeamConfigError, ValueError) as exc:
-        raise CliError(str(exc)) from exc
 
 
 # --- deploy ----------------------------------------------------------------------------------
@@ -290,19 +155,8 @@ def cmd_deploy(args: argparse.Namespace) -> int:
 def status_rows(
     run_dir: Path, timeout: float = 3.0
 ) -> tuple[list[dict[str, Any]], HealthTable | None]:
-    import zenoh
-
-    from agents.runtime import zenoh_config
-    from deploy.launcher import query_health
-    from protocol.keys import Keys
-
     doc = load_run(run_dir)
-    keys = Keys(doc["team_id"])
-    with zenoh.open(zenoh_config("client", connect=(doc["router"],))) as session:
-        try:
-            table: HealthTable | None = query_health(session, keys, doc["team_id"], timeout)
-        except DeployError:
-            table = None
+    table = ask_health(doc["router"], doc["team_id"], timeout)
     seen = {e.robot: e for e in table.entries} if table else {}
     rows = []
     for name, info in doc["agents"].items():
@@ -363,21 +217,11 @@ WORLD_FAULTS = {
 
 
 def _world_fault(doc: dict[str, Any], fault: str, robot: str, factor: float) -> str:
-    import zenoh
-
-    from agents.runtime import zenoh_config
-    from protocol.codec import encode
-    from protocol.keys import Keys
-    from protocol.messages import Fault, WorldControl
-
     if fault == "degrade" and not 0 < factor <= 1:
         raise DeployError(f"--factor must be in (0, 1], got {factor}")
-    keys = Keys(doc["team_id"])
     f = Fault(robot=robot, fault=WORLD_FAULTS[fault], factor=factor if fault == "degrade" else 1.0)  # type: ignore[arg-type]
     msg = WorldControl(sender="operator", action="faults", faults=(f,))
-    with zenoh.open(zenoh_config("client", connect=(doc["router"],))) as session:
-        session.put(keys.world_control, encode(msg, doc["team_id"]))
-        time.sleep(0.2)  # let the put leave before the session closes
+    send(doc["router"], doc["team_id"], lambda k: k.world_control, msg)
     return f"{robot}: {fault} sent to the world simulator"
 
 
@@ -392,18 +236,8 @@ def inject(run_dir: Path, fault: str, robot: str, seconds: float = 2.0, factor: 
     if not pid_alive(pid):
         raise DeployError(f"{robot} (pid {pid}) is not running")
     if fault == "stall":
-        import zenoh
-
-        from agents.runtime import zenoh_config
-        from protocol.codec import encode
-        from protocol.keys import Keys
-        from protocol.messages import Command
-
-        keys = Keys(doc["team_id"])
-        with zenoh.open(zenoh_config("client", connect=(doc["router"],))) as session:
-            cmd = Command(sender="operator", target=robot, action="stall", seconds=seconds)
-            session.put(keys.operator_cmd(robot), encode(cmd, doc["team_id"]))
-            time.sleep(0.2)  # let the put leave before the session closes
+        cmd = Command(sender="operator", target=robot, action="stall", seconds=seconds)
+        send(doc["router"], doc["team_id"], lambda k: k.operator_cmd(robot), cmd)
         return f"{robot}: event loop stalled for {seconds} s"
     if fault in WORLD_FAULTS:
         return _world_fault(doc, fault, robot, factor)
@@ -429,31 +263,22 @@ def cmd_inject(args: argparse.Namespace) -> int:
 
 # --- bench detection -------------------------------------------------------------------------
 def _bench_team(workers: int) -> str:
-    lines = [
-        "[manager]",
-        "requires.proc = { benchmark = 50 }",
-        "weights.proc = { benchmark = 1.0 }",
-        "",
-        "[[tasks]]",
-        'name = "explorer"',
-        "quantity = 1",
-        "requires.sense = { laser = 1.0 }",
-        "",
-        "[[robots]]",
-        'name = "gm"',
-        'tier = "grandmother"',
-        "capabilities.proc = { benchmark = 100 }",
-        "",
-    ]
-    for i in range(workers):
-        lines += [
-            "[[robots]]",
-            f'name = "w{i:02d}"',
-            'tier = "daughter"',
-            "capabilities.sense = { laser = 4.0 }",
-            "",
-        ]
-    return "\n".join(lines)
+    """A grandmother and ``workers`` daughters: the least a detection bench needs."""
+    doc = {
+        "manager": {
+            "requires": {"proc": {"benchmark": 50}},
+            "weights": {"proc": {"benchmark": 1.0}},
+        },
+        "tasks": [{"name": "explorer", "quantity": 1, "requires": {"sense": {"laser": 1.0}}}],
+        "robots": [
+            {"name": "gm", "tier": "grandmother", "capabilities": {"proc": {"benchmark": 100}}},
+            *(
+                {"name": f"w{i:02d}", "tier": "daughter", "capabilities": {"sense": {"laser": 4.0}}}
+                for i in range(workers)
+            ),
+        ],
+    }
+    return to_toml(doc, header="fcoord bench detection: one manager, daughters to kill and hang")
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -463,10 +288,6 @@ def _pct(values: list[float], q: float) -> float:
     k = (len(s) - 1) * q
     lo, hi = int(k), min(int(k) + 1, len(s) - 1)
     return s[lo] + (s[hi] - s[lo]) * (k - lo)
-
-
-def _cf_of(robot: str) -> Callable[[Event], bool]:
-    return lambda e: e.event == "complete_failure" and e.robot == robot
 
 
 async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
@@ -486,7 +307,7 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
                 touched.add(robot)
                 t0 = time.time()
                 d.signal(robot, sig)
-                ev = await d.wait_event(_cf_of(robot), within=15.0)
+                ev = await d.wait_event(complete_failure_of(robot), within=15.0)
                 (kill_ms if sig == signal.SIGKILL else hang_ms).append((ev.wall_time - t0) * 1000)
                 await asyncio.sleep(0.3)
             await asyncio.sleep(1.0)

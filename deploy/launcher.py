@@ -25,18 +25,18 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from agents.coordination.team import TeamConfig, default_team_path, load_team
-from agents.runtime import zenoh_config
-from protocol.codec import decode, encode
-from protocol.errors import RemoteProtocolError
+from deploy.agent import AgentOptions, build
+from deploy.operator import Operator
 from protocol.keys import Keys
 from protocol.messages import Event, HealthTable, Message
+from protocol.runtime.session import serve, zenoh_config
 
 TIER_ORDER = {"daughter": 0, "mother": 1, "grandmother": 2}
 
@@ -128,17 +128,10 @@ class Deployment:
     keys: Keys = field(init=False)
     endpoint: str = ""
     children: dict[str, Child] = field(default_factory=dict)
-    session: Any = None
-    events: list[Event] = field(default_factory=list)
-    on_event: Callable[[Event], None] | None = None
-    _subs: list[Any] = field(default_factory=list)
-    _loop: asyncio.AbstractEventLoop | None = None
+    link: Operator | None = None  # our own session, opened once every child is started
+    _on_event: Callable[[Event], None] | None = None
     _router: Any = None
     _log_handler: logging.FileHandler | None = None
-    _live: set[str] = field(default_factory=set)
-    _event_waiters: list[tuple[Callable[[Event], bool], asyncio.Future[Event]]] = field(
-        default_factory=list
-    )
 
     def __post_init__(self) -> None:
         self.keys = Keys(self.options.team_id)
@@ -146,6 +139,27 @@ class Deployment:
     @property
     def run_dir(self) -> Path:
         return self.options.run_dir
+
+    @property
+    def operator(self) -> Operator:
+        if self.link is None:
+            raise DeployError("the deployment is not started")
+        return self.link
+
+    @property
+    def events(self) -> list[Event]:
+        """Every manager event seen so far."""
+        return self.link.events if self.link is not None else []
+
+    @property
+    def on_event(self) -> Callable[[Event], None] | None:
+        return self._on_event
+
+    @on_event.setter
+    def on_event(self, handler: Callable[[Event], None] | None) -> None:
+        self._on_event = handler
+        if self.link is not None:
+            self.link.on_event = handler
 
     # --- start -------------------------------------------------------------------------
     async def start(self) -> None:
@@ -161,7 +175,6 @@ class Deployment:
         events.unlink(missing_ok=True)
         port = opts.port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
-        self._loop = asyncio.get_running_loop()
 
         if opts.hosting == "tasks":
             await self._start_router_here()
@@ -180,64 +193,53 @@ class Deployment:
                 )
             await asyncio.sleep(0.05)
 
-        scenario = ["--scenario", str(opts.scenario)] if opts.scenario else []
-        world_extra = [*scenario, "--out", str(run)] if opts.scenario else []
-        if opts.scan_cache is not None:
-            world_extra += ["--scan-cache", str(opts.scan_cache)]
-        plan: list[tuple[str, str, str, list[str]]] = [
-            ("world", "world", "world", ["--speed", str(opts.speed), *world_extra])
+        common = AgentOptions(
+            robot="",
+            team=team_file,
+            team_id=opts.team_id,
+            connect=(self.endpoint,),
+            pulse_period=opts.pulse_period,
+            miss_limit=opts.miss_limit,
+            lease_ms=opts.lease_ms,
+            exit_with_parent=os.getpid(),
+        )
+        plan: list[tuple[str, str, AgentOptions]] = [
+            (
+                "world",
+                "world",
+                replace(
+                    common,
+                    robot="world",
+                    speed=opts.speed,
+                    scenario=opts.scenario,
+                    out_dir=run if opts.scenario else None,
+                    scan_cache=opts.scan_cache,
+                ),
+            )
         ]
         robots = sorted(self.team.robots, key=lambda r: (-TIER_ORDER[r.tier], r.name))
         for r in robots:
-            extra = ["--events", str(events)] if r.tier == "grandmother" else []
-            role = "grandmother" if r.tier == "grandmother" else "worker"
-            plan.append((r.name, r.tier, role, extra))
-        plan.append(("base", "base", "base", scenario))
-        for name, tier, role, extra in plan:
-            if opts.hosting == "tasks":
-                self._start_task(name, tier, role, team_file, extra)
-            else:
-                self._spawn(
-                    name, tier, role, self._agent_cmd(name, self._common(team_file) + extra)
+            manager = r.tier == "grandmother"
+            plan.append(
+                (
+                    "grandmother" if manager else "worker",
+                    r.tier,
+                    replace(common, robot=r.name, events=events if manager else None),
                 )
+            )
+        plan.append(("base", "base", replace(common, robot="base", scenario=opts.scenario)))
+        for role, tier, agent in plan:
+            if opts.hosting == "tasks":
+                self._start_task(tier, role, agent)
+            else:
+                self._spawn(agent.robot, tier, role, agent_command(agent))
         self.write_agents_json()
 
         # Only now, with every child started, open our own session.
-        self.session = await asyncio.to_thread(
-            zenoh.open, zenoh_config("client", connect=(self.endpoint,))
-        )
-        self._subs.append(
-            self.session.declare_subscriber(
-                self.keys.events, zenoh.handlers.Callback(self._on_event_sample, indirect=False)
-            )
-        )
-        self._subs.append(
-            self.session.liveliness().declare_subscriber(
-                self.keys.all_alive,
-                zenoh.handlers.Callback(self._on_token_sample, indirect=False),
-                history=True,
-            )
-        )
+        self.link = Operator(self.endpoint, opts.team_id)
+        self.link.on_event = self._on_event
+        await self.link.open()
         await self.wait_ready()
-
-    def _common(self, team_file: Path) -> list[str]:
-        opts = self.options
-        return [
-            "--team",
-            str(team_file),
-            "--team-id",
-            opts.team_id,
-            "--connect",
-            self.endpoint,
-            "--pulse-period",
-            str(opts.pulse_period),
-            "--miss-limit",
-            str(opts.miss_limit),
-            "--lease-ms",
-            str(opts.lease_ms),
-            "--exit-with-parent",
-            str(os.getpid()),
-        ]
 
     # --- hosting tasks -------------------------------------------------------------------------
     async def _start_router_here(self) -> None:
@@ -257,27 +259,15 @@ class Deployment:
             "router", "router", "router", task=asyncio.create_task(_forever(), name="router")
         )
 
-    def _start_task(
-        self, name: str, tier: str, role: str, team_file: Path, extra: list[str]
-    ) -> None:
-        """Run one agent as a task here, through the same argument parser as a process."""
-        from agents.main import build
-        from agents.runtime import serve
-        from deploy.cli import build_parser
-        from deploy.cmd_runtime import agent_options
-
-        # --brain-inline: the agents here share one GIL (see Stepper.in_thread).
-        args = build_parser().parse_args(
-            ["agent", "--robot", name, *self._common(team_file)[:-2], *extra, "--brain-inline"]
-        )
-        options = agent_options(args)
-        config, agent_role = build(options)
+    def _start_task(self, tier: str, role: str, agent: AgentOptions) -> None:
+        """Run one agent as a task here, composed by the same :func:`deploy.agent.build`."""
+        # The agents here share one GIL: brains step inline (see Stepper.in_thread); they
+        # end with this process, so they watch no parent.
+        config, agent_role = build(replace(agent, brain_thread=False, exit_with_parent=None))
+        name = agent.robot
         task = asyncio.create_task(serve(config, agent_role, handle_signals=False), name=name)
         task.add_done_callback(_log_task_end)
         self.children[name] = Child(name, tier, role, task=task)
-
-    def _agent_cmd(self, name: str, args: list[str]) -> list[str]:
-        return [sys.executable, "-m", "agents", "--robot", name, *args]
 
     def _log(self, name: str) -> Path:
         return self.run_dir / "logs" / f"{name}.log"
@@ -334,80 +324,21 @@ class Deployment:
             await asyncio.sleep(0.05)
 
     def _tokens(self) -> set[str]:
-        return set(self._live)
-
-    def _on_token_sample(self, sample: zenoh.Sample) -> None:
-        name = self.keys.sender_of(str(sample.key_expr))
-        if sample.kind == zenoh.SampleKind.PUT:
-            self._live.add(name)  # set operations are atomic under the GIL
-        else:
-            self._live.discard(name)
-
-    # --- events --------------------------------------------------------------------------
-    def _on_event_sample(self, sample: zenoh.Sample) -> None:
-        loop = self._loop
-        if loop is None:
-            return
-        payload = sample.payload.to_bytes()
-        with contextlib.suppress(RuntimeError):
-            loop.call_soon_threadsafe(self._deliver_event, payload)
-
-    def _deliver_event(self, payload: bytes) -> None:
-        try:
-            ev = decode(payload, team=self.options.team_id, key=self.keys.events)
-        except RemoteProtocolError:
-            return
-        if not isinstance(ev, Event):
-            return
-        self.events.append(ev)
-        if self.on_event is not None:
-            self.on_event(ev)
-        for pred, fut in list(self._event_waiters):
-            if not fut.done() and pred(ev):
-                fut.set_result(ev)
+        return set(self.link.live) if self.link is not None else set()
 
     def watch(self, key: str, handler: Callable[[Message], None]) -> None:
         """Call ``handler`` on the event loop for every valid message on ``key``."""
-        loop = asyncio.get_running_loop()
-        team = self.options.team_id
-
-        def deliver(payload: bytes, k: str) -> None:
-            try:
-                msg = decode(payload, team=team, key=k)
-            except RemoteProtocolError:
-                return
-            handler(msg)
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            data, k = sample.payload.to_bytes(), str(sample.key_expr)
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(deliver, data, k)
-
-        self._subs.append(
-            self.session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False))
-        )
+        self.operator.watch(key, handler)
 
     def publish(self, key: str, message: Message) -> None:
-        self.session.put(key, encode(message, self.options.team_id))
+        self.operator.publish(key, message)
 
     async def wait_event(self, pred: Callable[[Event], bool], within: float) -> Event:
         """The first event (already seen or coming) that satisfies ``pred``."""
-        for ev in self.events:
-            if pred(ev):
-                return ev
-        fut: asyncio.Future[Event] = asyncio.get_running_loop().create_future()
-        entry = (pred, fut)
-        self._event_waiters.append(entry)
-        try:
-            async with asyncio.timeout(within):
-                return await fut
-        finally:
-            self._event_waiters.remove(entry)
+        return await self.operator.wait_event(pred, within)
 
     async def health(self, within: float = 2.0) -> HealthTable:
-        return await asyncio.to_thread(
-            query_health, self.session, self.keys, self.options.team_id, within
-        )
+        return await self.operator.health(within)
 
     # --- failure injection ----------------------------------------------------------------
     def signal(self, name: str, sig: int) -> None:
@@ -424,14 +355,10 @@ class Deployment:
 
     # --- stop ------------------------------------------------------------------------------
     async def stop(self) -> None:
-        for sub in self._subs:
+        if self.link is not None:
+            link, self.link = self.link, None
             with contextlib.suppress(Exception):
-                sub.undeclare()
-        self._subs.clear()
-        if self.session is not None:
-            session, self.session = self.session, None
-            with contextlib.suppress(Exception):
-                session.close()
+                await link.close()
         # The manager first, so that it records no "failures" of robots we are stopping.
         groups = [
             [c for c in self.children.values() if c.tier == "grandmother" or c.name == "base"],
@@ -485,15 +412,22 @@ class Deployment:
         await self.stop()
 
 
-def query_health(session: Any, keys: Keys, team_id: str, timeout: float) -> HealthTable:
-    """Ask the manager for its health table (``manager/status``)."""
-    for reply in session.get(keys.status, timeout=timeout):
-        if reply.ok is None:
-            continue
-        msg = decode(reply.ok.payload.to_bytes(), team=team_id, key=keys.status)
-        if isinstance(msg, HealthTable):
-            return msg
-    raise DeployError(f"the manager did not answer on {keys.status} within {timeout} s")
+def agent_command(agent: AgentOptions) -> list[str]:
+    """The command line that starts ``agent`` as its own process (``python -m deploy.agent``)."""
+    cmd = [sys.executable, "-m", "deploy.agent", "--robot", agent.robot, "--team", str(agent.team),
+           "--team-id", agent.team_id, "--pulse-period", str(agent.pulse_period),
+           "--miss-limit", str(agent.miss_limit), "--lease-ms", str(agent.lease_ms)]  # fmt: skip
+    for endpoint in agent.connect:
+        cmd += ["--connect", endpoint]
+    if agent.exit_with_parent is not None:
+        cmd += ["--exit-with-parent", str(agent.exit_with_parent)]
+    if agent.robot == "world":
+        cmd += ["--speed", str(agent.speed)]
+    for flag, value in (("--events", agent.events), ("--scenario", agent.scenario),
+                        ("--out", agent.out_dir), ("--scan-cache", agent.scan_cache)):  # fmt: skip
+        if value is not None:
+            cmd += [flag, str(value)]
+    return cmd
 
 
 def load_run(run_dir: Path) -> dict[str, Any]:

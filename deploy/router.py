@@ -13,7 +13,7 @@ import threading
 
 import zenoh
 
-from agents.runtime import zenoh_config
+from protocol.runtime.session import zenoh_config
 
 
 def main(argv: list[str] | None = None) -> int:

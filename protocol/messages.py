@@ -11,7 +11,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
-from protocol.team import GroupTask, TeamBody
+from protocol.bodies import GroupTask, TeamBody
 
 SCHEMA_VERSION = 3
 """Version of the wire schema.  A message with another ``v`` is rejected."""
@@ -205,7 +205,7 @@ class Watch(BaseModel):
 
 class Done(_Message):
     """Agent → world: finished ``step`` (``-1``: ready to start), mails sent per peer (and
-    how many of those need not wake the peer: ``lazy``, see :func:`protocol.team.wakes`),
+    how many of those need not wake the peer: ``lazy``, see :func:`protocol.bodies.wakes`),
     commands for its body, and when it wants to be released again (``-1``: on events only)."""
 
     kind: Literal["done"] = "done"

@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import strategies as st
 
 from protocol import messages as m
-from protocol import team as tm
+from protocol import bodies as tm
 
 names = st.from_regex(r"[A-Za-z0-9_\-]{1,16}", fullmatch=True)
 sim_times = st.floats(min_value=0.0, max_value=1e9, allow_nan=False, allow_infinity=False)

@@ -19,7 +19,7 @@ CORES = {
     # package: (files, extra forbidden top-level modules, allowed worldsim modules)
     "agents/coordination": (None, {"networkx"}, frozenset()),
     "agents/exploration": (None, {"networkx"}, frozenset({"worldsim.formats"})),
-    "agents/roles": (None, {"networkx"}, frozenset()),
+    "agents/brains": (None, {"networkx"}, frozenset()),
     "worldsim": (WORLDSIM_CORE, {"agents", "protocol"}, None),
 }
 

@@ -8,7 +8,7 @@ physics runs in between with no round trip to any agent.
 
 Mail takes one ``quantum`` of sim time: a mail sent at step *k* (time *t*) is delivered
 at the first superstep at or after *t + quantum* — or, if its sender marked it lazy
-(:func:`protocol.team.wakes`), at the receiver's first release at or after then for any
+(:func:`protocol.bodies.wakes`), at the receiver's first release at or after then for any
 other reason: lazy mail never causes a superstep by itself.
 """
 

@@ -33,7 +33,6 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from agents.runtime import Runtime
 from protocol.errors import RemoteProtocolError
 from protocol.messages import (
     Clock,
@@ -48,6 +47,7 @@ from protocol.messages import (
     WorldControl,
     WorldStatus,
 )
+from protocol.runtime.session import Runtime
 from worldsim.pacing import Pacer, Speed
 from worldsim.placement import park
 from worldsim.robots import FollowPath as SimFollow

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from deploy.driver import make_world
 from deploy.experiments.configs import (
     TABLE1,
     WorldSettings,
@@ -16,7 +17,6 @@ from deploy.experiments.configs import (
     table1_scenario,
 )
 from deploy.experiments.plan import baselines_plan, scenario_to_toml, table1_plan
-from deploy.run import make_world
 from deploy.scenario import draw_failures, parse_scenario, resolve_team
 
 # The paper's Table 1, copied column by column (A bog %, B planners, C explorers, D TR,

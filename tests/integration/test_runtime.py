@@ -14,7 +14,6 @@ from pathlib import Path
 
 import msgpack
 import pytest
-import zenoh
 
 from deploy.launcher import Deployment, pid_alive
 from protocol.codec import encode
@@ -134,12 +133,12 @@ async def test_malformed_and_foreign_messages_are_counted_and_dropped(
     ]
     # Blocking puts: a burst with 5 MB payloads in it may overrun the default (dropping)
     # congestion control, and a message Zenoh drops is one no agent could count.
-    block = zenoh.CongestionControl.BLOCK
+    rt = d.operator.rt
     for key in subscribed:
         for payload in bad_payloads:
-            d.session.put(key, payload, congestion_control=block)
+            rt.put_raw(key, payload, block=True)
     # A well-formed pulse that lies about its sender.
-    d.session.put(
+    rt.put_raw(
         k.pulse("d1"), encode(Pulse(sender="d2", tier="daughter", seq=1, sim_time=0), team)
     )
     await asyncio.sleep(1.5)

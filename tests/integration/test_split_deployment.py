@@ -17,8 +17,8 @@ from typing import IO, Any
 
 import pytest
 
+from deploy.driver import RunOptions, run_sync
 from deploy.launcher import free_port, port_open
-from deploy.run import RunOptions, run_sync
 from deploy.scenario import parse_scenario
 from tests.integration.conftest import small_scenario
 

@@ -1,6 +1,6 @@
 """The exploring team, live: real processes (or tasks) over real Zenoh on 127.0.0.1.
 
-Each test runs a small scenario end to end with ``deploy.run`` — the same driver as
+Each test runs a small scenario end to end with ``deploy.driver`` — the same driver as
 ``fcoord run`` — and checks what the manager recorded and what the world saw.
 """
 
@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from deploy.run import RunOptions, run_sync
+from deploy.driver import RunOptions, run_sync
 from deploy.scenario import parse_scenario
 from tests.integration.conftest import T_M, cli, small_scenario
 

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from agents.runtime import zenoh_config
 from protocol.codec import decode, encode
 from protocol.keys import Keys
 from protocol.messages import Done, Fault, Rejected, WorldControl
+from protocol.runtime.session import zenoh_config
 from tests.integration.conftest import cli, reap
 
 pytestmark = pytest.mark.integration

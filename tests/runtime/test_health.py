@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from agents.health import TRANSITIONS, Fact, Health, HealthTracker
+from protocol.health import TRANSITIONS, Fact, Health, HealthTracker
 
 
 def tracker() -> HealthTracker:

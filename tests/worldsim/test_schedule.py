@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from protocol.team import (
+from protocol.bodies import (
     Achievement,
     AreaAssign,
     ExplorerState,

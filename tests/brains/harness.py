@@ -1,12 +1,12 @@
 """A tiny in-process stand-in for the world server and the runtime: plays the world with
 :class:`worldsim.sim.Sim` and runs brains in lock-step supersteps, as the real runtime does.
 
-Rules it follows (those of :mod:`agents.stepping` and the world scheduler):
+Rules it follows (those of :mod:`protocol.runtime.stepping` and the world scheduler):
 
 * A superstep releases every agent that is due — its ``wake_at`` has come, a body event
   happened (path finished / blocked) or mail is waiting — in name order.  Mail sent in a
   superstep is delivered at the recipient's next release, in (sender, seq) order; only
-  mail that wakes (:func:`protocol.team.wakes`) makes its recipient due.
+  mail that wakes (:func:`protocol.bodies.wakes`) makes its recipient due.
 * Between supersteps the world runs physics up to the next wake time, fault or body event;
   bodies with an unfinished path scan every ``scan_period`` sim seconds (full circle, the
   robot's laser range).  A brain's :class:`~protocol.messages.Watch` is checked after each
@@ -26,14 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.brains.common import pack_bog
+from agents.brains.manager import ManagerBrain
+from agents.brains.worker import WorkerBrain
 from agents.coordination.team import TeamConfig
-from agents.roles.base import NO_WAKE, Brain, Record, StepInput, StepOutput
-from agents.roles.common import pack_bog
-from agents.roles.manager import ManagerBrain
-from agents.roles.worker import WorkerBrain
+from protocol.bodies import GroupTask, TeamBody, wakes
+from protocol.brain import NO_WAKE, Brain, Record, StepInput, StepOutput
 from protocol.messages import FollowPath as WireFollow
 from protocol.messages import Halt, RobotObs
-from protocol.team import GroupTask, TeamBody, wakes
 from worldsim.generate import generate_world
 from worldsim.placement import park
 from worldsim.robots import EventKind, FollowPath, RobotSpec, Stop

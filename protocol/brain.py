@@ -1,12 +1,12 @@
-"""The brain interface (see :mod:`agents.roles`)."""
+"""The brain interface (see :mod:`agents.brains`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from protocol.bodies import TeamBody
 from protocol.messages import RobotObs, Watch, WorldCommand
-from protocol.team import TeamBody
 
 NO_WAKE = -1.0
 """``wake_at`` meaning: release me only when something happens (a mail, a body event)."""

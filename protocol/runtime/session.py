@@ -28,11 +28,11 @@ from typing import Any, Protocol
 
 import zenoh
 
-from agents.bridge import Inbox, Received
 from protocol.codec import decode, encode
 from protocol.errors import RemoteProtocolError
 from protocol.keys import Keys
 from protocol.messages import Clock, Message, Pulse, Tier
+from protocol.runtime.bridge import Inbox, Received
 
 log = logging.getLogger("fcoord.runtime")
 
@@ -57,6 +57,9 @@ class AgentConfig:
     lease_ms: int | None = 1000
     zenoh_cfg: tuple[tuple[str, str], ...] = ()  # extra (KEY, JSON5 VALUE) pairs
     exit_with_parent: int | None = None  # stop if this parent pid goes away
+    # False for an observer (the launcher, operator tools): no liveliness token and no
+    # pulses, so nobody counts it as a member of the team.
+    announce: bool = True
 
     def __post_init__(self) -> None:
         if self.pulse_period <= 0:
@@ -149,8 +152,9 @@ class Runtime:
         loop = asyncio.get_running_loop()
         self._inbox = Inbox(loop)
         self._session = await asyncio.to_thread(zenoh.open, self.config.zenoh_config())
-        self._token = self._session.liveliness().declare_token(self.keys.alive(self.name))
-        self._pulse_pub = self._session.declare_publisher(self.keys.pulse(self.name))
+        if self.config.announce:
+            self._token = self._session.liveliness().declare_token(self.keys.alive(self.name))
+            self._pulse_pub = self._session.declare_publisher(self.keys.pulse(self.name))
         self.subscribe(self.keys.clock, self._on_clock)
 
     async def close(self) -> None:
@@ -218,12 +222,36 @@ class Runtime:
             self._publishers[key] = pub
         return pub
 
-    def put_raw(self, key: str, payload: bytes) -> None:
-        """Publish raw bytes (fault-injection tools and tests only)."""
-        self._session.put(key, payload)
+    async def query(self, key: str, within: float) -> list[Message]:
+        """Ask the queryables on ``key``; the valid replies (invalid ones are rejected)."""
+
+        def ask() -> list[bytes]:
+            return [
+                r.ok.payload.to_bytes()
+                for r in self._session.get(key, timeout=within)
+                if r.ok is not None
+            ]
+
+        out: list[Message] = []
+        for payload in await asyncio.to_thread(ask):
+            try:
+                out.append(decode(payload, team=self.config.team_id, key=key))
+            except RemoteProtocolError as exc:
+                self.reject(exc)
+        return out
+
+    def put_raw(self, key: str, payload: bytes, *, block: bool = False) -> None:
+        """Publish raw bytes (fault-injection tools and tests only).  ``block``: blocking
+        congestion control, for a burst that must not be dropped on our side."""
+        if block:
+            self._session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        else:
+            self._session.put(key, payload)
 
     # --- loops -------------------------------------------------------------------------------
     async def pulse_loop(self) -> None:
+        if not self.config.announce:
+            raise RuntimeError(f"{self.name}: an observer does not pulse")
         loop = asyncio.get_running_loop()
         period = self.config.pulse_period
         next_at = loop.time()

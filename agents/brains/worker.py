@@ -1,10 +1,10 @@
 """A worker robot's brain (a mother or a daughter): idle until its first
-:class:`~protocol.team.Assign`, then the planner and/or explorer task it holds.
+:class:`~protocol.bodies.Assign`, then the planner and/or explorer task it holds.
 
 The worker routes mails to its task brains, merges their outputs, follows re-assignments
 (an ``Assign`` with a higher epoch; older ones are ignored) and, every T_m, sends the
-manager one :class:`~protocol.team.Achievement` with RA/RA′ for each task it held over the
-interval (eq 7; definitions in :mod:`agents.roles.achievement`).  An explorer whose task
+manager one :class:`~protocol.bodies.Achievement` with RA/RA′ for each task it held over the
+interval (eq 7; definitions in :mod:`agents.brains.achievement`).  An explorer whose task
 is taken away halts its body.  A worker holding no task (a spare) has nothing to report
 and sleeps until mail comes.
 """
@@ -14,13 +14,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from agents.brains.common import interval_index, next_boundary
+from agents.brains.explorer import ExplorerBrain
+from agents.brains.planner import PlannerBrain
 from agents.coordination.team import TeamConfig
-from agents.roles.base import NO_WAKE, Record, StepInput, StepOutput
-from agents.roles.common import interval_index, next_boundary
-from agents.roles.explorer import ExplorerBrain
-from agents.roles.planner import PlannerBrain
-from protocol.messages import WorldCommand
-from protocol.team import (
+from protocol.bodies import (
     Achievement,
     AchievementEntry,
     AreaAssign,
@@ -33,6 +31,8 @@ from protocol.team import (
     TaskScores,
     TeamBody,
 )
+from protocol.brain import NO_WAKE, Record, StepInput, StepOutput
+from protocol.messages import WorldCommand
 
 
 @dataclass(slots=True)

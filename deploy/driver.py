@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from deploy.launcher import DeployError, Deployment, DeployOptions
+from deploy.operator import complete_failure_of
 from deploy.scenario import (
     Failure,
     Resolved,
@@ -35,7 +36,7 @@ from deploy.scenario import (
     draw_failures,
     resolve_team,
 )
-from protocol.messages import Event, Fault, Message, WorldControl, WorldStatus
+from protocol.messages import Fault, Message, WorldControl, WorldStatus
 from worldsim.files import load_world, save_world
 from worldsim.generate import generate_world
 from worldsim.world import World
@@ -75,10 +76,6 @@ def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
     )
 
 
-def _cf_of(robot: str) -> Callable[[Event], bool]:
-    return lambda e: e.event == "complete_failure" and e.robot == robot
-
-
 @dataclass(slots=True)
 class _Driver:
     d: Deployment
@@ -106,7 +103,7 @@ class _Driver:
                 t0 = time.time()
                 self.d.signal(f.robot, signal.SIGKILL)
                 try:
-                    await self.d.wait_event(_cf_of(f.robot), within=15.0)
+                    await self.d.wait_event(complete_failure_of(f.robot), within=15.0)
                 except TimeoutError:
                     raise RunError(f"the manager never saw {f.robot} fail after SIGKILL") from None
                 self.injected.append(

@@ -2,7 +2,7 @@
 
 A grandmother waits for the base station's handover (the group task and the team).  The
 one it names becomes the manager: it tracks every other robot's health through
-:class:`agents.health.HealthTracker`, fed by pulses and liveliness PUT/DELETE, records
+:class:`protocol.health.HealthTracker`, fed by pulses and liveliness PUT/DELETE, records
 events (complete failure with cause ``liveliness`` or ``pulse-timeout``, re-admission as
 a spare, …) as JSON lines and on ``manager/events``, and answers ``manager/status``
 queries with its health table.
@@ -22,11 +22,10 @@ from typing import IO
 import numpy as np
 
 from agents.coordination.team import TeamConfig, TeamConfigError, parse_team
-from agents.health import Health, HealthEvent, HealthTracker
-from agents.roles.base import Brain, StepInput, StepOutput
-from agents.runtime import Runtime
-from agents.stepping import Stepper
+from protocol.bodies import GroupTask, Patch, PatchAck
+from protocol.brain import Brain, StepInput, StepOutput
 from protocol.errors import RemoteProtocolError
+from protocol.health import Health, HealthEvent, HealthTracker
 from protocol.messages import (
     Event,
     Handover,
@@ -37,13 +36,14 @@ from protocol.messages import (
     Pulse,
     Status,
 )
-from protocol.team import GroupTask, Patch, PatchAck
+from protocol.runtime.session import Runtime
+from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.manager")
 
 
 def default_manager_brain(name: str, team: TeamConfig, task: GroupTask) -> Brain:
-    from agents.roles.manager import ManagerBrain
+    from agents.brains.manager import ManagerBrain
 
     return ManagerBrain(name, team, task)
 

@@ -8,16 +8,14 @@ import json
 import numpy as np
 import pytest
 
+from agents.brains.common import decode_cells, encode_cells, pack_bog, patch_body
+from agents.brains.explorer import ExplorerBrain
+from agents.brains.manager import ManagerBrain
+from agents.brains.planner import PlannerBrain
+from agents.brains.worker import WorkerBrain
 from agents.coordination import load_default_team
 from agents.exploration import OccupancyMap
-from agents.roles.base import StepInput, StepOutput
-from agents.roles.common import decode_cells, encode_cells, pack_bog, patch_body
-from agents.roles.explorer import ExplorerBrain
-from agents.roles.manager import ManagerBrain
-from agents.roles.planner import PlannerBrain
-from agents.roles.worker import WorkerBrain
-from protocol.messages import FollowPath, Halt, RobotObs
-from protocol.team import (
+from protocol.bodies import (
     Achievement,
     AreaAssign,
     Assign,
@@ -29,7 +27,9 @@ from protocol.team import (
     Progress,
     TeamBody,
 )
-from tests.roles.harness import finished, team_harness
+from protocol.brain import StepInput, StepOutput
+from protocol.messages import FollowPath, Halt, RobotObs
+from tests.brains.harness import finished, team_harness
 
 TEAM = load_default_team()
 
@@ -354,7 +354,7 @@ def test_explorer_patches_until_acknowledged() -> None:
 
 
 def test_explorer_hands_the_world_what_would_change_its_mind() -> None:
-    from agents.roles.explorer import CHECK_PERIOD
+    from agents.brains.explorer import CHECK_PERIOD
 
     t = task(80, period_s=10.0)
     e = ExplorerBrain("d1", TEAM.robot("d1"), t, "gm", "m1")
@@ -435,7 +435,7 @@ def stalled_after_assignment(
 def test_a_stalled_explorer_reuses_its_decision_while_nothing_changes(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import agents.roles.explorer as explorer_module
+    import agents.brains.explorer as explorer_module
 
     calls = counting(monkeypatch, explorer_module, "next_goal")
     here = RobotObs(x=2.05, y=2.05, heading=0.0, moving=False)

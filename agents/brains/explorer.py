@@ -15,7 +15,7 @@ Decisions:
 
 * **Planning.**  Goals come from :func:`~agents.exploration.next_goal` on the explorer's own
   map, optimistic through unknown cells.  Known obstacles are grown by the robot's
-  footprint (:func:`~agents.roles.common.clearance_cells`) and the grid border is a wall,
+  footprint (:func:`~agents.brains.common.clearance_cells`) and the grid border is a wall,
   as in the world's disc clearance check.  The explorer replans when its goal cell has
   been seen or its path is blocked by what it has learnt.  It does not poll for either:
   with each path it hands the world a :class:`~protocol.messages.Watch` (the goal cell;
@@ -32,7 +32,7 @@ Decisions:
 * **Dead sensor.**  A release whose scans returned no cell at all (a working line
   scanner always sees at least its own cell) means the laser is dead: the explorer halts
   and holds, still reporting; its achievement then falls to ≈ 0 (PF, eq 13).
-* **Patches.**  Each release with news sends one :class:`~protocol.team.Patch` (own
+* **Patches.**  Each release with news sends one :class:`~protocol.bodies.Patch` (own
   observations since the last one) to the manager and the planner; an unacknowledged patch
   is resent to both after :data:`RESEND_PERIODS` · T_m.
 """
@@ -45,6 +45,23 @@ from typing import Literal
 
 import numpy as np
 
+from agents.brains.achievement import ExplorerTally
+from agents.brains.common import (
+    BoolArray,
+    bog_mask,
+    cell_of,
+    clearance_cells,
+    decode_cells,
+    encode_cells,
+    follow,
+    inflate,
+    next_boundary,
+    patch_body,
+    seed_unknown,
+    thin,
+    to_metres,
+)
+from agents.brains.planner import MIN_UNEXPLORED_FRACTION
 from agents.coordination.team import RobotConfig
 from agents.exploration import (
     CellState,
@@ -60,26 +77,9 @@ from agents.exploration import (
 )
 from agents.exploration.grid import Cell
 from agents.exploration.occupancy import connected_to
-from agents.roles.achievement import ExplorerTally
-from agents.roles.base import NO_WAKE, Record, StepInput, StepOutput
-from agents.roles.common import (
-    BoolArray,
-    bog_mask,
-    cell_of,
-    clearance_cells,
-    decode_cells,
-    encode_cells,
-    follow,
-    inflate,
-    next_boundary,
-    patch_body,
-    seed_unknown,
-    thin,
-    to_metres,
-)
-from agents.roles.planner import MIN_UNEXPLORED_FRACTION
+from protocol.bodies import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck, TeamBody
+from protocol.brain import NO_WAKE, Record, StepInput, StepOutput
 from protocol.messages import Halt, RobotObs, Watch, WorldCommand
-from protocol.team import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck, TeamBody
 
 Mode = Literal["idle", "route", "cover", "done", "blind"]
 

@@ -41,7 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from agents.coordination.team import RobotConfig
-from protocol.team import AchievementEntry
+from protocol.bodies import AchievementEntry
 
 SWATH_EFFICIENCY = 0.5
 """η: the share of the best-case swath (2·laser × distance at nominal speed) that an

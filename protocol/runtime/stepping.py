@@ -22,10 +22,10 @@ from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from agents.roles.base import Brain, StepInput, StepOutput
-from agents.runtime import Runtime
+from protocol.bodies import wakes
+from protocol.brain import Brain, StepInput, StepOutput
 from protocol.messages import Done, Mail, Message, Rejected, Tick
-from protocol.team import wakes
+from protocol.runtime.session import Runtime
 
 log = logging.getLogger("fcoord.stepping")
 

@@ -1,4 +1,4 @@
-"""The brains together in the in-test world (tests/roles/harness.py): a 1-planner,
+"""The brains together in the in-test world (tests/brains/harness.py): a 1-planner,
 3-explorer team (plus spares) of the default team file explores small generated worlds."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 
 from agents.coordination import load_default_team
 from agents.coordination.monitoring import Verdict
-from tests.roles.harness import finished, team_harness
+from tests.brains.harness import finished, team_harness
 
 TEAM = load_default_team()
 
@@ -57,7 +57,7 @@ def test_healthy_team_has_no_failures(healthy: tuple[object, object]) -> None:
 
 
 def test_every_patch_is_acknowledged(healthy: tuple[object, object]) -> None:
-    from protocol.team import Patch, PatchAck
+    from protocol.bodies import Patch, PatchAck
 
     h, _ = healthy
     sent = {(s, b.seq) for _, s, to, b in h.mail_log if isinstance(b, Patch) and to == "gm"}

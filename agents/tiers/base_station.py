@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.coordination.team import select_manager
-from agents.runtime import Runtime
+from protocol.bodies import GroupTask
 from protocol.messages import Handover, HandoverAck, Message
-from protocol.team import GroupTask
+from protocol.runtime.session import Runtime
 
 log = logging.getLogger("fcoord.base")
 

@@ -1,7 +1,7 @@
 """Helpers the brains share: cell encodings, patches, clearance inflation, waypoints,
 and the monitoring-interval clock.
 
-Conventions (see :mod:`protocol.team`): cells travel as little-endian int32 flat indices
+Conventions (see :mod:`protocol.bodies`): cells travel as little-endian int32 flat indices
 ``row * cols + col``; cell states as int8 (−1 unknown, 0 free, 100 occupied); log-odds
 deltas as int8 (clipped to ±127, which loses nothing: a map clamps at ±8).
 """
@@ -16,8 +16,8 @@ import numpy.typing as npt
 
 from agents.exploration import CellState, MapPatch, OccupancyMap
 from agents.exploration.grid import Cell
+from protocol.bodies import GroupTask, Patch, Point
 from protocol.messages import FollowPath, Waypoint
-from protocol.team import GroupTask, Patch, Point
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]

@@ -3,14 +3,14 @@ global map, and run feedback coordination every T_m.
 
 Per release:
 
-* every :class:`~protocol.team.Patch` is merged into the global map and acknowledged
-  (:class:`~protocol.team.PatchAck`) — merged first, so nothing acknowledged is lost;
-* :class:`~protocol.team.Achievement` reports are kept for their interval;
-  :class:`~protocol.team.Progress` from planners is kept (rules 5 and 6 read it).
+* every :class:`~protocol.bodies.Patch` is merged into the global map and acknowledged
+  (:class:`~protocol.bodies.PatchAck`) — merged first, so nothing acknowledged is lost;
+* :class:`~protocol.bodies.Achievement` reports are kept for their interval;
+  :class:`~protocol.bodies.Progress` from planners is kept (rules 5 and 6 read it).
 
 Every T_m (at ``k·T_m + grace``, once the workers' reports sent at ``k·T_m`` are in):
 ``record_interval`` + ``assess`` (eq 7–15; CF needs the runtime's ``failed`` set), one
-``failure_detected`` record per (robot, kind, task), :class:`~protocol.team.TaskScores` to
+``failure_detected`` record per (robot, kind, task), :class:`~protocol.bodies.TaskScores` to
 the planners when ``task_score_feedback``, and — when ``tr_feedback`` — a reallocation
 (§6.2) if a failure was found or explorers sit idle with no suitable local world left
 (fewer unexplored local worlds than explorers, or only bog worlds and no tracked explorer).
@@ -38,13 +38,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.brains.common import encode_cells, map_patch
 from agents.coordination import Allocation, Monitor, MonitorState, Report, devolve, reallocate
 from agents.coordination.monitoring import Assessment, Verdict
 from agents.coordination.team import MonitoringConfig, TeamConfig
 from agents.exploration import CellState, OccupancyMap
-from agents.roles.base import Record, StepInput, StepOutput
-from agents.roles.common import encode_cells, map_patch
-from protocol.team import (
+from protocol.bodies import (
     Achievement,
     Assign,
     GroupTask,
@@ -54,6 +53,7 @@ from protocol.team import (
     TaskScores,
     TeamBody,
 )
+from protocol.brain import Record, StepInput, StepOutput
 
 OTES_WINDOW = 3
 """Monitoring intervals that ORA/ORA′ (eq 8–9), hence OTES and TS, integrate over."""

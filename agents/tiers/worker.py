@@ -14,10 +14,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from agents.coordination.team import TeamConfig
-from agents.roles.base import Brain, IdleBrain
-from agents.runtime import Runtime
-from agents.stepping import Stepper
+from protocol.brain import Brain, IdleBrain
 from protocol.messages import Command, Message, Status, Tier
+from protocol.runtime.session import Runtime
+from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.worker")
 
@@ -25,7 +25,7 @@ log = logging.getLogger("fcoord.worker")
 def default_worker_brain(name: str, team: TeamConfig | None) -> Brain:
     if team is None:
         return IdleBrain()
-    from agents.roles.worker import WorkerBrain
+    from agents.brains.worker import WorkerBrain
 
     return WorkerBrain(name, team)
 

@@ -42,6 +42,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.brains.achievement import SWATH_EFFICIENCY, PlannerTally
+from agents.brains.common import (
+    BoolArray,
+    bog_mask,
+    cell_of,
+    clearance_cells,
+    encode_cells,
+    inflate,
+    map_patch,
+    next_boundary,
+    route_points,
+    thin,
+    to_metres,
+)
 from agents.coordination.team import RobotConfig, TeamConfig
 from agents.exploration import (
     NO_WORLD,
@@ -56,22 +70,7 @@ from agents.exploration import (
 )
 from agents.exploration import ExplorerState as Candidate
 from agents.exploration.grid import Cell
-from agents.roles.achievement import SWATH_EFFICIENCY, PlannerTally
-from agents.roles.base import NO_WAKE, Record, StepInput, StepOutput
-from agents.roles.common import (
-    BoolArray,
-    bog_mask,
-    cell_of,
-    clearance_cells,
-    encode_cells,
-    inflate,
-    map_patch,
-    next_boundary,
-    route_points,
-    thin,
-    to_metres,
-)
-from protocol.team import (
+from protocol.bodies import (
     AreaAssign,
     ExplorerState,
     GroupTask,
@@ -80,6 +79,7 @@ from protocol.team import (
     TaskScores,
     TeamBody,
 )
+from protocol.brain import NO_WAKE, Record, StepInput, StepOutput
 
 MIN_UNEXPLORED_FRACTION = 0.02
 """A local world with less reachable unknown area than this share of it counts as explored."""

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.brains.common import decode_cells
+from agents.brains.manager import ManagerBrain
 from agents.coordination import load_default_team
-from agents.roles.common import decode_cells
-from agents.roles.manager import ManagerBrain
-from protocol.team import Assign, Patch, PatchAck
-from tests.roles.harness import Fault, Harness, finished, team_harness
+from protocol.bodies import Assign, Patch, PatchAck
+from tests.brains.harness import Fault, Harness, finished, team_harness
 
 TEAM = load_default_team()
 WORLD = {"size_m": 16.0, "obstacles": 0.05, "seed": 2}  # ~110 sim s to explore when healthy
@@ -122,7 +122,7 @@ def test_switches_off_failures_recorded_but_nothing_reallocated() -> None:
     epochs = {b.epoch for _, s, _, b in h.mail_log if s == "gm" and isinstance(b, Assign)}
     assert epochs == {1}
     assert mgr.employed_counts() == {"explorer": 3, "planner": 1}
-    from protocol.team import TaskScores
+    from protocol.bodies import TaskScores
 
     assert not any(isinstance(b, TaskScores) for _, _, _, b in h.mail_log)
 

@@ -1,0 +1,43 @@
+"""Argument types and option groups shared by several sub-commands (parsing only)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+class CliError(Exception):
+    """A user-facing error: printed without a traceback, exit code 2."""
+
+
+def positive(kind: type[float] | type[int]) -> Any:
+    """An argparse type: a number of ``kind`` that is > 0."""
+
+    def parse(text: str) -> float | int:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not value > 0:  # also refuses nan
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+
+    return parse
+
+
+def cfg_pair(text: str) -> tuple[str, str]:
+    """``KEY:VALUE`` (a JSON5 value) for an extra Zenoh config entry."""
+    key, sep, value = text.partition(":")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY:VALUE (JSON5 value), got {text!r}")
+    return key, value
+
+
+def add_timing(p: argparse.ArgumentParser) -> None:
+    """Pulse period, miss limit and lease: the failure-detection timing of every agent."""
+    p.add_argument("--pulse-period", type=positive(float), default=0.1, metavar="S",
+                   help="pulse period in wall seconds (default 0.1)")  # fmt: skip
+    p.add_argument("--miss-limit", type=positive(int), default=3, metavar="N",
+                   help="missed pulses before complete failure (default 3)")  # fmt: skip
+    p.add_argument("--lease-ms", type=positive(int), default=1000, metavar="MS",
+                   help="Zenoh transport lease of every agent (default 1000)")  # fmt: skip
