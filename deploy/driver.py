@@ -190,7 +190,8 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
                 ) from None
             driver.last = st
             if st.state == "paused":
-                await driver.breakpoint(float(json.loads(st.detail)["breakpoint"]))
+                assert st.breakpoint is not None, "the world pauses only at a breakpoint"
+                await driver.breakpoint(st.breakpoint)
             elif st.state == "finished":
                 break
             if opts.progress is not None and time.monotonic() - last_progress > 0.5:
@@ -214,14 +215,9 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
 
 
 def _progress(st: WorldStatus, d: Deployment) -> dict[str, Any]:
-    detail: dict[str, Any] = {}
-    try:
-        detail = json.loads(st.detail) if st.detail.startswith("{") else {}
-    except ValueError:
-        pass
     return {
         "sim_time_s": st.sim_time,
-        "coverage": detail.get("coverage"),
+        "coverage": st.coverage,
         "failures": sum(1 for e in d.events if e.event == "failure_detected"),
         "reallocations": reallocation_rounds(
             e.sim_time for e in d.events if e.event == "reallocation"

@@ -8,9 +8,6 @@ from typing import Protocol
 from protocol.bodies import TeamBody
 from protocol.messages import RobotObs, Watch, WorldCommand
 
-NO_WAKE = -1.0
-"""``wake_at`` meaning: release me only when something happens (a mail, a body event)."""
-
 
 @dataclass(frozen=True, slots=True)
 class StepInput:
@@ -36,7 +33,7 @@ class Record:
 class StepOutput:
     mails: tuple[tuple[str, TeamBody], ...] = ()  # (recipient, body)
     commands: tuple[WorldCommand, ...] = ()
-    wake_at: float = NO_WAKE
+    wake_at: float | None = None  # sim s; None: release me only when something happens
     records: tuple[Record, ...] = field(default=())
     watch: Watch | None = None  # wake me early on what my body senses (see Watch)
 

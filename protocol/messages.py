@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -206,14 +206,15 @@ class Watch(BaseModel):
 class Done(_Message):
     """Agent → world: finished ``step`` (``-1``: ready to start), mails sent per peer (and
     how many of those need not wake the peer: ``lazy``, see :func:`protocol.bodies.wakes`),
-    commands for its body, and when it wants to be released again (``-1``: on events only)."""
+    commands for its body, and when it wants to be released again (``None``: only when
+    something happens — a mail that wakes, a body event, a watch)."""
 
     kind: Literal["done"] = "done"
     step: Annotated[int, Field(ge=-1, le=2**62)]
     sent: dict[Name, Count] = Field(default_factory=dict)
     lazy: dict[Name, Count] = Field(default_factory=dict)
     commands: tuple[WorldCommand, ...] = ()
-    wake_at: Annotated[float, Field(ge=-1.0, le=1e9, allow_inf_nan=False)] = -1.0
+    wake_at: Annotated[float, Field(ge=0.0, le=1e9, allow_inf_nan=False)] | None = None
     watch: Watch | None = None
 
 
@@ -237,13 +238,18 @@ class WorldControl(_Message):
 
 
 class WorldStatus(_Message):
-    """World → driver: paused at a breakpoint, progress, or finished."""
+    """World → driver: running (with progress), paused at ``breakpoint``, or finished
+    (``outcome`` says how: ``complete`` or ``timeout``).  ``coverage`` is the ground-truth
+    fraction of the explorable area seen (0–1), ``live`` the robots the world waits for."""
 
     kind: Literal["world_status"] = "world_status"
     state: Literal["running", "paused", "finished"]
     step: Count
     sim_time: SimTime
-    detail: Annotated[str, Field(max_length=4096)] = ""
+    breakpoint: SimTime | None = None
+    outcome: Literal["", "complete", "timeout"] = ""
+    coverage: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
+    live: Count | None = None
 
 
 class Rejected(_Message):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from hypothesis import strategies as st
 
-from protocol import messages as m
 from protocol import bodies as tm
+from protocol import messages as m
 
 names = st.from_regex(r"[A-Za-z0-9_\-]{1,16}", fullmatch=True)
 sim_times = st.floats(min_value=0.0, max_value=1e9, allow_nan=False, allow_infinity=False)
@@ -181,7 +181,7 @@ STRATEGIES.update(
             step=st.integers(-1, 2**40),
             sent=st.dictionaries(names, counts, max_size=3),
             commands=st.lists(commands, max_size=2).map(tuple),
-            wake_at=st.just(-1.0) | nonneg,
+            wake_at=st.none() | nonneg,
         ),
         m.WorldControl: st.builds(
             m.WorldControl,
@@ -204,7 +204,10 @@ STRATEGIES.update(
             state=st.sampled_from(["running", "paused", "finished"]),
             step=counts,
             sim_time=sim_times,
-            detail=short_text,
+            breakpoint=st.none() | sim_times,
+            outcome=st.sampled_from(["", "complete", "timeout"]),
+            coverage=st.none() | st.floats(0.0, 1.0),
+            live=st.none() | counts,
         ),
         m.Rejected: st.builds(m.Rejected, sender=names, to=names, what=st.text(max_size=10),
                           reason=short_text),

@@ -12,15 +12,20 @@ ROOT = Path(__file__).resolve().parents[1]
 IMPURE = {"zenoh", "asyncio", "msgpack", "time", "datetime", "random"}
 WORLDSIM_CORE = (
     "world", "generate", "formats", "files", "raycast", "geometry", "robots", "sim",
-    "pacing", "conformance", "placement", "schedule",
+    "pacing", "conformance", "placement", "schedule", "scantable", "scanning", "motion",
 )  # fmt: skip
+
+PROTOCOL_CORE = ("keys", "messages", "bodies", "errors", "brain", "health", "superstep")
 
 CORES = {
     # package: (files, extra forbidden top-level modules, allowed worldsim modules)
     "agents/coordination": (None, {"networkx"}, frozenset()),
-    "agents/exploration": (None, {"networkx"}, frozenset({"worldsim.formats"})),
+    "agents/exploration": (None, {"networkx"}, frozenset()),
     "agents/brains": (None, {"networkx"}, frozenset()),
     "worldsim": (WORLDSIM_CORE, {"agents", "protocol"}, None),
+    # the protocol's pure half: the wire models, the brain interface, the superstep and
+    # health machines (codec: msgpack; runtime/: the Zenoh session)
+    "protocol": (PROTOCOL_CORE, {"agents", "worldsim", "deploy"}, None),
 }
 
 

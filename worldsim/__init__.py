@@ -9,8 +9,11 @@ Pure core (no zenoh/asyncio/msgpack, no wall clock; time and seeds come from the
   ``.map``, ROS map_server PGM + YAML (+ fcoord's bog layer), PNG.
 * :mod:`worldsim.robots` — ``RobotSpec``, ``Pose``, commands (``FollowPath``, ``SetVelocity``,
   ``Stop``, ``Scan``), ``Event``, ``ScanResult``/``ScanBatch``, ``Coverage``.
-* :mod:`worldsim.sim` — ``Sim``: bodies, motion, scans, faults and the sim clock
+* :mod:`worldsim.sim` — ``Sim``: bodies, collisions, commands, faults and the sim clock
   (``step``/``advance``/``advance_until``).
+* :mod:`worldsim.motion` — timed waypoint plans and the checks on motion commands.
+* :mod:`worldsim.scanning` — line scans, one class per scan model (``GridScanner``,
+  ``ExactScanner``), and ground-truth coverage.
 * :mod:`worldsim.scantable` — the default (grid) scan model: per-world first-hit tables,
   equal to the exact caster from the cell centre at the quantised heading.
 * :mod:`worldsim.raycast`, :mod:`worldsim.geometry` — exact vectorised ray casting and disc
@@ -18,5 +21,6 @@ Pure core (no zenoh/asyncio/msgpack, no wall clock; time and seeds come from the
 * :mod:`worldsim.pacing` — ``Pacer`` (sim time vs an injected wall clock).
 * :mod:`worldsim.conformance` — ``check_api``/``check_seed`` for any world implementation.
 
-:mod:`worldsim.bench` times the core (``fcoord bench world``).
+:mod:`worldsim.bench` times the core (``fcoord bench world``); :mod:`worldsim.server` is the
+world's process shell (the superstep barrier over Zenoh), built by ``deploy.agent``.
 """

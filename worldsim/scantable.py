@@ -37,6 +37,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -226,9 +227,18 @@ class ScanTable:
         self.build_all()
         cache.mkdir(parents=True, exist_ok=True)
         path = self._cache_file(cache)
-        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
-        np.save(tmp, self._first, allow_pickle=False)
-        tmp.replace(path)
+        # A fresh, uniquely named file in the cache directory, so parallel writers never
+        # share one and the rename stays on one file system (atomic).
+        fd, name = tempfile.mkstemp(dir=cache, prefix=f"{path.stem}.", suffix=".tmp.npy")
+        tmp = Path(name)
+        try:
+            os.fchmod(fd, 0o644)  # a cache others may read, as a plain file would be
+            with os.fdopen(fd, "wb") as f:
+                np.save(f, self._first, allow_pickle=False)
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         return path
 
     def load(self, cache: Path) -> bool:

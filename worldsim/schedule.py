@@ -71,7 +71,7 @@ class Scheduler:
         self,
         name: str,
         sent: dict[str, int],
-        wake_at: float,
+        wake_at: float | None,
         lazy: dict[str, int] | None = None,
     ) -> None:
         """``name`` finished its release: it sent ``sent[to]`` mails to each peer, of which
@@ -80,7 +80,7 @@ class Scheduler:
         if slot is None or name not in self.waiting:
             return
         self.waiting.discard(name)
-        slot.wake_at = wake_at if wake_at >= 0 else math.inf
+        slot.wake_at = math.inf if wake_at is None else wake_at
         for to, n in sent.items():
             target = self.slots.get(to)
             if target is None or not target.live or n <= 0:

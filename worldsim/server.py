@@ -127,7 +127,7 @@ class SteppedWorld:
     sim: Sim = field(init=False)
     sched: Scheduler = field(init=False)
     step: int = 0
-    finished: str = ""
+    finished: Literal["", "complete", "timeout"] = ""
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
     _watch: dict[str, WatchMasks] = field(default_factory=dict)
     _scratch: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, np.bool_))
@@ -245,7 +245,7 @@ class SteppedWorld:
                 await asyncio.sleep(delay)
         self.write_truth()
         while True:  # stay up (and keep answering status) until the driver stops us
-            self._status(rt, "finished", detail=self.finished)
+            self._status(rt, "finished")
             await asyncio.sleep(0.5)
 
     async def _wait_ready(self) -> None:
@@ -509,7 +509,7 @@ class SteppedWorld:
         rt = self._rt
         assert rt is not None
         while not self.finished:
-            self._status(rt, "paused", detail=json.dumps({"breakpoint": bp}))
+            self._status(rt, "paused", breakpoint=bp)
             if self._apply_controls(resume_only=True, breakpoint=bp):
                 return
             self._changed.clear()
@@ -520,13 +520,15 @@ class SteppedWorld:
                 pass
 
     def _status(
-        self, rt: Runtime, state: Literal["running", "paused", "finished"], detail: str = ""
+        self,
+        rt: Runtime,
+        state: Literal["running", "paused", "finished"],
+        breakpoint: float | None = None,
     ) -> None:
-        if not detail:
+        progress: dict[str, Any] = {}
+        if state == "running":
             cov = self.sim.coverage()
-            detail = json.dumps(
-                {"coverage": round(cov.fraction, 5), "live": len(self.sched.live())}
-            )
+            progress = {"coverage": round(cov.fraction, 5), "live": len(self.sched.live())}
         rt.publish(
             rt.keys.world_status,
             WorldStatus(
@@ -534,7 +536,9 @@ class SteppedWorld:
                 state=state,
                 step=self.step,
                 sim_time=self.sim.now,
-                detail=detail[:4096],
+                breakpoint=breakpoint,
+                outcome=self.finished if state == "finished" else "",
+                **progress,
             ),
         )
 

@@ -6,6 +6,11 @@ No I/O, no wall clock: the caller supplies time steps and a seed, the :class:`Si
 needs — :meth:`Sim.advance_until` runs physics (and periodic scans) up to a wake time or the
 first event with no round trip.
 
+This module holds the bodies, the stepping and body-body checks, commands and faults; a
+body's timed plan and the path helpers are in :mod:`worldsim.motion`, the two scan models
+(one :class:`~worldsim.scanning.Scanner` each, chosen by ``SimConfig.scan_model``) and the
+coverage they record in :mod:`worldsim.scanning`.
+
 Motion model
 ------------
 * A command becomes a *plan*: a polyline sampled every ``path_sample_m`` (default half a cell)
@@ -57,10 +62,9 @@ import numpy as np
 import numpy.typing as npt
 
 from worldsim.geometry import Clearance, effective_radius
-from worldsim.raycast import RayCaster
+from worldsim.motion import Plan, check_speed, check_waypoints, densify, distance_to_edge
 from worldsim.robots import (
     BoolArray,
-    CellLists,
     Command,
     CommandError,
     Coverage,
@@ -79,26 +83,10 @@ from worldsim.robots import (
     Stop,
     empty_batch,
 )
-from worldsim.scantable import ScanTable
+from worldsim.scanning import ExactScanner, GridScanner, Scanner, ShotPart, Shots, cell_index
 from worldsim.world import World
 
 _EPS_T = 1e-12
-_NO_RAYS = np.zeros(0, dtype=np.float64)
-
-
-def _cell_index(v: FloatArray, n: int) -> IntArray:
-    """``floor(v)`` clamped to ``0..n-1`` (``v`` in cells, as an index)."""
-    i = v.astype(np.intp)  # truncation: floor for v >= 0; negatives clamp to 0 below
-    np.minimum(i, n - 1, out=i)
-    np.maximum(i, 0, out=i)
-    return i
-
-
-def _n_in_of(table: ScanTable, n_in: IntArray | float, bins: IntArray) -> IntArray:
-    """Per-ray template cells within range: given, or from one range in cells."""
-    if isinstance(n_in, float):
-        return table.n_within(n_in)[bins]
-    return n_in
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,71 +148,13 @@ class AdvanceResult:
 
 
 @dataclass(slots=True)
-class _Plan:
-    """A body's current motion: samples ``xy`` (S, 2), exact sample times ``t`` (or ``None``
-    while the drive is stalled), segment headings, and how it ends."""
-
-    xy: FloatArray
-    seg_len: FloatArray
-    terrain: FloatArray
-    theta: FloatArray
-    speed: float
-    end_kind: EventKind
-    end_reason: str
-    t: FloatArray | None = None
-
-    def retime(self, t0: float, factor: float) -> None:
-        """Sample times for starting at ``t0`` with speed × ``factor`` (0: stalled)."""
-        if factor <= 0:
-            self.t = None
-            return
-        v = self.speed * factor * self.terrain
-        t = np.empty(self.xy.shape[0], dtype=np.float64)
-        t[0] = t0
-        np.cumsum(self.seg_len / v, out=t[1:])
-        t[1:] += t0
-        self.t = t
-
-    @property
-    def end_time(self) -> float:
-        return math.inf if self.t is None else float(self.t[-1])
-
-    def at(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Positions and headings at ``times`` (clamped to the plan's ends)."""
-        if self.t is None or self.xy.shape[0] == 1:
-            n = times.size
-            th = self.theta[0] if self.theta.size else 0.0
-            return (np.full(n, self.xy[0, 0]), np.full(n, self.xy[0, 1]), np.full(n, th))
-        x = np.interp(times, self.t, self.xy[:, 0])
-        y = np.interp(times, self.t, self.xy[:, 1])
-        i = np.searchsorted(self.t, times, side="right") - 1
-        np.minimum(i, self.theta.size - 1, out=i)  # ufuncs: cheaper than np.clip here
-        np.maximum(i, 0, out=i)
-        return x, y, self.theta[i]
-
-    def remainder(self, now: float) -> _Plan:
-        """The part of the plan from the position at ``now`` on (untimed)."""
-        if self.t is None:
-            return _Plan(self.xy, self.seg_len, self.terrain, self.theta, self.speed,
-                         self.end_kind, self.end_reason)  # fmt: skip
-        j = int(np.clip(np.searchsorted(self.t, now, side="right") - 1, 0, self.xy.shape[0] - 1))
-        x, y, _ = self.at(np.array([now]))
-        p = np.array([[x[0], y[0]]])
-        xy = np.concatenate([p, self.xy[j + 1 :]], axis=0)
-        d = xy[1:] - xy[:-1]
-        seg_len = np.hypot(d[:, 0], d[:, 1])
-        return _Plan(xy, seg_len, self.terrain[j:], self.theta[j:], self.speed,
-                     self.end_kind, self.end_reason)  # fmt: skip
-
-
-@dataclass(slots=True)
 class _Body:
     spec: RobotSpec
     radius: float  # effective collision radius, metres
     x: float
     y: float
     theta: float
-    plan: _Plan | None = None
+    plan: Plan | None = None
     alive: bool = True
     sensor_ok: bool = True
     drive_ok: bool = True
@@ -239,43 +169,17 @@ class _Body:
         return Pose(self.x, self.y, self.theta)
 
 
-@dataclass(frozen=True, slots=True)
-class _Shots:
-    """Scans to take: scan ``k`` by ``bodies[body[k]]`` at ``times[k]`` from ``(x, y, theta)``."""
-
-    bodies: list[_Body]
-    times: FloatArray
-    body: IntArray
-    x: FloatArray
-    y: FloatArray
-    theta: FloatArray
-
-    @staticmethod
-    def one(t: float, b: _Body, x: float, y: float, theta: float) -> _Shots:
-        return _Shots([b], np.array([t]), np.zeros(1, np.intp), np.array([x]), np.array([y]),
-                      np.array([theta]))  # fmt: skip
-
-    @staticmethod
-    def join(bodies: list[_Body], parts: list[tuple[FloatArray, IntArray, FloatArray,
-             FloatArray, FloatArray]]) -> _Shots:  # fmt: skip
-        if not parts:
-            z = np.zeros(0)
-            return _Shots(bodies, z, np.zeros(0, np.intp), z, z, z)
-        if len(parts) == 1:
-            return _Shots(bodies, *parts[0])
-        cols = [np.concatenate([p[k] for p in parts]) for k in range(5)]
-        return _Shots(bodies, cols[0], cols[1].astype(np.intp), cols[2], cols[3], cols[4])
-
-
 class Sim:
     """The simulated world with robots in it (see module docstring)."""
 
     def __init__(self, world: World, config: SimConfig | None = None, *, seed: int = 0) -> None:
         self.world = world
         self.config = config or SimConfig()
-        self._caster = RayCaster(world.occupied, world.cell_size)
-        self._table: ScanTable | None = None
-        self._offset_cache: dict[tuple[float, float], tuple[FloatArray, IntArray | None]] = {}
+        self._scanner: Scanner
+        if self.config.scan_model == "grid":
+            self._scanner = GridScanner(world, self.config.range_noise_std_m, self.config.scan_bins)
+        else:
+            self._scanner = ExactScanner(world, self.config.range_noise_std_m)
         self._clear = Clearance(world.occupied, world.cell_size)
         self._ds = self.config.path_sample_m or world.cell_size / 2.0
         self.reset(seed)
@@ -288,15 +192,7 @@ class Sim:
         self.rng = np.random.default_rng(seed)
         self._bodies: dict[str, _Body] = {}
         self._pending: list[Event] = []
-        self._seen = np.zeros(self.world.occupied.shape, dtype=np.bool_)
-        # Grid-model rays not yet marked in ``_seen`` (per batch, by serial: start cell and
-        # rays per scan, then per ray bin, table code, cells in range, hit), marked
-        # (deduplicated) when coverage is read — or at once, from the batch's own cell
-        # lists, when someone lists them (then they are not listed twice).
-        self._cov_pending: dict[
-            int, tuple[IntArray, IntArray, IntArray, IntArray, IntArray | float, BoolArray]
-        ] = {}
-        self._batches = 0
+        self._scanner.reset()
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -409,38 +305,14 @@ class Sim:
         """The robot's trail as poses (ground truth)."""
         return [Pose(float(x), float(y), float(th)) for _, x, y, th in self.trail_array(name)]
 
-    def _mark_pending(self) -> None:
-        """Mark the grid-model rays taken since the last call in ``_seen``.
-
-        Rays are deduplicated first: a robot scanning at 10 Hz repeats the same (cell,
-        direction, length) rays many times, and each distinct ray's cells are marked once.
-        """
-        if not self._cov_pending:
-            return
-        table = self._table
-        assert table is not None
-        pend = list(self._cov_pending.values())
-        self._cov_pending = {}
-        flat = np.concatenate([np.repeat(p[0], p[1]) for p in pend])
-        bins = np.concatenate([p[2] for p in pend])
-        last = np.concatenate([table.seen(p[3], _n_in_of(table, p[4], p[2]), p[5]) for p in pend])
-        width = table.k_max + 2
-        key = np.unique((flat * table.n_bins + bins) * width + (last + 1))
-        ray_key, last_u = np.divmod(key, width)
-        flat_u, bins_u = np.divmod(ray_key, table.n_bins)
-        _, rows, cols = table.cells(flat_u, bins_u, last_u - 1)
-        self._seen[rows, cols] = True
-
     def seen_mask(self) -> BoolArray:
         """Cells seen by any scan so far (a copy; ground truth)."""
-        self._mark_pending()
-        return self._seen.copy()
+        return self._scanner.seen().copy()
 
     def coverage(self) -> Coverage:
         """Explorable area seen by any robot's scans (ground truth, m²)."""
-        self._mark_pending()
         a = self.world.cell_area_m2
-        seen = float(np.count_nonzero(self._seen & self.world.explorable)) * a
+        seen = float(np.count_nonzero(self._scanner.seen() & self.world.explorable)) * a
         return Coverage(seen_m2=seen, explorable_m2=self.world.explorable_area_m2)
 
     # ---- faults -----------------------------------------------------------------------
@@ -515,8 +387,8 @@ class Sim:
             b.plan = None
             return None
         if isinstance(cmd, FollowPath):
-            pts = self._check_waypoints(name, cmd)
-            speed = self._check_speed(name, b, cmd.speed_mps)
+            pts = check_waypoints(name, cmd, self.world.width_m, self.world.height_m)
+            speed = check_speed(name, b.spec.speed_mps, cmd.speed_mps)
             self._start_plan(b, pts, speed)
             return None
         if isinstance(cmd, SetVelocity):
@@ -529,55 +401,16 @@ class Sim:
                 return None
             speed = min(v, b.spec.speed_mps)
             ux, uy = cmd.vx / v, cmd.vy / v
-            far = self._distance_to_edge(b.x, b.y, ux, uy)
+            far = distance_to_edge(b.x, b.y, ux, uy, self.world.width_m, self.world.height_m)
             pts = np.array([[b.x + ux * far, b.y + uy * far]])
             self._start_plan(b, pts, speed)
             return None
         raise CommandError(name, f"unknown command {cmd!r}")
 
-    def _check_waypoints(self, name: str, cmd: FollowPath) -> FloatArray:
-        try:
-            pts = np.asarray(cmd.waypoints, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise CommandError(name, f"waypoints must be (x, y) pairs: {exc}") from exc
-        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] == 0:
-            raise CommandError(
-                name, f"waypoints must be a non-empty list of (x, y), got {pts.shape}"
-            )
-        if not np.isfinite(pts).all():
-            raise CommandError(name, "waypoints must be finite")
-        w, h = self.world.width_m, self.world.height_m
-        inside = (pts[:, 0] >= 0) & (pts[:, 0] <= w) & (pts[:, 1] >= 0) & (pts[:, 1] <= h)
-        if not inside.all():
-            bad = pts[int(np.argmin(inside))]
-            raise CommandError(name, f"waypoint ({bad[0]}, {bad[1]}) is outside the world")
-        return pts
-
-    @staticmethod
-    def _check_speed(name: str, b: _Body, speed: float | None) -> float:
-        if speed is None:
-            return b.spec.speed_mps
-        if not (math.isfinite(speed) and speed > 0):
-            raise CommandError(name, f"speed_mps must be positive, got {speed}")
-        return min(speed, b.spec.speed_mps)
-
-    def _distance_to_edge(self, x: float, y: float, ux: float, uy: float) -> float:
-        w, h = self.world.width_m, self.world.height_m
-        ts = []
-        if ux > 0:
-            ts.append((w - x) / ux)
-        elif ux < 0:
-            ts.append(-x / ux)
-        if uy > 0:
-            ts.append((h - y) / uy)
-        elif uy < 0:
-            ts.append(-y / uy)
-        return max(0.0, min(ts))
-
     def _start_plan(self, b: _Body, waypoints: FloatArray, speed: float) -> None:
         self._sync(b)
         corners = np.concatenate([np.array([[b.x, b.y]]), waypoints], axis=0)
-        xy = _densify(corners, self._ds)
+        xy = densify(corners, self._ds)
         a, c = xy[:-1], xy[1:]
         ok = self._clear.segments_clear(a, c, b.radius)
         end_kind, reason = EventKind.PATH_DONE, ""
@@ -598,10 +431,10 @@ class Sim:
         terrain = np.ones(seg_len.size, dtype=np.float64)
         if b.spec.drive != "tracked" and seg_len.size:
             cs = self.world.cell_size
-            mr_ = _cell_index(mid[:, 1] / cs, self.world.rows)
-            mc_ = _cell_index(mid[:, 0] / cs, self.world.cols)
+            mr_ = cell_index(mid[:, 1] / cs, self.world.rows)
+            mc_ = cell_index(mid[:, 0] / cs, self.world.cols)
             terrain[self.world.bog[mr_, mc_]] = self.config.bog_factor
-        plan = _Plan(xy, seg_len, terrain, theta, speed, end_kind, reason)
+        plan = Plan(xy, seg_len, terrain, theta, speed, end_kind, reason)
         plan.retime(self.now, b.factor)
         if seg_len.size == 0:
             # Nothing to drive: report at once (on the next advance, at this time).
@@ -624,7 +457,8 @@ class Sim:
         """One line scan by a live robot from its current pose (empty if its sensor failed)."""
         b = self._live(name)
         self._sync(b)
-        batch = self._scan_batch(_Shots.one(self.now, b, b.x, b.y, b.theta))
+        shots = Shots.one(self.now, b, b.x, b.y, b.theta)
+        batch = self._scanner.scan(shots, self.rng, self._reach())
         return batch[0]
 
     def prepare(self, *, scans: bool = True, cache: Path | None = None) -> None:
@@ -642,182 +476,11 @@ class Sim:
         metres (0 with the exact model, which needs no table).  With ``cache`` (a
         directory), a table built before for the same world and range is loaded from
         there, and one built now is stored there."""
-        if self.config.scan_model != "grid":
-            return 0.0
-        t = self._grid_table(max([0.0, *(b.spec.sensor_range_m for b in self._bodies.values())]))
-        if cache is None:
-            t.build_all()
-        elif not t.load(cache):
-            t.save(cache)
-        return t.range_m
+        return self._scanner.prepare(self._reach(), cache)
 
-    def _grid_table(self, need_m: float) -> ScanTable:
-        """The grid model's table, (re)built to reach every body's sensor range."""
-        t = self._table
-        if t is None or t.range_m < need_m:
-            reach = max([need_m, *(b.spec.sensor_range_m for b in self._bodies.values())])
-            t = ScanTable(self.world.occupied, self.world.cell_size, self.config.scan_bins, reach)
-            self._table = t
-        return t
-
-    def _scanner(self, spec: RobotSpec) -> tuple[FloatArray, IntArray | None]:
-        """``spec.ray_offsets()`` (one shared array per scanner geometry) and the same
-        offsets in whole grid-model bins, shifted by ``scan_bins`` for ``ScanTable.wrap``
-        (``None`` if they are not whole bins)."""
-        key = (spec.fov_rad, spec.angular_step_rad)
-        got = self._offset_cache.get(key)
-        if got is None:
-            offsets = spec.ray_offsets()
-            nb = self.config.scan_bins
-            f = offsets * (nb / (2 * math.pi))
-            r = np.rint(f)
-            whole = bool(np.all(np.abs(f - r) < 1e-6)) and bool(np.all(np.abs(r) <= nb))
-            got = (offsets, r.astype(np.intp) + nb if whole else None)
-            self._offset_cache[key] = got
-        return got
-
-    def _scan_batch(self, shots: _Shots) -> ScanBatch:
-        """Cast all scans of ``shots`` at once (time then robot order) and record coverage."""
-        n_shots = shots.times.size
-        if n_shots == 0:
-            return empty_batch()
-        bodies = shots.bodies
-        offs = [self._scanner(b.spec)[0] if b.sensor_ok else _NO_RAYS for b in bodies]
-        mr_body = np.array([b.spec.sensor_range_m for b in bodies], dtype=np.float64)
-        failed_body = np.array([not b.sensor_ok for b in bodies], dtype=np.bool_)
-        bidx = shots.body
-        mr = mr_body[bidx]
-        # One ray layout for every scan (same scanner, all sensors working: the usual case)
-        # needs no per-ray bookkeeping; otherwise rays are laid out scan by scan.
-        first = offs[0]
-        uniform = first.size > 0 and all(
-            o is first and b.spec.sensor_range_m == bodies[0].spec.sensor_range_m
-            for o, b in zip(offs, bodies, strict=True)
-        )
-        if uniform:
-            n = first.size
-            ray_start = np.arange(n_shots + 1, dtype=np.intp) * n
-            body_of_ray = None
-
-            def raw_angles() -> FloatArray:
-                out: FloatArray = (shots.theta[:, None] + first[None, :]).ravel()
-                return out
-        else:
-            per_body = np.array([o.size for o in offs], dtype=np.intp)
-            counts = per_body[bidx]
-            ray_start = np.zeros(n_shots + 1, dtype=np.intp)
-            np.cumsum(counts, out=ray_start[1:])
-            scan_of_ray = np.repeat(np.arange(n_shots), counts)
-            off_tab = np.zeros((len(bodies), max(int(per_body.max(initial=0)), 1)))
-            for i, o in enumerate(offs):
-                off_tab[i, : o.size] = o
-            j = np.arange(scan_of_ray.size) - ray_start[scan_of_ray]
-            body_of_ray = bidx[scan_of_ray]
-            laid_out: FloatArray = shots.theta[scan_of_ray] + off_tab[body_of_ray, j]
-
-            def raw_angles() -> FloatArray:
-                return laid_out
-
-        per_scan = np.diff(ray_start)
-
-        def ray_scans() -> IntArray:
-            return np.repeat(np.arange(n_shots), per_scan)
-
-        mr_ray = np.repeat(mr, per_scan) if body_of_ray is not None else mr[0]
-        cs = self.world.cell_size
-        cell_lists: Callable[[], CellLists]
-        if self.config.scan_model == "grid":
-            table = self._grid_table(float(mr_body.max(initial=0.0)))
-            nb = table.n_bins
-            rows = _cell_index(shots.y / cs, self.world.rows)
-            cols = _cell_index(shots.x / cs, self.world.cols)
-            flat_scan = rows * self.world.cols + cols
-            ob = self._scanner(bodies[0].spec)[1] if uniform else None
-            lut = table.lut(float(mr[0]) / cs) if body_of_ray is None else None
-            n_in: IntArray | float
-            if ob is not None and lut is not None:
-                # The scanner's offsets are whole bins (the default 2° step): round the
-                # heading once per scan and add the offsets, so no ray needs rounding.
-                hb = (shots.theta * (nb / (2 * math.pi)) + (2 * nb + 0.5)).astype(np.intp) % nb
-                shifted = hb[:, None] + ob[None, :]
-                bins = table.wrap[shifted].ravel()
-                index = ((flat_scan * nb)[:, None] + table.wrap[shifted]).ravel()
-                code, t_end, hit = table.look_lut(
-                    index, bins, lut, table.wrap256[shifted].ravel()
-                )
-                n_in = float(mr[0]) / cs  # resolved per bin only when cells are listed
-            else:
-                # floor(a * nb / 2π + 0.5) mod nb; angles >= -2π, so the shift keeps it
-                # positive and truncation is floor.
-                scaled = raw_angles() * (nb / (2 * math.pi)) + (2 * nb + 0.5)
-                bins = scaled.astype(np.intp) % nb
-                index = np.repeat(flat_scan * nb, per_scan) + bins
-                if body_of_ray is None:
-                    n_in = table.n_within(float(mr[0]) / cs)[bins]
-                else:
-                    n_in_tab = np.stack([table.n_within(float(r) / cs) for r in mr_body])
-                    n_in = n_in_tab[body_of_ray, bins]
-                if lut is not None:
-                    code, t_end, hit = table.look_lut(index, bins, lut)
-                else:
-                    code, t_end, hit = table.look(index, bins, n_in, mr_ray / cs)
-            angles = table.angles[bins]
-            ranges = t_end * cs
-            serial = self._batches
-            self._batches += 1
-            self._cov_pending[serial] = (flat_scan, per_scan, bins, code, n_in, hit)
-
-            def grid_cells() -> CellLists:
-                flat = np.repeat(flat_scan, per_scan)
-                n_cells = _n_in_of(table, n_in, bins)
-                ray, seen_rows, seen_cols = table.cells(flat, bins, table.seen(code, n_cells, hit))
-                if self._cov_pending.pop(serial, None) is not None:
-                    self._seen[seen_rows, seen_cols] = True
-                hr, hc = table.stop_cells(flat, bins, code)
-                seen_start = np.searchsorted(ray_scans()[ray], np.arange(n_shots + 1))
-                return (
-                    np.where(hit, hr, -1),
-                    np.where(hit, hc, -1),
-                    seen_start.astype(np.intp),
-                    seen_rows,
-                    seen_cols,
-                )
-
-            cell_lists = grid_cells
-        else:
-            angles = (raw_angles() + math.pi) % (2 * math.pi) - math.pi
-            scan_of_ray = ray_scans()
-            hits = self._caster.cast(shots.x[scan_of_ray], shots.y[scan_of_ray], angles, mr_ray)
-            ranges, hit = hits.ranges, hits.hit
-            seen_scan = scan_of_ray[hits.seen_ray]
-            seen_start = np.searchsorted(seen_scan, np.arange(n_shots + 1)).astype(np.intp)
-            self._seen[hits.seen_rows, hits.seen_cols] = True
-            lists: CellLists = (
-                hits.hit_rows, hits.hit_cols, seen_start, hits.seen_rows, hits.seen_cols
-            )
-
-            def exact_cells() -> CellLists:
-                return lists
-
-            cell_lists = exact_cells
-        if self.config.range_noise_std_m > 0 and ranges.size:
-            noise = self.rng.normal(0.0, self.config.range_noise_std_m, size=ranges.size)
-            ranges = np.clip(ranges + noise, 0.0, mr_ray)
-        names = [b.spec.name for b in bodies]
-        return ScanBatch(
-            robots=tuple(map(names.__getitem__, bidx.tolist())),
-            times=shots.times,
-            x=shots.x,
-            y=shots.y,
-            theta=shots.theta,
-            max_range_m=mr,
-            failed=failed_body[bidx],
-            ray_start=ray_start,
-            angles=angles,
-            ranges=ranges,
-            hit=hit,
-            cell_lists=cell_lists,
-        )
+    def _reach(self) -> float:
+        """The longest sensor range of any body (0 with none): what scans must reach."""
+        return max([0.0, *(b.spec.sensor_range_m for b in self._bodies.values())])
 
     # ---- time -------------------------------------------------------------------------
     def step(self, commands: Mapping[str, Command | Iterable[Command]], dt: float) -> StepResult:
@@ -832,8 +495,8 @@ class Sim:
             plan.extend((name, c) for c in cmds)
         for name, c in plan:  # validate all first: all or nothing
             if isinstance(c, FollowPath):
-                self._check_waypoints(name, c)
-                self._check_speed(name, self._bodies[name], c.speed_mps)
+                check_waypoints(name, c, self.world.width_m, self.world.height_m)
+                check_speed(name, self._bodies[name].spec.speed_mps, c.speed_mps)
             elif isinstance(c, SetVelocity) and not (math.isfinite(c.vx) and math.isfinite(c.vy)):
                 raise CommandError(name, "velocity must be finite")
             elif not isinstance(c, FollowPath | SetVelocity | Stop | Scan):
@@ -848,15 +511,17 @@ class Sim:
         taking = [self._bodies[n] for n in scanners if n in self._bodies]
         taking = [b for b in taking if b.alive]
         k = len(taking)
-        batch = self._scan_batch(
-            _Shots(
+        batch = self._scanner.scan(
+            Shots(
                 taking,
                 np.full(k, self.now),
                 np.arange(k, dtype=np.intp),
                 np.array([b.x for b in taking], dtype=np.float64),
                 np.array([b.y for b in taking], dtype=np.float64),
                 np.array([b.theta for b in taking], dtype=np.float64),
-            )
+            ),
+            self.rng,
+            self._reach(),
         )
         return StepResult(self.now, res.events, {s.robot: s for s in batch})
 
@@ -889,7 +554,7 @@ class Sim:
         for n in scan_names:
             self._body(n)
         events: list[Event] = []
-        shots: list[tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]] = []
+        shots: list[ShotPart] = []
         bodies = list(self._bodies.values())
         if self._pending:
             events.extend(self._pending)
@@ -912,7 +577,8 @@ class Sim:
             if reached >= t or (until_event and evs):
                 break
         events.sort(key=lambda e: e.time)
-        return AdvanceResult(self.now, tuple(events), self._scan_batch(_Shots.join(bodies, shots)))
+        batch = self._scanner.scan(Shots.join(bodies, shots), self.rng, self._reach())
+        return AdvanceResult(self.now, tuple(events), batch)
 
     def _grid(self, t_end: float, scan_times: FloatArray) -> tuple[FloatArray, BoolArray]:
         """The next chunk's time grid after ``now``: physics ticks (multiples of
@@ -972,7 +638,7 @@ class Sim:
         t_end: float,
         scan_times: FloatArray,
         scan_names: tuple[str, ...],
-        shots: list[tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray]],
+        shots: list[ShotPart],
     ) -> tuple[float, list[Event]]:
         """Advance towards ``t_end`` by one chunk; return the time reached and events."""
         bodies = list(self._bodies.values())
@@ -1059,18 +725,6 @@ class Sim:
                 ev = Event(end.end_time, names[i], end.end_kind, end.end_reason, b.pose())
                 events.append(ev)
         return self.now, events
-
-
-def _densify(corners: FloatArray, ds: float) -> FloatArray:
-    """Points along the polyline through ``corners`` at most ``ds`` metres apart (corners kept)."""
-    d = corners[1:] - corners[:-1]
-    n = np.maximum(1, np.ceil(np.hypot(d[:, 0], d[:, 1]) / ds)).astype(np.intp)
-    leg = np.repeat(np.arange(n.size), n)
-    first = np.repeat(np.cumsum(n) - n, n)
-    f = ((np.arange(leg.size) - first + 1) / n[leg])[:, None]
-    pts = corners[leg] + f * d[leg]
-    pts[np.cumsum(n) - 1] = corners[1:]  # exact corners
-    return np.concatenate([corners[:1], pts], axis=0)
 
 
 def as_int_cells(rows: IntArray, cols: IntArray) -> npt.NDArray[np.intp]:

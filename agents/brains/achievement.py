@@ -1,5 +1,7 @@
 """Achievement reporting (paper §6.1, eq 7): what a worker measured over one monitoring
-interval T_m and what it expected in the best case (RA and RA′).
+interval T_m and what it expected in the best case (RA and RA′).  The tallies here count
+and measure RA; RA′ comes from the one definition the monitoring side also uses,
+:func:`agents.coordination.monitoring.expected_achievement`.
 
 Sub-categories (the team file's ``achievement_weights``)
     planner
@@ -13,7 +15,8 @@ Sub-categories (the team file's ``achievement_weights``)
                          have mapped at its nominal speed, ``area · v_nom·t_cmd / distance``
                          (the mapping rate of a line scanner on the move scales with the
                          speed) — and, for the time its scans came back empty while it had
-                         work (a dead laser), ``ρ`` m²/s (:data:`FLOOR_RATE`) that any
+                         work (a dead laser), ``ρ`` m²/s
+                         (:data:`~agents.coordination.monitoring.FLOOR_RATE`) that any
                          working scanner would have mapped.  Driving through known space
                          maps nothing and expects nothing (not judged);
         ``act.distance`` metres driven vs ``v_nom · t_work``;
@@ -40,6 +43,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from agents.coordination.monitoring import expected_achievement
 from agents.coordination.team import RobotConfig
 from protocol.bodies import AchievementEntry
 
@@ -47,16 +51,13 @@ SWATH_EFFICIENCY = 0.5
 """η: the share of the best-case swath (2·laser × distance at nominal speed) that an
 explorer maps anew while covering a local world; the planner's predicted exploration rate
 E_0 = η·2·laser·v_nom (eq 16).  Measured in the role tests' harness runs: 0.4–0.9."""
-FLOOR_RATE = 0.05
-"""ρ, m² per sim second: what a working scanner would at least have mapped while the
-explorer's scans came back empty (5 cells of 0.1 m a second)."""
-MAX_SPEEDUP = 10.0
-"""Cap on ``v_nom·t_cmd / distance`` (a robot that barely moved)."""
 
 
 @dataclass(slots=True)
 class ExplorerTally:
-    """An explorer's counters over the current interval."""
+    """An explorer's counters over the current interval: ``area_m2`` newly mapped,
+    ``distance_m`` driven, and the sim seconds ``t_work``, ``t_blind``, ``t_cmd`` (module
+    docstring); patches ``sent`` and ``acked``."""
 
     area_m2: float = 0.0
     distance_m: float = 0.0
@@ -66,26 +67,24 @@ class ExplorerTally:
     sent: int = 0
     acked: int = 0
 
-    def expected_area(self, robot: RobotConfig) -> float:
-        nominal = robot.speed * self.t_cmd
-        if self.distance_m > 0:
-            factor = min(nominal / self.distance_m, MAX_SPEEDUP)
-        else:
-            factor = MAX_SPEEDUP if nominal > 0 else 0.0
-        return self.area_m2 * factor + FLOOR_RATE * self.t_blind
-
     def entries(self, robot: RobotConfig, task: str = "explorer") -> tuple[AchievementEntry, ...]:
-        v = robot.speed
+        """RA (measured) and RA′ (:func:`~agents.coordination.monitoring.expected_achievement`,
+        at ``robot``'s nominal speed) per sub-category."""
+        exp = expected_achievement(
+            "explorer", messages_sent=self.sent, nominal_speed_m_per_s=robot.speed,
+            mapped_m2=self.area_m2, driven_m=self.distance_m, work_s=self.t_work,
+            commanded_s=self.t_cmd, blind_s=self.t_blind,
+        )
         speed = self.distance_m / self.t_cmd if self.t_cmd > 0 else 0.0
         return (
             AchievementEntry(task=task, category="sense", sub="area", value=self.area_m2,
-                             expected=self.expected_area(robot)),
+                             expected=exp["sense"]["area"]),
             AchievementEntry(task=task, category="act", sub="distance", value=self.distance_m,
-                             expected=v * self.t_work),
+                             expected=exp["act"]["distance"]),
             AchievementEntry(task=task, category="act", sub="speed", value=speed,
-                             expected=v if self.t_cmd > 0 else 0.0),
+                             expected=exp["act"]["speed"]),
             AchievementEntry(task=task, category="comm", sub="acked", value=float(self.acked),
-                             expected=float(self.sent)),
+                             expected=exp["comm"]["acked"]),
         )
 
 
@@ -99,11 +98,15 @@ class PlannerTally:
     answered: int = 0
 
     def entries(self, task: str = "planner") -> tuple[AchievementEntry, ...]:
+        """RA (measured) and RA′ (:func:`~agents.coordination.monitoring.expected_achievement`)
+        per sub-category."""
+        exp = expected_achievement("planner", messages_sent=self.sent,
+                                   plans_requested=self.requested)
         return (
             AchievementEntry(task=task, category="plan", sub="plans",
                              value=float(min(self.made, self.requested)),
-                             expected=float(self.requested)),
+                             expected=exp["plan"]["plans"]),
             AchievementEntry(task=task, category="comm", sub="acked",
                              value=float(min(self.answered, self.sent)),
-                             expected=float(self.sent)),
+                             expected=exp["comm"]["acked"]),
         )

@@ -78,7 +78,7 @@ from agents.exploration import (
 from agents.exploration.grid import Cell
 from agents.exploration.occupancy import connected_to
 from protocol.bodies import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck, TeamBody
-from protocol.brain import NO_WAKE, Record, StepInput, StepOutput
+from protocol.brain import Record, StepInput, StepOutput
 from protocol.messages import Halt, RobotObs, Watch, WorldCommand
 
 Mode = Literal["idle", "route", "cover", "done", "blind"]
@@ -654,7 +654,7 @@ class ExplorerBrain:
         if self.planner and self.planner != self.manager:
             mails.append((self.planner, body))
 
-    def _wake(self, now: float, watched: bool) -> float:
+    def _wake(self, now: float, watched: bool) -> float | None:
         wake = self._next_report
         if self.mode in ("route", "cover"):
             if now < self._resume_at - 1e-6:
@@ -665,7 +665,7 @@ class ExplorerBrain:
                 pass  # re-tried, nothing changed (a stalled drive): wait for news or the report
             elif self.mode == "cover" or self._moving:  # re-check; still: try again soon
                 wake = min(wake, now + CHECK_PERIOD)
-        return wake if wake > now + 1e-6 else NO_WAKE
+        return wake if wake > now + 1e-6 else None
 
     def _watch(self) -> Watch | None:
         """What would make the explorer change its mind while it moves (see the module

@@ -79,7 +79,7 @@ from protocol.bodies import (
     TaskScores,
     TeamBody,
 )
-from protocol.brain import NO_WAKE, Record, StepInput, StepOutput
+from protocol.brain import Record, StepInput, StepOutput
 
 MIN_UNEXPLORED_FRACTION = 0.02
 """A local world with less reachable unknown area than this share of it counts as explored."""
@@ -230,7 +230,7 @@ class PlannerBrain:
                 self.finished = True
                 records.append(Record("planner_finished", self.name))
         return StepOutput(mails=tuple(mails), wake_at=self._next_report if
-                          self._next_report > now else NO_WAKE, records=tuple(records))
+                          self._next_report > now else None, records=tuple(records))
 
     # -- explorers' reports -----------------------------------------------------------------
 

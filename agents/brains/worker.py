@@ -31,7 +31,7 @@ from protocol.bodies import (
     TaskScores,
     TeamBody,
 )
-from protocol.brain import NO_WAKE, Record, StepInput, StepOutput
+from protocol.brain import Record, StepInput, StepOutput
 from protocol.messages import WorldCommand
 
 
@@ -71,7 +71,7 @@ class WorkerBrain:
             elif isinstance(body, AreaAssign | PatchAck):
                 to_explorer.append((sender, body))
         mails: list[tuple[str, TeamBody]] = []
-        wakes: list[float] = []
+        wakes: list[float | None] = []
         watch = None
         if self.planner is not None:
             out = self.planner.step(StepInput(inp.step, now, tuple(to_planner)))
@@ -93,9 +93,9 @@ class WorkerBrain:
             self._next_report = next_boundary(now, self._period)
         if self._next_report > now and self.tasks:
             wakes.append(self._next_report)
-        future = [w for w in wakes if w > now]
+        future = [w for w in wakes if w is not None and w > now]
         return StepOutput(mails=tuple(mails), commands=tuple(commands),
-                          wake_at=min(future) if future else NO_WAKE, records=tuple(records),
+                          wake_at=min(future) if future else None, records=tuple(records),
                           watch=watch)
 
     @property

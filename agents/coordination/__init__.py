@@ -25,7 +25,6 @@ from agents.coordination.monitoring import (
     Report,
     TaskBatch,
     Verdict,
-    estimated_completion,
     expected_achievement,
 )
 from agents.coordination.reallocation import Outcome, Reallocation, RobotChange, reallocate
@@ -58,7 +57,6 @@ __all__ = [
     "Verdict",
     "default_team_path",
     "devolve",
-    "estimated_completion",
     "expected_achievement",
     "load_default_team",
     "load_team",

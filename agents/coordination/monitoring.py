@@ -8,6 +8,11 @@ values and the sums ORA, ORA′ over all N intervals so far (eq 8–9).
 forms OTES_ind / OTES_tm, RLS, the task score TS (eq 15) and a :class:`Verdict` per robot
 (CF, PF eq 13, PP eq 14).  Nothing here reads a clock: time is in the inputs.
 
+RA′ is defined once, by :func:`expected_achievement`, which the workers' tallies
+(:mod:`agents.brains.achievement`) call to fill in the ``expected`` side of their reports.
+ECT (eq 16) is defined once, by :func:`agents.exploration.assignment.estimated_completion`,
+where the planner's local-world assignment uses it.
+
 Where the values come from (team file, per task):
 
 * ``achievement_weights.<cat>.<sub>`` — KA (eq 10), the sub-category weights ka.
@@ -46,6 +51,7 @@ import enum
 import math
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,12 +60,13 @@ from agents.coordination.team import (
     ACHIEVEMENT_CATEGORIES,
     Category,
     MonitoringConfig,
-    RobotConfig,
     TaskConfig,
     TeamConfig,
 )
 
 __all__ = [
+    "FLOOR_RATE",
+    "MAX_SPEEDUP",
     "NEUTRAL",
     "Assessment",
     "Judgement",
@@ -67,10 +74,10 @@ __all__ = [
     "MonitorState",
     "PairAssessment",
     "Report",
+    "Role",
     "Schema",
     "TaskBatch",
     "Verdict",
-    "estimated_completion",
     "expected_achievement",
     "success",
     "team_success",
@@ -563,61 +570,68 @@ def _checked(x: FloatArray | None, shape: tuple[int, int], what: str) -> FloatAr
     return a
 
 
+#: ρ, m² per sim second: what a working line scanner would at least have mapped while an
+#: explorer's scans came back empty although it had work (5 cells of 0.1 m a second).
+FLOOR_RATE = 0.05
+#: Cap on the speed-up ``v_nom·t_cmd / distance`` of the best-case mapped area (a robot that
+#: barely moved), dimensionless.
+MAX_SPEEDUP = 10.0
 
-def estimated_completion(
-    exploration_time: float,
-    unexplored_current: float,
-    unexplored_new: float,
-    explored: float,
-    predicted_rate: float,
-    period: float,
-) -> float:
-    """ECT_k of eq 16, sim seconds.
-
-    ``exploration_time`` t_ek (s), ``unexplored_current`` Ā_ck and ``unexplored_new`` Ā_n′k
-    (m²), ``explored`` A_0 (m², total area explored by explorer k), ``predicted_rate`` E_0
-    (m²/s), ``period`` T_m (s).  Uses the explorer's measured rate A_0 / t_ek once it has
-    explored for longer than T_m, the predicted rate before.  Returns ``math.inf`` when the
-    rate in use is 0 and area remains (the explorer will never finish).
-    """
-    for name, v in (("exploration_time", exploration_time), ("unexplored_current",
-                    unexplored_current), ("unexplored_new", unexplored_new),
-                    ("explored", explored), ("predicted_rate", predicted_rate)):
-        if not math.isfinite(v) or v < 0:
-            raise ValueError(f"{name} must be finite and ≥ 0, got {v!r}")
-    remaining = unexplored_current + unexplored_new
-    if remaining == 0:
-        return 0.0
-    if exploration_time > period:
-        return exploration_time * remaining / explored if explored > 0 else math.inf
-    return remaining / predicted_rate if predicted_rate > 0 else math.inf
+Role = Literal["explorer", "planner"]
 
 
 def expected_achievement(
-    robot: RobotConfig,
-    task: str,
-    dt: float,
+    role: Role,
     *,
     messages_sent: float = 0.0,
     plans_requested: float = 0.0,
-    new_area_available: bool = True,
+    nominal_speed_m_per_s: float = 0.0,
+    mapped_m2: float = 0.0,
+    driven_m: float = 0.0,
+    work_s: float = 0.0,
+    commanded_s: float = 0.0,
+    blind_s: float = 0.0,
 ) -> dict[str, dict[str, float]]:
-    """Best-case RA′ for one interval of ``dt`` sim seconds, from the robot's own VOM.
+    """Best-case achievement RA′ (eq 7; summed to ORA′ by eq 9) of one robot over one
+    monitoring interval, from what it did in that interval — the values the workers report
+    (:mod:`agents.brains.achievement`), ``{category: {sub-category: ra′}}``.
 
-    * ``explorer``: ``sense.area`` = swath 2·laser range × nominal speed × dt (m²; 0 when
-      ``new_area_available`` is False, e.g. while travelling through explored space),
-      ``act.distance`` = nominal speed × dt (m), ``act.speed`` = nominal speed (m/s),
-      ``comm.acked`` = messages sent.
-    * ``planner``: ``plan.plans`` = plans requested, ``comm.acked`` = messages sent.
-    * any other task: ``comm.acked`` only.
+    ``role`` picks the sub-categories (what the runtime's explorer and planner report;
+    arguments of the other role are ignored):
+
+    * ``"explorer"``, from ``nominal_speed_m_per_s`` v_nom (the robot's VOM
+      ``act.base_performance``), ``mapped_m2`` (area it newly mapped), ``driven_m`` (distance
+      driven), ``work_s`` t_work (s with a job), ``commanded_s`` t_cmd (s with a path
+      commanded), ``blind_s`` t_blind (s with work while its scans came back empty):
+
+      - ``sense.area`` (m²) = ``mapped · min(v_nom·t_cmd / driven, MAX_SPEEDUP) +
+        FLOOR_RATE · t_blind`` — what it would have mapped at its nominal speed (a line
+        scanner on the move maps at a rate proportional to its speed), plus the floor ρ a
+        working scanner maps while this one saw nothing.  Having driven nothing, the factor
+        is MAX_SPEEDUP if a path was commanded, else 0; having mapped nothing (driving
+        through known space) it expects only the floor;
+      - ``act.distance`` (m) = ``v_nom · t_work``;
+      - ``act.speed`` (m/s) = ``v_nom`` if a path was commanded (t_cmd > 0), else 0;
+      - ``comm.acked`` (messages) = ``messages_sent`` (map patches sent).
+    * ``"planner"``: ``plan.plans`` = ``plans_requested`` (explorers asking for work),
+      ``comm.acked`` = ``messages_sent`` (area assignments sent).
+
+    An expectation of 0 leaves the sub-category not judged (module docstring).  Inputs are
+    not checked here: the monitor rejects a negative or non-finite RA′ (:meth:`Schema.vector`).
     """
-    if not math.isfinite(dt) or dt < 0:
-        raise ValueError(f"dt must be finite and ≥ 0, got {dt!r}")
-    out: dict[str, dict[str, float]] = {"comm": {"acked": float(messages_sent)}}
-    if task == "explorer":
-        swath = 2.0 * robot.laser_range
-        out["sense"] = {"area": swath * robot.speed * dt if new_area_available else 0.0}
-        out["act"] = {"distance": robot.speed * dt, "speed": robot.speed}
-    elif task == "planner":
-        out["plan"] = {"plans": float(plans_requested)}
-    return out
+    if role == "planner":
+        return {"plan": {"plans": float(plans_requested)},
+                "comm": {"acked": float(messages_sent)}}
+    if role != "explorer":
+        raise ValueError(f"no RA′ for role {role!r} (known: explorer, planner)")
+    nominal = nominal_speed_m_per_s * commanded_s
+    if driven_m > 0:
+        factor = min(nominal / driven_m, MAX_SPEEDUP)
+    else:
+        factor = MAX_SPEEDUP if nominal > 0 else 0.0
+    return {
+        "sense": {"area": mapped_m2 * factor + FLOOR_RATE * blind_s},
+        "act": {"distance": nominal_speed_m_per_s * work_s,
+                "speed": nominal_speed_m_per_s if commanded_s > 0 else 0.0},
+        "comm": {"acked": float(messages_sent)},
+    }

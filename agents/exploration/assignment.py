@@ -82,24 +82,52 @@ def estimated_completion(
     predicted_rate_m2_per_s: float,
     monitor_period_s: float,
 ) -> float:
-    """Estimated completion time ECT_k of eq 16, in sim seconds.
+    """Estimated completion time ECT_k of eq 16, in sim seconds: explorer k finishes its
+    current local world, then a new one.
 
-    ``t_ek (Ā_ck + Ā_n'k) / A_0`` once the explorer has explored for longer than ``T_m``
-    (its own observed rate ``A_0 / t_ek``), else ``(Ā_ck + Ā_n'k) / E_0`` (the predicted
-    rate).  An explorer that has explored for longer than ``T_m`` and observed nothing
-    (``A_0 = 0``) never finishes: ``inf``.
+    ``exploration_time_s`` t_ek (s spent exploring), ``unexplored_current_m2`` Ā_ck and
+    ``unexplored_new_m2`` Ā_n'k (m² unexplored in its current and in the new local world),
+    ``explored_total_m2`` A_0 (m² it has explored in all), ``predicted_rate_m2_per_s`` E_0
+    (m²/s), ``monitor_period_s`` T_m (s)::
+
+        ECT_k = t_ek (Ā_ck + Ā_n'k) / A_0   if t_ek > T_m  (its observed rate A_0 / t_ek)
+                (Ā_ck + Ā_n'k) / E_0         otherwise      (the predicted rate)
+
+    Edges (eq 16 leaves them open), decided once for every caller:
+
+    * **Nothing remains** (Ā_ck + Ā_n'k = 0): ``0.0`` — there is nothing left to finish,
+      whatever the rate (eq 16 gives 0 for any positive rate; this also covers the 0/0 of
+      a rate of 0).
+    * **Rate 0** (A_0 = 0 after T_m, or E_0 = 0) with area remaining: ``math.inf`` — at
+      that rate it never finishes, and ``inf`` ranks it after every explorer that will (the
+      ECT assignment picks the smallest).  Both branches treat a zero rate alike.
+    * Every input must be finite and ≥ 0, and T_m finite and > 0; otherwise ValueError.
+
+    Of these the runtime reaches only A_0 = 0 after T_m (an explorer that has mapped nothing):
+    :func:`assign_local_worlds` offers only worlds with unexplored area (Ā_n'k > 0), the
+    planner floors E_0 at 1e-6 m²/s, and its t_ek and A_0 are sums of reported achievements
+    (finite, ≥ 0: the wire model's ``NonNeg``).
     """
+    for name, v in (
+        ("exploration_time_s", exploration_time_s),
+        ("unexplored_current_m2", unexplored_current_m2),
+        ("unexplored_new_m2", unexplored_new_m2),
+        ("explored_total_m2", explored_total_m2),
+        ("predicted_rate_m2_per_s", predicted_rate_m2_per_s),
+    ):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+    if not (math.isfinite(monitor_period_s) and monitor_period_s > 0):
+        raise ValueError(f"monitor_period_s must be finite and > 0, got {monitor_period_s!r}")
     remaining = unexplored_current_m2 + unexplored_new_m2
-    if remaining < 0:
-        raise ValueError(f"unexplored areas must be >= 0, got total {remaining!r}")
+    if remaining == 0:
+        return 0.0
     if exploration_time_s > monitor_period_s:
-        if explored_total_m2 <= 0:
+        if explored_total_m2 == 0:
             return math.inf
         return exploration_time_s * remaining / explored_total_m2
-    if not predicted_rate_m2_per_s > 0:
-        raise ValueError(
-            f"predicted_rate_m2_per_s must be positive, got {predicted_rate_m2_per_s!r}"
-        )
+    if predicted_rate_m2_per_s == 0:
+        return math.inf
     return remaining / predicted_rate_m2_per_s
 
 

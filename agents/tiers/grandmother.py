@@ -60,6 +60,9 @@ class Manager:
     hang_grace: float = 2.0  # wall seconds a pulse-timeout must last to reach coordination
     brain_factory: BrainFactory = default_manager_brain
     brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
+    # Wall clock for pulses and failure detection (the only wall-time facts a manager uses;
+    # DESIGN.md principle 5), injectable for tests.
+    clock: Callable[[], float] = time.time
     team: TeamConfig | None = None
     task: GroupTask | None = None
     tracker: HealthTracker | None = None
@@ -87,7 +90,7 @@ class Manager:
         if self.events_path is not None:
             self.events_path.parent.mkdir(parents=True, exist_ok=True)
             self._events_file = self.events_path.open("a", encoding="utf-8")
-        self.record(HealthEvent(rt.name, "manager", "handover", time.time(), rt.sim_time))
+        self.record(HealthEvent(rt.name, "manager", "handover", self.clock(), rt.sim_time))
         rt.subscribe(rt.keys.all_pulses, self.on_pulse)
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
         rt.subscribe(rt.keys.all_reports, self.on_report)
@@ -113,9 +116,9 @@ class Manager:
 
     async def _check_loop(self, rt: Runtime) -> None:
         assert self.tracker is not None
-        last = time.time()
+        last = self.clock()
         while True:
-            now = time.time()
+            now = self.clock()
             lag = now - last - self.check_period
             if lag > self.pulse_period:
                 # Our own loop was stalled: we did not listen, so nobody missed a pulse.
@@ -130,14 +133,14 @@ class Manager:
         """Robots the runtime saw fail completely, and those re-admitted since (for the brain)."""
         if self.tracker is None:
             return frozenset(), frozenset()
-        return self.tracker.gone(time.time(), self.hang_grace), frozenset(self.readmitted)
+        return self.tracker.gone(self.clock(), self.hang_grace), frozenset(self.readmitted)
 
     def _on_output(self, inp: StepInput, out: StepOutput) -> None:
         rt = self._rt
         assert rt is not None
         for rec in out.records:
             self.record(
-                HealthEvent(rec.robot, rec.event, rec.cause, time.time(), inp.now), rec.detail
+                HealthEvent(rec.robot, rec.event, rec.cause, self.clock(), inp.now), rec.detail
             )
         self._note_acks(inp, out)
         allocation = getattr(self._brain, "allocation", None)
@@ -152,7 +155,7 @@ class Manager:
                 for robot, tasks in held.items():
                     self.roles[robot] = "+".join(tasks) if tasks else "spare"
                 self.record(
-                    HealthEvent(rt.name, "roles", "", time.time(), inp.now),
+                    HealthEvent(rt.name, "roles", "", self.clock(), inp.now),
                     json.dumps({"roles": held}, sort_keys=True),
                 )
 
@@ -201,7 +204,7 @@ class Manager:
     def on_pulse(self, key: str, message: Message) -> None:
         if self.tracker is None or self._rt is None or not isinstance(message, Pulse):
             return
-        ev = self.tracker.on_pulse(message.sender, time.time(), self._rt.sim_time)
+        ev = self.tracker.on_pulse(message.sender, self.clock(), self._rt.sim_time)
         if ev is not None:
             self.record(ev)
 
@@ -209,7 +212,7 @@ class Manager:
         if self.tracker is None or self._rt is None:
             return
         robot = self._rt.keys.sender_of(key)
-        ev = self.tracker.on_token(robot, present, time.time(), self._rt.sim_time)
+        ev = self.tracker.on_token(robot, present, self.clock(), self._rt.sim_time)
         if ev is not None:
             self.record(ev)
 
@@ -221,7 +224,7 @@ class Manager:
         rt = self._rt
         assert rt is not None
         entries: list[HealthEntry] = []
-        now = time.time()
+        now = self.clock()
         if self.team is not None and self.tracker is not None:
             for robot in self.team.robots:
                 if robot.name == rt.name:

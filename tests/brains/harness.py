@@ -31,7 +31,7 @@ from agents.brains.manager import ManagerBrain
 from agents.brains.worker import WorkerBrain
 from agents.coordination.team import TeamConfig
 from protocol.bodies import GroupTask, TeamBody, wakes
-from protocol.brain import NO_WAKE, Brain, Record, StepInput, StepOutput
+from protocol.brain import Brain, Record, StepInput, StepOutput
 from protocol.messages import FollowPath as WireFollow
 from protocol.messages import Halt, RobotObs
 from worldsim.generate import generate_world
@@ -84,7 +84,7 @@ class Harness:
     records: list[Logged] = field(default_factory=list)
     mail_log: list[tuple[float, str, str, TeamBody]] = field(default_factory=list)
     dead: set[str] = field(default_factory=set)
-    _wake: dict[str, float] = field(default_factory=dict)
+    _wake: dict[str, float | None] = field(default_factory=dict)
     _inbox: dict[str, list[tuple[str, int, TeamBody]]] = field(
         default_factory=lambda: defaultdict(list))
     _seq: dict[tuple[str, str], int] = field(default_factory=lambda: defaultdict(int))
@@ -122,10 +122,10 @@ class Harness:
             if name in self.dead:
                 continue
             b = self._bodies.get(name)
-            w = self._wake.get(name, NO_WAKE)
+            w = self._wake.get(name)
             if (name not in self._started or any(wakes(m[2]) for m in self._inbox[name])
                     or (b is not None and (b.done or b.blocked or b.woken))
-                    or (w >= 0 and w <= self.now + 1e-9)):
+                    or (w is not None and w <= self.now + 1e-9)):
                 out.append(name)
         return out
 
@@ -197,7 +197,7 @@ class Harness:
     def _next_time(self, until: float) -> float:
         t = until
         for name, w in self._wake.items():
-            if name not in self.dead and w > self.now + 1e-9:
+            if name not in self.dead and w is not None and w > self.now + 1e-9:
                 t = min(t, w)
         for f in self.faults:
             if f.time > self.now + 1e-9:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from agents.brains.achievement import FLOOR_RATE, ExplorerTally, PlannerTally
+from agents.brains.achievement import ExplorerTally, PlannerTally
 from agents.coordination import Monitor, Report, load_default_team
-from agents.coordination.monitoring import Verdict
+from agents.coordination.monitoring import FLOOR_RATE, Verdict
 
 TEAM = load_default_team()
 D1 = TEAM.robot("d1")  # laser 5 m, 0.4 m/s

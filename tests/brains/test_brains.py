@@ -286,7 +286,7 @@ def test_a_spare_sleeps_through_boundaries_and_reports_once_it_works() -> None:
     t = task(80, period_s=10.0)
     w = WorkerBrain("d4", TEAM)
     out = w.step(StepInput(0, 0.0, mails=(("gm", Assign(epoch=1, tasks=(), task=t)),)))
-    assert out.wake_at == -1.0  # nothing to report, nothing to do: mail only
+    assert out.wake_at is None  # nothing to report, nothing to do: mail only
     # Woken by an assignment mid-interval (at 37 s): its first report covers 30..40 s.
     obs = RobotObs(x=4.0, y=4.0, heading=0.0, moving=False)
     out = w.step(StepInput(1, 37.0, mails=(("gm", Assign(epoch=2, tasks=("explorer",),

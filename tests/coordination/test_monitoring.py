@@ -8,17 +8,19 @@ import numpy as np
 import pytest
 
 from agents.coordination.monitoring import (
+    FLOOR_RATE,
+    MAX_SPEEDUP,
     NEUTRAL,
     Judgement,
     Monitor,
     Report,
     TaskBatch,
     Verdict,
-    estimated_completion,
     expected_achievement,
     success,
 )
 from agents.coordination.team import load_default_team, parse_team
+from agents.exploration.assignment import estimated_completion
 
 # One task, KA: sense.area 1.0, act.distance 0.5, act.speed 0.5; w_cat: sense 0.9, act 0.1.
 # Effective weights w·ka (schema order plan, comm, sense, act; subs by name):
@@ -181,35 +183,74 @@ def test_bad_reports_raise_value_errors_naming_the_input() -> None:
                                                 np.zeros((1, 2)))])
 
 
+def ect(t_e: float, a_c: float, a_n: float, a_0: float, e_0: float, t_m: float) -> float:
+    return estimated_completion(
+        exploration_time_s=t_e, unexplored_current_m2=a_c, unexplored_new_m2=a_n,
+        explored_total_m2=a_0, predicted_rate_m2_per_s=e_0, monitor_period_s=t_m,
+    )
+
+
 def test_estimated_completion_eq_16() -> None:
+    # The one ECT definition (the planner's, agents.exploration.assignment).
     # t_e = 100 s > T_m = 10 s: 100 · (30 + 50) / 40 = 200 s.
-    assert estimated_completion(100, 30, 50, 40, 2, 10) == pytest.approx(200)
+    assert ect(100, 30, 50, 40, 2, 10) == pytest.approx(200)
     # t_e = 5 s ≤ T_m: (30 + 50) / E_0 = 80 / 2 = 40 s.
-    assert estimated_completion(5, 30, 50, 0, 2, 10) == pytest.approx(40)
-    assert estimated_completion(100, 30, 50, 0, 2, 10) == math.inf
-    assert estimated_completion(5, 30, 50, 0, 0, 10) == math.inf
-    assert estimated_completion(5, 0, 0, 0, 0, 10) == 0.0
-    with pytest.raises(ValueError, match="explored"):
-        estimated_completion(5, 1, 1, -1, 1, 10)
+    assert ect(5, 30, 50, 0, 2, 10) == pytest.approx(40)
+    # A rate of 0 with area left never finishes, in either branch.
+    assert ect(100, 30, 50, 0, 2, 10) == math.inf
+    assert ect(5, 30, 50, 0, 0, 10) == math.inf
+    # Nothing left: done now, whatever the rate.
+    assert ect(5, 0, 0, 0, 0, 10) == 0.0
+    assert ect(100, 0, 0, 0, 2, 10) == 0.0
+    with pytest.raises(ValueError, match="explored_total_m2"):
+        ect(5, 1, 1, -1, 1, 10)
 
 
-def test_expected_achievement_from_vom() -> None:
-    d1 = load_default_team().robot("d1")  # laser 5 m, 0.4 m/s
-    e = expected_achievement(d1, "explorer", 10, messages_sent=3)
-    # area = 2·5 m · 0.4 m/s · 10 s = 40 m²; distance = 4 m; speed 0.4 m/s.
-    assert e == {"comm": {"acked": 3.0}, "sense": {"area": pytest.approx(40.0)},
-                 "act": {"distance": pytest.approx(4.0), "speed": 0.4}}
-    assert expected_achievement(d1, "planner", 10, plans_requested=2)["plan"] == {"plans": 2.0}
-    assert expected_achievement(d1, "explorer", 10, new_area_available=False)["sense"] == {
-        "area": 0.0}
+def test_expected_achievement_is_what_explorers_report() -> None:
+    # v_nom = 0.4 m/s (d1's VOM), 10 s of work, all with a path commanded.
+    v = load_default_team().robot("d1").speed
+    assert v == 0.4
+    # Drove 4 m (nominal speed), mapped 12 m², 4 patches sent:
+    # area 12 · (0.4·10 / 4) = 12 m²; distance 0.4·10 = 4 m; speed 0.4 m/s; acked 4.
+    e = expected_achievement("explorer", messages_sent=4, nominal_speed_m_per_s=v,
+                             mapped_m2=12.0, driven_m=4.0, work_s=10.0, commanded_s=10.0)
+    assert e == {"sense": {"area": pytest.approx(12.0)},
+                 "act": {"distance": pytest.approx(4.0), "speed": 0.4},
+                 "comm": {"acked": 4.0}}
+    # At 30 % of its speed (1.2 m), the same 12 m² is 30 % of its best case: 12 · 4/1.2 = 40.
+    e = expected_achievement("explorer", nominal_speed_m_per_s=v, mapped_m2=12.0, driven_m=1.2,
+                             work_s=10.0, commanded_s=10.0)
+    assert e["sense"]["area"] == pytest.approx(40.0)
+    # Barely moved (0.1 m): the speed-up 4/0.1 = 40 is capped at MAX_SPEEDUP: 2 · 10 = 20 m².
+    e = expected_achievement("explorer", nominal_speed_m_per_s=v, mapped_m2=2.0, driven_m=0.1,
+                             work_s=10.0, commanded_s=10.0)
+    assert MAX_SPEEDUP == 10.0 and e["sense"]["area"] == pytest.approx(20.0)
+    # Scans empty for 10 s, 0.6 m in 2 s commanded: floor 0.05 · 10 = 0.5 m²; speed 0.4.
+    e = expected_achievement("explorer", nominal_speed_m_per_s=v, driven_m=0.6, work_s=10.0,
+                             commanded_s=2.0, blind_s=10.0)
+    assert FLOOR_RATE == 0.05 and e["sense"]["area"] == pytest.approx(0.5)
+    assert e["act"] == {"distance": pytest.approx(4.0), "speed": 0.4}
+    # Work but no path commanded (waiting): no speed, no area expected; distance still is.
+    e = expected_achievement("explorer", nominal_speed_m_per_s=v, mapped_m2=3.0, work_s=10.0)
+    assert e["sense"] == {"area": 0.0} and e["act"] == {"distance": pytest.approx(4.0),
+                                                         "speed": 0.0}
+    # Planner: plans requested and assignments sent.
+    assert expected_achievement("planner", messages_sent=3, plans_requested=2) == {
+        "plan": {"plans": 2.0}, "comm": {"acked": 3.0}}
+    with pytest.raises(ValueError, match="role"):
+        expected_achievement("manager")  # type: ignore[arg-type]
 
 
 def test_default_team_laser_fault_is_a_partial_failure() -> None:
     team = load_default_team()
     m = Monitor.from_team(team)
     d1 = team.robot("d1")
-    exp = expected_achievement(d1, "explorer", 10, messages_sent=4)
-    dead_laser = {"sense": {"area": 0.0}, "act": exp["act"], "comm": exp["comm"]}
+    # A dead laser: 10 s driving at 0.4 m/s with every scan empty, nothing mapped, 4 patches
+    # sent and acked.  RA′: area = floor 0.05 · 10 = 0.5 m², distance 4 m, speed 0.4, acked 4.
+    exp = expected_achievement("explorer", messages_sent=4, nominal_speed_m_per_s=d1.speed,
+                               driven_m=4.0, work_s=10.0, commanded_s=10.0, blind_s=10.0)
+    dead_laser = {"sense": {"area": 0.0}, "act": {"distance": 4.0, "speed": 0.4},
+                  "comm": {"acked": 4.0}}
     x = m.assess(m.record_interval(m.start(), [Report("d1", "explorer", dead_laser, exp)]),
                  {"explorer": ("d1",)})
     # 0.9·0 + 0.1·(0.5·1 + 0.5·1) + 0·1 = 0.1 < TES_T = 0.15.

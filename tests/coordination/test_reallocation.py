@@ -10,10 +10,10 @@ from __future__ import annotations
 import pytest
 
 from agents.coordination.devolution import devolve
-from agents.coordination.monitoring import Monitor, Report, Verdict, expected_achievement
+from agents.coordination.monitoring import Monitor, Verdict
 from agents.coordination.reallocation import Outcome, reallocate
 from agents.coordination.team import TeamConfig, default_team_path, load_default_team, parse_team
-from tests.coordination.helpers import assess_with
+from tests.coordination.helpers import assess_with, report
 
 
 def team_with(explorers: int) -> TeamConfig:
@@ -86,14 +86,8 @@ def test_rule_3_partial_failure_gets_another_task_at_the_bottom() -> None:
     a = devolve(team)
     # Only m1's planner data is bad; its explorer data is fine.
     m = Monitor.from_team(team)
-    reps = []
-    for task, robots in a.assignment.items():
-        for rb in robots:
-            exp = expected_achievement(team.robot(rb), task, 10, messages_sent=4,
-                                       plans_requested=2)
-            f = 0.0 if (rb, task) == ("m1", "planner") else 1.0
-            reps.append(Report(rb, task, {c: {k: v * f for k, v in s.items()}
-                                          for c, s in exp.items()}, exp))
+    reps = [report(team.robot(rb), task, 0.0 if (rb, task) == ("m1", "planner") else 1.0)
+            for task, robots in a.assignment.items() for rb in robots]
     x = m.assess(m.record_interval(m.start(), reps), a.assignment)
     assert x.failures() == {("m1", "planner"): Verdict.PARTIAL_FAILURE}
     r = reallocate(a, x)

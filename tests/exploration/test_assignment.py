@@ -55,6 +55,32 @@ def test_eq16_estimated_completion() -> None:
     ))
 
 
+def test_eq16_edges_are_decided_once() -> None:
+    def ect(t_e: float, a_c: float, a_n: float, a_0: float, e_0: float) -> float:
+        return estimated_completion(
+            exploration_time_s=t_e, unexplored_current_m2=a_c, unexplored_new_m2=a_n,
+            explored_total_m2=a_0, predicted_rate_m2_per_s=e_0, monitor_period_s=30,
+        )
+
+    # t_e = T_m is "otherwise": the predicted rate, (5 + 20) / 0.25 = 100 s (not 30·25/50).
+    assert ect(30, 5, 20, 50, 0.25) == pytest.approx(100.0)
+    # A predicted rate of 0 never finishes, like an observed one of 0.
+    assert math.isinf(ect(10, 5, 20, 50, 0.0))
+    # Nothing left to explore: 0 s, whatever the rate (also 0 observed after T_m).
+    assert ect(60, 0, 0, 0, 0.5) == 0.0
+    assert ect(10, 0, 0, 50, 0.0) == 0.0
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="predicted_rate_m2_per_s"):
+            ect(10, 5, 20, 50, bad)
+        with pytest.raises(ValueError, match="unexplored_new_m2"):
+            ect(10, 5, bad, 50, 0.5)
+    with pytest.raises(ValueError, match="monitor_period_s"):
+        estimated_completion(
+            exploration_time_s=10, unexplored_current_m2=5, unexplored_new_m2=20,
+            explored_total_m2=50, predicted_rate_m2_per_s=0.5, monitor_period_s=0,
+        )
+
+
 UNEXPLORED = (0.0, 10.0, 30.0, 0.0, 20.0, 0.0, 0.0, 5.0, 0.0)
 A = ExplorerState("a", cell=(4, 4), task_score=0.5)  # in tile 0; neighbour areas {0,1,3,4}
 B = ExplorerState("b", cell=(22, 22), task_score=1.0)  # in tile 8; neighbour areas {4,5,7,8}

@@ -32,7 +32,7 @@ def answer(
     s: Scheduler,
     name: str,
     sent: dict[str, int] | None = None,
-    wake_at: float = -1.0,
+    wake_at: float | None = None,
     lazy: dict[str, int] | None = None,
 ) -> None:
     """Release ``name`` and record its Done."""

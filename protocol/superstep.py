@@ -1,0 +1,123 @@
+"""An agent's side of the superstep protocol as a pure state machine (DESIGN.md
+principle 4), beside the world's side in :class:`worldsim.schedule.Scheduler`.
+
+No I/O, no clock, no event loop: the shell (:class:`protocol.runtime.stepping.Stepper`)
+feeds it what arrived — :meth:`StepBook.on_mail`, :meth:`StepBook.on_tick` — and asks it
+what to hand the brain and what to publish.  The rules it keeps:
+
+* A release ``Tick(step=k, expect={sender: n})`` is new when ``k`` is past the last step
+  answered; the same ``k`` again means our answer was lost (answer again, unchanged); an
+  older one is ignored.
+* Mails are kept per sender, duplicates (a ``seq`` already seen) dropped.  A release takes
+  exactly the ``n`` oldest mails of each sender the world counted, in (sender, seq)
+  order; mails that arrived early (sent in the same superstep) wait for the next one.
+  So what a brain sees depends only on the world's step order, never on network timing.
+* The answer stamps each outgoing mail with the step and a per-recipient ``seq``, and
+  counts per recipient the mails sent and those that need not wake it
+  (:func:`protocol.bodies.wakes`).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+from protocol.bodies import wakes
+from protocol.brain import StepInput, StepOutput
+from protocol.messages import Done, Mail, Tick
+
+
+class TickVerdict(enum.Enum):
+    RELEASE = "release"  # a new superstep: step the brain
+    REPEAT = "repeat"  # our last answer was lost: publish it again
+    STALE = "stale"  # an old release: nothing to do
+
+
+@dataclass(slots=True)
+class StepBook:
+    """The superstep bookkeeping of the agent ``name``."""
+
+    name: str
+    step: int = -1  # the last step released to us
+    last: tuple[tuple[Mail, ...], Done] | None = None  # our last answer
+    _mail: dict[str, list[Mail]] = field(default_factory=lambda: defaultdict(list))
+    _seq: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+    _last_seq: dict[str, int] = field(default_factory=dict)
+
+    def ready(self) -> Done:
+        """The readiness announcement, sent until the first release arrives."""
+        return Done(sender=self.name, step=-1)
+
+    def on_mail(self, mail: Mail) -> bool:
+        """Keep ``mail`` unless it is a duplicate; ``True`` if it was kept."""
+        if mail.seq <= self._last_seq.get(mail.sender, -1):
+            return False
+        self._last_seq[mail.sender] = mail.seq
+        self._mail[mail.sender].append(mail)
+        return True
+
+    def on_tick(self, tick: Tick) -> TickVerdict:
+        if tick.step == self.step and self.last is not None:
+            return TickVerdict.REPEAT
+        if tick.step <= self.step:
+            return TickVerdict.STALE
+        self.step = tick.step
+        return TickVerdict.RELEASE
+
+    def missing(self, expect: dict[str, int]) -> dict[str, int]:
+        """Per sender, how many of the mails the world counted have not arrived yet."""
+        return {s: n - len(self._mail[s]) for s, n in expect.items() if len(self._mail[s]) < n}
+
+    def take(self, expect: dict[str, int]) -> list[Mail]:
+        """The mails of this release: the ``expect[s]`` oldest of each sender ``s``, in
+        (sender, seq) order (fewer where some never came)."""
+        out: list[Mail] = []
+        for sender in sorted(expect):
+            box = self._mail[sender]
+            box.sort(key=lambda m: m.seq)
+            take, self._mail[sender] = box[: expect[sender]], box[expect[sender] :]
+            out.extend(take)
+        return out
+
+    @staticmethod
+    def input(
+        tick: Tick,
+        mails: list[Mail],
+        failed: frozenset[str] = frozenset(),
+        readmitted: frozenset[str] = frozenset(),
+    ) -> StepInput:
+        """What the brain is handed for ``tick``."""
+        return StepInput(
+            step=tick.step,
+            now=tick.sim_time,
+            mails=tuple((m.sender, m.body) for m in mails),
+            obs=tick.obs,
+            failed=failed,
+            readmitted=readmitted,
+        )
+
+    def answer(self, tick: Tick, out: StepOutput) -> tuple[tuple[Mail, ...], Done]:
+        """The brain's output as stamped mails and the ``Done`` for ``tick`` (kept as
+        :attr:`last`, to repeat if the world asks again)."""
+        sent: dict[str, int] = defaultdict(int)
+        lazy: dict[str, int] = defaultdict(int)
+        outbox: list[Mail] = []
+        for to, body in out.mails:
+            seq = self._seq[to]
+            self._seq[to] = seq + 1
+            outbox.append(Mail(sender=self.name, to=to, step=tick.step, seq=seq, body=body))
+            sent[to] += 1
+            if not wakes(body):
+                lazy[to] += 1
+        done = Done(
+            sender=self.name,
+            step=tick.step,
+            sent=dict(sent),
+            lazy=dict(lazy),
+            commands=out.commands,
+            wake_at=out.wake_at,
+            watch=out.watch,
+        )
+        self.last = (tuple(outbox), done)
+        return self.last
