@@ -8,7 +8,8 @@ what to hand the brain and what to publish.  The rules it keeps:
 * A release ``Tick(step=k, expect={sender: n})`` is new when ``k`` is past the last step
   answered; the same ``k`` again means our answer was lost (answer again, unchanged); an
   older one is ignored.
-* Mails are kept per sender, duplicates (a ``seq`` already seen) dropped.  A release takes
+* Mails are kept per sender, duplicates (a ``seq`` already held or taken) dropped; they
+  may arrive out of order (a recovered mail comes after later ones).  A release takes
   exactly the ``n`` oldest mails of each sender the world counted, in (sender, seq)
   order; mails that arrived early (sent in the same superstep) wait for the next one.
   So what a brain sees depends only on the world's step order, never on network timing.
@@ -43,7 +44,7 @@ class StepBook:
     last: tuple[tuple[Mail, ...], Done] | None = None  # our last answer
     _mail: dict[str, list[Mail]] = field(default_factory=lambda: defaultdict(list))
     _seq: dict[str, int] = field(default_factory=lambda: defaultdict(int))
-    _last_seq: dict[str, int] = field(default_factory=dict)
+    _floor: dict[str, int] = field(default_factory=dict)  # every seq below was taken
 
     def ready(self) -> Done:
         """The readiness announcement, sent until the first release arrives."""
@@ -51,10 +52,10 @@ class StepBook:
 
     def on_mail(self, mail: Mail) -> bool:
         """Keep ``mail`` unless it is a duplicate; ``True`` if it was kept."""
-        if mail.seq <= self._last_seq.get(mail.sender, -1):
+        box = self._mail[mail.sender]
+        if mail.seq < self._floor.get(mail.sender, 0) or any(m.seq == mail.seq for m in box):
             return False
-        self._last_seq[mail.sender] = mail.seq
-        self._mail[mail.sender].append(mail)
+        box.append(mail)
         return True
 
     def on_tick(self, tick: Tick) -> TickVerdict:
@@ -65,19 +66,36 @@ class StepBook:
         self.step = tick.step
         return TickVerdict.RELEASE
 
+    def wanted(self, expect: dict[str, int]) -> dict[str, range]:
+        """Per sender, the seqs of this release: the ``n`` after the last ones taken."""
+        return {s: range(self._floor.get(s, 0), self._floor.get(s, 0) + n)
+                for s, n in expect.items()}  # fmt: skip
+
+    def missing_seqs(self, expect: dict[str, int]) -> dict[str, list[int]]:
+        """Per sender, the seqs the world counted that have not arrived (none: absent)."""
+        out: dict[str, list[int]] = {}
+        for sender, want in self.wanted(expect).items():
+            held = {m.seq for m in self._mail[sender]}
+            gone = [q for q in want if q not in held]
+            if gone:
+                out[sender] = gone
+        return out
+
     def missing(self, expect: dict[str, int]) -> dict[str, int]:
         """Per sender, how many of the mails the world counted have not arrived yet."""
-        return {s: n - len(self._mail[s]) for s, n in expect.items() if len(self._mail[s]) < n}
+        return {s: len(q) for s, q in self.missing_seqs(expect).items()}
 
     def take(self, expect: dict[str, int]) -> list[Mail]:
-        """The mails of this release: the ``expect[s]`` oldest of each sender ``s``, in
-        (sender, seq) order (fewer where some never came)."""
+        """The mails of this release: those of the ``expect[s]`` seqs after the last taken,
+        of each sender ``s``, in (sender, seq) order (fewer where some never came: those are
+        lost for good, and mails a sender sent later wait for their own release)."""
         out: list[Mail] = []
-        for sender in sorted(expect):
+        for sender, want in sorted(self.wanted(expect).items()):
             box = self._mail[sender]
             box.sort(key=lambda m: m.seq)
-            take, self._mail[sender] = box[: expect[sender]], box[expect[sender] :]
-            out.extend(take)
+            out.extend(m for m in box if m.seq in want)
+            self._mail[sender] = [m for m in box if m.seq >= want.stop]
+            self._floor[sender] = want.stop
         return out
 
     @staticmethod

@@ -1,0 +1,64 @@
+"""The agent's side of the superstep protocol (protocol.superstep.StepBook), without I/O."""
+
+from __future__ import annotations
+
+from protocol.bodies import PatchAck, Progress
+from protocol.brain import StepOutput
+from protocol.messages import Mail, Tick
+from protocol.superstep import StepBook, TickVerdict
+
+
+def mail(sender: str, seq: int, step: int = 1) -> Mail:
+    return Mail(sender=sender, to="me", step=step, seq=seq, body=PatchAck(seq=seq))
+
+
+def tick(step: int, expect: dict[str, int] | None = None) -> Tick:
+    return Tick(sender="world", step=step, sim_time=float(step), expect=expect or {})
+
+
+def test_release_repeat_and_stale_ticks() -> None:
+    book = StepBook("me")
+    assert book.on_tick(tick(1)) is TickVerdict.RELEASE
+    assert book.on_tick(tick(1)) is TickVerdict.STALE  # no answer yet: nothing to repeat
+    book.answer(tick(1), StepOutput())
+    assert book.on_tick(tick(1)) is TickVerdict.REPEAT
+    assert book.on_tick(tick(0)) is TickVerdict.STALE
+    assert book.on_tick(tick(3)) is TickVerdict.RELEASE and book.step == 3
+
+
+def test_mails_are_taken_as_counted_in_sender_seq_order_and_duplicates_dropped() -> None:
+    book = StepBook("me")
+    for m in (mail("b", 1), mail("a", 0), mail("b", 0), mail("b", 2)):
+        assert book.on_mail(m)
+    assert not book.on_mail(mail("b", 1))  # a duplicate (a resent release)
+    assert book.missing({"a": 2, "b": 2}) == {"a": 1}
+    taken = book.take({"a": 1, "b": 2})
+    assert [(m.sender, m.seq) for m in taken] == [("a", 0), ("b", 0), ("b", 1)]
+    # b's third mail came early (sent in the same superstep): it waits for the next release
+    assert [(m.sender, m.seq) for m in book.take({"b": 1})] == [("b", 2)]
+
+
+def test_a_lost_mail_is_named_by_seq_and_never_replaced_by_a_later_one() -> None:
+    book = StepBook("me")
+    book.on_mail(mail("a", 1))  # seq 0 was lost; seq 1 belongs to the next release
+    assert book.missing_seqs({"a": 1}) == {"a": [0]}
+    assert book.take({"a": 1}) == []  # given up (the shell waited): not a's later mail
+    assert [m.seq for m in book.take({"a": 1})] == [1]
+    assert not book.on_mail(mail("a", 0))  # too late: its release is past
+
+
+def test_the_answer_stamps_seqs_per_recipient_and_counts_lazy_mail() -> None:
+    book = StepBook("me")
+    t = tick(4)
+    book.on_tick(t)
+    progress = Progress(unexplored_local_worlds=3, bog_local_worlds=0)
+    out = StepOutput(mails=(("x", PatchAck(seq=9)), ("x", progress), ("y", progress)),
+                     wake_at=12.5)  # fmt: skip
+    mails, done = book.answer(t, out)
+    assert [(m.to, m.seq, m.step) for m in mails] == [("x", 0, 4), ("x", 1, 4), ("y", 0, 4)]
+    assert done.sent == {"x": 2, "y": 1}
+    assert done.lazy == {"x": 2, "y": 1}  # acknowledgements and progress never wake
+    assert done.wake_at == 12.5 and done.step == 4
+    mails2, _ = book.answer(tick(5), StepOutput(mails=(("x", progress),)))
+    assert mails2[0].seq == 2
+    assert book.last == (mails2, _)
