@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import random
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,9 @@ from typing import TYPE_CHECKING
 
 from agents.coordination.team import TeamConfig, TeamConfigError, load_team
 from deploy.argtypes import CliError, add_timing, cfg_pair, positive
+from protocol.runtime.history import History
 from protocol.runtime.session import AgentConfig, Role, serve
+from protocol.runtime.stepping import mail_dropper
 
 if TYPE_CHECKING:
     from protocol.bodies import GroupTask
@@ -48,6 +51,9 @@ class AgentOptions:
     log_level: str = "INFO"
     brain_thread: bool = True  # False: step the brain on the event loop (tasks hosting)
     scan_cache: Path | None = None  # world: keep built scan tables here
+    history: Path | None = None  # robots: append their history to DIR/<robot>.jsonl
+    drop_mail: float = 0.0  # test hook: the share of mail this agent loses at sending
+    seed: int = 0  # seeds the drop hook's generator (with the robot's name)
 
 
 def configure_logging(name: str, level: str) -> None:
@@ -95,6 +101,10 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
             f"(robots: {', '.join(sorted(robots))})"
         )
     tier = robots[options.robot].tier
+    history = History(
+        options.history / f"{options.robot}.jsonl" if options.history is not None else None
+    )
+    drop = mail_dropper(options.drop_mail, random.Random(f"{options.seed}/{options.robot}"))
     if tier == "grandmother":
         import agents.brains.manager
         from agents.tiers.grandmother import Manager
@@ -104,12 +114,16 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
             pulse_period=options.pulse_period,
             miss_limit=options.miss_limit,
             brain_thread=options.brain_thread,
+            drop=drop,
+            history=history,
         )
     else:
         import agents.brains.worker  # noqa: F401 - import now, not inside the running loop
         from agents.tiers.worker import Worker
 
-        role = Worker(tier=tier, team=team, brain_thread=options.brain_thread)
+        role = Worker(
+            tier=tier, team=team, brain_thread=options.brain_thread, drop=drop, history=history
+        )
     return AgentConfig(robot=options.robot, tier=tier, **common), role  # type: ignore[arg-type]
 
 
@@ -149,7 +163,10 @@ def _stepped_world(
         for r in team.workers
     ]
     speed: float | str = res.speed
+    from agents.coordination.team import manager_candidates, standby_candidates
+
     return SteppedWorld(
+        managers=tuple(dict.fromkeys((*manager_candidates(team)[:1], *standby_candidates(team)))),
         world=world,
         bodies=bodies,
         participants=[r.name for r in team.robots],
@@ -208,6 +225,13 @@ def register_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument("--brain-inline", action="store_true",
                    help="step the robot's brain on the event loop, not in a worker thread "
                    "(what --hosting tasks does: agents in one process share one GIL)")  # fmt: skip
+    p.add_argument("--history", type=Path, metavar="DIR",
+                   help="robots: append acknowledgements, accepted manager epochs and fenced "
+                   "mail to DIR/<robot>.jsonl (what a fault checker reads)")  # fmt: skip
+    p.add_argument("--drop-mail", type=_share, default=0.0, metavar="P",
+                   help="test hook: lose this share of the agent's mail at sending (the "
+                   "superstep protocol recovers it)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of the --drop-mail draw")
     add_timing(p)
     p.set_defaults(func=cmd_agent)
 
@@ -232,7 +256,20 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
         log_level=args.log_level,
         brain_thread=not args.brain_inline,
         scan_cache=args.scan_cache,
+        history=args.history,
+        drop_mail=args.drop_mail,
+        seed=args.seed,
     )
+
+
+def _share(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
+    return value
 
 
 def cmd_agent(args: argparse.Namespace) -> int:

@@ -135,12 +135,26 @@ async def _deploy_foreground(options: DeployOptions, duration: float | None) -> 
         names = ", ".join(sorted(c.name for c in d.children.values()))
         print(f"deployed {len(d.children)} processes ({names}); router {d.endpoint}", flush=True)
         print(f"run directory: {options.run_dir}  (Ctrl-C stops everything)", flush=True)
+        watcher = asyncio.create_task(_watch_managers(d, stop))
         try:
             async with asyncio.timeout(duration):
                 await stop.wait()
         except TimeoutError:
             pass
+        finally:
+            watcher.cancel()
         print("stopping…", flush=True)
+
+
+async def _watch_managers(d: Deployment, stop: asyncio.Event) -> None:
+    """End the deployment, saying why, once no manager-capable robot is alive."""
+    managers = set(d.managers)
+    while not stop.is_set():
+        await asyncio.sleep(0.5)
+        if managers and not managers & d.live:
+            print("no manager-capable robot alive: the team cannot be managed; stopping",
+                  flush=True)  # fmt: skip
+            stop.set()
 
 
 def cmd_deploy(args: argparse.Namespace) -> int:

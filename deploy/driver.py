@@ -26,8 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from deploy.history import check_run
 from deploy.launcher import DeployError, Deployment, DeployOptions
-from deploy.operator import complete_failure_of
+from deploy.operator import complete_failure_of, takeover_from
 from deploy.scenario import (
     Failure,
     Resolved,
@@ -99,19 +100,31 @@ class _Driver:
         due = [f for f in self.failures if abs(f.at_s - bp) < 1e-6]
         faults: list[Fault] = []
         for f in due:
-            if f.kind == "complete_failure":
+            if f.kind in ("complete_failure", "hang"):
+                sig = signal.SIGKILL if f.kind == "complete_failure" else signal.SIGSTOP
                 t0 = time.time()
-                self.d.signal(f.robot, signal.SIGKILL)
+                manager = self.d.manager
                 try:
-                    await self.d.wait_event(complete_failure_of(f.robot), within=15.0)
-                except TimeoutError:
-                    raise RunError(f"the manager never saw {f.robot} fail after SIGKILL") from None
+                    self.d.signal(f.robot, sig)
+                except DeployError as exc:
+                    raise RunError(f"failures: {f.kind} of {f.robot}: {exc}") from None
+                if f.robot == manager:
+                    seen = await self._takeover_after(f.robot)
+                else:
+                    try:
+                        await self.d.wait_event(complete_failure_of(f.robot), within=15.0)
+                        seen = True
+                    except TimeoutError:
+                        raise RunError(
+                            f"the manager never saw {f.robot} fail after {sig.name}"
+                        ) from None
                 self.injected.append(
                     {
                         "robot": f.robot,
                         "kind": "CF",
+                        "signal": sig.name,
                         "sim_time_s": bp,
-                        "detect_ms": round((time.time() - t0) * 1000, 1),
+                        "detect_ms": round((time.time() - t0) * 1000, 1) if seen else None,
                     }
                 )
             elif f.kind == "poor_performance":
@@ -128,9 +141,19 @@ class _Driver:
                 )
         resume = WorldControl(
             sender="operator", action="resume", breakpoint=bp, faults=tuple(faults)
-        )
+        )  # (after a manager's failure, the world holds sim time until a takeover)
         self.resumes[bp] = resume
         self.d.publish(self.d.keys.world_control, resume)
+
+
+    async def _takeover_after(self, manager: str, within: float = 5.0) -> bool:
+        """Wait for a standby to take over from ``manager`` (False: none did in time —
+        the world then ends the run if no manager-capable robot is left)."""
+        try:
+            await self.d.wait_event(takeover_from(manager), within=within)
+        except TimeoutError:
+            return False
+        return True
 
 
 async def run_scenario(opts: RunOptions) -> dict[str, Any]:
@@ -259,7 +282,9 @@ def collect_results(
     events = read_events(out / "events.jsonl")
     complete = [e for e in events if e["event"] == "exploration_complete"]
     sim_end = float(truth.get("sim_time_s", resolved.timeout_s))
-    timed_out = not complete
+    outcome = str(truth.get("finished") or ("complete" if complete else "timeout"))
+    timed_out = not complete and outcome != "no_manager"
+    takeovers = list(truth.get("takeovers", ()))  # as the world saw them (exact sim time)
     exploration_time = float(complete[0]["sim_time"]) if complete else resolved.timeout_s
     employed: dict[str, set[str]] = {"planner": set(), "explorer": set()}
     first_explorers: list[str] = []
@@ -290,6 +315,10 @@ def collect_results(
         "explorable_area_m2": round(world.explorable_area_m2, 3),
         "explored_fraction": round(float(truth.get("coverage", 0.0)), 6),
         "timed_out": timed_out,
+        "outcome": outcome,
+        **({"ended_because": truth["ended_because"]} if truth.get("ended_because") else {}),
+        "takeovers": takeovers,
+        "history": check_run(out).as_dict(),
         "workers_employed": {k: len(v) for k, v in employed.items()},
         "workers_employed_names": {k: sorted(v) for k, v in employed.items()},
         "failures_injected": injected,

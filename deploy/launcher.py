@@ -60,6 +60,8 @@ class DeployOptions:
     scenario: Path | None = None  # a resolved scenario: the world steps, the base hands it over
     hosting: str = "processes"  # or "tasks": every agent an asyncio task of this process
     scan_cache: Path | None = None  # the world keeps built scan tables here
+    drop_mail: float = 0.0  # test hook: every robot loses this share of its mail at sending
+    seed: int = 0  # seeds the drop draw
 
     def __post_init__(self) -> None:
         if self.hosting not in ("processes", "tasks"):
@@ -147,6 +149,25 @@ class Deployment:
         return self.link
 
     @property
+    def managers(self) -> tuple[str, ...]:
+        """The robots that may manage: the first, then those that may stand by."""
+        from agents.coordination.team import manager_candidates, standby_candidates
+
+        return tuple(
+            dict.fromkeys((*manager_candidates(self.team)[:1], *standby_candidates(self.team)))
+        )
+
+    @property
+    def live(self) -> set[str]:
+        """The agents whose liveliness token is present."""
+        return self._tokens()
+
+    @property
+    def manager(self) -> str:
+        """The active manager as the events say (the handover's, then each takeover's)."""
+        return self.link.manager if self.link is not None else ""
+
+    @property
     def events(self) -> list[Event]:
         """Every manager event seen so far."""
         return self.link.events if self.link is not None else []
@@ -202,7 +223,9 @@ class Deployment:
             miss_limit=opts.miss_limit,
             lease_ms=opts.lease_ms,
             exit_with_parent=os.getpid(),
+            seed=opts.seed,
         )
+        robot = replace(common, history=run / "history", drop_mail=opts.drop_mail)
         plan: list[tuple[str, str, AgentOptions]] = [
             (
                 "world",
@@ -224,7 +247,7 @@ class Deployment:
                 (
                     "grandmother" if manager else "worker",
                     r.tier,
-                    replace(common, robot=r.name, events=events if manager else None),
+                    replace(robot, robot=r.name, events=events if manager else None),
                 )
             )
         plan.append(("base", "base", replace(common, robot="base", scenario=opts.scenario)))
@@ -423,8 +446,11 @@ def agent_command(agent: AgentOptions) -> list[str]:
         cmd += ["--exit-with-parent", str(agent.exit_with_parent)]
     if agent.robot == "world":
         cmd += ["--speed", str(agent.speed)]
+    if agent.drop_mail:
+        cmd += ["--drop-mail", repr(agent.drop_mail), "--seed", str(agent.seed)]
     for flag, value in (("--events", agent.events), ("--scenario", agent.scenario),
-                        ("--out", agent.out_dir), ("--scan-cache", agent.scan_cache)):  # fmt: skip
+                        ("--out", agent.out_dir), ("--scan-cache", agent.scan_cache),
+                        ("--history", agent.history)):  # fmt: skip
         if value is not None:
             cmd += [flag, str(value)]
     return cmd

@@ -11,6 +11,7 @@ uses (``fcoord inject``, ``fcoord status``).
 from __future__ import annotations
 
 import asyncio
+import json
 from collections.abc import Callable
 from typing import Any
 
@@ -29,6 +30,20 @@ class OperatorError(RuntimeError):
 def complete_failure_of(robot: str) -> Callable[[Event], bool]:
     """An event predicate: the manager recorded ``robot``'s complete failure."""
     return lambda e: e.event == "complete_failure" and e.robot == robot
+
+
+def takeover_from(manager: str) -> Callable[[Event], bool]:
+    """An event predicate: a standby took over from ``manager``."""
+
+    def pred(e: Event) -> bool:
+        if e.event != "takeover":
+            return False
+        try:
+            return bool(json.loads(e.detail or "{}").get("from") == manager)
+        except ValueError:
+            return False
+
+    return pred
 
 
 def _config(endpoint: str, team_id: str) -> AgentConfig:
@@ -54,6 +69,8 @@ class Operator:
         self.keys: Keys = self.rt.keys
         self.events: list[Event] = []
         self.live: set[str] = set()
+        self.manager = ""  # the active manager, as the events say (handover, takeovers)
+        self.term = 0  # its epoch: events of older epochs are a stale manager's
         self.on_event: Callable[[Event], None] | None = None
         self._waiters: list[tuple[Callable[[Event], bool], asyncio.Future[Event]]] = []
         self._dispatch: asyncio.Task[None] | None = None
@@ -89,6 +106,10 @@ class Operator:
     def _on_event(self, key: str, message: Message) -> None:
         if not isinstance(message, Event):
             return
+        if message.event == "manager" and message.cause == "handover" and not self.manager:
+            self.manager, self.term = message.robot, max(self.term, message.term)
+        elif message.event == "takeover" and message.term > self.term:
+            self.manager, self.term = message.robot, message.term
         self.events.append(message)
         if self.on_event is not None:
             self.on_event(message)
@@ -124,9 +145,15 @@ class Operator:
 
     async def health(self, within: float = 2.0) -> HealthTable:
         """The active manager's health table (``manager/status``)."""
-        for reply in await self.rt.query(self.keys.status, within):
-            if isinstance(reply, HealthTable):
-                return reply
+        tables = [
+            r for r in await self.rt.query(self.keys.status, within) if isinstance(r, HealthTable)
+        ]
+        # Every grandmother answers; the active one of the newest epoch speaks for the team.
+        active = [t for t in tables if t.role == "active"]
+        if active:
+            return max(active, key=lambda t: t.term)
+        if tables:
+            return max(tables, key=lambda t: t.term)
         raise OperatorError(f"the manager did not answer on {self.keys.status} within {within} s")
 
 

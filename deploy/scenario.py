@@ -44,6 +44,8 @@ Shape (TOML, validated by pydantic; an error names the file and the field path):
     kind = "complete_failure"       # a real SIGKILL (or a task abort) at at_s
     robot = "d3"
     at_s = 900
+    # kind = "hang" is a real SIGSTOP (--hosting processes): pulses stop, the token goes
+    # after the lease.  Either may name a grandmother: its standby takes over.
 
     [random_failures]               # drawn from the seed among the first explorers
     poor_performance = 0
@@ -114,7 +116,7 @@ class FeedbackSection(_Strict):
 
 
 class FailureSpec(_Strict):
-    kind: Literal["poor_performance", "partial_failure", "complete_failure"]
+    kind: Literal["poor_performance", "partial_failure", "complete_failure", "hang"]
     robot: str
     at_s: Annotated[float, Field(ge=0, allow_inf_nan=False)]
     factor: Annotated[float, Field(gt=0, le=1)] = 0.3
@@ -181,7 +183,7 @@ def default_scenario() -> Scenario:
 class Failure:
     """One scheduled failure at sim time ``at_s``."""
 
-    kind: str  # poor_performance | partial_failure | complete_failure
+    kind: str  # poor_performance | partial_failure | complete_failure | hang
     robot: str
     at_s: float
     factor: float = 1.0
@@ -189,9 +191,8 @@ class Failure:
 
     @property
     def short(self) -> str:
-        return {"poor_performance": "PP", "partial_failure": "PF", "complete_failure": "CF"}[
-            self.kind
-        ]
+        return {"poor_performance": "PP", "partial_failure": "PF", "complete_failure": "CF",
+                "hang": "CF"}[self.kind]  # fmt: skip
 
 
 def resolve_team(

@@ -16,6 +16,8 @@ key                                payload                                    pu
 ``<robot>/ack``                    acknowledgements the robot sends           the robot
 ``<robot>/act``                    superstep ``Done`` + commands to the world  the robot
 ``<robot>/mail/<peer>``            mail to a peer, delivered next superstep   the robot
+``<robot>/outbox/<peer>``          queryable: mail to a peer, resent on ask   the robot
+``<robot>/replica``                queryable: a standby manager's replica     the standby
 ``manager/cmd/<robot>``            commands to one robot                      the manager
 ``manager/events``                 health and coordination events             the manager
 ``manager/status``                 queryable: the manager's health table      the manager
@@ -80,6 +82,12 @@ class Keys:
 
     def mail(self, sender: str, recipient: str) -> str:
         return f"{self.prefix}/{sender}/mail/{recipient}"
+
+    def outbox(self, sender: str, recipient: str) -> str:
+        return f"{self.prefix}/{sender}/outbox/{recipient}"
+
+    def replica(self, standby: str) -> str:
+        return f"{self.prefix}/{standby}/replica"
 
     def mail_to(self, recipient: str) -> str:
         return f"{self.prefix}/*/mail/{recipient}"

@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -29,13 +29,20 @@ class _Message(BaseModel):
     sender: Name
 
 
+Term = Annotated[int, Field(ge=1, le=2**62)]
+"""A manager epoch: 1 for the manager the base station named, +1 at every takeover."""
+
+
 class Pulse(_Message):
-    """Heartbeat, every ``pulse_period`` of wall time.  ``sim_time``: the sender's latest."""
+    """Heartbeat, every ``pulse_period`` of wall time.  ``sim_time``: the sender's latest.
+    ``term``: set by the active manager only (its epoch), so every robot that watches the
+    managers' pulses learns of a takeover within a pulse period."""
 
     kind: Literal["pulse"] = "pulse"
     tier: Tier
     seq: Count
     sim_time: SimTime
+    term: Term | None = None
 
 
 class Status(_Message):
@@ -97,6 +104,7 @@ class Event(_Message):
     wall_time: WallTime
     sim_time: SimTime
     detail: Annotated[str, Field(max_length=4096)] = ""
+    term: Annotated[int, Field(ge=0, le=2**62)] = 0  # the recording manager's epoch
 
 
 class HealthEntry(BaseModel):
@@ -117,6 +125,9 @@ class HealthTable(_Message):
     sim_time: SimTime
     entries: tuple[HealthEntry, ...]
     rejected: dict[str, Count] = Field(default_factory=dict)
+    term: Annotated[int, Field(ge=0, le=2**62)] = 0  # the answering manager's epoch
+    role: Literal["active", "standby", "candidate", "fenced"] = "active"
+    standbys: tuple[Name, ...] = ()
 
 
 # --- the superstep protocol (world <-> agents), see worldsim/server.py -------------------
@@ -247,7 +258,7 @@ class WorldStatus(_Message):
     step: Count
     sim_time: SimTime
     breakpoint: SimTime | None = None
-    outcome: Literal["", "complete", "timeout"] = ""
+    outcome: Literal["", "complete", "timeout", "no_manager"] = ""
     coverage: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
     live: Count | None = None
 
@@ -262,13 +273,71 @@ class Rejected(_Message):
 
 
 class Mail(_Message):
-    """Agent → agent mail, delivered at the next superstep (``step`` is the sender's)."""
+    """Agent → agent mail, delivered at the next superstep (``step`` is the sender's).
+    ``term``: the sender's manager epoch when the sender is the active manager (a receiver
+    drops manager mail of an epoch older than the highest it has seen)."""
 
     kind: Literal["mail"] = "mail"
     to: Name
     step: Count
     seq: Count
     body: TeamBody
+    term: Term | None = None
+
+
+class MailRequest(_Message):
+    """Receiver → sender (a query on ``<sender>/outbox/<receiver>``): resend these mails;
+    every seq below ``floor`` has been taken and may be forgotten."""
+
+    kind: Literal["mail_request"] = "mail_request"
+    seqs: tuple[Count, ...] = Field(max_length=4096)
+    floor: Count = 0
+
+
+class MailBatch(_Message):
+    """Sender → receiver: the reply to a :class:`MailRequest` (those it still holds)."""
+
+    kind: Literal["mail_batch"] = "mail_batch"
+    mails: tuple[Mail, ...] = ()
+
+
+class ReplicaEntry(BaseModel):
+    """One release of the active manager: exactly what its brain was handed, so a standby
+    stepping its own copy of the brain on the same entries holds the same state."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    index: Count
+    term: Term
+    step: Count
+    now: SimTime
+    mails: tuple[tuple[Name, TeamBody], ...] = ()
+    failed: tuple[Name, ...] = ()
+    readmitted: tuple[Name, ...] = ()
+
+
+class Replicate(_Message):
+    """Active manager → standby (a query on ``<standby>/replica``): append these entries
+    (``entries[0].index`` follows what the standby holds; 0 starts a new replica from the
+    handover ``team_toml`` and ``task``)."""
+
+    kind: Literal["replicate"] = "replicate"
+    term: Term
+    manager: Name  # whose brain the entries are for
+    entries: tuple[ReplicaEntry, ...] = Field(max_length=4096)
+    standbys: tuple[Name, ...] = ()  # every standby the manager replicates to, in order
+    team_toml: Annotated[str, Field(max_length=1_000_000)] = ""
+    task: GroupTask | None = None
+
+
+class ReplicaAck(_Message):
+    """Standby → active manager: it holds every entry below ``upto`` of epoch ``term``;
+    ``refused`` when it knows a newer epoch (the asker is stale and must step down)."""
+
+    kind: Literal["replica_ack"] = "replica_ack"
+    term: Annotated[int, Field(ge=0, le=2**62)]
+    upto: Count
+    refused: bool = False
 
 
 Message = Annotated[
@@ -285,7 +354,11 @@ Message = Annotated[
     | WorldControl
     | WorldStatus
     | Rejected
-    | Mail,
+    | Mail
+    | MailRequest
+    | MailBatch
+    | Replicate
+    | ReplicaAck,
     Field(discriminator="kind"),
 ]
 MESSAGE_TYPES: tuple[type[_Message], ...] = (
@@ -303,5 +376,9 @@ MESSAGE_TYPES: tuple[type[_Message], ...] = (
     WorldStatus,
     Rejected,
     Mail,
+    MailRequest,
+    MailBatch,
+    Replicate,
+    ReplicaAck,
 )
 MESSAGE_ADAPTER: TypeAdapter[Message] = TypeAdapter(Message)

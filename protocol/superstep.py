@@ -15,7 +15,12 @@ what to hand the brain and what to publish.  The rules it keeps:
   So what a brain sees depends only on the world's step order, never on network timing.
 * The answer stamps each outgoing mail with the step and a per-recipient ``seq``, and
   counts per recipient the mails sent and those that need not wake it
-  (:func:`protocol.bodies.wakes`).
+  (:func:`protocol.bodies.wakes`); the active manager's mails also carry its epoch.
+* Fencing (DESIGN.md, "Manager failover"): mail stamped with a manager epoch older than
+  the highest this agent has seen (on any mail, or a manager's pulse) is dropped when
+  taken, and counted; the first acceptance of each (epoch, manager) is kept in
+  :attr:`StepBook.accepted`, the history a checker reads (two managers accepted in one
+  epoch would be a split brain).
 """
 
 from __future__ import annotations
@@ -45,6 +50,24 @@ class StepBook:
     _mail: dict[str, list[Mail]] = field(default_factory=lambda: defaultdict(list))
     _seq: dict[str, int] = field(default_factory=lambda: defaultdict(int))
     _floor: dict[str, int] = field(default_factory=dict)  # every seq below was taken
+    term: int | None = None  # our own epoch while we are the active manager
+    term_seen: int = 0  # the highest manager epoch seen
+    fenced: int = 0  # manager mails dropped for an old epoch
+    accepted: list[tuple[int, str]] = field(default_factory=list)  # first (epoch, manager)
+
+    def see_term(self, term: int) -> None:
+        """A manager of epoch ``term`` exists (seen on a mail or a pulse)."""
+        self.term_seen = max(self.term_seen, term)
+
+    def _admit(self, mail: Mail) -> bool:
+        if mail.term is None:
+            return True
+        if mail.term < self.term_seen:
+            self.fenced += 1
+            return False
+        if (mail.term, mail.sender) not in self.accepted:
+            self.accepted.append((mail.term, mail.sender))
+        return True
 
     def ready(self) -> Done:
         """The readiness announcement, sent until the first release arrives."""
@@ -56,6 +79,8 @@ class StepBook:
         if mail.seq < self._floor.get(mail.sender, 0) or any(m.seq == mail.seq for m in box):
             return False
         box.append(mail)
+        if mail.term is not None:
+            self.see_term(mail.term)
         return True
 
     def on_tick(self, tick: Tick) -> TickVerdict:
@@ -93,7 +118,7 @@ class StepBook:
         for sender, want in sorted(self.wanted(expect).items()):
             box = self._mail[sender]
             box.sort(key=lambda m: m.seq)
-            out.extend(m for m in box if m.seq in want)
+            out.extend(m for m in box if m.seq in want and self._admit(m))
             self._mail[sender] = [m for m in box if m.seq >= want.stop]
             self._floor[sender] = want.stop
         return out
@@ -124,7 +149,9 @@ class StepBook:
         for to, body in out.mails:
             seq = self._seq[to]
             self._seq[to] = seq + 1
-            outbox.append(Mail(sender=self.name, to=to, step=tick.step, seq=seq, body=body))
+            outbox.append(
+                Mail(sender=self.name, to=to, step=tick.step, seq=seq, body=body, term=self.term)
+            )
             sent[to] += 1
             if not wakes(body):
                 lazy[to] += 1

@@ -13,6 +13,7 @@ wall_times = st.floats(min_value=0.0, max_value=1e11, allow_nan=False, allow_inf
 counts = st.integers(min_value=0, max_value=2**62)
 tiers = st.sampled_from(["grandmother", "mother", "daughter", "base", "world", "operator"])
 short_text = st.text(max_size=40)
+terms = st.integers(min_value=1, max_value=2**62)
 
 STRATEGIES: dict[type, st.SearchStrategy[object]] = {
     m.Pulse: st.builds(m.Pulse, sender=names, tier=tiers, seq=counts, sim_time=sim_times),
@@ -156,6 +157,14 @@ group_tasks = st.builds(
     otes_threshold=st.none() | st.floats(min_value=0.0, max_value=1.0),
     policy=st.sampled_from(["paper", "frontier-nearest", "frontier-coordinated"]),
 )
+replica_entries = st.builds(
+    m.ReplicaEntry, index=counts, term=terms, step=counts, now=sim_times,
+    mails=st.lists(st.tuples(names, bodies), max_size=2).map(tuple),
+    failed=st.lists(names, max_size=2).map(tuple),
+    readmitted=st.lists(names, max_size=2).map(tuple),
+)  # fmt: skip
+
+
 STRATEGIES.update(
     {
         m.Handover: st.builds(
@@ -211,9 +220,23 @@ STRATEGIES.update(
         ),
         m.Rejected: st.builds(m.Rejected, sender=names, to=names, what=st.text(max_size=10),
                           reason=short_text),
-    m.Mail: st.builds(m.Mail, sender=names, to=names, step=counts, seq=counts, body=bodies),
+    m.Mail: st.builds(m.Mail, sender=names, to=names, step=counts, seq=counts, body=bodies,
+                      term=st.none() | terms),
+    m.MailRequest: st.builds(m.MailRequest, sender=names,
+                             seqs=st.lists(counts, max_size=5).map(tuple), floor=counts),
+    m.MailBatch: st.builds(m.MailBatch, sender=names, mails=st.lists(
+        st.builds(m.Mail, sender=names, to=names, step=counts, seq=counts, body=bodies),
+        max_size=2).map(tuple)),
+    m.Replicate: st.builds(m.Replicate, sender=names, term=terms, manager=names,
+                           entries=st.lists(replica_entries, max_size=2).map(tuple),
+                           standbys=st.lists(names, max_size=2).map(tuple),
+                           team_toml=short_text),
+    m.ReplicaAck: st.builds(m.ReplicaAck, sender=names, term=counts, upto=counts,
+                            refused=st.booleans()),
     }
 )
+
+
 
 
 def message_strategy(cls: type) -> st.SearchStrategy[object]:

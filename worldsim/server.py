@@ -40,6 +40,7 @@ from protocol.messages import (
     Event,
     Fault,
     FollowPath,
+    Handover,
     Message,
     Rejected,
     RobotObs,
@@ -118,6 +119,12 @@ class SteppedWorld:
     watch_align: float = 1.0  # a fired watch wakes its agent on this grid of sim time
     seed: int = 0
     out_dir: Path | None = None
+    # The robots that may manage (the first, then its standbys): while the team has no
+    # live manager the world holds sim time — a takeover costs wall time, not sim time —
+    # and it ends the run (``no_manager``) once none of them is left or none took over
+    # within ``headless_timeout`` wall seconds.
+    managers: Sequence[str] = ()
+    headless_timeout: float = 10.0
     ready_timeout: float = 60.0  # wall seconds to wait for every participant's first Done
     done_timeout: float = 30.0  # wall seconds to wait for one release's Done
     resend_period: float = 1.0  # wall seconds between repeats of an unanswered release
@@ -127,7 +134,12 @@ class SteppedWorld:
     sim: Sim = field(init=False)
     sched: Scheduler = field(init=False)
     step: int = 0
-    finished: Literal["", "complete", "timeout"] = ""
+    finished: Literal["", "complete", "timeout", "no_manager"] = ""
+    ended_because: str = ""  # why a run ended early, in words (no_manager)
+    manager: str = ""  # the active manager as far as the world knows (handover, takeovers)
+    term: int = 0  # its epoch: events of older epochs are ignored (fencing)
+    takeovers: list[dict[str, object]] = field(default_factory=list)
+    _headless_since: float | None = None
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
     _watch: dict[str, WatchMasks] = field(default_factory=dict)
     _scratch: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, np.bool_))
@@ -151,6 +163,8 @@ class SteppedWorld:
             self._obs[spec.name] = _ObsBuffer()
         self.sched = Scheduler(tuple(sorted(self.participants)), quantum=self.quantum)
         self._bp = sorted(b for b in self.breakpoints if b >= 0)
+        if self.managers:  # the first is the one the base station names (the same rule)
+            self.manager, self.term = self.managers[0], 1
         if not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
             raise ValueError(f"timeout_s must be positive sim seconds, got {self.timeout_s}")
 
@@ -180,12 +194,35 @@ class SteppedWorld:
         self.sched.vanish(name)
         if name in self._obs and name in self.sim.agents:
             self.sim.kill(name)
+        if name == self.manager:
+            log.warning("the manager %s is gone at sim %.2f s: holding sim time", name,
+                        self.sim.now)  # fmt: skip
+            self._headless_since = time.monotonic()
         self._changed.set()
 
+    def on_handover(self, key: str, message: Message) -> None:
+        if isinstance(message, Handover) and self.term <= 1:
+            self.manager, self.term = message.manager, 1
+
     def on_event(self, key: str, message: Message) -> None:
-        """The manager's events: its ``exploration_complete`` ends the run.  It is published
-        before that release's ``Done``, so the world stops at the same superstep every run."""
-        if isinstance(message, Event) and message.event == "exploration_complete":
+        """The manager's events: its ``exploration_complete`` ends the run (it is published
+        before that release's ``Done``, so the world stops at the same superstep every
+        run); a ``takeover`` of a newer epoch names the manager from then on.  Events of an
+        epoch older than the newest seen are a stale manager's: ignored."""
+        if not isinstance(message, Event) or message.term < self.term:
+            return
+        if message.event == "takeover" and message.term > self.term:
+            old, self.manager, self.term = self.manager, message.robot, message.term
+            self.takeovers.append({"epoch": message.term, "manager": message.robot,
+                                   "from": old, "sim_time_s": self.sim.now})  # fmt: skip
+            if old and old != message.robot and old in self.sched.slots:
+                self.sched.vanish(old)  # fenced: never released or waited for again
+            self.sched.body_event(message.robot)  # release the new manager at once
+            self._headless_since = None
+            log.info("%s took over (epoch %d) at sim %.2f s", message.robot, message.term,
+                     self.sim.now)  # fmt: skip
+            self._changed.set()
+        elif message.event == "exploration_complete":
             self._complete = True
 
     def on_control(self, key: str, message: Message) -> None:
@@ -199,6 +236,7 @@ class SteppedWorld:
         rt.subscribe(rt.keys.all_acts, self.on_done)
         rt.subscribe(rt.keys.world_control, self.on_control)
         rt.subscribe(rt.keys.events, self.on_event)
+        rt.subscribe(rt.keys.handover, self.on_handover)
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
         for name in self.sched.slots:
             rt.declare(rt.keys.obs(name))  # see Runtime.declare
@@ -212,6 +250,9 @@ class SteppedWorld:
                 break
             if self._bp and self._bp[0] <= now + 1e-9:
                 await self._pause(self._bp.pop(0))
+                continue
+            if self._headless_since is not None:
+                await self._wait_takeover()
                 continue
             due = self.sched.due(now)
             if due:
@@ -247,6 +288,29 @@ class SteppedWorld:
         while True:  # stay up (and keep answering status) until the driver stops us
             self._status(rt, "finished")
             await asyncio.sleep(0.5)
+
+    async def _wait_takeover(self) -> None:
+        """No live manager: hold sim time until one takes over, or end the run."""
+        assert self._headless_since is not None
+        live = [m for m in self.managers if (s := self.sched.slots.get(m)) and s.live]
+        if self.managers and not live:
+            self.finished = "no_manager"
+            self.ended_because = "no manager-capable robot alive"
+        elif time.monotonic() - self._headless_since > self.headless_timeout:
+            self.finished = "no_manager"
+            self.ended_because = (
+                f"no manager took over within {self.headless_timeout:g} s "
+                f"(alive but not standing by: {', '.join(live)})"
+            )
+        if self.finished:
+            log.error("run ends at sim %.2f s: %s", self.sim.now, self.ended_because)
+            return
+        self._changed.clear()
+        try:
+            async with asyncio.timeout(0.1):
+                await self._changed.wait()
+        except TimeoutError:
+            pass
 
     async def _wait_ready(self) -> None:
         deadline = time.monotonic() + self.ready_timeout
@@ -549,6 +613,8 @@ class SteppedWorld:
             "sim_time_s": self.sim.now,
             "steps": self.step,
             "finished": self.finished,
+            "ended_because": self.ended_because,
+            "takeovers": self.takeovers,
             "seen_m2": cov.seen_m2,
             "explorable_m2": cov.explorable_m2,
             "coverage": cov.fraction,

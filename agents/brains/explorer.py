@@ -199,6 +199,14 @@ class ExplorerBrain:
     def has_work(self) -> bool:
         return self.mode in ("route", "cover", "blind")
 
+    def set_manager(self, manager: str) -> None:
+        """Another manager took over: resend every patch not yet acknowledged, now (the
+        old manager may have died holding them unacknowledged)."""
+        if manager != self.manager:
+            self.manager = manager
+            for sent in self._unacked.values():
+                sent.at = -math.inf
+
     def set_planner(self, planner: str) -> None:
         """A new supervising planner: tell it where we are at the next release."""
         if planner != self.planner:

@@ -117,6 +117,7 @@ class ManagerBrain:
     _explored: dict[str, float] = field(default_factory=dict)
     _work: dict[str, float] = field(default_factory=dict)
     _map_seq: int = 0
+    _announce: bool = False  # a takeover: tell every worker who manages now
 
     def __post_init__(self) -> None:
         self.team = monitoring_for(self.team, self.task)
@@ -134,6 +135,13 @@ class ManagerBrain:
         """Sim seconds after a boundary at which the interval's reports are assessed."""
         return min(0.5, 0.05 * self.period)
 
+    def take_over(self, name: str) -> None:
+        """A standby's replica becomes the manager ``name``: at its next step it sends every
+        worker its tasks again (an ``Assign`` from the new sender), so workers mail it from
+        then on and resend what the old manager never acknowledged."""
+        self.name = name
+        self._announce = True
+
     # -- the step ---------------------------------------------------------------------------
 
     def step(self, inp: StepInput) -> StepOutput:
@@ -141,6 +149,9 @@ class ManagerBrain:
         records: list[Record] = []
         if self.allocation is None:
             self._devolve(inp.now, mails, records)
+        elif self._announce:
+            self._announce = False
+            self._send_links(self.allocation, "takeover", mails, force=True)
         for sender, body in inp.mails:
             if isinstance(body, Patch):
                 try:

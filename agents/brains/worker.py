@@ -105,7 +105,7 @@ class WorkerBrain:
     def _apply(self, sender: str, body: Assign, now: float, commands: list[WorldCommand],
                records: list[Record]) -> None:
         self.epoch = body.epoch
-        self.manager = sender
+        self.manager = sender  # after a takeover: the new manager (its Assign says so)
         if body.task is not None:
             self.task = body.task
         before = self.tasks
@@ -116,6 +116,7 @@ class WorkerBrain:
                 self.planner = PlannerBrain(self.name, self.team, task, sender,
                                             tuple(body.explorers))
             else:
+                self.planner.manager = sender
                 self.planner.set_explorers(body.explorers)
         elif self.planner is not None:
             self.planner = None
@@ -124,6 +125,7 @@ class WorkerBrain:
                 self.explorer = ExplorerBrain(self.name, self.team.robot(self.name), task,
                                               sender, body.planner)
             else:
+                self.explorer.set_manager(sender)
                 self.explorer.set_planner(body.planner)
         elif self.explorer is not None:
             commands += self.explorer.stop()

@@ -91,8 +91,10 @@ __all__ = [
     "default_team_path",
     "load_default_team",
     "load_team",
+    "manager_candidates",
     "parse_team",
     "select_manager",
+    "standby_candidates",
 ]
 
 Tier = Literal["grandmother", "mother", "daughter"]
@@ -210,10 +212,13 @@ class MonitoringConfig(_Frozen):
 
 
 class ManagerConfig(_Frozen):
-    """Requirements and weights for the level-B manager role (paper §3)."""
+    """Requirements and weights for the level-B manager role (paper §3), and how many of
+    the next manager-capable robots stand by to take over (``standbys``; see
+    :mod:`agents.coordination.failover`)."""
 
     requires: Resources = Resources()
     weights: Resources = Resources()
+    standbys: Annotated[int, Field(ge=0, le=16)] = 1
 
 
 AchievementWeights = dict[Category, dict[Name, NonNeg]]
@@ -379,6 +384,26 @@ def _manager_value(team: TeamConfig, robot: Resources) -> float:
         ratio = have / need if need > 0 else 1.0
         total += team.devolution.type_weight(rtype) * weight * ratio
     return total
+
+
+def manager_candidates(team: TeamConfig) -> tuple[str, ...]:
+    """Every robot that passes the capability test on ``[manager].requires``, in manager
+    devolution order: highest tier first (grandmother), then highest value (LH of eq 3–4
+    with ``[manager].weights``), then by name.  The first manages; see
+    :func:`standby_candidates` for who may stand by."""
+    capable = [r for r in team.robots if _meets(r.capabilities, team.manager.requires)]
+    ranked = sorted(
+        capable,
+        key=lambda r: (_TIER_ORDER[r.tier], -_manager_value(team, r.capabilities), r.name),
+    )
+    return tuple(r.name for r in ranked)
+
+
+def standby_candidates(team: TeamConfig) -> tuple[str, ...]:
+    """The manager-capable robots of the manager tier (grandmothers), in devolution order:
+    those that may stand by and take over (a mother is a worker with a brain of its own)."""
+    tiers = {r.name: r.tier for r in team.robots}
+    return tuple(n for n in manager_candidates(team) if tiers[n] == "grandmother")
 
 
 def select_manager(team: TeamConfig) -> str:

@@ -1,11 +1,29 @@
-"""Level B: the grandmother manager.
+"""Level B: the grandmother — the active manager, or a standby ready to take over.
 
-A grandmother waits for the base station's handover (the group task and the team).  The
-one it names becomes the manager: it tracks every other robot's health through
+Every grandmother reads the base station's handover (the group task and the team).  The
+one it names manages (epoch 1): it tracks every other robot's health through
 :class:`protocol.health.HealthTracker`, fed by pulses and liveliness PUT/DELETE, records
-events (complete failure with cause ``liveliness`` or ``pulse-timeout``, re-admission as
-a spare, …) as JSON lines and on ``manager/events``, and answers ``manager/status``
-queries with its health table.
+events (complete failure with cause ``liveliness`` or ``pulse-timeout``, re-admission as a
+spare, takeovers, …) as JSON lines and on ``manager/events``, answers ``manager/status``
+queries with its health table, and steps the manager brain with the world.
+
+Failover (:mod:`agents.coordination.failover` decides; this shell carries it out):
+
+* **Primary–backup.**  The manager's standbys (the next ``[manager] standbys`` capable
+  grandmothers) each hold a replica: the manager ships every input its brain was handed
+  (:class:`~protocol.messages.ReplicaEntry`, a query on ``<standby>/replica``) and
+  publishes that release's mails — acknowledgements of patches among them — only once
+  each standby has answered that it holds it.  A standby steps its own copy of the brain on
+  the same entries, so it knows the allocation, the monitoring windows, the global map and
+  every acknowledged patch.  A new standby is sent the log from its first entry.
+* **Takeover.**  A standby that sees the manager fail (its token goes, or its pulses stop
+  for ``miss_limit`` periods plus ``takeover_grace``) and is the first live standby takes
+  over with the next epoch: its replica becomes the brain, its first step tells every
+  worker its tasks again (so they mail the new manager and resend what was never
+  acknowledged), its pulses carry the epoch, and it appoints a new standby.
+* **Fencing.**  The manager's mails and events carry its epoch; receivers drop older
+  ones.  A manager that sees a newer epoch (a pulse, an event, a refused replication)
+  steps down: it publishes nothing from then on and records ``step_down``.
 """
 
 from __future__ import annotations
@@ -21,9 +39,25 @@ from typing import IO
 
 import numpy as np
 
-from agents.coordination.team import TeamConfig, TeamConfigError, parse_team
+from agents.coordination.failover import (
+    Action,
+    Appoint,
+    Dismiss,
+    Failover,
+    ReplicaProgress,
+    Role,
+    StepDown,
+    TakeOver,
+)
+from agents.coordination.team import (
+    TeamConfig,
+    TeamConfigError,
+    parse_team,
+    select_manager,
+    standby_candidates,
+)
 from protocol.bodies import GroupTask, Patch, PatchAck
-from protocol.brain import Brain, StepInput, StepOutput
+from protocol.brain import Brain, IdleBrain, StepInput, StepOutput
 from protocol.errors import RemoteProtocolError
 from protocol.health import Health, HealthEvent, HealthTracker
 from protocol.messages import (
@@ -32,14 +66,22 @@ from protocol.messages import (
     HandoverAck,
     HealthEntry,
     HealthTable,
+    Mail,
     Message,
     Pulse,
+    ReplicaAck,
+    ReplicaEntry,
+    Replicate,
     Status,
+    WorldStatus,
 )
+from protocol.runtime.history import History
 from protocol.runtime.session import Runtime
 from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.manager")
+
+REPLICA_CHUNK = 64  # log entries per replication query
 
 
 def default_manager_brain(name: str, team: TeamConfig, task: GroupTask) -> Brain:
@@ -58,64 +100,87 @@ class Manager:
     miss_limit: int = 3
     check_period: float = 0.01  # wall seconds between pulse-deadline checks
     hang_grace: float = 2.0  # wall seconds a pulse-timeout must last to reach coordination
+    takeover_grace: float = 0.5  # ... and to make a standby take over (token loss: at once)
+    replica_timeout: float = 1.0  # wall seconds a standby has to answer a replication
     brain_factory: BrainFactory = default_manager_brain
     brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
     # Wall clock for pulses and failure detection (the only wall-time facts a manager uses;
     # DESIGN.md principle 5), injectable for tests.
     clock: Callable[[], float] = time.time
+    drop: Callable[[Mail], bool] | None = None  # test hook: lose mail at the sender
+    history: History = field(default_factory=lambda: History(None))
     team: TeamConfig | None = None
     task: GroupTask | None = None
     tracker: HealthTracker | None = None
+    failover: Failover | None = None
     ever_failed: set[str] = field(default_factory=set)
     readmitted: set[str] = field(default_factory=set)
     roles: dict[str, str] = field(default_factory=dict)
     reported_rejects: dict[str, int] = field(default_factory=dict)
+    log: list[ReplicaEntry] = field(default_factory=list)
+    progress: ReplicaProgress = field(default_factory=ReplicaProgress)
+    acked: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    _named: str = ""  # the manager the handover named
+    _team_toml: str = ""
     _handed: asyncio.Event = field(default_factory=asyncio.Event)
     _events_file: IO[str] | None = None
     _rt: Runtime | None = None
-    _brain: Brain | None = None
+    _brain: Brain | None = None  # the manager brain (active) or its replica (standby)
+    _replica_of: str = ""  # whose brain our replica copies
+    _stepper: Stepper | None = None
     _held: dict[str, list[str]] = field(default_factory=dict)
-    acked: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    _replicating: asyncio.Lock = field(default_factory=asyncio.Lock)
+    _catch_up: asyncio.Event = field(default_factory=asyncio.Event)
+
+    @property
+    def active(self) -> bool:
+        return self.failover is not None and self.failover.active
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
         rt.subscribe(rt.keys.handover, self.on_handover)
         rt.serve_queries(rt.keys.status, self.on_status_query)
+        rt.serve_queries(rt.keys.replica(rt.name), self.on_replicate)
         await self._handed.wait()
-        assert self.team is not None
-        workers = tuple(r.name for r in self.team.robots if r.name != rt.name)
-        self.tracker = HealthTracker(workers, self.pulse_period, self.miss_limit)
-        for r in self.team.robots:
-            self.roles[r.name] = "manager" if r.name == rt.name else "worker"
-        if self.events_path is not None:
-            self.events_path.parent.mkdir(parents=True, exist_ok=True)
-            self._events_file = self.events_path.open("a", encoding="utf-8")
-        self.record(HealthEvent(rt.name, "manager", "handover", self.clock(), rt.sim_time))
+        assert self.team is not None and self.failover is not None
+        actions = self.failover.handover(self._named)
+        if self.active:
+            rt.term = self.failover.term
+            self.record(HealthEvent(rt.name, "manager", "handover", self.clock(), rt.sim_time))
         rt.subscribe(rt.keys.all_pulses, self.on_pulse)
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
         rt.subscribe(rt.keys.all_reports, self.on_report)
+        rt.subscribe(rt.keys.events, self.on_event)
+        rt.subscribe(rt.keys.world_status, self.on_world_status)
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._check_loop(rt))
+                tg.create_task(self._replicator(rt))
                 if self.task is not None:
-                    brain = self.brain_factory(rt.name, self.team, self.task)
-                    self._brain = brain
-                    stepper = Stepper(
+                    brain: Brain = IdleBrain()
+                    if self.active:
+                        brain = self._brain = self.brain_factory(rt.name, self.team, self.task)
+                    self._stepper = Stepper(
                         brain,
                         health=self._health_facts,
                         on_output=self._on_output,
+                        before_publish=self._before_publish,
                         in_thread=self.brain_thread,
                         peers=self.team.peers_of(rt.name),
+                        drop=self.drop,
+                        term=rt.term,
                     )
-                    tg.create_task(stepper.run(rt))
+                    tg.create_task(self._stepper.run(rt))
+                self._apply(actions)
         finally:
             if self._events_file is not None:
                 self._events_file.close()
-            if self.events_path is not None:
+            self.history.close()
+            if self.events_path is not None and self.active:
                 self.write_final(self.events_path.parent)
 
     async def _check_loop(self, rt: Runtime) -> None:
-        assert self.tracker is not None
+        assert self.tracker is not None and self.failover is not None
         last = self.clock()
         while True:
             now = self.clock()
@@ -127,6 +192,11 @@ class Manager:
             last = now
             for ev in self.tracker.check(now, rt.sim_time):
                 self.record(ev)
+            fo = self.failover
+            if fo.role is Role.STANDBY and fo.manager in self.tracker.gone(
+                now, self.takeover_grace
+            ):
+                self._apply(fo.health(fo.manager, False))
             await asyncio.sleep(self.check_period)
 
     def _health_facts(self) -> tuple[frozenset[str], frozenset[str]]:
@@ -135,29 +205,228 @@ class Manager:
             return frozenset(), frozenset()
         return self.tracker.gone(self.clock(), self.hang_grace), frozenset(self.readmitted)
 
+    # --- failover ------------------------------------------------------------------------
+    def _apply(self, actions: list[Action]) -> None:
+        rt = self._rt
+        assert rt is not None and self.failover is not None
+        for act in actions:
+            if isinstance(act, TakeOver):
+                self._take_over(rt, act)
+            elif isinstance(act, StepDown):
+                self._step_down(rt, act)
+            elif isinstance(act, Appoint):
+                log.info("%s appointed standby (epoch %d)", act.robot, self.failover.term)
+                self.progress.appoint(act.robot)
+                self.roles[act.robot] = "standby"
+                self._catch_up.set()
+            elif isinstance(act, Dismiss):
+                log.warning("standby %s dismissed", act.robot)
+                self.progress.dismiss(act.robot)
+                if self.roles.get(act.robot) == "standby":
+                    self.roles[act.robot] = "failed"
+
+    def _take_over(self, rt: Runtime, act: TakeOver) -> None:
+        assert self.tracker is not None
+        rt.term = act.term
+        self.progress = ReplicaProgress()
+        last = self.tracker.last_pulse(act.failed)
+        latency_ms = (self.clock() - last) * 1000 if last >= 0 else -1.0
+        cause = "liveliness" if not self._token_of(act.failed) else "pulse-timeout"
+        self.roles[act.failed] = "failed"
+        self.roles[rt.name] = "manager"
+        if self._brain is not None and hasattr(self._brain, "take_over"):
+            self._brain.take_over(rt.name)
+        if self._stepper is not None:
+            self._stepper.term = act.term
+            if self._brain is not None:
+                self._stepper.brain = self._brain
+        now = self.clock()
+        self.record(HealthEvent(act.failed, "manager_failed", cause, now, rt.sim_time))
+        detail = {"epoch": act.term, "from": act.failed, "entries": len(self.log),
+                  "since_last_pulse_ms": round(latency_ms, 1)}  # fmt: skip
+        self.record(HealthEvent(rt.name, "takeover", f"epoch {act.term}", now, rt.sim_time),
+                    json.dumps(detail, sort_keys=True))  # fmt: skip
+        self.history.record("takeover", term=act.term, manager=rt.name, failed=act.failed)
+
+    def _step_down(self, rt: Runtime, act: StepDown) -> None:
+        old = rt.term or 0
+        rt.term = None
+        if self._stepper is not None:
+            self._stepper.term = None
+            self._stepper.brain = IdleBrain()
+        self._brain = None
+        log.warning("epoch %d (manager %s) is newer than ours (%d): stepping down",
+                    act.term, act.manager, old)  # fmt: skip
+        self.record(
+            HealthEvent(rt.name, "step_down", f"epoch {act.term}", self.clock(), rt.sim_time),
+            json.dumps({"epoch": old, "newer": act.term, "manager": act.manager}),
+            force=True,
+            term=old,
+        )
+        self.history.record("step_down", term=old, newer=act.term, manager=act.manager)
+
+    def _token_of(self, robot: str) -> bool:
+        assert self.tracker is not None
+        return robot not in self.tracker.gone(self.clock(), 1e9)
+
+    async def _before_publish(self, inp: StepInput, out: StepOutput) -> bool:
+        """Primary–backup: our standbys hold this release before anything goes out."""
+        fo = self.failover
+        if fo is None or fo.role is Role.FENCED:
+            return False  # a stale manager publishes nothing
+        if not fo.active:
+            return True  # a standby's idle answer (its Done keeps the world's barrier)
+        self.log.append(
+            ReplicaEntry(
+                index=len(self.log),
+                term=fo.term,
+                step=inp.step,
+                now=inp.now,
+                mails=inp.mails,
+                failed=tuple(sorted(inp.failed)),
+                readmitted=tuple(sorted(inp.readmitted)),
+            )
+        )
+        await self._replicate()
+        return fo.active
+
+    async def _replicator(self, rt: Runtime) -> None:
+        """Bring newly appointed standbys up to date between releases too."""
+        while True:
+            await self._catch_up.wait()
+            self._catch_up.clear()
+            if self.active:
+                await self._replicate()
+
+    async def _replicate(self) -> None:
+        rt = self._rt
+        fo = self.failover
+        assert rt is not None and fo is not None
+        async with self._replicating:
+            for _ in range(64):  # standbys appointed while we replicate are caught up too
+                behind = self.progress.behind(len(self.log))
+                if not behind or not fo.active:
+                    return
+                for robot, upto in behind:
+                    await self._push(rt, fo, robot, upto)
+
+    async def _push(self, rt: Runtime, fo: Failover, robot: str, upto: int) -> None:
+        first = upto == 0
+        batch = tuple(self.log[upto : upto + REPLICA_CHUNK])
+        msg = Replicate(
+            sender=rt.name,
+            term=fo.term,
+            manager=rt.name,
+            entries=batch,
+            standbys=tuple(fo.appointed),
+            team_toml=self._team_toml if first else "",
+            task=self.task if first else None,
+        )
+        replies = await rt.query(rt.keys.replica(robot), self.replica_timeout, payload=msg)
+        ack = next((r for r in replies if isinstance(r, ReplicaAck)), None)
+        if ack is None:
+            log.warning("standby %s did not hold entries %d+ in %.1f s", robot, upto,
+                        self.replica_timeout)  # fmt: skip
+            self._apply(fo.unresponsive(robot))
+        elif ack.refused:
+            self._apply(fo.saw_term(ack.term, robot))
+        elif ack.upto <= upto and batch:
+            self._apply(fo.unresponsive(robot))  # it took nothing: do not loop on it
+        else:
+            self.progress.acked(robot, ack.upto)
+            if not batch:  # an appointment with an empty log
+                self.progress.acked(robot, len(self.log))
+
+    def on_replicate(self, key: str, payload: bytes) -> ReplicaAck:
+        """We are asked to hold the manager's log (query on ``<me>/replica``)."""
+        rt = self._rt
+        assert rt is not None
+        msg = rt.decode(key, payload)
+        if not isinstance(msg, Replicate) or msg.manager != msg.sender:
+            raise RemoteProtocolError("not a replicate from its manager", key=key, sender="?")
+        if self.team is None and msg.team_toml:
+            first = select_manager(parse_team(msg.team_toml, source="replica"))
+            named = msg.manager if msg.term == 1 else first
+            self._adopt(msg.team_toml, msg.task, named, key, msg.sender)
+        fo = self.failover
+        if fo is None or self.team is None:
+            return ReplicaAck(sender=rt.name, term=0, upto=0, refused=False)  # not ready yet
+        if fo.term == 0:
+            fo.handover(self._named)  # run() has not seen it yet: the same fact, first
+        before = fo.role
+        if not fo.replica_offered(msg.term, msg.manager, msg.standbys):
+            return ReplicaAck(sender=rt.name, term=fo.term, upto=0, refused=True)
+        if before is Role.ACTIVE:
+            self._step_down(rt, StepDown(msg.term, msg.manager))
+        if msg.team_toml or self._replica_of != msg.manager:
+            self._reset_replica(msg)
+        for entry in msg.entries:
+            if entry.index == len(self.log):
+                self.log.append(entry)
+                self._apply_entry(entry)
+        return ReplicaAck(sender=rt.name, term=msg.term, upto=len(self.log))
+
+    def _reset_replica(self, msg: Replicate) -> None:
+        assert self.team is not None
+        task = msg.task or self.task
+        self.log = []
+        self.acked = {}
+        self._held = {}
+        self._replica_of = msg.manager
+        self._brain = (
+            self.brain_factory(msg.manager, self.team, task) if task is not None else None
+        )
+        log.info("holding a replica of %s (epoch %d)", msg.manager, msg.term)
+
+    def _apply_entry(self, e: ReplicaEntry) -> None:
+        if self._brain is None:
+            return
+        inp = StepInput(
+            step=e.step,
+            now=e.now,
+            mails=e.mails,
+            failed=frozenset(e.failed),
+            readmitted=frozenset(e.readmitted),
+        )
+        out = self._brain.step(inp)
+        self._bookkeep(inp, out)
+
+    # --- outputs -------------------------------------------------------------------------
     def _on_output(self, inp: StepInput, out: StepOutput) -> None:
+        if not self.active:
+            return
         rt = self._rt
         assert rt is not None
         for rec in out.records:
             self.record(
                 HealthEvent(rec.robot, rec.event, rec.cause, self.clock(), inp.now), rec.detail
             )
+        roles = self._bookkeep(inp, out)
+        if roles is not None:
+            self.record(
+                HealthEvent(rt.name, "roles", "", self.clock(), inp.now),
+                json.dumps({"roles": roles}, sort_keys=True),
+            )
+
+    def _bookkeep(self, inp: StepInput, out: StepOutput) -> dict[str, list[str]] | None:
+        """What the shell keeps beside the brain (acknowledged cells, roles) — the same on
+        the manager and on its replicas.  Returns the roles when they changed."""
         self._note_acks(inp, out)
         allocation = getattr(self._brain, "allocation", None)
-        if allocation is not None and self.team is not None:
-            held = {
-                r.name: list(allocation.tasks_of(r.name))
-                for r in self.team.robots
-                if r.name != rt.name
-            }
-            if held != self._held:
-                self._held = held
-                for robot, tasks in held.items():
-                    self.roles[robot] = "+".join(tasks) if tasks else "spare"
-                self.record(
-                    HealthEvent(rt.name, "roles", "", self.clock(), inp.now),
-                    json.dumps({"roles": held}, sort_keys=True),
-                )
+        if allocation is None or self.team is None:
+            return None
+        managers = set(standby_candidates(self.team)) | {self._named}
+        held = {
+            r.name: list(allocation.tasks_of(r.name))
+            for r in self.team.robots
+            if r.name not in managers
+        }
+        if held == self._held:
+            return None
+        self._held = held
+        for robot, tasks in held.items():
+            self.roles[robot] = "+".join(tasks) if tasks else "spare"
+        return held
 
     def _note_acks(self, inp: StepInput, out: StepOutput) -> None:
         """Keep, per robot, every map cell the manager has acknowledged (for audits)."""
@@ -181,32 +450,62 @@ class Manager:
             np.save(run_dir / "acked" / f"{robot}.npy", cells)
 
     # --- handlers ----------------------------------------------------------------------
+    def _adopt(
+        self, team_toml: str, task: GroupTask | None, named: str, key: str, sender: str
+    ) -> None:
+        """The group task and the team, from the base station's handover or — a standby
+        that started after the handover was acknowledged — from the first replication."""
+        rt = self._rt
+        assert rt is not None
+        try:
+            self.team = parse_team(team_toml, source="handover")
+        except TeamConfigError as exc:
+            raise RemoteProtocolError(f"handover team invalid: {exc}", key=key,
+                                      sender=sender) from None  # fmt: skip
+        self.task = task
+        self._named = named
+        self._team_toml = team_toml
+        others = tuple(r.name for r in self.team.robots if r.name != rt.name)
+        self.tracker = HealthTracker(others, self.pulse_period, self.miss_limit)
+        self.failover = Failover(
+            rt.name, standby_candidates(self.team), self.team.manager.standbys
+        )
+        for r in self.team.robots:
+            self.roles[r.name] = "manager" if r.name == named else "worker"
+        log.info("handover (from %s): %d robots, manager %s", sender, len(self.team.robots),
+                 named)  # fmt: skip
+        self._handed.set()
+
     def on_handover(self, key: str, message: Message) -> None:
         rt = self._rt
-        if rt is None or not isinstance(message, Handover) or message.manager != rt.name:
+        if rt is None or not isinstance(message, Handover):
             return
         if self.team is None:
-            try:
-                self.team = parse_team(message.team_toml, source="handover")
-            except TeamConfigError as exc:
-                raise RemoteProtocolError(
-                    f"handover team invalid: {exc}", key=key, sender="base"
-                ) from None
-            self.task = message.task
-            log.info(
-                "handover accepted: %d robots, group task %s",
-                len(self.team.robots),
-                message.group_task,
-            )
-            self._handed.set()
-        rt.publish(rt.keys.ack(rt.name), HandoverAck(sender=rt.name, seq=message.seq))
+            self._adopt(message.team_toml, message.task, message.manager, key, "base")
+        if message.manager == rt.name:
+            rt.publish(rt.keys.ack(rt.name), HandoverAck(sender=rt.name, seq=message.seq))
 
     def on_pulse(self, key: str, message: Message) -> None:
         if self.tracker is None or self._rt is None or not isinstance(message, Pulse):
             return
+        if message.term is not None and self.failover is not None:
+            self._apply(self.failover.saw_term(message.term, message.sender))
         ev = self.tracker.on_pulse(message.sender, self.clock(), self._rt.sim_time)
         if ev is not None:
             self.record(ev)
+
+    def on_event(self, key: str, message: Message) -> None:
+        """Another manager's events: a takeover with a newer epoch fences us."""
+        rt = self._rt
+        if rt is None or self.failover is None or not isinstance(message, Event):
+            return
+        if message.sender != rt.name and message.event == "takeover":
+            self._apply(self.failover.saw_term(message.term, message.sender))
+
+    def on_world_status(self, key: str, message: Message) -> None:
+        """The world's sim time (a standby is rarely released: its events need the time)."""
+        if self._rt is not None and isinstance(message, WorldStatus):
+            self._rt.sim_time = max(self._rt.sim_time, message.sim_time)
 
     def on_token(self, key: str, present: bool) -> None:
         if self.tracker is None or self._rt is None:
@@ -245,21 +544,45 @@ class Manager:
                         else self.reported_rejects.get(robot.name, 0),
                     )
                 )
+        fo = self.failover
         return HealthTable(
-            sender=rt.name, sim_time=rt.sim_time, entries=tuple(entries), rejected=dict(rt.rejected)
+            sender=rt.name,
+            sim_time=rt.sim_time,
+            entries=tuple(entries),
+            rejected=dict(rt.rejected),
+            term=fo.term if fo is not None else 0,
+            role=fo.role.value if fo is not None else "candidate",
+            standbys=tuple(fo.appointed) if fo is not None and fo.active else (),
         )
 
     # --- events --------------------------------------------------------------------------
-    def record(self, ev: HealthEvent, detail: str = "") -> None:
+    def record(
+        self, ev: HealthEvent, detail: str = "", *, force: bool = False, term: int | None = None
+    ) -> None:
+        """Record an event (only the active manager does, but for its own step-down)."""
         rt = self._rt
         assert rt is not None
+        fo = self.failover
+        if fo is not None:
+            if ev.event in ("alive", "recovered", "readmitted"):
+                self._apply(fo.health(ev.robot, True))
+            elif ev.event == "complete_failure" and not (
+                fo.role is Role.STANDBY and ev.robot == fo.manager
+            ):  # the manager's own failure: the check loop judges it (takeover_grace)
+                self._apply(fo.health(ev.robot, False))
         if ev.event == "complete_failure":
             self.ever_failed.add(ev.robot)
             self.readmitted.discard(ev.robot)
         if ev.event == "readmitted":
             self.roles[ev.robot] = "spare"
             self.readmitted.add(ev.robot)
-        level = logging.WARNING if ev.event in ("complete_failure", "suspect") else logging.INFO
+        if not (force or self.active):
+            return
+        level = (
+            logging.WARNING
+            if ev.event in ("complete_failure", "suspect", "manager_failed", "step_down")
+            else logging.INFO
+        )
         log.log(level, "%s %s (%s) at sim %.2f s", ev.robot, ev.event, ev.cause, ev.sim_time)
         message = Event(
             sender=rt.name,
@@ -269,8 +592,12 @@ class Manager:
             wall_time=ev.wall_time,
             sim_time=ev.sim_time,
             detail=detail[:4096],
+            term=term if term is not None else (rt.term or 0),
         )
-        if self._events_file is not None:
+        if self.events_path is not None:
+            if self._events_file is None:
+                self.events_path.parent.mkdir(parents=True, exist_ok=True)
+                self._events_file = self.events_path.open("a", encoding="utf-8")
             self._events_file.write(json.dumps(message.model_dump(exclude={"kind"})) + "\n")
             self._events_file.flush()
         rt.publish(rt.keys.events, message)

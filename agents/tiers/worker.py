@@ -11,11 +11,15 @@ import asyncio
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from agents.coordination.team import TeamConfig
-from protocol.brain import Brain, IdleBrain
-from protocol.messages import Command, Message, Status, Tier
+from protocol.bodies import Patch, PatchAck
+from protocol.brain import Brain, IdleBrain, StepInput, StepOutput
+from protocol.messages import Command, Mail, Message, Pulse, Status, Tier
+from protocol.runtime.history import History
 from protocol.runtime.session import Runtime
 from protocol.runtime.stepping import Stepper
 
@@ -40,19 +44,66 @@ class Worker:
     state: str = "idle"
     brain_factory: Callable[[str, TeamConfig | None], Brain] = default_worker_brain
     brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
+    drop: Callable[[Mail], bool] | None = None  # test hook: lose mail at the sender
+    history: History = field(default_factory=lambda: History(None))
     _rt: Runtime | None = None
+    _stepper: Stepper | None = None
+    _patches: dict[int, bytes] = field(default_factory=dict)  # sent to a manager, unacked
+    _accepted: int = 0
+    _fenced: int = 0
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
         rt.subscribe(rt.keys.cmd(rt.name), self.on_command)
         rt.subscribe(rt.keys.operator_cmd(rt.name), self.on_command)
         peers = self.team.peers_of(rt.name) if self.team else ()
-        stepper = Stepper(
-            self.brain_factory(rt.name, self.team), in_thread=self.brain_thread, peers=peers
+        self._stepper = stepper = Stepper(
+            self.brain_factory(rt.name, self.team),
+            in_thread=self.brain_thread,
+            peers=peers,
+            drop=self.drop,
+            on_output=self._on_output,
         )
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(stepper.run(rt))
-            tg.create_task(self._report_loop(rt))
+        # The managers' pulses carry their epoch: a takeover is known within a pulse period,
+        # so a stale manager's mails are fenced even before the new one has mailed us.
+        for g in self.team.robots if self.team else ():
+            if g.tier == "grandmother":
+                rt.subscribe(rt.keys.pulse(g.name), self.on_manager_pulse)
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(stepper.run(rt))
+                tg.create_task(self._report_loop(rt))
+        finally:
+            self.history.close()
+
+    def on_manager_pulse(self, key: str, message: Message) -> None:
+        book = self._stepper.book if self._stepper is not None else None
+        if isinstance(message, Pulse) and message.term is not None and book is not None:
+            book.see_term(message.term)
+
+    def _on_output(self, inp: StepInput, out: StepOutput) -> None:
+        """The history a checker reads: each (epoch, manager) accepted, mails fenced, and
+        every patch a manager acknowledged with the cells it held."""
+        book = self._stepper.book if self._stepper is not None else None
+        if book is None:
+            return
+        for term, manager in book.accepted[self._accepted :]:
+            self.history.record("accepted", term=term, manager=manager)
+        self._accepted = len(book.accepted)
+        if book.fenced > self._fenced:
+            self.history.record("fenced", count=book.fenced - self._fenced, seen=book.term_seen)
+            self._fenced = book.fenced
+        robots = self.team.robots if self.team else ()
+        managers = {r.name for r in robots if r.tier == "grandmother"}
+        for sender, body in inp.mails:
+            if isinstance(body, PatchAck) and sender in managers:
+                cells = self._patches.pop(body.seq, None)
+                if cells is not None:
+                    ints = np.frombuffer(cells, dtype="<i4").tolist()
+                    self.history.record("ack", seq=body.seq, manager=sender, cells=ints)
+        for to, body in out.mails:
+            if isinstance(body, Patch) and to in managers:
+                self._patches[body.seq] = body.cells
 
     async def _report_loop(self, rt: Runtime) -> None:
         while True:

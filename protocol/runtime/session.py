@@ -124,6 +124,7 @@ class Runtime:
     config: AgentConfig
     keys: Keys = field(init=False)
     sim_time: float = 0.0
+    term: int | None = None  # our manager epoch while we are the active manager (pulses say it)
     rejected: Counter[str] = field(default_factory=Counter)
     sent: int = 0
     _session: Any = None
@@ -222,23 +223,32 @@ class Runtime:
             self._publishers[key] = pub
         return pub
 
-    async def query(self, key: str, within: float) -> list[Message]:
-        """Ask the queryables on ``key``; the valid replies (invalid ones are rejected)."""
+    async def query(
+        self, key: str, within: float, payload: Message | None = None
+    ) -> list[Message]:
+        """Ask the queryables on ``key`` (with ``payload``, if any); the valid replies
+        (invalid ones are rejected and counted)."""
+        data = encode(payload, self.config.team_id) if payload is not None else None
 
         def ask() -> list[bytes]:
-            return [
-                r.ok.payload.to_bytes()
-                for r in self._session.get(key, timeout=within)
-                if r.ok is not None
-            ]
+            replies = (
+                self._session.get(key, timeout=within)
+                if data is None
+                else self._session.get(key, payload=data, timeout=within)
+            )
+            return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
 
         out: list[Message] = []
-        for payload in await asyncio.to_thread(ask):
+        for reply in await asyncio.to_thread(ask):
             try:
-                out.append(decode(payload, team=self.config.team_id, key=key))
+                out.append(decode(reply, team=self.config.team_id, key=key))
             except RemoteProtocolError as exc:
                 self.reject(exc)
         return out
+
+    def decode(self, key: str, payload: bytes) -> Message:
+        """A query's payload as a message (``RemoteProtocolError`` if it is not one)."""
+        return decode(payload, team=self.config.team_id, key=key)
 
     def put_raw(self, key: str, payload: bytes, *, block: bool = False) -> None:
         """Publish raw bytes (fault-injection tools and tests only).  ``block``: blocking
@@ -264,6 +274,7 @@ class Runtime:
                         tier=self.config.tier,
                         seq=self._pulse_seq,
                         sim_time=self.sim_time,
+                        term=self.term,
                     ),
                     self.config.team_id,
                 )

@@ -6,21 +6,41 @@ Per agent:
 1. After subscribing, announce readiness with ``Done(step=-1)`` (repeated every
    ``ready_period`` until the first :class:`~protocol.messages.Tick` arrives).
 2. On a new ``Tick(step=k, expect={sender: n})``: wait until the mails the world counted
-   are here (deadline ``mail_wait``; a dead sender's mails may never come), step the brain
-   on them with the observation, publish its mails stamped ``step=k``, then ``Done``.
+   are here, step the brain on them with the observation, publish its mails stamped
+   ``step=k``, then ``Done``.
+
+Mail is recovered, not just waited for: the world's count names exactly which seqs a
+release needs, so a receiver that still misses some after ``recover_after`` asks their
+sender for them (a query on ``<sender>/outbox/<receiver>``; every sender keeps what it
+sent until the receiver says it has taken it), again with back-off until ``mail_wait``
+(a dead sender's mails may never come).  This is the end-to-end ack and resend of the
+superstep protocol; ``drop`` (a test hook) loses a share of mail at the sender on purpose.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+import random
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
 from protocol.brain import Brain, StepInput, StepOutput
-from protocol.messages import Mail, Message, Rejected, Tick
+from protocol.errors import RemoteProtocolError
+from protocol.messages import Mail, MailBatch, MailRequest, Message, Rejected, Tick
 from protocol.runtime.session import Runtime
 from protocol.superstep import StepBook, TickVerdict
+
+OUTBOX_LIMIT = 4096  # mails kept per recipient for resending (the oldest go first)
+
+
+def mail_dropper(share: float, rng: random.Random) -> Callable[[Mail], bool] | None:
+    """The drop test hook: lose each mail with probability ``share`` (``None`` for 0)."""
+    if not 0.0 <= share < 1.0:
+        raise ValueError(f"drop share must be in [0, 1), got {share}")
+    if share == 0.0:
+        return None
+    return lambda _mail: rng.random() < share
 
 log = logging.getLogger("fcoord.stepping")
 
@@ -38,9 +58,20 @@ class Stepper:
     # inline, and a step (milliseconds) delays the pulses by far less than the miss grace.
     in_thread: bool = True
     peers: tuple[str, ...] = ()  # who this agent may mail (their keys are declared early)
+    # Awaited after the brain stepped and before anything is published (the manager waits
+    # here until its standby holds the release: primary-backup); False: publish nothing
+    # (a manager fenced by a newer epoch).
+    before_publish: Callable[[StepInput, StepOutput], Awaitable[bool]] | None = None
+    term: int | None = None  # stamped on our mails while we are the active manager
+    recover_after: float = 0.05  # wall seconds before asking a sender for missing mail
+    drop: Callable[[Mail], bool] | None = None  # test hook: lose this mail at the sender
     rejected: list[Rejected] = field(default_factory=list)
     resent: int = 0
+    recovered: int = 0  # mails that came by a resend request
+    dropped: int = 0  # mails the drop hook lost
     book: StepBook | None = None
+    _outbox: dict[str, dict[int, Mail]] = field(default_factory=dict)
+    _rt: Runtime | None = None
     _ticks: asyncio.Queue[Tick] = field(default_factory=asyncio.Queue)
     _mail_arrived: asyncio.Event = field(default_factory=asyncio.Event)
 
@@ -50,8 +81,10 @@ class Stepper:
 
     async def run(self, rt: Runtime) -> None:
         book = self.book = StepBook(rt.name)
+        self._rt = rt
         rt.subscribe(rt.keys.obs(rt.name), self._on_tick)
         rt.subscribe(rt.keys.mail_to(rt.name), self._on_mail)
+        rt.serve_queries(rt.keys.outbox(rt.name, "*"), self._on_mail_request)
         rt.declare(rt.keys.act(rt.name))
         for peer in self.peers:
             rt.declare(rt.keys.mail(rt.name, peer))  # see Runtime.declare
@@ -83,17 +116,64 @@ class Stepper:
         if isinstance(message, Mail) and self.book is not None and self.book.on_mail(message):
             self._mail_arrived.set()
 
+    def _on_mail_request(self, key: str, payload: bytes) -> MailBatch:
+        """A receiver asks for mails again: the ones we still hold, in seq order."""
+        assert self._rt is not None
+        to = key.rsplit("/", 1)[-1]
+        request = self._rt.decode(key, payload)
+        if not isinstance(request, MailRequest) or request.sender != to:
+            raise RemoteProtocolError("not a mail_request from the receiver", key=key, sender=to)
+        held = self._outbox.get(to, {})
+        for seq in [s for s in held if s < request.floor]:
+            del held[seq]
+        wanted = sorted(set(request.seqs))
+        return MailBatch(sender=self._rt.name, mails=tuple(held[s] for s in wanted if s in held))
+
+    def _keep(self, mail: Mail) -> None:
+        held = self._outbox.setdefault(mail.to, {})
+        held[mail.seq] = mail
+        while len(held) > OUTBOX_LIMIT:
+            del held[min(held)]
+
     async def _collect(self, rt: Runtime, book: StepBook, expect: dict[str, int]) -> list[Mail]:
-        try:
-            async with asyncio.timeout(self.mail_wait):
-                while book.missing(expect):
-                    self._mail_arrived.clear()
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.mail_wait
+        gap = self.recover_after
+        ask_at = loop.time() + gap
+        while book.missing(expect) and loop.time() < deadline:
+            self._mail_arrived.clear()
+            try:
+                async with asyncio.timeout(max(0.0, min(ask_at, deadline) - loop.time())):
                     await self._mail_arrived.wait()
-        except TimeoutError:
+                continue
+            except TimeoutError:
+                pass
+            if loop.time() >= ask_at:
+                await self._recover(rt, book, expect, min(gap * 4, deadline - loop.time()))
+                gap = min(2 * gap, 1.0)
+                ask_at = loop.time() + gap
+        if book.missing(expect):
             log.warning(
                 "%s: step %d: mails never arrived: %s", rt.name, book.step, book.missing(expect)
             )
         return book.take(expect)
+
+    async def _recover(
+        self, rt: Runtime, book: StepBook, expect: dict[str, int], within: float
+    ) -> None:
+        """Ask each sender for the mails of this release that have not come."""
+        floors = {s: w.start for s, w in book.wanted(expect).items()}
+        for sender, seqs in sorted(book.missing_seqs(expect).items()):
+            request = MailRequest(sender=rt.name, seqs=tuple(seqs), floor=floors[sender])
+            replies = await rt.query(
+                rt.keys.outbox(sender, rt.name), max(within, 0.01), payload=request
+            )
+            for reply in replies:
+                if isinstance(reply, MailBatch):
+                    for m in reply.mails:
+                        if m.sender == sender and m.to == rt.name and book.on_mail(m):
+                            self.recovered += 1
+            log.info("%s: step %d: asked %s again for %s", rt.name, book.step, sender, seqs)
 
     async def _release(self, rt: Runtime, book: StepBook, tick: Tick) -> None:
         rt.sim_time = tick.sim_time
@@ -107,6 +187,9 @@ class Stepper:
             out = self.brain.step(inp)
         if self.on_output is not None:
             self.on_output(inp, out)
+        if self.before_publish is not None and not await self.before_publish(inp, out):
+            return
+        book.term = self.term
         book.answer(tick, out)
         self._publish(rt)
 
@@ -115,5 +198,9 @@ class Stepper:
         assert self.book is not None and self.book.last is not None
         mails, done = self.book.last
         for m in mails:
+            self._keep(m)
+            if self.drop is not None and self.drop(m):
+                self.dropped += 1
+                continue
             rt.publish(rt.keys.mail(rt.name, m.to), m)
         rt.publish(rt.keys.act(rt.name), done)

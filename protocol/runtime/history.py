@@ -1,0 +1,36 @@
+"""A run's recorded history (STYLE habit 13, Jepsen): every agent appends what it
+acknowledged, accepted or fenced as JSON lines to ``RUN/history/<agent>.jsonl``, flushed
+line by line so that a SIGKILL loses at most the line being written.  One checker
+(:mod:`deploy.history`) reads them afterwards and decides "nothing acknowledged lost, no
+two managers accepted in one epoch"; agents never judge themselves on the fly.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import IO, Any
+
+
+class History:
+    """Append-only JSON lines; a ``History(None)`` records nothing."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self._file: IO[str] | None = None
+
+    def record(self, kind: str, **fields: Any) -> None:
+        if self.path is None:
+            return
+        if self._file is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = self.path.open("a", encoding="utf-8")
+        line = json.dumps({"kind": kind, "wall": round(time.time(), 6), **fields})
+        self._file.write(line + "\n")
+        self._file.flush()
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
