@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from agents.coordination.team import TeamConfig, TeamConfigError, load_team
-from deploy.argtypes import CliError, add_timing, cfg_pair, positive
+from deploy.argtypes import CliError, add_timing, cfg_pair, positive, share
 from protocol.runtime.history import History
 from protocol.runtime.session import AgentConfig, Role, serve
 from protocol.runtime.stepping import mail_dropper
@@ -228,7 +228,7 @@ def register_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument("--history", type=Path, metavar="DIR",
                    help="robots: append acknowledgements, accepted manager epochs and fenced "
                    "mail to DIR/<robot>.jsonl (what a fault checker reads)")  # fmt: skip
-    p.add_argument("--drop-mail", type=_share, default=0.0, metavar="P",
+    p.add_argument("--drop-mail", type=share, default=0.0, metavar="P",
                    help="test hook: lose this share of the agent's mail at sending (the "
                    "superstep protocol recovers it)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of the --drop-mail draw")
@@ -262,14 +262,6 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
     )
 
 
-def _share(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
-    return value
 
 
 def cmd_agent(args: argparse.Namespace) -> int:

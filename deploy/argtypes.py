@@ -25,6 +25,17 @@ def positive(kind: type[float] | type[int]) -> Any:
     return parse
 
 
+def share(text: str) -> float:
+    """An argparse type: a fraction in [0, 1)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
+    return value
+
+
 def cfg_pair(text: str) -> tuple[str, str]:
     """``KEY:VALUE`` (a JSON5 value) for an extra Zenoh config entry."""
     key, sep, value = text.partition(":")

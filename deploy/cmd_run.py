@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from deploy.argtypes import share
 from deploy.cli import CliError
 from deploy.driver import RunError, RunOptions, run_sync
 from deploy.scenario import (
@@ -62,6 +63,14 @@ def register(sub: Any, bench_sub: Any) -> None:
         action="store_true",
         help="do not draw OUT/map.png (experiments: drawing costs a matplotlib import)",
     )
+    p.add_argument(
+        "--drop-mail",
+        type=share,
+        default=0.0,
+        metavar="P",
+        help="test hook: every robot loses this share of its mail at sending, drawn from "
+        "the seed; the superstep protocol asks for it again, so results do not change",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -101,6 +110,8 @@ def register(sub: Any, bench_sub: Any) -> None:
     b.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
     b.add_argument("--json", action="store_true", help="print JSON (the default)")
     b.set_defaults(func=cmd_bench_team)
+
+
 
 
 def _add_hosting(p: argparse.ArgumentParser) -> None:
@@ -155,6 +166,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         progress=None if args.quiet else _progress_line,
         scan_cache=args.scan_cache,
         draw_map=not args.no_map,
+        drop_mail=args.drop_mail,
     )
     t0 = time.monotonic()
     try:

@@ -59,6 +59,7 @@ class RunOptions:
     progress: Callable[[dict[str, Any]], None] | None = None
     scan_cache: Path | None = None  # the world keeps built scan tables here
     draw_map: bool = True  # write OUT/map.png
+    drop_mail: float = 0.0  # test hook: every robot loses this share of its mail at sending
 
 
 def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
@@ -127,6 +128,13 @@ class _Driver:
                         "detect_ms": round((time.time() - t0) * 1000, 1) if seen else None,
                     }
                 )
+            elif f.kind == "resume":
+                try:
+                    self.d.signal(f.robot, signal.SIGCONT)
+                except DeployError as exc:
+                    raise RunError(f"failures: resume of {f.robot}: {exc}") from None
+                await asyncio.sleep(0.5)  # the resumed robot hears the news (a newer epoch)
+                self.injected.append({"robot": f.robot, "kind": "resume", "sim_time_s": bp})
             elif f.kind == "poor_performance":
                 faults.append(Fault(robot=f.robot, fault="degrade", factor=f.factor))
                 self.injected.append(
@@ -194,6 +202,8 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         hosting=opts.hosting,
         ready_timeout=120.0,
         scan_cache=opts.scan_cache,
+        drop_mail=opts.drop_mail,
+        seed=opts.seed,
     )
     wall_run = 0.0
     async with Deployment(options) as d:

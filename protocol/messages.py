@@ -326,6 +326,8 @@ class Replicate(_Message):
     manager: Name  # whose brain the entries are for
     entries: tuple[ReplicaEntry, ...] = Field(max_length=4096)
     standbys: tuple[Name, ...] = ()  # every standby the manager replicates to, in order
+    log_length: Count = 0  # how many entries the manager holds (the standby is caught up
+    # once it holds as many: only then may it take over)
     team_toml: Annotated[str, Field(max_length=1_000_000)] = ""
     task: GroupTask | None = None
 

@@ -18,8 +18,9 @@ Decisions the paper leaves open, taken here:
 * Only robots of the manager tier (grandmothers) that meet ``[manager].requires`` stand by:
   a mother is a worker with a brain of its own, and hosting a manager replica beside it
   is not built.
-* A standby takes over only if no standby before it in devolution order is alive, so two
-  standbys never take over one epoch.
+* A standby takes over only if it holds the whole log (a standby still catching up would
+  lose what the manager acknowledged before it was appointed) and no standby before it in
+  devolution order is alive, so two standbys never take over one epoch.
 * A robot that has failed once (completely) is never appointed again: the world dropped it
   from the superstep barrier when its token went, so it could not act as manager.
 """
@@ -88,6 +89,7 @@ class Failover:
     peers: tuple[str, ...] = ()  # STANDBY: every standby of our manager, in order
     alive: set[str] = field(default_factory=set)
     failed_once: set[str] = field(default_factory=set)
+    caught_up: bool = False  # STANDBY: we hold every entry the manager has
 
     def __post_init__(self) -> None:
         if self.standbys < 0:
@@ -120,7 +122,12 @@ class Failover:
         if self.active and robot in self.appointed:
             self.appointed.remove(robot)
             return [Dismiss(robot), *self._fill()]
-        if self.role is Role.STANDBY and robot == self.manager and self._first_live_standby():
+        if (
+            self.role is Role.STANDBY
+            and robot == self.manager
+            and self.caught_up
+            and self._first_live_standby()
+        ):
             failed = self.manager
             self.term += 1
             self.manager = self.me
@@ -155,7 +162,8 @@ class Failover:
 
     def replica_offered(self, term: int, manager: str, standbys: tuple[str, ...]) -> bool:
         """``manager`` of epoch ``term`` replicates to us; accept (True) unless we know a
-        newer epoch (the offerer is stale: refuse, and it steps down)."""
+        newer epoch (the offerer is stale: refuse, and it steps down).  The shell then says
+        whether we are :meth:`caught` up."""
         if term < self.term or self.role is Role.FENCED:
             return False
         if self.active and term == self.term:
@@ -165,6 +173,10 @@ class Failover:
         self.role = Role.STANDBY
         self.peers = standbys
         return True
+
+    def caught(self, complete: bool) -> None:
+        """After a replication: do we hold every entry the manager has?"""
+        self.caught_up = self.role is Role.STANDBY and complete
 
     # --- helpers ---------------------------------------------------------------------------
     def _first_live_standby(self) -> bool:

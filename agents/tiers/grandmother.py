@@ -319,6 +319,7 @@ class Manager:
             manager=rt.name,
             entries=batch,
             standbys=tuple(fo.appointed),
+            log_length=len(self.log),
             team_toml=self._team_toml if first else "",
             task=self.task if first else None,
         )
@@ -364,6 +365,7 @@ class Manager:
             if entry.index == len(self.log):
                 self.log.append(entry)
                 self._apply_entry(entry)
+        fo.caught(len(self.log) >= msg.log_length)
         return ReplicaAck(sender=rt.name, term=msg.term, upto=len(self.log))
 
     def _reset_replica(self, msg: Replicate) -> None:

@@ -1,0 +1,185 @@
+"""Manager failover as a pure machine (agents.coordination.failover): handover, appointment,
+takeover, fencing — one machine by hand, then several through an in-memory network that
+kills, hangs and resumes them in any order (Hypothesis), checked afterwards: never two
+managers in one epoch, epochs only grow, a takeover only by a standby holding the log."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents.coordination.failover import (
+    Appoint,
+    Dismiss,
+    Failover,
+    ReplicaProgress,
+    Role,
+    StepDown,
+    TakeOver,
+)
+
+G = ("gm", "gm2", "gm3")
+
+
+def test_the_named_manager_is_active_and_appoints_the_first_live_candidate() -> None:
+    f = Failover("gm", G, standbys=1)
+    assert f.handover("gm") == [] and f.active and f.term == 1  # nobody seen alive yet
+    assert f.health("gm3", True) == [Appoint("gm3")]
+    assert f.health("gm2", True) == []  # one standby is enough
+    assert f.appointed == ["gm3"]
+    assert f.health("gm3", False) == [Dismiss("gm3"), Appoint("gm2")]
+    assert f.health("gm3", True) == []  # failed once: never appointed again
+
+
+def test_a_standby_takes_over_only_when_it_holds_the_whole_log() -> None:
+    f = Failover("gm2", G)
+    f.handover("gm")
+    f.health("gm", True)
+    f.health("gm3", True)
+    assert f.replica_offered(1, "gm", ("gm2",)) and f.role is Role.STANDBY
+    f.caught(False)  # still catching up
+    assert f.health("gm", False) == []  # it would lose what gm acknowledged before
+    assert f.role is Role.STANDBY
+    g = Failover("gm2", G)
+    g.handover("gm")
+    g.health("gm3", True)
+    g.replica_offered(1, "gm", ("gm2",))
+    g.caught(True)
+    assert g.health("gm", False) == [TakeOver(2, "gm"), Appoint("gm3")]
+    assert g.active and g.term == 2 and g.manager == "gm2"
+
+
+def test_of_two_standbys_only_the_first_live_one_takes_over() -> None:
+    first, second = Failover("gm2", G, standbys=2), Failover("gm3", G, standbys=2)
+    for f in (first, second):
+        f.handover("gm")
+        for r in G:
+            f.health(r, True)
+        assert f.replica_offered(1, "gm", ("gm2", "gm3"))
+        f.caught(True)
+    assert second.health("gm", False) == []  # gm2 is alive and before it
+    assert first.health("gm", False)[0] == TakeOver(2, "gm")
+    # had gm2 died too, gm3 would take over
+    assert isinstance(second.health("gm2", False)[0], TakeOver)
+
+
+def test_a_manager_that_sees_a_newer_epoch_steps_down_and_stays_out() -> None:
+    f = Failover("gm", G)
+    f.handover("gm")
+    assert f.saw_term(1, "gm2") == []  # not newer
+    assert f.saw_term(2, "gm2") == [StepDown(2, "gm2")]
+    assert f.role is Role.FENCED and not f.active
+    assert not f.replica_offered(2, "gm2", ("gm",))  # a fenced manager stays out
+    assert f.health("gm2", False) == []
+
+
+def test_a_stale_offer_is_refused() -> None:
+    f = Failover("gm3", G)
+    f.handover("gm")
+    assert f.replica_offered(2, "gm2", ("gm3",))
+    assert not f.replica_offered(1, "gm", ("gm3",))  # the old manager, back: refused
+    active = Failover("gm2", G)
+    active.handover("gm2")
+    assert not active.replica_offered(1, "gm", ())  # never two managers of one epoch
+
+
+def test_replica_progress_names_who_lacks_what() -> None:
+    p = ReplicaProgress()
+    p.appoint("gm2")
+    p.appoint("gm3")
+    p.acked("gm2", 5)
+    assert p.behind(5) == [("gm3", 0)]
+    p.dismiss("gm3")
+    p.acked("gm3", 9)  # a late answer from a dismissed standby changes nothing
+    assert p.behind(6) == [("gm2", 5)]
+
+
+# --- several machines through an in-memory network -----------------------------------------
+@dataclass
+class Net:
+    """Every fact reaches every live machine at once; a hung one hears nothing and acts on
+    nothing until resumed; a killed one is gone."""
+
+    machines: dict[str, Failover]
+    up: set[str] = field(default_factory=set)
+    hung: set[str] = field(default_factory=set)
+    history: list[tuple[int, str]] = field(default_factory=list)  # (epoch, manager) taken
+
+    def listeners(self) -> list[Failover]:
+        return [m for n, m in sorted(self.machines.items()) if n in self.up - self.hung]
+
+    def apply(self, who: str, actions: list[object]) -> None:
+        for a in actions:
+            if isinstance(a, TakeOver):
+                self.history.append((a.term, who))
+                for m in self.listeners():
+                    if m.me != who:
+                        self.apply(m.me, m.saw_term(a.term, who))
+            if isinstance(a, Appoint):
+                self.replicate()
+
+    def replicate(self) -> None:
+        for active in self.listeners():
+            if not active.active:
+                continue
+            for s in list(active.appointed):
+                m = self.machines[s]
+                if s in self.up - self.hung and m.replica_offered(
+                    active.term, active.me, tuple(active.appointed)
+                ):
+                    m.caught(True)
+                else:
+                    self.apply(active.me, active.unresponsive(s))
+
+    def fact(self, robot: str, alive: bool) -> None:
+        for m in self.listeners():
+            if m.me != robot:
+                self.apply(m.me, m.health(robot, alive))
+        self.replicate()
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(["kill", "hang", "resume"]), st.integers(0, 3)),
+        max_size=8,
+    ),
+    st.integers(1, 2),
+)
+def test_never_two_managers_in_one_epoch(ops: list[tuple[str, int]], standbys: int) -> None:
+    names = ("gm", "gm2", "gm3", "gm4")
+    net = Net({n: Failover(n, names, standbys=standbys) for n in names}, up=set(names))
+    for m in net.machines.values():
+        net.apply(m.me, m.handover("gm"))
+    net.history.append((1, "gm"))
+    for n in names:
+        net.fact(n, True)
+    for op, i in ops:
+        robot = names[i]
+        if op == "kill" and robot in net.up:
+            net.up.discard(robot)
+            net.hung.discard(robot)
+            net.fact(robot, False)
+        elif op == "hang" and robot in net.up - net.hung:
+            net.hung.add(robot)
+            net.fact(robot, False)  # its pulses stop: the others see it fail
+        elif op == "resume" and robot in net.hung:
+            net.hung.discard(robot)
+            m = net.machines[robot]
+            newest = max(t for t, _ in net.history)
+            holder = next(w for t, w in net.history if t == newest)
+            net.apply(robot, m.saw_term(newest, holder))  # it hears the newest epoch
+            net.fact(robot, True)
+    epochs: dict[int, set[str]] = {}
+    for term, who in net.history:
+        epochs.setdefault(term, set()).add(who)
+    assert all(len(w) == 1 for w in epochs.values()), net.history
+    terms = [t for t, _ in net.history]
+    assert terms == sorted(terms) and len(set(terms)) == len(terms)
+    # whoever acts now holds the newest epoch; an older active one is fenced by now
+    live_active = [m for m in net.listeners() if m.active]
+    assert len(live_active) <= 1
+    if live_active:
+        assert live_active[0].term == max(terms)
