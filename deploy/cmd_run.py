@@ -176,15 +176,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         sys.stderr.write("\n")
     _summary(results, out, time.monotonic() - t0)
-    return 0
+    return 1 if results.get("outcome") == "no_manager" else 0
 
 
 def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
-    status = "TIMED OUT" if r["timed_out"] else "complete"
-    print(
-        f"{r['scenario']} (seed {r['seed']}): {status} at {r['exploration_time_s']:.1f} sim s, "
-        f"explored {r['explored_area_m2']:.1f} m² ({100 * r['explored_fraction']:.1f} %)"
-    )
+    if r.get("outcome") == "no_manager":
+        print(
+            f"{r['scenario']} (seed {r['seed']}): ENDED at {r['timing']['sim_s']:.1f} sim s: "
+            f"{r.get('ended_because', 'no manager')}; explored {r['explored_area_m2']:.1f} m² "
+            f"({100 * r['explored_fraction']:.1f} %)"
+        )
+    else:
+        status = "TIMED OUT" if r["timed_out"] else "complete"
+        print(
+            f"{r['scenario']} (seed {r['seed']}): {status} at "
+            f"{r['exploration_time_s']:.1f} sim s, explored {r['explored_area_m2']:.1f} m² "
+            f"({100 * r['explored_fraction']:.1f} %)"
+        )
     emp = r["workers_employed"]
     print(
         f"  workers employed: {emp.get('planner', 0)} planner(s), "
@@ -192,6 +200,13 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
     )
     for f in r["failures_detected"]:
         print(f"  detected {f['kind']} of {f['robot']} at {f['sim_time_s']:.1f} s")
+    for t in r.get("takeovers", ()):
+        print(f"  {t['manager']} took over from {t['from']} at {t['sim_time_s']:.1f} s "
+              f"(epoch {t['epoch']})")  # fmt: skip
+    h = r.get("history")
+    if h and (r.get("takeovers") or h["acked_cells_lost"] or h["split_brain"]):
+        print(f"  history: {h['acked_cells']} cells acknowledged, {h['acked_cells_lost']} lost; "
+              f"split brain {h['split_brain']}")  # fmt: skip
     print(f"  reallocations: {r['reallocations']}")
     t = r["timing"]
     print(

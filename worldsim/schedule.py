@@ -62,6 +62,13 @@ class Scheduler:
         self.pending.pop(name, None)
         self.urgent.pop(name, None)
 
+    def readmit(self, name: str) -> None:
+        """A participant dropped from the barrier is back (a takeover named it): release it
+        again once it has said it is ready."""
+        slot = self.slots.get(name)
+        if slot is not None:
+            slot.live = True
+
     def body_event(self, name: str) -> None:
         slot = self.slots.get(name)
         if slot is not None:

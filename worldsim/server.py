@@ -194,7 +194,7 @@ class SteppedWorld:
         self.sched.vanish(name)
         if name in self._obs and name in self.sim.agents:
             self.sim.kill(name)
-        if name == self.manager:
+        if name == self.manager and not self.finished:
             log.warning("the manager %s is gone at sim %.2f s: holding sim time", name,
                         self.sim.now)  # fmt: skip
             self._headless_since = time.monotonic()
@@ -217,6 +217,7 @@ class SteppedWorld:
                                    "from": old, "sim_time_s": self.sim.now})  # fmt: skip
             if old and old != message.robot and old in self.sched.slots:
                 self.sched.vanish(old)  # fenced: never released or waited for again
+            self.sched.readmit(message.robot)  # (dropped if it was not ready at the start)
             self.sched.body_event(message.robot)  # release the new manager at once
             self._headless_since = None
             log.info("%s took over (epoch %d) at sim %.2f s", message.robot, message.term,

@@ -90,6 +90,8 @@ class Failover:
     alive: set[str] = field(default_factory=set)
     failed_once: set[str] = field(default_factory=set)
     caught_up: bool = False  # STANDBY: we hold every entry the manager has
+    strikes: dict[str, int] = field(default_factory=dict)  # replications not answered
+    max_strikes: int = 3  # ... before a robot is never appointed again
 
     def __post_init__(self) -> None:
         if self.standbys < 0:
@@ -139,11 +141,12 @@ class Failover:
         return []
 
     def unresponsive(self, robot: str) -> list[Action]:
-        """An appointed standby did not answer a replication in time."""
+        """An appointed standby did not answer a replication in time: dismissed, and
+        appointed again (it may only have been slow) until it has missed ``max_strikes``."""
         if not self.active or robot not in self.appointed:
             return []
         self.appointed.remove(robot)
-        self.failed_once.add(robot)
+        self.strikes[robot] = self.strikes.get(robot, 0) + 1
         return [Dismiss(robot), *self._fill()]
 
     def saw_term(self, term: int, manager: str) -> list[Action]:
@@ -194,6 +197,8 @@ class Failover:
                 break
             if c == self.me or c in self.appointed or c in self.failed_once:
                 continue
+            if self.strikes.get(c, 0) >= self.max_strikes:
+                continue
             if c in self.alive:
                 self.appointed.append(c)
                 out.append(Appoint(c))
@@ -202,19 +207,22 @@ class Failover:
 
 @dataclass(slots=True)
 class ReplicaProgress:
-    """How far each appointed standby holds the log (``upto``: entries ``[0, upto)``)."""
+    """How far each appointed standby holds the log (``upto``: entries ``[0, upto)``;
+    ``-1``: appointed but not yet told, even of an empty log — it must hear of its
+    appointment, with the team and the task, before the first release)."""
 
     upto: dict[str, int] = field(default_factory=dict)
 
     def appoint(self, robot: str) -> None:
-        self.upto[robot] = 0
+        self.upto[robot] = -1
 
     def dismiss(self, robot: str) -> None:
         self.upto.pop(robot, None)
 
     def behind(self, log_length: int) -> list[tuple[str, int]]:
-        """Standbys that lack entries, with the first index each lacks."""
-        return [(r, u) for r, u in sorted(self.upto.items()) if u < log_length]
+        """Standbys that lack entries (or their appointment), with the first index each
+        lacks (``-1``: the appointment)."""
+        return [(r, u) for r, u in sorted(self.upto.items()) if u < log_length or u < 0]
 
     def acked(self, robot: str, upto: int) -> None:
         if robot in self.upto:

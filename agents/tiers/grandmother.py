@@ -311,7 +311,8 @@ class Manager:
                     await self._push(rt, fo, robot, upto)
 
     async def _push(self, rt: Runtime, fo: Failover, robot: str, upto: int) -> None:
-        first = upto == 0
+        first = upto <= 0
+        upto = max(upto, 0)
         batch = tuple(self.log[upto : upto + REPLICA_CHUNK])
         msg = Replicate(
             sender=rt.name,
@@ -323,11 +324,14 @@ class Manager:
             team_toml=self._team_toml if first else "",
             task=self.task if first else None,
         )
-        replies = await rt.query(rt.keys.replica(robot), self.replica_timeout, payload=msg)
+        # The first push builds the replica (a new process imports the brain, parses the
+        # team): give it longer than one release.
+        within = self.replica_timeout * (5 if first else 1)
+        replies = await rt.query(rt.keys.replica(robot), within, payload=msg)
         ack = next((r for r in replies if isinstance(r, ReplicaAck)), None)
         if ack is None:
             log.warning("standby %s did not hold entries %d+ in %.1f s", robot, upto,
-                        self.replica_timeout)  # fmt: skip
+                        within)  # fmt: skip
             self._apply(fo.unresponsive(robot))
         elif ack.refused:
             self._apply(fo.saw_term(ack.term, robot))
@@ -335,8 +339,6 @@ class Manager:
             self._apply(fo.unresponsive(robot))  # it took nothing: do not loop on it
         else:
             self.progress.acked(robot, ack.upto)
-            if not batch:  # an appointment with an empty log
-                self.progress.acked(robot, len(self.log))
 
     def on_replicate(self, key: str, payload: bytes) -> ReplicaAck:
         """We are asked to hold the manager's log (query on ``<me>/replica``)."""

@@ -65,6 +65,17 @@ def test_of_two_standbys_only_the_first_live_one_takes_over() -> None:
     assert isinstance(second.health("gm2", False)[0], TakeOver)
 
 
+def test_a_slow_standby_is_appointed_again_until_it_has_missed_three_times() -> None:
+    f = Failover("gm", G)
+    f.handover("gm")
+    f.health("gm2", True)
+    f.health("gm3", True)
+    assert f.appointed == ["gm2"]
+    assert f.unresponsive("gm2") == [Dismiss("gm2"), Appoint("gm2")]  # only slow, maybe
+    f.unresponsive("gm2")
+    assert f.unresponsive("gm2") == [Dismiss("gm2"), Appoint("gm3")]  # three strikes
+
+
 def test_a_manager_that_sees_a_newer_epoch_steps_down_and_stays_out() -> None:
     f = Failover("gm", G)
     f.handover("gm")
@@ -88,8 +99,11 @@ def test_a_stale_offer_is_refused() -> None:
 def test_replica_progress_names_who_lacks_what() -> None:
     p = ReplicaProgress()
     p.appoint("gm2")
+    assert p.behind(0) == [("gm2", -1)]  # told of its appointment even with an empty log
     p.appoint("gm3")
     p.acked("gm2", 5)
+    assert p.behind(5) == [("gm3", -1)]
+    p.acked("gm3", 0)
     assert p.behind(5) == [("gm3", 0)]
     p.dismiss("gm3")
     p.acked("gm3", 9)  # a late answer from a dismissed standby changes nothing

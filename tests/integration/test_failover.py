@@ -1,0 +1,135 @@
+"""The team survives its manager: real processes over Zenoh, real signals, and one checker
+(deploy.history) reading what every robot recorded — nothing acknowledged lost, no two
+managers accepted in one epoch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agents.coordination.team import default_team_path
+from deploy.driver import RunOptions, run_sync
+from deploy.scenario import parse_scenario
+from tests.integration.conftest import cli, small_scenario
+
+pytestmark = pytest.mark.integration
+
+
+def failure(kind: str, robot: str, at: float) -> str:
+    return f'[[failures]]\nkind = "{kind}"\nrobot = "{robot}"\nat_s = {at}\n'
+
+
+def run(tmp_path: Path, text: str, hosting: str = "processes", name: str = "",
+        drop: float = 0.0) -> tuple[dict[str, Any], Path]:  # fmt: skip
+    out = tmp_path / f"run-{hosting}{name}"
+    scenario = parse_scenario(text, source="test")
+    opts = RunOptions(scenario=scenario, out=out, seed=3, hosting=hosting, base_dir=tmp_path,
+                      draw_map=False, drop_mail=drop)  # fmt: skip
+    return run_sync(opts), out
+
+
+def events(out: Path) -> list[dict[str, Any]]:
+    return [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines() if x.strip()]
+
+
+def outside_timing(r: dict[str, Any]) -> dict[str, Any]:
+    r = dict(r)
+    r.pop("timing")
+    r["failures_injected"] = [
+        {k: v for k, v in f.items() if k != "detect_ms"} for f in r["failures_injected"]
+    ]
+    return r
+
+
+def three_grandmothers(tmp_path: Path) -> Path:
+    """The default team with a third grandmother, so two manager failures can be survived."""
+    text = default_team_path().read_text(encoding="utf-8")
+    gm3 = text[text.index('[[robots]]\nname = "gm2"') :].split("\n\n")[0].replace("gm2", "gm3")
+    path = tmp_path / "three_gm.toml"
+    path.write_text(text + "\n" + gm3 + "\n", encoding="utf-8")
+    return path
+
+
+def test_killed_manager_is_taken_over_and_nothing_acknowledged_is_lost(tmp_path: Path) -> None:
+    text = small_scenario(failure("complete_failure", "gm", 40), timeout=600)
+    a, out = run(tmp_path, text, "processes")
+    b, _ = run(tmp_path, text, "tasks")
+    assert a["outcome"] == "complete" and not a["timed_out"]
+    assert a["takeovers"] == [{"epoch": 2, "manager": "gm2", "from": "gm", "sim_time_s": 40.0}]
+    h = a["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0
+    assert h["split_brain"] == 0 and h["epochs"] == {"1": ["gm"], "2": ["gm2"]}
+    ev = events(out)
+    assert [e["event"] for e in ev if e["event"] in ("manager_failed", "takeover")] == [
+        "manager_failed", "takeover"
+    ]
+    assert any(e["event"] == "exploration_complete" and e["term"] == 2 for e in ev)
+    # the same run, whichever way the robots are hosted
+    assert outside_timing(a) == outside_timing(b)
+
+
+def test_hung_manager_is_taken_over_and_steps_down_when_resumed(tmp_path: Path) -> None:
+    text = small_scenario(
+        failure("hang", "gm", 20) + failure("resume", "gm", 35), timeout=600
+    )
+    r, out = run(tmp_path, text, "processes")
+    assert r["outcome"] == "complete"
+    assert [t["manager"] for t in r["takeovers"]] == ["gm2"]
+    ev = events(out)
+    down = [e for e in ev if e["event"] == "step_down"]
+    assert len(down) == 1 and down[0]["robot"] == "gm" and down[0]["term"] == 1
+    assert json.loads(down[0]["detail"])["newer"] == 2
+    # no command of the old manager was accepted once epoch 2 existed, and nobody else's
+    # in either epoch
+    assert r["history"]["split_brain"] == 0
+    assert r["history"]["epochs"] == {"1": ["gm"], "2": ["gm2"]}
+    assert r["history"]["acked_cells_lost"] == 0
+    # the world ignored the stale manager: every event after the takeover is epoch 2's
+    t = next(e["wall_time"] for e in ev if e["event"] == "takeover")
+    assert all(e["term"] == 2 for e in ev if e["wall_time"] > t and e["event"] != "step_down")
+
+
+def test_a_new_standby_is_appointed_after_the_first_dies(tmp_path: Path) -> None:
+    team = three_grandmothers(tmp_path)
+    text = small_scenario(
+        failure("complete_failure", "gm2", 30) + failure("complete_failure", "gm", 50),
+        timeout=600,
+    ).replace("[team]\n", f'[team]\nfile = "{team.name}"\n')
+    r, out = run(tmp_path, text, "tasks")
+    assert r["outcome"] == "complete"
+    assert [(t["manager"], t["from"]) for t in r["takeovers"]] == [("gm3", "gm")]
+    assert any(e["event"] == "complete_failure" and e["robot"] == "gm2" for e in events(out))
+    assert r["history"]["acked_cells_lost"] == 0 and r["history"]["split_brain"] == 0
+    log = (out / "logs" / "agents.log").read_text()
+    assert "gm3 appointed standby" in log
+
+
+def test_with_no_manager_capable_robot_left_the_run_ends_saying_so(tmp_path: Path) -> None:
+    text = small_scenario(
+        failure("complete_failure", "gm", 30) + failure("complete_failure", "gm2", 50),
+        timeout=3000,
+    )
+    scenario = tmp_path / "no_manager.toml"
+    scenario.write_text(text, encoding="utf-8")
+    done = cli("run", str(scenario), "--hosting", "tasks", "--quiet", "--no-map",
+               "--out", str(tmp_path / "out"))  # fmt: skip
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "no manager-capable robot alive" in done.stdout
+    r = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert r["outcome"] == "no_manager" and not r["timed_out"]
+    assert r["ended_because"] == "no manager-capable robot alive"
+    assert r["timing"]["sim_s"] == pytest.approx(50.0)  # it ended there, no waiting out
+    assert r["history"]["acked_cells_lost"] == 0  # gm2 held all gm had acknowledged
+
+
+def test_one_percent_of_mail_dropped_gives_the_same_results(tmp_path: Path) -> None:
+    text = small_scenario(timeout=600, size=19.2)  # enough mail that 1 % is a few
+    clean, _ = run(tmp_path, text, "tasks", name="-clean")
+    lossy, out = run(tmp_path, text, "tasks", name="-lossy", drop=0.01)
+    log = (out / "logs" / "agents.log").read_text()
+    assert log.count(" again for ") > 0  # mail was really lost and asked for again
+    assert "never arrived" not in log
+    assert outside_timing(lossy) == outside_timing(clean)
