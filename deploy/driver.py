@@ -19,7 +19,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -60,6 +60,9 @@ class RunOptions:
     scan_cache: Path | None = None  # the world keeps built scan tables here
     draw_map: bool = True  # write OUT/map.png
     drop_mail: float = 0.0  # test hook: every robot loses this share of its mail at sending
+    # Run beside the driver once the team is up (benches and chaos inject faults of their
+    # own); when it returns, the run is finished.
+    during: Callable[[Deployment], Awaitable[None]] | None = None
 
 
 def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
@@ -213,6 +216,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         t_run = time.monotonic()
         deadline = t_run + opts.wall_limit_s
         last_progress = 0.0
+        side = asyncio.create_task(_beside(d, opts.during)) if opts.during else None
         while True:
             try:
                 async with asyncio.timeout(max(0.1, deadline - time.monotonic())):
@@ -235,6 +239,9 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
                 if child is not None and child.poll() is not None and name == "world":
                     raise RunError(f"the world process died: see {out / 'logs' / 'world.log'}")
         wall_run = time.monotonic() - t_run
+        if side is not None:
+            side.cancel()
+            await asyncio.gather(side, return_exceptions=True)
         if opts.hosting == "processes":
             await asyncio.sleep(0.2)  # the manager process's last events reach its file
     results = collect_results(out, world, team, resolved, driver.injected, setup_s, wall_run)
@@ -245,6 +252,11 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         except Exception as exc:  # a picture must never lose the results
             print(f"warning: map.png not written: {exc}", file=sys.stderr)
     return results
+
+
+async def _beside(d: Deployment, during: Callable[[Deployment], Awaitable[None]]) -> None:
+    await during(d)
+    d.publish(d.keys.world_control, WorldControl(sender="operator", action="finish"))
 
 
 def _progress(st: WorldStatus, d: Deployment) -> dict[str, Any]:
