@@ -80,6 +80,7 @@ def _pct(values: list[float], q: float) -> float | None:
 
 async def _faults(d: Deployment, n: int, quiet: float, out: dict[str, Any]) -> None:
     out.update(takeover_ms=[], hang_takeover_ms=[], step_downs=0, missed=[])
+    await d.wait_event(lambda e: e.event == "devolved", within=120.0)  # the run is on
     await asyncio.sleep(quiet)
     out["false_takeovers"] = sum(1 for e in d.events if e.event == "takeover")
     for kind in ["kill"] * n + ["hang"] * n:

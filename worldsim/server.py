@@ -264,6 +264,8 @@ class SteppedWorld:
             if self._complete:
                 self.finished = "complete"
                 break
+            if self._headless_since is not None:
+                continue  # the manager died in that release: hold sim time here
             if time.monotonic() - last_status > self.status_period:
                 last_status = time.monotonic()
                 self._status(rt, "running")

@@ -32,18 +32,28 @@ class BaseStation:
     team_source: str = "team"
     resend_period: float = 0.2  # wall seconds
     timeout: float = 60.0  # wall seconds to wait for the manager's acknowledgement
+    standby_grace: float = 10.0  # ... and then for the standbys' (one may be dead)
     task: GroupTask | None = None
     manager: str = ""
+    standbys: tuple[str, ...] = ()
     _acked: asyncio.Event = field(default_factory=asyncio.Event)
+    _acks: set[str] = field(default_factory=set)
 
     async def run(self, rt: Runtime) -> None:
-        from agents.coordination.team import parse_team
+        from agents.coordination.team import parse_team, standby_candidates
 
         team = parse_team(self.team_toml, source=self.team_source)
         self.manager = select_manager(team)
-        log.info("manager by capability: %s", self.manager)
-        rt.subscribe(rt.keys.ack(self.manager), self.on_ack)
+        # The paper's level A identifies "manager robot(s)": the handover goes to the manager
+        # and to every robot that may stand by for it, so each holds the group task.
+        self.standbys = tuple(s for s in standby_candidates(team) if s != self.manager)
+        log.info("manager by capability: %s (standing by: %s)", self.manager,
+                 ", ".join(self.standbys) or "none")  # fmt: skip
+        for name in (self.manager, *self.standbys):
+            rt.subscribe(rt.keys.ack(name), self.on_ack)
         seq = 0
+        manager_acked_at: float | None = None
+        loop = asyncio.get_running_loop()
         try:
             async with asyncio.timeout(self.timeout):
                 while not self._acked.is_set():
@@ -63,7 +73,17 @@ class BaseStation:
                         async with asyncio.timeout(self.resend_period):
                             await self._acked.wait()
                     except TimeoutError:
-                        continue
+                        pass
+                    if self.manager in self._acks:
+                        manager_acked_at = manager_acked_at or loop.time()
+                        missing = set(self.standbys) - self._acks
+                        if not missing:
+                            break
+                        if loop.time() - manager_acked_at > self.standby_grace:
+                            log.warning("no handover acknowledgement from %s",
+                                        ", ".join(sorted(missing)))  # fmt: skip
+                            break
+                    self._acked.clear()
         except TimeoutError:
             raise HandoverTimeout(
                 f"manager {self.manager} did not acknowledge the handover in {self.timeout} s"
@@ -72,6 +92,7 @@ class BaseStation:
 
     def on_ack(self, key: str, message: Message) -> None:
         if isinstance(message, HandoverAck):
+            self._acks.add(message.sender)
             self._acked.set()
 
 

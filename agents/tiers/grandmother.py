@@ -486,8 +486,7 @@ class Manager:
             return
         if self.team is None:
             self._adopt(message.team_toml, message.task, message.manager, key, "base")
-        if message.manager == rt.name:
-            rt.publish(rt.keys.ack(rt.name), HandoverAck(sender=rt.name, seq=message.seq))
+        rt.publish(rt.keys.ack(rt.name), HandoverAck(sender=rt.name, seq=message.seq))
 
     def on_pulse(self, key: str, message: Message) -> None:
         if self.tracker is None or self._rt is None or not isinstance(message, Pulse):
