@@ -201,6 +201,9 @@ def cmd_status(args: argparse.Namespace) -> int:
                 {
                     "agents": rows,
                     "manager_answered": table is not None,
+                    "manager": table.sender if table else None,
+                    "epoch": table.term if table else None,
+                    "standbys": list(table.standbys) if table else [],
                     "sim_time_s": table.sim_time if table else None,
                 },
                 indent=2,
@@ -209,6 +212,9 @@ def cmd_status(args: argparse.Namespace) -> int:
         return 0
     if table is None:
         print("warning: the manager did not answer; health unknown", file=sys.stderr)
+    else:
+        standing = ", ".join(table.standbys) or "none"
+        print(f"manager {table.sender} (epoch {table.term}, {table.role}); standing by: {standing}")
     print(f"{'robot':<10} {'pid':>8} {'tier':<12} {'role':<12} {'health':<8} process")
     for r in rows:
         print(

@@ -90,6 +90,7 @@ class Failover:
     alive: set[str] = field(default_factory=set)
     failed_once: set[str] = field(default_factory=set)
     caught_up: bool = False  # STANDBY: we hold every entry the manager has
+    settled: bool = False  # appoint only once the first sightings are in (see settle)
     strikes: dict[str, int] = field(default_factory=dict)  # replications not answered
     max_strikes: int = 3  # ... before a robot is never appointed again
 
@@ -135,6 +136,7 @@ class Failover:
             self.manager = self.me
             self.role = Role.ACTIVE
             self.appointed = []
+            self.settled = True  # everyone alive has long been seen
             return [TakeOver(self.term, failed), *self._fill()]
         if self.role is Role.STANDBY and robot in self.peers:
             return self.health(self.manager, False) if self.manager not in self.alive else []
@@ -177,6 +179,15 @@ class Failover:
         self.peers = standbys
         return True
 
+    def settle(self) -> list[Action]:
+        """The robots alive at the start have been seen: appoint standbys from now on, in
+        devolution order (before, the first robot seen would have been appointed, however
+        low it ranks)."""
+        if self.settled:
+            return []
+        self.settled = True
+        return self._fill() if self.active else []
+
     def caught(self, complete: bool) -> None:
         """After a replication: do we hold every entry the manager has?"""
         self.caught_up = self.role is Role.STANDBY and complete
@@ -192,6 +203,8 @@ class Failover:
 
     def _fill(self) -> list[Action]:
         out: list[Action] = []
+        if not self.settled:
+            return out
         for c in self.candidates:
             if len(self.appointed) >= self.standbys:
                 break

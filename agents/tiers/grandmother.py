@@ -58,7 +58,8 @@ from agents.coordination.team import (
 )
 from protocol.bodies import GroupTask, Patch, PatchAck
 from protocol.brain import Brain, IdleBrain, StepInput, StepOutput
-from protocol.errors import RemoteProtocolError
+from protocol.codec import encode
+from protocol.errors import LocalProtocolError, RemoteProtocolError
 from protocol.health import Health, HealthEvent, HealthTracker
 from protocol.messages import (
     Event,
@@ -81,7 +82,15 @@ from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.manager")
 
-REPLICA_CHUNK = 64  # log entries per replication query
+REPLICA_CHUNK = 64  # log entries per replication query, at most
+REPLICA_BYTES = 2 * 1024 * 1024  # ... and about this many bytes (the codec caps at 4 MiB)
+
+
+def _fits(msg: Replicate, team: str) -> bool:
+    try:
+        return len(encode(msg, team)) <= REPLICA_BYTES
+    except LocalProtocolError:  # over the codec's own cap
+        return False
 
 
 def default_manager_brain(name: str, team: TeamConfig, task: GroupTask) -> Brain:
@@ -102,6 +111,7 @@ class Manager:
     hang_grace: float = 2.0  # wall seconds a pulse-timeout must last to reach coordination
     takeover_grace: float = 0.5  # ... and to make a standby take over (token loss: at once)
     replica_timeout: float = 1.0  # wall seconds a standby has to answer a replication
+    settle_after: float = 0.3  # wall seconds of first sightings before appointing standbys
     brain_factory: BrainFactory = default_manager_brain
     brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
     # Wall clock for pulses and failure detection (the only wall-time facts a manager uses;
@@ -182,6 +192,7 @@ class Manager:
     async def _check_loop(self, rt: Runtime) -> None:
         assert self.tracker is not None and self.failover is not None
         last = self.clock()
+        settle_at = last + self.settle_after
         while True:
             now = self.clock()
             lag = now - last - self.check_period
@@ -193,6 +204,8 @@ class Manager:
             for ev in self.tracker.check(now, rt.sim_time):
                 self.record(ev)
             fo = self.failover
+            if not fo.settled and now >= settle_at:
+                self._apply(fo.settle())
             if fo.role is Role.STANDBY and fo.manager in self.tracker.gone(
                 now, self.takeover_grace
             ):
@@ -276,6 +289,8 @@ class Manager:
             return False  # a stale manager publishes nothing
         if not fo.active:
             return True  # a standby's idle answer (its Done keeps the world's barrier)
+        if not fo.settled:
+            self._apply(fo.settle())  # the first release: appoint now, catch up below
         self.log.append(
             ReplicaEntry(
                 index=len(self.log),
@@ -308,22 +323,32 @@ class Manager:
                 if not behind or not fo.active:
                     return
                 for robot, upto in behind:
-                    await self._push(rt, fo, robot, upto)
+                    try:
+                        await self._push(rt, fo, robot, upto)
+                    except LocalProtocolError as exc:  # our fault, not the standby's
+                        log.error("cannot replicate to %s: %s", robot, exc)
+                        self._apply(fo.unresponsive(robot))
 
     async def _push(self, rt: Runtime, fo: Failover, robot: str, upto: int) -> None:
         first = upto <= 0
         upto = max(upto, 0)
-        batch = tuple(self.log[upto : upto + REPLICA_CHUNK])
-        msg = Replicate(
-            sender=rt.name,
-            term=fo.term,
-            manager=rt.name,
-            entries=batch,
-            standbys=tuple(fo.appointed),
-            log_length=len(self.log),
-            team_toml=self._team_toml if first else "",
-            task=self.task if first else None,
-        )
+        n = REPLICA_CHUNK
+        while True:
+            batch = tuple(self.log[upto : upto + n])
+            msg = Replicate(
+                sender=rt.name,
+                term=fo.term,
+                manager=rt.name,
+                entries=batch,
+                standbys=tuple(fo.appointed),
+                log_length=len(self.log),
+                team_toml=self._team_toml if first else "",
+                task=self.task if first else None,
+            )
+            # Entries carry map patches: a catch-up of many must stay under the payload cap.
+            if n == 1 or _fits(msg, rt.config.team_id):
+                break
+            n //= 2
         # The first push builds the replica (a new process imports the brain, parses the
         # team): give it longer than one release.
         within = self.replica_timeout * (5 if first else 1)

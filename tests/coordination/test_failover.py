@@ -26,11 +26,12 @@ G = ("gm", "gm2", "gm3")
 def test_the_named_manager_is_active_and_appoints_the_first_live_candidate() -> None:
     f = Failover("gm", G, standbys=1)
     assert f.handover("gm") == [] and f.active and f.term == 1  # nobody seen alive yet
-    assert f.health("gm3", True) == [Appoint("gm3")]
-    assert f.health("gm2", True) == []  # one standby is enough
-    assert f.appointed == ["gm3"]
-    assert f.health("gm3", False) == [Dismiss("gm3"), Appoint("gm2")]
-    assert f.health("gm3", True) == []  # failed once: never appointed again
+    assert f.health("gm3", True) == []  # the first sightings are still coming in
+    assert f.health("gm2", True) == []
+    assert f.settle() == [Appoint("gm2")]  # devolution order, not the first one seen
+    assert f.appointed == ["gm2"]  # one standby is enough
+    assert f.health("gm2", False) == [Dismiss("gm2"), Appoint("gm3")]
+    assert f.health("gm2", True) == []  # failed once: never appointed again
 
 
 def test_a_standby_takes_over_only_when_it_holds_the_whole_log() -> None:
@@ -44,6 +45,7 @@ def test_a_standby_takes_over_only_when_it_holds_the_whole_log() -> None:
     assert f.role is Role.STANDBY
     g = Failover("gm2", G)
     g.handover("gm")
+    g.settle()
     g.health("gm3", True)
     g.replica_offered(1, "gm", ("gm2",))
     g.caught(True)
@@ -70,6 +72,7 @@ def test_a_slow_standby_is_appointed_again_until_it_has_missed_three_times() -> 
     f.handover("gm")
     f.health("gm2", True)
     f.health("gm3", True)
+    f.settle()
     assert f.appointed == ["gm2"]
     assert f.unresponsive("gm2") == [Dismiss("gm2"), Appoint("gm2")]  # only slow, maybe
     f.unresponsive("gm2")
@@ -170,6 +173,9 @@ def test_never_two_managers_in_one_epoch(ops: list[tuple[str, int]], standbys: i
     net.history.append((1, "gm"))
     for n in names:
         net.fact(n, True)
+    for m in net.machines.values():
+        net.apply(m.me, m.settle())
+    net.replicate()
     for op, i in ops:
         robot = names[i]
         if op == "kill" and robot in net.up:

@@ -133,3 +133,72 @@ def test_one_percent_of_mail_dropped_gives_the_same_results(tmp_path: Path) -> N
     assert log.count(" again for ") > 0  # mail was really lost and asked for again
     assert "never arrived" not in log
     assert outside_timing(lossy) == outside_timing(clean)
+
+
+TWO_GM_TEAM = """
+[manager]
+requires.proc = { benchmark = 50 }
+weights.proc = { benchmark = 1.0 }
+
+[[tasks]]
+name = "explorer"
+quantity = 1
+requires.sense = { laser = 1.0 }
+
+[[robots]]
+name = "gm"
+tier = "grandmother"
+capabilities.proc = { benchmark = 100 }
+
+[[robots]]
+name = "gm2"
+tier = "grandmother"
+capabilities.proc = { benchmark = 90 }
+
+[[robots]]
+name = "d1"
+tier = "daughter"
+capabilities.sense = { laser = 4.0 }
+"""
+
+
+def test_deploy_survives_its_manager_status_answers_from_the_standby_and_ends_when_none_is_left(
+    tmp_path: Path,
+) -> None:
+    import subprocess
+    import sys
+    import time
+
+    from tests.integration.conftest import reap
+
+    team = tmp_path / "team.toml"
+    team.write_text(TWO_GM_TEAM, encoding="utf-8")
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "deploy.cli", "deploy", str(team), "--run-dir", str(run)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while not (run / "agents.json").is_file() or cli("status", "--run-dir", str(run),
+                                                          "--json").returncode != 0:  # fmt: skip
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.3)
+        time.sleep(1.5)  # gm has appointed gm2 as its standby
+        assert cli("inject", "kill", "gm", "--run-dir", str(run)).returncode == 0
+        deadline = time.monotonic() + 15
+        while True:
+            st = json.loads(cli("status", "--run-dir", str(run), "--json").stdout)
+            rows = {r["robot"]: r for r in st["agents"]}
+            if st["manager"] == "gm2":
+                break
+            assert time.monotonic() < deadline, st
+            time.sleep(0.3)
+        assert st["manager_answered"] and st["epoch"] == 2
+        assert rows["gm"]["health"] == "failed" and rows["d1"]["health"] == "alive"
+        assert cli("inject", "kill", "gm2", "--run-dir", str(run)).returncode == 0
+        out, _ = proc.communicate(timeout=20)  # it ends by itself, no Ctrl-C
+    finally:
+        reap(proc)  # type: ignore[arg-type]
+    assert "gm2: takeover (epoch 2)" in out
+    assert "no manager-capable robot alive" in out
