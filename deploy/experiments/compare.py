@@ -18,7 +18,7 @@ from deploy.experiments.configs import FAILURE_CLASSES, POLICIES, table1_row
 from deploy.experiments.execute import RunRecord
 from deploy.experiments.plan import Plan
 from deploy.experiments.report import METRICS, metric, ok_results
-from deploy.experiments.stats import PairedEstimate, paired_bootstrap
+from deploy.experiments.stats import PairedEstimate, holm, paired_bootstrap
 
 Metric = Literal["time_s", "area_m2"]
 ClaimKind = Literal["direction", "no_change", "ratio", "extra_explorers"]
@@ -122,8 +122,20 @@ def _ci(lo: float | None, hi: float | None, ratio: bool = False) -> str:
     return f"[{_pct(lo)}, {_pct(hi)}]"
 
 
-def verdict(claim: Claim, est: PairedEstimate) -> tuple[Verdict, str]:
-    """The plain verdict and why, by the rules stated in ``paper_comparison.md``."""
+ALPHA = 0.05  # the family-wise level of the Holm-corrected sign verdicts
+
+
+def _paper_sign(claim: Claim) -> int:
+    if claim.kind == "ratio":
+        assert claim.value is not None
+        return -1 if claim.value < 1 else 1
+    if claim.value is None:
+        return claim.sign
+    return 1 if claim.value > 0 else -1
+
+
+def sign_verdict(claim: Claim, est: PairedEstimate) -> tuple[Verdict, str]:
+    """Does our 95 % CI exclude 0 on the paper's side?  (No change: does it include 0?)"""
     if est.n < 2 or est.rel_lo is None or est.rel_hi is None:
         return "inconclusive", f"only {est.n} complete pair(s); a CI needs at least 2"
     lo, hi = est.rel_lo, est.rel_hi
@@ -132,30 +144,131 @@ def verdict(claim: Claim, est: PairedEstimate) -> tuple[Verdict, str]:
             return "agree", f"the CI includes 0 (no significant change at 95 % over {est.n} pairs)"
         side = "more" if lo > 0 else "less"
         return "disagree", f"the CI excludes 0: significantly {side} with full feedback"
+    sign = _paper_sign(claim)
+    word = "more" if sign > 0 else "less"
+    if (sign > 0 and lo > 0) or (sign < 0 and hi < 0):
+        return "agree", f"the CI excludes 0 on the paper's side ({word})"
+    if (sign > 0 and hi < 0) or (sign < 0 and lo > 0):
+        return "disagree", f"the CI excludes 0 on the other side (not {word})"
+    return "inconclusive", f"the CI includes 0: no significant difference over {est.n} pairs"
+
+
+def size_verdict(claim: Claim, est: PairedEstimate) -> tuple[Verdict | None, str]:
+    """Does the paper's value lie inside our 95 % CI?  ``None``: the paper gives no size."""
+    if claim.kind == "no_change" or claim.value is None:
+        return None, "the paper gives no size"
+    if est.rel_lo is None or est.rel_hi is None:
+        return "inconclusive", "no CI"
     if claim.kind == "ratio":
-        assert claim.value is not None
-        r_lo, r_hi = 1 + lo, 1 + hi
+        r_lo, r_hi = 1 + est.rel_lo, 1 + est.rel_hi
         if r_lo <= claim.value <= r_hi:
             return "agree", f"the paper's ratio {claim.value:.2f} lies inside our CI"
         where = "below" if claim.value < r_lo else "above"
-        return "disagree", (
-            f"the paper's ratio {claim.value:.2f} lies {where} our CI [{r_lo:.2f}, {r_hi:.2f}]"
-        )
-    sign = claim.sign if claim.value is None else (1 if claim.value > 0 else -1)
-    word = "more" if sign > 0 else "less"
-    size = ""
-    if claim.value is not None:
-        inside = lo <= claim.value <= hi
-        size = f"; the paper's size ({_pct(claim.value)}) is " + (
-            "inside our CI" if inside else "outside our CI"
-        )
-    if (sign > 0 and lo > 0) or (sign < 0 and hi < 0):
-        return "agree", f"the CI excludes 0 on the paper's side ({word}){size}"
-    if (sign > 0 and hi < 0) or (sign < 0 and lo > 0):
-        return "disagree", f"the CI excludes 0 on the other side (not {word}){size}"
-    return "inconclusive", (
-        f"the CI includes 0: no significant difference at 95 % over {est.n} pairs{size}"
-    )
+        return "disagree", f"the paper's ratio {claim.value:.2f} lies {where} our CI"
+    if est.rel_lo <= claim.value <= est.rel_hi:
+        return "agree", f"the paper's {_pct(claim.value)} lies inside our CI"
+    where = "below" if claim.value < est.rel_lo else "above"
+    return "disagree", f"the paper's {_pct(claim.value)} lies {where} our CI"
+
+
+def holm_verdict(claim: Claim, est: PairedEstimate, p_adj: float | None) -> Verdict:
+    """The sign verdict at family-wise level ALPHA over every claim with a p-value."""
+    if p_adj is None or est.rel is None:
+        return "inconclusive"
+    if claim.kind == "no_change":
+        return "agree" if p_adj >= ALPHA else "disagree"
+    if p_adj >= ALPHA:
+        return "inconclusive"
+    return "agree" if (est.rel > 0) == (_paper_sign(claim) > 0) else "disagree"
+
+
+@dataclass(frozen=True, slots=True)
+class ClaimResult:
+    """One claim's assessment: what ``claims.json`` holds, one object per claim."""
+
+    claim: Claim
+    est: PairedEstimate | None
+    sign: Verdict
+    size: Verdict | None
+    holm: Verdict
+    p_holm: float | None
+    why: str
+    ours: str
+    timeouts_a: int
+    timeouts_b: int
+    per_density: tuple[tuple[float, PairedEstimate], ...] = ()
+
+    def as_dict(self) -> dict[str, object]:
+        c, e = self.claim, self.est
+        return {
+            "id": c.number,
+            "statement": c.statement,
+            "metric": c.metric,
+            "kind": c.kind,
+            "configs_a": list(c.a),
+            "configs_b": list(c.b),
+            "paper_value": c.value,
+            "paper_sign": _paper_sign(c) if c.kind not in ("no_change", "extra_explorers")
+            else 0,
+            "ours": e.rel if e is not None else None,
+            "ci_low": e.rel_lo if e is not None else None,
+            "ci_high": e.rel_hi if e is not None else None,
+            "p_zero": e.p_zero if e is not None else None,
+            "p_holm": self.p_holm,
+            "sign_verdict": self.sign,
+            "size_verdict": self.size,
+            "holm_sign_verdict": self.holm,
+            "pairs": e.n if e is not None else 0,
+            "timeouts_a": self.timeouts_a,
+            "timeouts_b": self.timeouts_b,
+            "why": self.why,
+            "summary": self.ours,
+        }
+
+
+def assess(plan: Plan, records: Sequence[RunRecord]) -> list[ClaimResult]:
+    """Every claim of §7 judged by sign and by size, with Holm over the family."""
+    rows: list[tuple[Claim, PairedEstimate | None, str, str, int, int,
+                     tuple[tuple[float, PairedEstimate], ...]]] = []  # fmt: skip
+    for i, claim in enumerate(CLAIMS):
+        if claim.kind == "extra_explorers":
+            if not any(str(c) in {k.key for k in plan.configs} for c in claim.a):
+                rows.append((claim, None, "no TR configuration was run", "–", 0, 0, ()))
+            else:
+                v, why, ours = _extra_explorers(records, claim.a)
+                rows.append((claim, None, f"{v}: {why}", ours, 0, 0, ()))
+            continue
+        a, b = _present(plan, claim)
+        if not a:
+            why = f"configurations {_cfgs(claim)} were not all part of this experiment"
+            rows.append((claim, None, why, "not run", 0, 0, ()))
+            continue
+        xa, xb = pairs(records, a, b, claim.metric)
+        found = paired_bootstrap(xa, xb, n_boot=N_BOOT, seed=1000 + i)
+        why = "" if len(a) == len(claim.a) else f"only configurations {_cfgs_of(a, b)} were run"
+        by_density: list[tuple[float, PairedEstimate]] = []
+        for d in plan.densities:
+            da, db = pairs(records, a, b, claim.metric, density=d)
+            by_density.append((d, paired_bootstrap(da, db, n_boot=N_BOOT, seed=2000 + i)))
+        rows.append((claim, found, why, _ours(claim, found), _timed_out(records, a),
+                     _timed_out(records, b), tuple(by_density)))  # fmt: skip
+    adjusted = holm([r[1].p_zero if r[1] is not None else None for r in rows])
+    out: list[ClaimResult] = []
+    for (claim, est, why, ours, ta, tb, dens), p_adj in zip(rows, adjusted, strict=True):
+        if est is None:
+            extra = claim.kind == "extra_explorers" and why.startswith("agree")
+            verdict_: Verdict = "agree" if extra else (
+                "disagree" if why.startswith("disagree") else "inconclusive")  # fmt: skip
+            out.append(ClaimResult(claim, None, verdict_, None, verdict_, None, why, ours, 0, 0))
+            continue
+        sv, s_why = sign_verdict(claim, est)
+        zv, z_why = size_verdict(claim, est)
+        reasons = [s_why] + ([z_why] if zv is not None else []) + ([why] if why else [])
+        if ta or tb:
+            reasons.append(f"timed out: {ta} run(s) of A, {tb} of B (counted at the timeout)")
+        out.append(ClaimResult(claim, est, sv, zv, holm_verdict(claim, est, p_adj), p_adj,
+                               "; ".join(reasons), ours, ta, tb, dens))  # fmt: skip
+    return out
 
 
 def _extra_explorers(
@@ -189,9 +302,13 @@ def _present(plan: Plan, claim: Claim) -> tuple[tuple[int, ...], tuple[int, ...]
     return tuple(a for a, _ in both), tuple(b for _, b in both)
 
 
-def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: float) -> str:
+def paper_comparison(
+    plan: Plan, records: Sequence[RunRecord], wall_time_s: float,
+    results: Sequence[ClaimResult] | None = None,
+) -> str:  # fmt: skip
     ok = ok_results(records)
     timed_out = sum(1 for r in ok if r.results and r.results.get("timed_out"))
+    results = list(results) if results is not None else assess(plan, records)
     lines = [
         "# Our measurements beside the paper's headline statements (§7)",
         "",
@@ -209,50 +326,34 @@ def paper_comparison(plan: Plan, records: Sequence[RunRecord], wall_time_s: floa
         "A run that timed out counts at its timeout, which understates differences when the "
         "slower configuration times out.",
         "",
-        "**Verdicts.** A direction claim *agrees* when our CI excludes 0 on the paper's side "
-        "and *disagrees* when it excludes 0 on the other side; otherwise it is *inconclusive* "
-        "(whether the paper's size lies in our CI is said, but does not decide: our robots, "
-        "worlds and simulator are not the paper's MATLAB ones). The no-change claim agrees "
-        "when the CI includes 0. The ratio claim agrees when the paper's ratio lies in our CI.",
+        "**Two verdicts per claim.** *Sign*: our CI excludes 0 on the paper's side (agree), "
+        "on the other side (disagree), or includes 0 (inconclusive); for the no-change claim, "
+        "agree when the CI includes 0. *Size*: the paper's value lies inside our CI (agree) "
+        "or not (disagree); blank where the paper gives only a direction. *Sign (Holm)*: the "
+        f"sign verdict from the bootstrap p-value of 0, Holm-corrected over the claims "
+        f"(family-wise {ALPHA:g}). A sign that agrees with a size that does not means the "
+        "mechanism acts the way the paper says, by another amount — our robots, worlds and "
+        "simulator are not the paper's MATLAB ones. `claims.json` holds the same per claim.",
         "",
-        "| # | the paper says | pairs | mean A / mean B | ours [95 % CI] | verdict | why |",
-        "|---|---|---|---|---|---|---|",
+        "| # | the paper says | pairs | mean A / mean B | ours [95 % CI] | sign | size | "
+        "sign (Holm) | why |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     per_density: list[str] = []
-    for i, claim in enumerate(CLAIMS):
-        if claim.kind == "extra_explorers":
-            if not any(str(c) in {k.key for k in plan.configs} for c in claim.a):
-                v, why, ours = "inconclusive", "no TR configuration was run", "–"
-            else:
-                v, why, ours = _extra_explorers(records, claim.a)
-            lines.append(
-                f"| {claim.number} | {claim.statement} | – | – | {ours} | **{v}** | {why} |"
-            )
+    for r in results:
+        claim, est = r.claim, r.est
+        size = f"**{r.size}**" if r.size is not None else ""
+        if est is None:
+            lines.append(f"| {claim.number} | {claim.statement} | – | – | {r.ours} | "
+                         f"**{r.sign}** | {size} | **{r.holm}** | {r.why} |")  # fmt: skip
             continue
-        a, b = _present(plan, claim)
-        if not a:
-            lines.append(
-                f"| {claim.number} | {claim.statement} | 0 | – | not run | **inconclusive** | "
-                f"configurations {_cfgs(claim)} were not all part of this experiment |"
-            )
-            continue
-        xa, xb = pairs(records, a, b, claim.metric)
-        est = paired_bootstrap(xa, xb, n_boot=N_BOOT, seed=1000 + i)
-        v, why = verdict(claim, est)
-        if len(a) < len(claim.a):
-            why += f" (only configurations {_cfgs_of(a, b)} were run)"
-        ta, tb = _timed_out(records, a), _timed_out(records, b)
-        if ta or tb:
-            why += f"; timed out: {ta} run(s) of A, {tb} of B (counted at the timeout)"
         unit = METRICS[claim.metric][1]
         means = "–" if est.mean_a is None else f"{est.mean_a:.0f} / {est.mean_b:.0f} {unit}"
         lines.append(
-            f"| {claim.number} | {claim.statement} | {est.n} | {means} | "
-            f"{_ours(claim, est)} | **{v}** | {why} |"
+            f"| {claim.number} | {claim.statement} | {est.n} | {means} | {r.ours} | "
+            f"**{r.sign}** | {size} | **{r.holm}** | {r.why} |"
         )
-        for d in plan.densities:
-            da, db = pairs(records, a, b, claim.metric, density=d)
-            e = paired_bootstrap(da, db, n_boot=N_BOOT, seed=2000 + i)
+        for d, e in r.per_density:
             per_density.append(
                 f"| {claim.number} | {round(100 * d)} % | {e.n} | {_ours(claim, e)} |"
             )

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from deploy.experiments.compare import baselines_comparison, paper_comparison
+from deploy.experiments.compare import assess, baselines_comparison, paper_comparison
 from deploy.experiments.execute import ResumeMismatch, Runner, RunRecord, execute
 from deploy.experiments.figures import write_figures
 from deploy.experiments.plan import Plan
@@ -73,6 +73,7 @@ def run_experiment(
         json.dumps(
             {
                 "experiment": plan.kind,
+                "commit": source_commit(),
                 "run_ids": [s.run_id for s in plan.runs],
                 "hosting": hosting,
                 "sessions": sessions,
@@ -85,6 +86,23 @@ def run_experiment(
     total = sum(float(x["wall_time_s"]) for x in sessions)
     outputs = write_outputs(plan, records, out, total, jobs, hosting, sessions)
     return ExperimentOutcome(tuple(records), total, outputs, wall)
+
+
+def source_commit() -> str:
+    """The git commit of the code that made the runs (``+dirty`` with uncommitted changes;
+    ``unknown`` outside a git checkout)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True, timeout=10,
+                               check=True).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
 
 
 def _sessions(path: Path) -> list[dict[str, Any]]:
@@ -120,8 +138,13 @@ def write_outputs(
     figs = write_figures(plan, summary["groups"], out)
     if plan.kind == "table1":
         md = out / "paper_comparison.md"
-        md.write_text(paper_comparison(plan, records, wall_time_s), encoding="utf-8")
+        claims = assess(plan, records)
+        md.write_text(paper_comparison(plan, records, wall_time_s, claims), encoding="utf-8")
+        (out / "claims.json").write_text(
+            json.dumps([c.as_dict() for c in claims], indent=2) + "\n", encoding="utf-8"
+        )
     else:
         md = out / "comparison.md"
         md.write_text(baselines_comparison(plan, records, wall_time_s), encoding="utf-8")
-    return (csv_path, out / "summary.json", *figs, md)
+    extra = (out / "claims.json",) if plan.kind == "table1" else ()
+    return (csv_path, out / "summary.json", *figs, md, *extra)

@@ -110,6 +110,9 @@ class PairedEstimate:
     diff: float | None
     diff_lo: float | None
     diff_hi: float | None
+    # two-sided bootstrap p-value of rel = 0: twice the smaller share of resampled rel on
+    # either side of 0 (at most 1; its resolution is 1 / n_boot)
+    p_zero: float | None = None
 
     def as_dict(self) -> dict[str, object]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -146,7 +149,26 @@ def paired_bootstrap(
     boot_b = xb[idx].mean(axis=1)
     q = [(1 - level) / 2, (1 + level) / 2]
     d_lo, d_hi = (float(v) for v in np.quantile(boot_a - boot_b, q))
-    rel_lo = rel_hi = None
+    rel_lo = rel_hi = p = None
     if np.all(boot_b != 0):
-        rel_lo, rel_hi = (float(v) for v in np.quantile(boot_a / boot_b - 1.0, q))
-    return PairedEstimate(n, ma, mb, rel, rel_lo, rel_hi, diff, d_lo, d_hi)
+        boot_rel = boot_a / boot_b - 1.0
+        rel_lo, rel_hi = (float(v) for v in np.quantile(boot_rel, q))
+        side = min(float(np.mean(boot_rel <= 0)), float(np.mean(boot_rel >= 0)))
+        p = min(1.0, 2.0 * side)
+    return PairedEstimate(n, ma, mb, rel, rel_lo, rel_hi, diff, d_lo, d_hi, p)
+
+
+def holm(p_values: Sequence[float | None]) -> list[float | None]:
+    """Holm–Bonferroni adjusted p-values (step-down; ``None`` stays ``None`` and does not
+    count among the m tests)."""
+    idx = sorted((i for i, p in enumerate(p_values) if p is not None),
+                 key=lambda i: p_values[i])  # type: ignore[arg-type,return-value]  # fmt: skip
+    m = len(idx)
+    out: list[float | None] = [None] * len(p_values)
+    running = 0.0
+    for rank, i in enumerate(idx):
+        p = p_values[i]
+        assert p is not None
+        running = max(running, min(1.0, (m - rank) * p))
+        out[i] = running
+    return out

@@ -11,12 +11,19 @@ from pathlib import Path
 import pytest
 
 from deploy.cli import main
-from deploy.experiments.compare import CLAIMS, Claim, pairs, verdict
+from deploy.experiments.compare import (
+    CLAIMS,
+    Claim,
+    holm_verdict,
+    pairs,
+    sign_verdict,
+    size_verdict,
+)
 from deploy.experiments.configs import WorldSettings, baseline_configs
 from deploy.experiments.execute import SubprocessRunner, execute
 from deploy.experiments.experiment import ExperimentError, run_experiment
 from deploy.experiments.plan import Plan, baselines_plan, table1_plan
-from deploy.experiments.stats import PairedEstimate
+from deploy.experiments.stats import PairedEstimate, holm, paired_bootstrap
 from deploy.scenario import load_scenario
 
 from .fakes import FakeRunner
@@ -72,6 +79,17 @@ def test_outputs_from_fake_results(tmp_path: Path) -> None:
     assert "**disagree**" in line4  # the fake adds 10 % area with TR: not "no change"
     line8 = next(ln for ln in md.splitlines() if ln.startswith("| 8 |"))
     assert "ratio 0.35" in line8 and "**agree**" in line8
+    claims = json.loads((tmp_path / "claims.json").read_text())
+    assert [c["id"] for c in claims] == [c.number for c in CLAIMS]
+    c1 = claims[0]
+    assert c1["paper_value"] == -0.195 and c1["ours"] == pytest.approx(-0.2)
+    assert c1["sign_verdict"] == "agree" and c1["pairs"] == 12  # 2 configs × 2 × 3 seeds
+    assert c1["size_verdict"] == "disagree"  # a zero-width CI at −20 %: −19.5 % is outside
+    assert c1["ci_low"] <= c1["ours"] <= c1["ci_high"]
+    assert {"holm_sign_verdict", "p_holm", "timeouts_a", "timeouts_b", "statement"} <= set(c1)
+    assert claims[8]["size_verdict"] is None  # claim 9: the paper gives only a direction
+    doc = json.loads((tmp_path / "experiment.json").read_text())
+    assert doc["commit"] == "unknown" or len(doc["commit"].split("+")[0]) == 40
 
 
 def test_crashing_run_recorded_failed_others_go_on(tmp_path: Path) -> None:
@@ -151,22 +169,44 @@ def _est(lo: float, hi: float, n: int = 10) -> PairedEstimate:
     return PairedEstimate(n, 1.0, 1.0, (lo + hi) / 2, lo, hi, 0.0, 0.0, 0.0)
 
 
-def test_verdict_rules() -> None:
+def test_sign_and_size_verdicts_are_judged_apart() -> None:
     less = Claim(0, "", (1,), (2,), "time_s", "direction", -0.195)
-    assert verdict(less, _est(-0.3, -0.1))[0] == "agree"
-    assert "inside our CI" in verdict(less, _est(-0.3, -0.1))[1]
-    assert "outside our CI" in verdict(less, _est(-0.1, -0.05))[1]
-    assert verdict(less, _est(0.05, 0.2))[0] == "disagree"
-    assert verdict(less, _est(-0.2, 0.05))[0] == "inconclusive"
-    assert verdict(less, _est(-0.3, -0.1, n=1))[0] == "inconclusive"
+    assert sign_verdict(less, _est(-0.3, -0.1))[0] == "agree"
+    assert size_verdict(less, _est(-0.3, -0.1))[0] == "agree"  # −19.5 % inside
+    # the right sign, 2.5–5 × the paper's size: sign agrees, size does not
+    assert sign_verdict(less, _est(-0.99, -0.5))[0] == "agree"
+    assert size_verdict(less, _est(-0.99, -0.5)) == ("disagree",
+                                                     "the paper's -19.5 % lies above our CI")
+    assert sign_verdict(less, _est(0.05, 0.2))[0] == "disagree"
+    assert sign_verdict(less, _est(-0.2, 0.05))[0] == "inconclusive"
+    assert sign_verdict(less, _est(-0.3, -0.1, n=1))[0] == "inconclusive"
     more = Claim(0, "", (1,), (2,), "area_m2", "direction", None, +1)
-    assert verdict(more, _est(0.01, 0.2))[0] == "agree"
+    assert sign_verdict(more, _est(0.01, 0.2))[0] == "agree"
+    assert size_verdict(more, _est(0.01, 0.2))[0] is None  # the paper gives no size
     same = Claim(0, "", (1,), (2,), "area_m2", "no_change")
-    assert verdict(same, _est(-0.05, 0.04))[0] == "agree"
-    assert verdict(same, _est(0.05, 0.1))[0] == "disagree"
+    assert sign_verdict(same, _est(-0.05, 0.04))[0] == "agree"
+    assert sign_verdict(same, _est(0.05, 0.1))[0] == "disagree"
     ratio = Claim(0, "", (1,), (2,), "time_s", "ratio", 0.35)
-    assert verdict(ratio, _est(-0.7, -0.6))[0] == "agree"
-    assert verdict(ratio, _est(-0.5, -0.4))[0] == "disagree"
+    assert size_verdict(ratio, _est(-0.7, -0.6))[0] == "agree"
+    assert size_verdict(ratio, _est(-0.5, -0.4))[0] == "disagree"
+    assert sign_verdict(ratio, _est(-0.5, -0.4))[0] == "agree"  # faster, as the paper says
+
+
+def test_holm_adjusts_step_down_and_decides_the_family_verdict() -> None:
+    # hand-worked: sorted 0.01, 0.02, 0.04 → 3·0.01, max(0.03, 2·0.02), max(0.04, 1·0.04)
+    adj = holm([0.04, 0.01, None, 0.02])
+    assert adj[1] == pytest.approx(0.03) and adj[3] == pytest.approx(0.04)
+    assert adj[0] == pytest.approx(0.04) and adj[2] is None
+    less = Claim(0, "", (1,), (2,), "time_s", "direction", -0.195)
+    assert holm_verdict(less, _est(-0.3, -0.1), 0.01) == "agree"
+    assert holm_verdict(less, _est(-0.3, -0.1), 0.2) == "inconclusive"
+    assert holm_verdict(less, _est(0.1, 0.3), 0.01) == "disagree"
+
+
+def test_bootstrap_p_value_of_zero() -> None:
+    assert paired_bootstrap([2.0] * 8, [1.0] * 8, n_boot=500).p_zero == 0.0
+    p = paired_bootstrap([1.0, 1.2, 0.9, 1.1], [1.05, 1.0, 1.0, 1.1], n_boot=2000).p_zero
+    assert p is not None and 0.2 < p <= 1.0
 
 
 def test_execute_rejects_bad_jobs(tmp_path: Path) -> None:
