@@ -148,13 +148,18 @@ class Operator:
         tables = [
             r for r in await self.rt.query(self.keys.status, within) if isinstance(r, HealthTable)
         ]
-        # Every grandmother answers; the active one of the newest epoch speaks for the team.
-        active = [t for t in tables if t.role == "active"]
-        if active:
-            return max(active, key=lambda t: t.term)
-        if tables:
-            return max(tables, key=lambda t: t.term)
+        table = speaking_table(tables)
+        if table is not None:
+            return table
         raise OperatorError(f"the manager did not answer on {self.keys.status} within {within} s")
+
+
+def speaking_table(tables: list[HealthTable]) -> HealthTable | None:
+    """Every grandmother answers a status query; the active one of the newest epoch speaks
+    for the team (a stale manager that has not yet heard of the takeover is outranked)."""
+    active = [t for t in tables if t.role == "active"]
+    pool = active or tables
+    return max(pool, key=lambda t: t.term) if pool else None
 
 
 # --- one-shot forms for the CLI ---------------------------------------------------------------

@@ -62,3 +62,31 @@ def test_the_answer_stamps_seqs_per_recipient_and_counts_lazy_mail() -> None:
     mails2, _ = book.answer(tick(5), StepOutput(mails=(("x", progress),)))
     assert mails2[0].seq == 2
     assert book.last == (mails2, _)
+
+
+def manager_mail(sender: str, seq: int, term: int) -> Mail:
+    return Mail(sender=sender, to="me", step=1, seq=seq, body=PatchAck(seq=seq), term=term)
+
+
+def test_manager_mail_of_an_older_epoch_is_fenced_and_the_acceptances_recorded() -> None:
+    book = StepBook("me")
+    book.on_mail(manager_mail("gm", 0, term=1))
+    assert [m.sender for m in book.take({"gm": 1})] == ["gm"]
+    book.see_term(2)  # gm2's pulse says it took over
+    book.on_mail(manager_mail("gm", 1, term=1))  # the old manager, resumed
+    book.on_mail(manager_mail("gm2", 0, term=2))
+    taken = book.take({"gm": 1, "gm2": 1})
+    assert [(m.sender, m.term) for m in taken] == [("gm2", 2)]
+    assert book.fenced == 1
+    assert book.accepted == [(1, "gm"), (2, "gm2")]
+    # a worker's own mail carries no epoch and is never fenced
+    book.on_mail(mail("d1", 0))
+    assert [m.sender for m in book.take({"d1": 1})] == ["d1"]
+
+
+def test_the_active_manager_stamps_its_epoch() -> None:
+    book = StepBook("gm2", term=2)
+    t = tick(3)
+    book.on_tick(t)
+    mails, _ = book.answer(t, StepOutput(mails=(("d1", PatchAck(seq=0)),)))
+    assert mails[0].term == 2
