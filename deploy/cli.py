@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_run",  # run, scenario show, inject degrade/sensor-fault/drive-fault, bench team
     "deploy.cmd_experiment",  # experiment table1, experiment baselines
     "deploy.cmd_failover",  # bench failover
+    "deploy.cmd_chaos",  # chaos
 )
 
 

@@ -1,0 +1,129 @@
+"""Chaos runs: faults that pile up, workers *and* managers, at sim times drawn from a seed.
+
+:func:`draw` makes each run's fault schedule (pure: a seeded generator, no clock); the
+faults go into the scenario's ``[[failures]]`` so the driver injects them at exact sim
+times with real signals — a SIGKILL, or a SIGSTOP followed by a SIGCONT ``hang_s`` later —
+and the run is as deterministic as any other.  :func:`judge` reads one run's results and
+says whether it did what a fault-tolerant team must: complete, or end with the clear
+``no_manager`` result exactly when no manager-capable robot was left; lose no acknowledged
+cell; accept no stale manager; detect no failure that was not injected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from deploy.scenario import FailureSpec, Scenario
+
+
+@dataclass(frozen=True, slots=True)
+class ChaosPlan:
+    run: int
+    seed: int
+    failures: tuple[FailureSpec, ...]
+
+    @property
+    def killed(self) -> tuple[str, ...]:
+        return tuple(f.robot for f in self.failures if f.kind == "complete_failure")
+
+    @property
+    def hung(self) -> tuple[str, ...]:
+        return tuple(f.robot for f in self.failures if f.kind == "hang")
+
+
+def draw(
+    robots: tuple[str, ...],
+    *,
+    runs: int,
+    seed: int,
+    kills: int,
+    hangs: int,
+    window_s: tuple[float, float] = (20.0, 300.0),
+    hang_s: float = 30.0,
+) -> list[ChaosPlan]:
+    """``runs`` schedules: ``kills`` SIGKILLs and ``hangs`` SIGSTOP/SIGCONT pairs of distinct
+    robots (workers and grandmothers alike), at times uniform in ``window_s`` rounded to
+    0.5 s, from ``numpy.random.default_rng([seed, run])``."""
+    if kills < 0 or hangs < 0 or runs < 1:
+        raise ValueError(f"runs must be >= 1, kills and hangs >= 0, got {runs}, {kills}, {hangs}")
+    if kills + hangs > len(robots):
+        raise ValueError(f"{kills} kills and {hangs} hangs but only {len(robots)} robots")
+    lo, hi = window_s
+    if not 0 <= lo < hi:
+        raise ValueError(f"window_s must be 0 <= lo < hi, got {window_s}")
+    out: list[ChaosPlan] = []
+    for i in range(runs):
+        rng = np.random.default_rng([seed, i])
+        victims = [robots[j] for j in rng.permutation(len(robots))[: kills + hangs]]
+        times = np.round(rng.uniform(lo, hi, size=kills + hangs) * 2) / 2
+        failures: list[FailureSpec] = []
+        for k, (robot, t) in enumerate(zip(victims, times, strict=True)):
+            if k < kills:
+                failures.append(FailureSpec(kind="complete_failure", robot=robot, at_s=float(t)))
+            else:
+                failures.append(FailureSpec(kind="hang", robot=robot, at_s=float(t)))
+                failures.append(FailureSpec(kind="resume", robot=robot, at_s=float(t) + hang_s))
+        out.append(ChaosPlan(i, seed, tuple(sorted(failures, key=lambda f: f.at_s))))
+    return out
+
+
+def with_failures(scenario: Scenario, plan: ChaosPlan) -> Scenario:
+    return scenario.model_copy(update={"failures": plan.failures})
+
+
+def judge(
+    plan: ChaosPlan, results: dict[str, Any] | None, managers: tuple[str, ...], error: str = ""
+) -> dict[str, Any]:
+    """One chaos run, as a row of ``chaos.csv``: what happened and whether it was right."""
+    row: dict[str, Any] = {
+        "run": plan.run,
+        "kills": " ".join(f"{f.robot}@{f.at_s:g}" for f in plan.failures
+                          if f.kind == "complete_failure"),
+        "hangs": " ".join(f"{f.robot}@{f.at_s:g}" for f in plan.failures if f.kind == "hang"),
+    }
+    if results is None:
+        return {**row, "outcome": "error", "ok": False, "why": error or "the run failed"}
+    h = results.get("history", {})
+    injected = set(plan.killed) | set(plan.hung)
+    detected = [f for f in results.get("failures_detected", []) if f.get("kind") == "CF"]
+    false_cf = sum(1 for f in detected if f["robot"] not in injected)
+    timed = [f for f in results.get("failures_injected", [])
+             if f.get("kind") == "CF" and f.get("detect_ms") is not None]  # fmt: skip
+    detect_ms = [f["detect_ms"] for f in timed if f["robot"] not in managers]
+    takeover_ms = [f["detect_ms"] for f in timed if f["robot"] in managers]
+    no_capable_left = bool(managers) and set(managers) <= set(plan.killed)
+    outcome = results.get("outcome", "complete" if not results.get("timed_out") else "timeout")
+    why: list[str] = []
+    if outcome == "no_manager" and not no_capable_left:
+        why.append("ended without a manager although one was left: "
+                   + results.get("ended_because", ""))  # fmt: skip
+    if outcome != "no_manager" and no_capable_left:
+        why.append("every manager-capable robot was killed, yet the run did not say so")
+    if outcome == "timeout":
+        why.append("timed out")
+    if h.get("acked_cells_lost"):
+        why.append(f"{h['acked_cells_lost']} acknowledged cells lost")
+    if h.get("split_brain"):
+        why.append(f"split brain: {h['split_brain']}")
+    if false_cf:
+        why.append(f"{false_cf} false complete failure(s)")
+    return {
+        **row,
+        "outcome": outcome,
+        "ok": not why,
+        "why": "; ".join(why) or ("no manager-capable robot left: said so" if no_capable_left
+                                  else "completed"),
+        "exploration_time_s": results.get("exploration_time_s"),
+        "explored_fraction": results.get("explored_fraction"),
+        "acked_cells": h.get("acked_cells"),
+        "acked_cells_lost": h.get("acked_cells_lost"),
+        "split_brain": h.get("split_brain"),
+        "false_cf": false_cf,
+        "detect_ms": detect_ms,  # a worker's fault → the manager's CF (wall ms)
+        "takeover_ms": takeover_ms,  # a grandmother's fault → its standby's takeover
+        "takeovers": len(results.get("takeovers", [])),
+        "reallocations": results.get("reallocations"),
+    }

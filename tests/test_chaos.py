@@ -1,0 +1,57 @@
+"""The chaos fault draw and the per-run judgement (deploy.chaos), without running robots."""
+
+from __future__ import annotations
+
+import pytest
+
+from deploy.chaos import ChaosPlan, draw, judge
+from deploy.scenario import FailureSpec
+
+ROBOTS = ("gm", "gm2", "m1", "d1", "d2", "d3")
+
+
+def test_draw_is_seeded_distinct_and_pairs_each_hang_with_a_resume() -> None:
+    a = draw(ROBOTS, runs=3, seed=7, kills=2, hangs=1, window_s=(10, 100), hang_s=30)
+    b = draw(ROBOTS, runs=3, seed=7, kills=2, hangs=1, window_s=(10, 100), hang_s=30)
+    assert a == b and a[0] != a[1]
+    for plan in a:
+        kinds = [f.kind for f in plan.failures]
+        assert kinds.count("complete_failure") == 2 and kinds.count("hang") == 1
+        assert kinds.count("resume") == 1
+        assert len(set(plan.killed) | set(plan.hung)) == 3  # distinct victims
+        hang = next(f for f in plan.failures if f.kind == "hang")
+        resume = next(f for f in plan.failures if f.kind == "resume")
+        assert resume.robot == hang.robot and resume.at_s == hang.at_s + 30
+        assert all(10 <= f.at_s <= 100 for f in plan.failures if f.kind != "resume")
+    with pytest.raises(ValueError, match="only 6 robots"):
+        draw(ROBOTS, runs=1, seed=1, kills=5, hangs=2)
+
+
+def plan(*kills: str) -> ChaosPlan:
+    return ChaosPlan(0, 1, tuple(FailureSpec(kind="complete_failure", robot=r, at_s=50.0)
+                                 for r in kills))  # fmt: skip
+
+
+def results(outcome: str = "complete", lost: int = 0, **extra: object) -> dict[str, object]:
+    return {"outcome": outcome, "timed_out": outcome == "timeout",
+            "history": {"acked_cells": 10, "acked_cells_lost": lost, "split_brain": 0},
+            "failures_detected": [], "failures_injected": [], "takeovers": [], **extra}  # fmt: skip
+
+
+def test_judge_allows_no_manager_only_when_none_was_left() -> None:
+    managers = ("gm", "gm2")
+    assert judge(plan("gm"), results(), managers)["ok"]
+    assert judge(plan("gm", "gm2"), results("no_manager"), managers)["ok"]
+    bad = judge(plan("gm"), results("no_manager", ended_because="nobody took over"), managers)
+    assert not bad["ok"] and "although one was left" in bad["why"]
+    silent = judge(plan("gm", "gm2"), results(), managers)
+    assert not silent["ok"] and "did not say so" in silent["why"]
+
+
+def test_judge_fails_a_run_that_lost_cells_or_saw_a_failure_nobody_caused() -> None:
+    managers = ("gm", "gm2")
+    assert "3 acknowledged cells lost" in judge(plan("d1"), results(lost=3), managers)["why"]
+    false = results(failures_detected=[{"robot": "d2", "kind": "CF", "sim_time_s": 60.0}])
+    r = judge(plan("d1"), false, managers)
+    assert not r["ok"] and r["false_cf"] == 1
+    assert judge(plan("d1"), None, managers, "the world died")["why"] == "the world died"
