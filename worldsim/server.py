@@ -140,6 +140,9 @@ class SteppedWorld:
     term: int = 0  # its epoch: events of older epochs are ignored (fencing)
     takeovers: list[dict[str, object]] = field(default_factory=list)
     _headless_since: float | None = None
+    delete_hold: float = 0.015  # wall seconds a token DELETE waits (see on_token)
+    _deletes: dict[str, float] = field(default_factory=dict)
+    _burst_until: float = 0.0
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
     _watch: dict[str, WatchMasks] = field(default_factory=dict)
     _scratch: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, np.bool_))
@@ -184,12 +187,39 @@ class SteppedWorld:
         self._changed.set()
 
     def on_token(self, key: str, present: bool) -> None:
+        """A participant's token went: drop it from the barrier — unless many go at once,
+        which is our own link to the router dropping (a starved process outliving its
+        lease), not the robots: the world would otherwise drop the whole team and end the
+        run (``fcoord experiment`` on an overloaded machine did; see ``agents.tiers.
+        grandmother.Manager.delete_hold``).  A DELETE waits ``delete_hold`` for company."""
         if self._rt is None:
             return
         name = self._rt.keys.sender_of(key)
-        slot = self.sched.slots.get(name)
-        if slot is None or present or not slot.live:
+        if present:
+            self._deletes.pop(name, None)
             return
+        slot = self.sched.slots.get(name)
+        if slot is None or not slot.live:
+            return
+        now = time.monotonic()
+        self._deletes.setdefault(name, now)
+        burst = [n for n, t in self._deletes.items() if now - t <= self.delete_hold]
+        if len(burst) >= max(3, len(self.sched.slots) // 2):
+            log.warning("%d tokens vanished at once (%s): our own link dropped; keeping them",
+                        len(burst), ", ".join(sorted(burst)))  # fmt: skip
+            self._deletes.clear()
+            self._burst_until = now + self.delete_hold
+            return
+        asyncio.get_running_loop().call_later(self.delete_hold, self._vanish_held, name)
+
+    def _vanish_held(self, name: str) -> None:
+        held = self._deletes.pop(name, None)
+        slot = self.sched.slots.get(name)
+        if held is None or slot is None or not slot.live or held <= self._burst_until:
+            return
+        self._vanish(name)
+
+    def _vanish(self, name: str) -> None:
         log.info("%s vanished at sim %.2f s: out of the barrier, body stays", name, self.sim.now)
         self.sched.vanish(name)
         if name in self._obs and name in self.sim.agents:

@@ -112,6 +112,12 @@ class Manager:
     takeover_grace: float = 0.5  # ... and to make a standby take over (token loss: at once)
     replica_timeout: float = 1.0  # wall seconds a standby has to answer a replication
     settle_after: float = 0.3  # wall seconds of first sightings before appointing standbys
+    # A token DELETE waits this long before it counts: when many go at once, it is our own
+    # link to the router that dropped (a starved process outlived its lease, the router
+    # restarted), not the robots — then pulses judge them (found by fcoord chaos under load:
+    # one such blip failed the whole team at once).
+    delete_hold: float = 0.015
+    burst: int = 3  # tokens gone within one hold (and half the team or more) = our link
     brain_factory: BrainFactory = default_manager_brain
     brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
     # Wall clock for pulses and failure detection (the only wall-time facts a manager uses;
@@ -140,6 +146,7 @@ class Manager:
     _stepper: Stepper | None = None
     _held: dict[str, list[str]] = field(default_factory=dict)
     _replicating: asyncio.Lock = field(default_factory=asyncio.Lock)
+    _deletes: dict[str, float] = field(default_factory=dict)  # token DELETEs not yet judged
     _catch_up: asyncio.Event = field(default_factory=asyncio.Event)
 
     @property
@@ -201,6 +208,7 @@ class Manager:
                 log.warning("manager stalled for %.0f ms; not counted against pulses", lag * 1000)
                 self.tracker.forgive(lag)
             last = now
+            self._judge_deletes(now)
             for ev in self.tracker.check(now, rt.sim_time):
                 self.record(ev)
             fo = self.failover
@@ -539,9 +547,34 @@ class Manager:
         if self.tracker is None or self._rt is None:
             return
         robot = self._rt.keys.sender_of(key)
+        if not present and robot in self.tracker.robots:
+            self._deletes.setdefault(robot, self.clock())  # judged by _judge_deletes
+            return
+        self._deletes.pop(robot, None)
         ev = self.tracker.on_token(robot, present, self.clock(), self._rt.sim_time)
         if ev is not None:
             self.record(ev)
+
+    def _judge_deletes(self, now: float) -> None:
+        """Token DELETEs held ``delete_hold``: a few are robots gone; a burst is our link."""
+        assert self.tracker is not None and self._rt is not None
+        due = {r: t for r, t in self._deletes.items() if now - t >= self.delete_hold}
+        if not due:
+            return
+        first = min(due.values())
+        together = [r for r, t in self._deletes.items() if t - first <= self.delete_hold]
+        if len(together) >= max(self.burst, len(self.tracker.robots) // 2):
+            log.warning("%d tokens vanished at once (%s): our own link to the router "
+                        "dropped; pulses will judge them", len(together),
+                        ", ".join(sorted(together)))  # fmt: skip
+            for r in together:
+                self._deletes.pop(r, None)
+            return
+        for r in sorted(due):
+            del self._deletes[r]
+            ev = self.tracker.on_token(r, False, due[r], self._rt.sim_time)
+            if ev is not None:
+                self.record(ev)
 
     def on_report(self, key: str, message: Message) -> None:
         if isinstance(message, Status):
