@@ -94,17 +94,20 @@ def judge(
              if f.get("kind") == "CF" and f.get("detect_ms") is not None]  # fmt: skip
     detect_ms = [f["detect_ms"] for f in timed if f["robot"] not in managers]
     takeover_ms = [f["detect_ms"] for f in timed if f["robot"] in managers]
-    no_capable_left = bool(managers) and set(managers) <= set(plan.killed)
+    # A hung grandmother is gone too (and once fenced, never appointed again), so a plan
+    # that kills or hangs every one of them leaves the team without a manager.
+    no_capable_left = bool(managers) and set(managers) <= set(plan.killed) | set(plan.hung)
     outcome = results.get("outcome", "complete" if not results.get("timed_out") else "timeout")
     why: list[str] = []
     if outcome == "no_manager" and not no_capable_left:
         why.append("ended without a manager although one was left: "
                    + results.get("ended_because", ""))  # fmt: skip
     if outcome != "no_manager" and no_capable_left:
-        why.append("every manager-capable robot was killed, yet the run did not say so")
+        why.append("every manager-capable robot was killed or hung, yet the run did not say so")
     if outcome == "timeout":
         why.append("timed out")
-    if h.get("acked_cells_lost"):
+    if h.get("acked_cells_lost") and not (outcome == "no_manager" and no_capable_left):
+        # (with every manager gone, nobody holds the map: that loss is the fault's, not ours)
         why.append(f"{h['acked_cells_lost']} acknowledged cells lost")
     if h.get("split_brain"):
         why.append(f"split brain: {h['split_brain']}")

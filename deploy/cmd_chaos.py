@@ -106,7 +106,9 @@ def _write(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, wall
         "hangs_per_run": args.hangs,
         "seed": args.seed,
         "wall_s": round(wall, 1),
-        "acked_cells_lost": sum(r.get("acked_cells_lost") or 0 for r in rows),
+        # cells lost where a manager was left (with none left, nobody holds the map)
+        "acked_cells_lost": sum(r.get("acked_cells_lost") or 0 for r in rows
+                                if r["outcome"] != "no_manager"),
         "split_brain": sum(r.get("split_brain") or 0 for r in rows),
         "false_cf": sum(r.get("false_cf") or 0 for r in rows),
         "detect_ms_max": max(detect, default=None),

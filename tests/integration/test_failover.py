@@ -4,6 +4,7 @@ managers accepted in one epoch."""
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 from typing import Any
@@ -202,3 +203,21 @@ def test_deploy_survives_its_manager_status_answers_from_the_standby_and_ends_wh
         reap(proc)  # type: ignore[arg-type]
     assert "gm2: takeover (epoch 2)" in out
     assert "no manager-capable robot alive" in out
+
+
+def test_chaos_kills_and_hangs_workers_and_managers_and_says_what_held(tmp_path: Path) -> None:
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(small_scenario(timeout=600), encoding="utf-8")
+    out = tmp_path / "chaos"
+    done = cli("chaos", str(scenario), "--runs", "2", "--kills", "1", "--hangs", "1",
+               "--seed", "4", "--window", "10", "40", "--out", str(out))  # fmt: skip
+    rows = list(csv.DictReader((out / "chaos.csv").read_text().splitlines()))
+    assert len(rows) == 2, done.stdout + done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 2 and summary["acked_cells_lost"] == 0
+    assert summary["split_brain"] == 0 and summary["false_cf"] == 0
+    for r in rows:
+        assert r["kills"] and r["hangs"]  # each run had its faults, by a real signal
+        assert r["ok"] == "True", r["why"]
+    assert done.returncode == 0 and "2 of 2 runs held" in done.stdout
+    assert (out / "latencies.png").is_file()
