@@ -110,7 +110,9 @@ class SubprocessRunner:
                 with self._lock:
                     self._live.pop(proc.pid, None)
         if rc != 0:
-            raise RunFailed(f"fcoord run exited with code {rc}: {_last_line(log_path)}")
+            # paths in the message relative to the experiment directory (it is committed)
+            last = _last_line(log_path).replace(f"{out_dir.parent.parent}/", "")
+            raise RunFailed(f"fcoord run exited with code {rc}: {last}")
         results = out_dir / RESULTS
         if not results.is_file():
             raise RunFailed(f"fcoord run exited 0 but wrote no {RESULTS}; see {log_path}")
