@@ -163,10 +163,10 @@ def _stepped_world(
         for r in team.workers
     ]
     speed: float | str = res.speed
-    from agents.coordination.team import manager_candidates, standby_candidates
+    from agents.coordination.team import managing_robots
 
     return SteppedWorld(
-        managers=tuple(dict.fromkeys((*manager_candidates(team)[:1], *standby_candidates(team)))),
+        managers=managing_robots(team),
         world=world,
         bodies=bodies,
         participants=[r.name for r in team.robots],

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.coordination.team import manager_candidates, standby_candidates
+from agents.coordination.team import managing_robots
 from deploy.argtypes import CliError
 from deploy.chaos import draw, judge, with_failures
 from deploy.driver import RunError, RunOptions, run_sync
@@ -63,7 +63,7 @@ def cmd_chaos(args: argparse.Namespace) -> int:
                      kills=args.kills, hangs=args.hangs, window_s=tuple(args.window))  # fmt: skip
     except (ScenarioError, ValueError) as exc:
         raise CliError(str(exc)) from exc
-    managers = tuple(dict.fromkeys((*manager_candidates(team)[:1], *standby_candidates(team))))
+    managers = managing_robots(team)
     rows: list[dict[str, Any]] = []
     t0 = time.monotonic()
     for plan in plans:

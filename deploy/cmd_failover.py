@@ -19,6 +19,7 @@ from typing import Any
 from agents.coordination.team import default_team_path
 from deploy.argtypes import CliError, positive
 from deploy.driver import RunError, RunOptions, run_sync
+from deploy.experiments.stats import percentile
 from deploy.launcher import Deployment
 from deploy.operator import takeover_from
 from deploy.scenario import default_scenario
@@ -70,12 +71,7 @@ def step_down_of(manager: str) -> Callable[[Event], bool]:
 
 
 def _pct(values: list[float], q: float) -> float | None:
-    s = sorted(values)
-    if not s:
-        return None
-    k = (len(s) - 1) * q
-    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
-    return round(s[lo] + (s[hi] - s[lo]) * (k - lo), 1)
+    return round(percentile(values, q), 1) if values else None
 
 
 async def _faults(d: Deployment, n: int, quiet: float, out: dict[str, Any]) -> None:

@@ -15,6 +15,7 @@ from typing import Any
 
 from deploy.agent import register_agent
 from deploy.argtypes import CliError, add_timing, positive
+from deploy.experiments.stats import percentile
 from deploy.launcher import DeployError, Deployment, DeployOptions, load_run, pid_alive
 from deploy.operator import ask_health, complete_failure_of, send
 from deploy.toml_out import to_toml
@@ -301,15 +302,6 @@ def _bench_team(workers: int) -> str:
     return to_toml(doc, header="fcoord bench detection: one manager, daughters to kill and hang")
 
 
-def _pct(values: list[float], q: float) -> float:
-    s = sorted(values)
-    if not s:
-        return float("nan")
-    k = (len(s) - 1) * q
-    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
-    return s[lo] + (s[hi] - s[lo]) * (k - lo)
-
-
 async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="fcoord-bench-") as tmp:
         run = Path(tmp)
@@ -340,10 +332,10 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
         "hangs": n,
         "pulse_period_s": args.pulse_period,
         "miss_limit": args.miss_limit,
-        "kill_to_cf_ms_p50": round(_pct(kill_ms, 0.5), 2),
-        "kill_to_cf_ms_p95": round(_pct(kill_ms, 0.95), 2),
-        "hang_to_cf_ms_p50": round(_pct(hang_ms, 0.5), 2),
-        "hang_to_cf_ms_p95": round(_pct(hang_ms, 0.95), 2),
+        "kill_to_cf_ms_p50": round(percentile(kill_ms, 0.5), 2),
+        "kill_to_cf_ms_p95": round(percentile(kill_ms, 0.95), 2),
+        "hang_to_cf_ms_p50": round(percentile(hang_ms, 0.5), 2),
+        "hang_to_cf_ms_p95": round(percentile(hang_ms, 0.95), 2),
         "false_cf": false_cf,
         "cf_causes": causes,
         "goal_kill_p95_ms": 50,

@@ -151,11 +151,9 @@ class Deployment:
     @property
     def managers(self) -> tuple[str, ...]:
         """The robots that may manage: the first, then those that may stand by."""
-        from agents.coordination.team import manager_candidates, standby_candidates
+        from agents.coordination.team import managing_robots
 
-        return tuple(
-            dict.fromkeys((*manager_candidates(self.team)[:1], *standby_candidates(self.team)))
-        )
+        return managing_robots(self.team)
 
     @property
     def live(self) -> set[str]:

@@ -106,6 +106,9 @@ class HealthTracker:
     def health(self, robot: str) -> Health:
         return self._entries[robot].health
 
+    def has_token(self, robot: str) -> bool:
+        return self._entries[robot].token
+
     def last_pulse(self, robot: str) -> float:
         return self._entries[robot].last_pulse_wall
 
@@ -187,3 +190,48 @@ class HealthTracker:
             if ev is not None:
                 out.append(ev)
         return out
+
+
+@dataclass(slots=True)
+class TokenLosses:
+    """Liveliness DELETEs held ``hold`` wall seconds before they count.
+
+    When many tokens go within one hold (``burst`` or more, and half the ``population`` or
+    more), it is the observer's own link to the router that dropped — a starved process
+    outliving its lease, a router restart — not the robots: those losses (and stragglers
+    of the same burst) are dropped, and pulses or a later DELETE judge the robots.  Found
+    by ``fcoord chaos`` on an overloaded machine, where one such blip made a manager fail
+    its whole team, and the world drop everyone from its barrier.
+    """
+
+    population: int
+    hold: float = 0.015
+    burst: int = 3
+    _held: dict[str, float] = field(default_factory=dict)
+    _ignore_until: float = float("-inf")
+
+    def lost(self, robot: str, wall: float) -> None:
+        self._held.setdefault(robot, wall)
+
+    def back(self, robot: str) -> None:
+        self._held.pop(robot, None)
+
+    def due(self, wall: float) -> tuple[list[tuple[str, float]], list[str]]:
+        """(losses that count now, each with the wall time it was seen; a burst taken for
+        our own link), robots by name."""
+        for r in [r for r, t in self._held.items() if t <= self._ignore_until]:
+            del self._held[r]
+        ripe = [t for t in self._held.values() if wall - t >= self.hold]
+        if not ripe:
+            return [], []
+        first = min(ripe)
+        together = sorted(r for r, t in self._held.items() if t - first <= self.hold)
+        if len(together) >= max(self.burst, self.population // 2):
+            self._ignore_until = max(self._held[r] for r in together) + self.hold
+            for r in together:
+                del self._held[r]
+            return [], together
+        counted = sorted((r, t) for r, t in self._held.items() if wall - t >= self.hold)
+        for r, _ in counted:
+            del self._held[r]
+        return counted, []

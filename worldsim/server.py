@@ -34,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.errors import RemoteProtocolError
+from protocol.health import TokenLosses
 from protocol.messages import (
     Clock,
     Done,
@@ -141,8 +142,7 @@ class SteppedWorld:
     takeovers: list[dict[str, object]] = field(default_factory=list)
     _headless_since: float | None = None
     delete_hold: float = 0.015  # wall seconds a token DELETE waits (see on_token)
-    _deletes: dict[str, float] = field(default_factory=dict)
-    _burst_until: float = 0.0
+    _losses: TokenLosses = field(init=False)
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
     _watch: dict[str, WatchMasks] = field(default_factory=dict)
     _scratch: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, np.bool_))
@@ -165,6 +165,7 @@ class SteppedWorld:
         for spec in self.bodies:
             self._obs[spec.name] = _ObsBuffer()
         self.sched = Scheduler(tuple(sorted(self.participants)), quantum=self.quantum)
+        self._losses = TokenLosses(len(self.sched.slots), hold=self.delete_hold)
         self._bp = sorted(b for b in self.breakpoints if b >= 0)
         if self.managers:  # the first is the one the base station names (the same rule)
             self.manager, self.term = self.managers[0], 1
@@ -187,37 +188,31 @@ class SteppedWorld:
         self._changed.set()
 
     def on_token(self, key: str, present: bool) -> None:
-        """A participant's token went: drop it from the barrier — unless many go at once,
-        which is our own link to the router dropping (a starved process outliving its
-        lease), not the robots: the world would otherwise drop the whole team and end the
-        run (``fcoord experiment`` on an overloaded machine did; see ``agents.tiers.
-        grandmother.Manager.delete_hold``).  A DELETE waits ``delete_hold`` for company."""
+        """A participant's token went: drop it from the barrier — once the loss has been
+        held ``delete_hold`` and was no burst of our own link dropping
+        (:class:`protocol.health.TokenLosses`; without it, an overloaded machine made the
+        world drop the whole team and end runs with ``no_manager``)."""
         if self._rt is None:
             return
         name = self._rt.keys.sender_of(key)
         if present:
-            self._deletes.pop(name, None)
+            self._losses.back(name)
             return
         slot = self.sched.slots.get(name)
         if slot is None or not slot.live:
             return
-        now = time.monotonic()
-        self._deletes.setdefault(name, now)
-        burst = [n for n, t in self._deletes.items() if now - t <= self.delete_hold]
-        if len(burst) >= max(3, len(self.sched.slots) // 2):
-            log.warning("%d tokens vanished at once (%s): our own link dropped; keeping them",
-                        len(burst), ", ".join(sorted(burst)))  # fmt: skip
-            self._deletes.clear()
-            self._burst_until = now + self.delete_hold
-            return
-        asyncio.get_running_loop().call_later(self.delete_hold, self._vanish_held, name)
+        self._losses.lost(name, time.monotonic())
+        asyncio.get_running_loop().call_later(self.delete_hold, self._judge_losses)
 
-    def _vanish_held(self, name: str) -> None:
-        held = self._deletes.pop(name, None)
-        slot = self.sched.slots.get(name)
-        if held is None or slot is None or not slot.live or held <= self._burst_until:
-            return
-        self._vanish(name)
+    def _judge_losses(self) -> None:
+        counted, burst = self._losses.due(time.monotonic())
+        if burst:
+            log.warning("%d tokens vanished at once (%s): our own link dropped; keeping them",
+                        len(burst), ", ".join(burst))  # fmt: skip
+        for name, _ in counted:
+            slot = self.sched.slots.get(name)
+            if slot is not None and slot.live:
+                self._vanish(name)
 
     def _vanish(self, name: str) -> None:
         log.info("%s vanished at sim %.2f s: out of the barrier, body stays", name, self.sim.now)

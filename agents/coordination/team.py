@@ -92,6 +92,7 @@ __all__ = [
     "load_default_team",
     "load_team",
     "manager_candidates",
+    "managing_robots",
     "parse_team",
     "select_manager",
     "standby_candidates",
@@ -404,6 +405,11 @@ def standby_candidates(team: TeamConfig) -> tuple[str, ...]:
     those that may stand by and take over (a mother is a worker with a brain of its own)."""
     tiers = {r.name: r.tier for r in team.robots}
     return tuple(n for n in manager_candidates(team) if tiers[n] == "grandmother")
+
+
+def managing_robots(team: TeamConfig) -> tuple[str, ...]:
+    """The robots that may ever manage: the first manager, then those that may stand by."""
+    return tuple(dict.fromkeys((*manager_candidates(team)[:1], *standby_candidates(team))))
 
 
 def select_manager(team: TeamConfig) -> str:

@@ -60,7 +60,7 @@ from protocol.bodies import GroupTask, Patch, PatchAck
 from protocol.brain import Brain, IdleBrain, StepInput, StepOutput
 from protocol.codec import encode
 from protocol.errors import LocalProtocolError, RemoteProtocolError
-from protocol.health import Health, HealthEvent, HealthTracker
+from protocol.health import Health, HealthEvent, HealthTracker, TokenLosses
 from protocol.messages import (
     Event,
     Handover,
@@ -112,12 +112,7 @@ class Manager:
     takeover_grace: float = 0.5  # ... and to make a standby take over (token loss: at once)
     replica_timeout: float = 1.0  # wall seconds a standby has to answer a replication
     settle_after: float = 0.3  # wall seconds of first sightings before appointing standbys
-    # A token DELETE waits this long before it counts: when many go at once, it is our own
-    # link to the router that dropped (a starved process outlived its lease, the router
-    # restarted), not the robots — then pulses judge them (found by fcoord chaos under load:
-    # one such blip failed the whole team at once).
-    delete_hold: float = 0.015
-    burst: int = 3  # tokens gone within one hold (and half the team or more) = our link
+    delete_hold: float = 0.015  # wall seconds a token DELETE waits (protocol.health.TokenLosses)
     brain_factory: BrainFactory = default_manager_brain
     brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
     # Wall clock for pulses and failure detection (the only wall-time facts a manager uses;
@@ -146,7 +141,7 @@ class Manager:
     _stepper: Stepper | None = None
     _held: dict[str, list[str]] = field(default_factory=dict)
     _replicating: asyncio.Lock = field(default_factory=asyncio.Lock)
-    _deletes: dict[str, float] = field(default_factory=dict)  # token DELETEs not yet judged
+    _losses: TokenLosses | None = None
     _catch_up: asyncio.Event = field(default_factory=asyncio.Event)
 
     @property
@@ -252,7 +247,7 @@ class Manager:
         self.progress = ReplicaProgress()
         last = self.tracker.last_pulse(act.failed)
         latency_ms = (self.clock() - last) * 1000 if last >= 0 else -1.0
-        cause = "liveliness" if not self._token_of(act.failed) else "pulse-timeout"
+        cause = "pulse-timeout" if self.tracker.has_token(act.failed) else "liveliness"
         self.roles[act.failed] = "failed"
         self.roles[rt.name] = "manager"
         if self._brain is not None and hasattr(self._brain, "take_over"):
@@ -285,10 +280,6 @@ class Manager:
             term=old,
         )
         self.history.record("step_down", term=old, newer=act.term, manager=act.manager)
-
-    def _token_of(self, robot: str) -> bool:
-        assert self.tracker is not None
-        return robot not in self.tracker.gone(self.clock(), 1e9)
 
     async def _before_publish(self, inp: StepInput, out: StepOutput) -> bool:
         """Primary–backup: our standbys hold this release before anything goes out."""
@@ -354,7 +345,7 @@ class Manager:
                 task=self.task if first else None,
             )
             # Entries carry map patches: a catch-up of many must stay under the payload cap.
-            if n == 1 or _fits(msg, rt.config.team_id):
+            if len(batch) <= 1 or _fits(msg, rt.config.team_id):  # one entry: as it is
                 break
             n //= 2
         # The first push builds the replica (a new process imports the brain, parses the
@@ -504,6 +495,7 @@ class Manager:
         self._team_toml = team_toml
         others = tuple(r.name for r in self.team.robots if r.name != rt.name)
         self.tracker = HealthTracker(others, self.pulse_period, self.miss_limit)
+        self._losses = TokenLosses(len(others), hold=self.delete_hold)
         self.failover = Failover(
             rt.name, standby_candidates(self.team), self.team.manager.standbys
         )
@@ -547,32 +539,25 @@ class Manager:
         if self.tracker is None or self._rt is None:
             return
         robot = self._rt.keys.sender_of(key)
-        if not present and robot in self.tracker.robots:
-            self._deletes.setdefault(robot, self.clock())  # judged by _judge_deletes
-            return
-        self._deletes.pop(robot, None)
+        if self._losses is not None and robot in self.tracker.robots:
+            if not present:
+                self._losses.lost(robot, self.clock())  # judged by _judge_deletes
+                return
+            self._losses.back(robot)
         ev = self.tracker.on_token(robot, present, self.clock(), self._rt.sim_time)
         if ev is not None:
             self.record(ev)
 
     def _judge_deletes(self, now: float) -> None:
         """Token DELETEs held ``delete_hold``: a few are robots gone; a burst is our link."""
-        assert self.tracker is not None and self._rt is not None
-        due = {r: t for r, t in self._deletes.items() if now - t >= self.delete_hold}
-        if not due:
-            return
-        first = min(due.values())
-        together = [r for r, t in self._deletes.items() if t - first <= self.delete_hold]
-        if len(together) >= max(self.burst, len(self.tracker.robots) // 2):
+        assert self.tracker is not None and self._rt is not None and self._losses is not None
+        counted, burst = self._losses.due(now)
+        if burst:
             log.warning("%d tokens vanished at once (%s): our own link to the router "
-                        "dropped; pulses will judge them", len(together),
-                        ", ".join(sorted(together)))  # fmt: skip
-            for r in together:
-                self._deletes.pop(r, None)
-            return
-        for r in sorted(due):
-            del self._deletes[r]
-            ev = self.tracker.on_token(r, False, due[r], self._rt.sim_time)
+                        "dropped; pulses will judge them", len(burst),
+                        ", ".join(burst))  # fmt: skip
+        for robot, seen in counted:
+            ev = self.tracker.on_token(robot, False, seen, self._rt.sim_time)
             if ev is not None:
                 self.record(ev)
 

@@ -51,6 +51,7 @@ class Worker:
     _patches: dict[int, bytes] = field(default_factory=dict)  # sent to a manager, unacked
     _accepted: int = 0
     _fenced: int = 0
+    _managers: frozenset[str] = frozenset()  # the grandmothers: who may acknowledge patches
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
@@ -66,9 +67,10 @@ class Worker:
         )
         # The managers' pulses carry their epoch: a takeover is known within a pulse period,
         # so a stale manager's mails are fenced even before the new one has mailed us.
-        for g in self.team.robots if self.team else ():
-            if g.tier == "grandmother":
-                rt.subscribe(rt.keys.pulse(g.name), self.on_manager_pulse)
+        robots = self.team.robots if self.team else ()
+        self._managers = frozenset(r.name for r in robots if r.tier == "grandmother")
+        for g in sorted(self._managers):
+            rt.subscribe(rt.keys.pulse(g), self.on_manager_pulse)
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(stepper.run(rt))
@@ -93,8 +95,7 @@ class Worker:
         if book.fenced > self._fenced:
             self.history.record("fenced", count=book.fenced - self._fenced, seen=book.term_seen)
             self._fenced = book.fenced
-        robots = self.team.robots if self.team else ()
-        managers = {r.name for r in robots if r.tier == "grandmother"}
+        managers = self._managers
         for sender, body in inp.mails:
             if isinstance(body, PatchAck) and sender in managers:
                 cells = self._patches.pop(body.seq, None)

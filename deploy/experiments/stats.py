@@ -158,6 +158,16 @@ def paired_bootstrap(
     return PairedEstimate(n, ma, mb, rel, rel_lo, rel_hi, diff, d_lo, d_hi, p)
 
 
+def percentile(values: Sequence[float], q: float) -> float:
+    """The ``q`` quantile (0–1) with linear interpolation; ``nan`` for no values."""
+    s = sorted(values)
+    if not s:
+        return float("nan")
+    k = (len(s) - 1) * q
+    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (k - lo)
+
+
 def holm(p_values: Sequence[float | None]) -> list[float | None]:
     """Holm–Bonferroni adjusted p-values (step-down; ``None`` stays ``None`` and does not
     count among the m tests)."""

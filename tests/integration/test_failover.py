@@ -11,10 +11,10 @@ from typing import Any
 
 import pytest
 
-from agents.coordination.team import default_team_path
+from deploy.cmd_failover import bench_team
 from deploy.driver import RunOptions, run_sync
 from deploy.scenario import parse_scenario
-from tests.integration.conftest import cli, small_scenario
+from tests.integration.conftest import SMALL_TEAM, cli, small_scenario
 
 pytestmark = pytest.mark.integration
 
@@ -47,10 +47,8 @@ def outside_timing(r: dict[str, Any]) -> dict[str, Any]:
 
 def three_grandmothers(tmp_path: Path) -> Path:
     """The default team with a third grandmother, so two manager failures can be survived."""
-    text = default_team_path().read_text(encoding="utf-8")
-    gm3 = text[text.index('[[robots]]\nname = "gm2"') :].split("\n\n")[0].replace("gm2", "gm3")
     path = tmp_path / "three_gm.toml"
-    path.write_text(text + "\n" + gm3 + "\n", encoding="utf-8")
+    path.write_text(bench_team(3), encoding="utf-8")
     return path
 
 
@@ -136,30 +134,12 @@ def test_one_percent_of_mail_dropped_gives_the_same_results(tmp_path: Path) -> N
     assert outside_timing(lossy) == outside_timing(clean)
 
 
-TWO_GM_TEAM = """
-[manager]
-requires.proc = { benchmark = 50 }
-weights.proc = { benchmark = 1.0 }
-
-[[tasks]]
-name = "explorer"
-quantity = 1
-requires.sense = { laser = 1.0 }
-
-[[robots]]
-name = "gm"
-tier = "grandmother"
-capabilities.proc = { benchmark = 100 }
-
+# the runtime tests' small team with a standby grandmother
+TWO_GM_TEAM = SMALL_TEAM + """
 [[robots]]
 name = "gm2"
 tier = "grandmother"
 capabilities.proc = { benchmark = 90 }
-
-[[robots]]
-name = "d1"
-tier = "daughter"
-capabilities.sense = { laser = 4.0 }
 """
 
 

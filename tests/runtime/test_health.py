@@ -99,3 +99,20 @@ def test_forgive_discounts_the_observers_own_stall() -> None:
     assert t.check(0.64, 0.0) == []  # 0.14 s of silence only
     [ev] = t.check(0.81, 0.0)
     assert ev.event == "complete_failure"
+
+
+def test_token_losses_count_after_the_hold_and_a_burst_is_our_own_link() -> None:
+    from protocol.health import TokenLosses
+
+    losses = TokenLosses(population=8, hold=0.015)
+    losses.lost("d1", 1.000)
+    assert losses.due(1.010) == ([], [])  # still held
+    assert losses.due(1.016) == ([("d1", 1.000)], [])  # a robot gone, seen at 1.000
+    for i, r in enumerate(("d2", "d3", "d4", "d5")):
+        losses.lost(r, 2.000 + i * 0.001)  # four of eight at once: our link dropped
+    assert losses.due(2.020) == ([], ["d2", "d3", "d4", "d5"])
+    losses.lost("d6", 2.010)  # a straggler of the same burst
+    assert losses.due(2.030) == ([], [])
+    losses.lost("d7", 3.000)
+    losses.back("d7")  # its token came back within the hold
+    assert losses.due(3.020) == ([], [])
