@@ -146,6 +146,7 @@ def _group_task(path: Path) -> GroupTask:
         tes_threshold=res.tes_threshold,
         otes_threshold=res.otes_threshold,
         policy=res.policy,
+        task_scores=res.task_scores,
     )
 
 

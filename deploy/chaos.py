@@ -106,6 +106,8 @@ def judge(
         why.append("every manager-capable robot was killed or hung, yet the run did not say so")
     if outcome == "timeout":
         why.append("timed out")
+    if outcome == "stalled":
+        why.append("stalled: open local worlds left that nobody explores (not repaired)")
     if h.get("acked_cells_lost") and not (outcome == "no_manager" and no_capable_left):
         # (with every manager gone, nobody holds the map: that loss is the fault's, not ours)
         why.append(f"{h['acked_cells_lost']} acknowledged cells lost")

@@ -21,6 +21,8 @@ from deploy.experiments.configs import (
 from deploy.experiments.execute import SubprocessRunner
 from deploy.experiments.experiment import ExperimentError, ExperimentOutcome, run_experiment
 from deploy.experiments.plan import Plan, baselines_plan, table1_plan
+from deploy.experiments.sensitivity import SETTINGS as SENSITIVITY_SETTINGS
+from deploy.experiments.sensitivity import sensitivity_plan
 
 
 def _int_list(text: str) -> list[int]:
@@ -52,8 +54,11 @@ def _str_list(text: str) -> list[str]:
     return [p.strip() for p in text.split(",") if p.strip()]
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seeds", type=int, default=5, help="seeds per configuration (default 5)")
+def _common(
+    p: argparse.ArgumentParser, seeds: int = 5, densities: tuple[float, ...] = PAPER_DENSITIES
+) -> None:
+    p.add_argument("--seeds", type=int, default=seeds,
+                   help=f"seeds per configuration (default {seeds})")
     p.add_argument("--seed-base", type=int, default=1, help="first seed (default 1)")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (default 1)")
     p.add_argument("--out", type=Path, required=True, help="experiment directory")
@@ -69,8 +74,8 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="world side in metres (default the paper's 38.4)")  # fmt: skip
     p.add_argument("--timeout-scale", type=float, default=1.0, metavar="F",
                    help="multiply the paper's timeouts (5000 s / 15000 s) by F")  # fmt: skip
-    p.add_argument("--densities", type=_float_list, default=list(PAPER_DENSITIES),
-                   help="obstacle densities (default 0.05,0.10)")  # fmt: skip
+    p.add_argument("--densities", type=_float_list, default=list(densities),
+                   help=f"obstacle densities (default {','.join(f'{d:.2f}' for d in densities)})")
     p.add_argument("--run-wall-limit", type=float, default=3600.0, metavar="S",
                    help="kill a run after S wall s, record it failed (default 3600)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -90,6 +95,9 @@ def register(sub: Any, bench_sub: Any) -> None:
     )
     _common(t)
     t.add_argument("--configs", type=_int_list, help="a subset of rows, e.g. 1,2,5 or 13-20")
+    t.add_argument("--no-relative-ts", action="store_true",
+                   help="skip the second runs of rows 3, 4, 9, 10 with task scores relative "
+                        "to the team mean (reported beside eq 15's TS)")
     t.set_defaults(func=cmd_table1)
     b = esub.add_parser(
         "baselines",
@@ -104,6 +112,19 @@ def register(sub: Any, bench_sub: Any) -> None:
                    help=f"subset of {','.join(FAILURE_CLASSES)}")  # fmt: skip
     b.add_argument("--bog", type=int, default=5, help="bog density in percent (default 5)")
     b.set_defaults(func=cmd_baselines)
+    s = esub.add_parser(
+        "sensitivity",
+        help="claims 3, 5, 6 again with T_m, TES_T, OTES_T and the failure window moved "
+        "one at a time",
+        description="Run Table 1 rows 7/11, 13/15 and 17/19 under each setting (the "
+        "defaults, then one parameter moved down and up) and write runs.csv, summary.json, "
+        "sensitivity.md and sensitivity.json into --out.",
+    )
+    _common(s, seeds=3, densities=(0.05,))
+    s.add_argument("--settings", type=_str_list,
+                   default=[st.key for st in SENSITIVITY_SETTINGS],
+                   help="subset of " + ",".join(st.key for st in SENSITIVITY_SETTINGS))
+    s.set_defaults(func=cmd_sensitivity)
 
 
 def _settings(args: argparse.Namespace) -> tuple[WorldSettings, list[int]]:
@@ -169,7 +190,22 @@ def _report(outcome: ExperimentOutcome, out: Path) -> None:
 def cmd_table1(args: argparse.Namespace) -> int:
     settings, seeds = _settings(args)
     try:
-        plan = table1_plan(seeds, rows=args.configs, densities=args.densities, settings=settings)
+        plan = table1_plan(seeds, rows=args.configs, densities=args.densities, settings=settings,
+                           relative_ts=not args.no_relative_ts)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    return _run(plan, args)
+
+
+def cmd_sensitivity(args: argparse.Namespace) -> int:
+    settings, seeds = _settings(args)
+    known = {st.key: st for st in SENSITIVITY_SETTINGS}
+    bad = [k for k in args.settings if k not in known]
+    if bad:
+        raise CliError(f"--settings: unknown {bad}; choose from {list(known)}")
+    try:
+        plan = sensitivity_plan(seeds, densities=args.densities, settings=settings,
+                                chosen=[known[k] for k in args.settings])
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     return _run(plan, args)

@@ -187,11 +187,15 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
             f"({100 * r['explored_fraction']:.1f} %)"
         )
     else:
-        status = "TIMED OUT" if r["timed_out"] else "complete"
+        status = ("TIMED OUT" if r["timed_out"] else
+                  "STALLED (open local worlds nobody explores)"
+                  if r.get("outcome") == "stalled" else "complete")  # fmt: skip
+        mapped = r.get("mapped_area_m2")
+        team_map = f"; the team's map holds {mapped:.1f} m²" if mapped is not None else ""
         print(
             f"{r['scenario']} (seed {r['seed']}): {status} at "
             f"{r['exploration_time_s']:.1f} sim s, explored {r['explored_area_m2']:.1f} m² "
-            f"({100 * r['explored_fraction']:.1f} %)"
+            f"({100 * r['explored_fraction']:.1f} %){team_map}"
         )
     emp = r["workers_employed"]
     print(

@@ -7,8 +7,16 @@ world pauses, the driver injects the failures due there — complete failure by 
 SIGKILL through the same path as ``fcoord inject kill`` (a task abort when hosted as tasks),
 waiting until the manager has seen it; poor performance and partial failures through the
 world — and resumes.  The world ends the run when the manager records
-``exploration_complete`` or at the timeout.  Results: ``OUT/results.json``,
-``OUT/map.png``, ``OUT/events.jsonl``.
+``exploration_complete`` (no open local world left) or ``exploration_stalled`` (open worlds
+remain, but nobody explores them and nothing is left to give out — the paper's explorers
+that "become idle when no suitable unexplored areas remain", §6), or at the timeout.
+Results: ``OUT/results.json``, ``OUT/map.png``, ``OUT/events.jsonl``.
+
+Area explored.  ``mapped_area_m2`` is what the team's map holds at the end: explorable
+cells known in the manager's global map, i.e. what the robots explored *and reported* — the
+paper's "overall area explored by the robots" (§7), which a failed robot's unreported
+surroundings do not add to.  ``explored_area_m2`` is the ground truth: explorable area any
+robot's scans saw, reported or not.
 """
 
 from __future__ import annotations
@@ -193,6 +201,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         tes_threshold=sc.feedback.tes_threshold,
         otes_threshold=sc.feedback.otes_threshold,
         policy=sc.feedback.policy,
+        task_scores=sc.feedback.task_scores,
         failures=failures,
         name=sc.name,
     )
@@ -291,6 +300,21 @@ def lower_bound_s(world: World, team: Any, explorers: list[str]) -> float:
     return world.explorable_area_m2 / rate if rate > 0 else math.inf
 
 
+def mapped_area_m2(out: Path, world: World) -> float | None:
+    """Explorable area (m²) the manager's final global map knows (None without the map)."""
+    path = out / "global_map.npy"
+    if not path.is_file():
+        return None
+    try:
+        states = np.load(path)
+    except (OSError, ValueError):
+        return None
+    if states.shape != world.explorable.shape:
+        return None
+    known = (states != -1) & world.explorable
+    return round(float(np.count_nonzero(known)) * world.cell_area_m2, 3)
+
+
 def collect_results(
     out: Path,
     world: World,
@@ -302,7 +326,8 @@ def collect_results(
 ) -> dict[str, Any]:
     truth = json.loads((out / "truth.json").read_text()) if (out / "truth.json").is_file() else {}
     events = read_events(out / "events.jsonl")
-    complete = [e for e in events if e["event"] == "exploration_complete"]
+    complete = [e for e in events
+                if e["event"] in ("exploration_complete", "exploration_stalled")]
     sim_end = float(truth.get("sim_time_s", resolved.timeout_s))
     outcome = str(truth.get("finished") or ("complete" if complete else "timeout"))
     timed_out = not complete and outcome != "no_manager"
@@ -333,6 +358,7 @@ def collect_results(
         "scenario": resolved.name,
         "seed": resolved.seed,
         "exploration_time_s": round(exploration_time, 3),
+        "mapped_area_m2": mapped_area_m2(out, world),
         "explored_area_m2": round(float(truth.get("seen_m2", 0.0)), 3),
         "explorable_area_m2": round(world.explorable_area_m2, 3),
         "explored_fraction": round(float(truth.get("coverage", 0.0)), 6),
@@ -350,6 +376,7 @@ def collect_results(
         "tr_feedback": resolved.tr_feedback,
         "task_score_feedback": resolved.task_score_feedback,
         "policy": resolved.policy,
+        "task_scores": resolved.task_scores,
         "lower_bound_s": round(lb, 3) if math.isfinite(lb) else None,
         "time_over_lower_bound": round(exploration_time / lb, 4)
         if lb and math.isfinite(lb)

@@ -27,6 +27,7 @@ Shape (TOML, validated by pydantic; an error names the file and the field path):
     # tes_threshold = 0.15          # override the team file's thresholds
     # otes_threshold = 0.4
     policy = "paper"                # or "frontier-nearest", "frontier-coordinated"
+    task_scores = "absolute"        # TS of eq 6 as eq 15 writes it; "relative": ÷ team mean
 
     [[failures]]
     kind = "poor_performance"       # factor × speed from at_s on
@@ -114,6 +115,7 @@ class FeedbackSection(_Strict):
     tes_threshold: Annotated[float, Field(ge=0, le=1)] | None = None
     otes_threshold: Annotated[float, Field(ge=0, le=1)] | None = None
     policy: Literal["paper", "frontier-nearest", "frontier-coordinated"] = "paper"
+    task_scores: Literal["absolute", "relative"] = "absolute"
 
 
 class FailureSpec(_Strict):
@@ -303,6 +305,7 @@ class Resolved:
     policy: str
     failures: tuple[Failure, ...]
     name: str = "scenario"
+    task_scores: str = "absolute"
 
     def to_json(self) -> str:
         doc = {k: getattr(self, k) for k in self.__dataclass_fields__}

@@ -45,6 +45,8 @@ class GroupTask(BaseModel):
     tes_threshold: Annotated[float, Field(ge=0.0, le=1.0)] | None = None  # None: team file's
     otes_threshold: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
     policy: Literal["paper", "frontier-nearest", "frontier-coordinated"] = "paper"
+    # TS in eq 6: "absolute" = OTES_tm as eq 15 writes it; "relative" = TS / team mean
+    task_scores: Literal["absolute", "relative"] = "absolute"
 
 
 class Point(_Body):
@@ -163,6 +165,7 @@ class Progress(_Body):
     bog_local_worlds: Count
     idle_explorers: tuple[Name, ...] = ()
     finished: bool = False
+    stalled: bool = False  # open worlds remain, nobody explores them (the planner's docstring)
 
 
 TeamBody = Annotated[

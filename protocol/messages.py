@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -250,15 +250,16 @@ class WorldControl(_Message):
 
 class WorldStatus(_Message):
     """World → driver: running (with progress), paused at ``breakpoint``, or finished
-    (``outcome`` says how: ``complete`` or ``timeout``).  ``coverage`` is the ground-truth
-    fraction of the explorable area seen (0–1), ``live`` the robots the world waits for."""
+    (``outcome`` says how: ``complete``, ``stalled``, ``timeout`` or ``no_manager``).
+    ``coverage`` is the ground-truth fraction of the explorable area seen (0–1), ``live``
+    the robots the world waits for."""
 
     kind: Literal["world_status"] = "world_status"
     state: Literal["running", "paused", "finished"]
     step: Count
     sim_time: SimTime
     breakpoint: SimTime | None = None
-    outcome: Literal["", "complete", "timeout", "no_manager"] = ""
+    outcome: Literal["", "complete", "stalled", "timeout", "no_manager"] = ""
     coverage: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
     live: Count | None = None
 

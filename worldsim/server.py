@@ -135,7 +135,7 @@ class SteppedWorld:
     sim: Sim = field(init=False)
     sched: Scheduler = field(init=False)
     step: int = 0
-    finished: Literal["", "complete", "timeout", "no_manager"] = ""
+    finished: Literal["", "complete", "stalled", "timeout", "no_manager"] = ""
     ended_because: str = ""  # why a run ended early, in words (no_manager)
     manager: str = ""  # the active manager as far as the world knows (handover, takeovers)
     term: int = 0  # its epoch: events of older epochs are ignored (fencing)
@@ -152,7 +152,7 @@ class SteppedWorld:
     _rt: Runtime | None = None
     _bp: list[float] = field(default_factory=list)
     rejected_commands: int = 0
-    _complete: bool = False
+    _complete: Literal["", "complete", "stalled"] = ""  # how the manager said exploration ended
     releases: int = 0
     watch_wakes: int = 0
     resent: int = 0
@@ -230,7 +230,8 @@ class SteppedWorld:
             self.manager, self.term = message.manager, 1
 
     def on_event(self, key: str, message: Message) -> None:
-        """The manager's events: its ``exploration_complete`` ends the run (it is published
+        """The manager's events: its ``exploration_complete`` (or ``exploration_stalled``:
+        nobody is exploring and nothing is left to give out) ends the run (it is published
         before that release's ``Done``, so the world stops at the same superstep every
         run); a ``takeover`` of a newer epoch names the manager from then on.  Events of an
         epoch older than the newest seen are a stale manager's: ignored."""
@@ -248,8 +249,8 @@ class SteppedWorld:
             log.info("%s took over (epoch %d) at sim %.2f s", message.robot, message.term,
                      self.sim.now)  # fmt: skip
             self._changed.set()
-        elif message.event == "exploration_complete":
-            self._complete = True
+        elif message.event in ("exploration_complete", "exploration_stalled"):
+            self._complete = "complete" if message.event == "exploration_complete" else "stalled"
 
     def on_control(self, key: str, message: Message) -> None:
         if isinstance(message, WorldControl):
@@ -287,7 +288,7 @@ class SteppedWorld:
                 self.wall["release"] += time.perf_counter() - t0
                 self.releases += len(due)
             if self._complete:
-                self.finished = "complete"
+                self.finished = self._complete
                 break
             if self._headless_since is not None:
                 continue  # the manager died in that release: hold sim time here

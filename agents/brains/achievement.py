@@ -47,11 +47,6 @@ from agents.coordination.monitoring import expected_achievement
 from agents.coordination.team import RobotConfig
 from protocol.bodies import AchievementEntry
 
-SWATH_EFFICIENCY = 0.5
-"""η: the share of the best-case swath (2·laser × distance at nominal speed) that an
-explorer maps anew while covering a local world; the planner's predicted exploration rate
-E_0 = η·2·laser·v_nom (eq 16).  Measured in the role tests' harness runs: 0.4–0.9."""
-
 
 @dataclass(slots=True)
 class ExplorerTally:

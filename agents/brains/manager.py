@@ -165,9 +165,11 @@ class ManagerBrain:
                 self._reports.setdefault(body.interval, {})[sender] = body
             elif isinstance(body, Progress):
                 self._progress[sender] = body
-                if body.finished and not self.complete and self._is_planner(sender):
+                if ((body.finished or body.stalled) and not self.complete
+                        and self._is_planner(sender)):
                     self.complete = True
-                    records.append(Record("exploration_complete", self.name, cause=sender,
+                    event = "exploration_complete" if body.finished else "exploration_stalled"
+                    records.append(Record(event, self.name, cause=sender,
                                           detail=json.dumps(self.employed_counts())))
         self._failed_seen |= inp.failed
         for robot in sorted((inp.readmitted & self._failed_seen) - inp.failed):
@@ -399,6 +401,7 @@ class ManagerBrain:
             bog_local_worlds=sum(p.bog_local_worlds for p in got),
             idle_explorers=tuple(sorted({e for p in got for e in p.idle_explorers})),
             finished=all(p.finished for p in got),
+            stalled=any(p.stalled for p in got) and all(p.finished or p.stalled for p in got),
         )
 
     def _idle_trigger(self, a: Allocation, progress: Progress | None,

@@ -10,6 +10,13 @@ Decisions:
   planner's merged map) exceeds :data:`MIN_UNEXPLORED_FRACTION` of it and no explorer has
   reported it done (an explorer says done when no unknown cell is reachable for its
   footprint, which the planner's cell-level test cannot see).  ``finished`` = none open.
+* **Stalled** (the paper's other end of a run: explorers "become idle when no suitable
+  unexplored areas remain", §6).  Open worlds remain, but each is held by an explorer
+  that has not moved :data:`STALL_MOVE_M` (or not been heard from) for
+  :data:`STALL_PERIODS` · T_m, every other explorer is idle, and the planner's map has
+  not grown for as long: nobody is exploring and nothing is left to give out.  Without TR
+  feedback this is how a run with a failed explorer ends (it keeps its local world); with
+  it the failure is detected and the world reallocated well within that time.
 * **Who asks.**  The planner plans only for explorers it has heard from (a planner that
   takes over learns first which local worlds its explorers hold).  An explorer asks for
   work with ``ExplorerState(done=True)`` or ``ExplorerState(local_world=-1)``; it is
@@ -42,7 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.brains.achievement import SWATH_EFFICIENCY, PlannerTally
+from agents.brains.achievement import PlannerTally
 from agents.brains.common import (
     BoolArray,
     bog_mask,
@@ -56,6 +63,7 @@ from agents.brains.common import (
     thin,
     to_metres,
 )
+from agents.coordination.monitoring import exploration_rate
 from agents.coordination.team import RobotConfig, TeamConfig
 from agents.exploration import (
     NO_WORLD,
@@ -90,6 +98,10 @@ BOG_WAIT_PERIODS = 2.0
 BOG_FRACTION = 0.1
 """A local world needs a bog-rated (tracked) drive when more than this share of it is bog;
 with less, wheeled explorers go round the bog."""
+STALL_PERIODS = 3.0
+"""T_m of no progress (see the module docstring) after which exploration has stalled."""
+STALL_MOVE_M = 0.5
+"""Metres an explorer must move (by its reported positions) to count as making progress."""
 COST_WEIGHT = 1.0
 """m² of unexplored area one metre of travel is worth (utility − cost)."""
 
@@ -105,6 +117,8 @@ class _Explorer:
     idle_since: float = 0.0  # sim seconds: when it last lost (or never had) a local world
     assigned_at: float = 0.0  # sim seconds: when it got its current local world
     last_heard: float = 0.0  # sim seconds: its last ExplorerState
+    anchor: tuple[float, float] | None = None  # where it was when it last moved STALL_MOVE_M
+    moved_at: float = 0.0  # sim seconds: when it did
 
 
 @dataclass(slots=True)
@@ -120,6 +134,7 @@ class PlannerBrain:
     worlds: LocalWorlds = field(init=False)
     tally: PlannerTally = field(default_factory=PlannerTally)
     finished: bool = False
+    stalled: bool = False
     _info: dict[str, _Explorer] = field(default_factory=dict)
     _early: dict[str, ExplorerState] = field(default_factory=dict)
     _closed: set[int] = field(default_factory=set)
@@ -136,6 +151,8 @@ class PlannerBrain:
     _last: float | None = None
     _work_s: float = 0.0
     _awaiting: dict[str, float] = field(default_factory=dict)  # explorer → AreaAssign sent at
+    _known_m2: float = 0.0  # the map's explored area at the last boundary
+    _grew_at: float = 0.0  # sim seconds: the last boundary at which it had grown
 
     def __post_init__(self) -> None:
         shape = (self.task.rows, self.task.cols)
@@ -213,6 +230,9 @@ class PlannerBrain:
             self._reconsider = True
         if boundary:
             self._retire_explored(now)
+            known = self.map.explored_area_m2()
+            if known > self._known_m2:
+                self._known_m2, self._grew_at = known, now
         asking = [n for n, e in self._info.items() if e.asking]
         waiting = [n for n, e in self._info.items()
                    if e.world < 0 and not e.asking and e.heard]
@@ -222,13 +242,18 @@ class PlannerBrain:
         if boundary or (self._progress_dirty and self._last_progress is not None
                         and not self.finished):
             self._progress_dirty = False
-            progress = self._progress()
+            progress = self._progress(now)
             if boundary or progress != self._last_progress:
                 mails.append((self.manager, progress))
                 self._last_progress = progress
             if progress.finished and not self.finished:
                 self.finished = True
                 records.append(Record("planner_finished", self.name))
+            elif progress.stalled and not self.stalled:
+                self.stalled = True
+                records.append(Record("planner_stalled", self.name, detail=", ".join(
+                    f"{n} holds {e.world}" for n, e in sorted(self._info.items())
+                    if e.world >= 0)))
         return StepOutput(mails=tuple(mails), wake_at=self._next_report if
                           self._next_report > now else None, records=tuple(records))
 
@@ -240,6 +265,8 @@ class PlannerBrain:
         heard = self._last if self._last is not None else 0.0
         e.last_heard = max(e.last_heard, heard if body.sent_at is None else body.sent_at)
         e.cell = cell_of(body.x, body.y, self.task.cell_size, self.shape)
+        if e.anchor is None or math.dist(e.anchor, (body.x, body.y)) >= STALL_MOVE_M:
+            e.anchor, e.moved_at = (body.x, body.y), e.last_heard
         if body.done:
             if body.local_world >= 0:
                 self._closed.add(body.local_world)
@@ -325,7 +352,7 @@ class PlannerBrain:
         un = self.unexplored()
         return [w for w in range(len(self.worlds)) if un[w] > self._min_m2(w)]
 
-    def _progress(self) -> Progress:
+    def _progress(self, now: float) -> Progress:
         opened = self.open_worlds()
         idle = tuple(n for n, e in sorted(self._info.items()) if e.world < 0)
         return Progress(
@@ -333,7 +360,23 @@ class PlannerBrain:
             bog_local_worlds=sum(1 for w in opened if self._special[w]),
             idle_explorers=idle,
             finished=not opened,
+            stalled=bool(opened) and self._stalled(opened, now),
         )
+
+    def _stalled(self, opened: Sequence[int], now: float) -> bool:
+        """Nobody is exploring and nothing is left to give out (module docstring)."""
+        window = STALL_PERIODS * self.task.period_s
+        if now - self._grew_at < window - 1e-9:
+            return False
+        holders = {e.world: e for e in self._info.values() if e.world >= 0}
+        for w in opened:
+            e = holders.get(w)
+            if e is None:
+                return False  # a free open world: someone can still take it
+            if not self._silent(e, now) and now - e.moved_at < window - 1e-9:
+                return False  # its holder is on the move
+        # Everyone else idle: no explorer is between worlds or finishing an explored one.
+        return all(e.world < 0 or e.world in opened for e in self._info.values())
 
     def _candidates(self) -> list[Candidate]:
         out = []
@@ -342,7 +385,7 @@ class PlannerBrain:
         for n in self.explorers:
             e = self._info[n]
             r = self._robot(n)
-            rate = SWATH_EFFICIENCY * 2.0 * r.laser_range * r.speed
+            rate = exploration_rate(r.laser_range, r.speed)
             out.append(Candidate(
                 name=n,
                 cell=e.cell,
@@ -371,6 +414,7 @@ class PlannerBrain:
         cfg = AssignmentConfig(
             cost_weight_m2_per_m=COST_WEIGHT,
             task_score_feedback=self.task.task_score_feedback,
+            relative_task_scores=self.task.task_scores == "relative",
             monitor_period_s=self.task.period_s,
             min_unexplored_m2=0.0,
         )

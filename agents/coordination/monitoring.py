@@ -68,6 +68,7 @@ __all__ = [
     "FLOOR_RATE",
     "MAX_SPEEDUP",
     "NEUTRAL",
+    "SWATH_EFFICIENCY",
     "Assessment",
     "Judgement",
     "Monitor",
@@ -79,6 +80,7 @@ __all__ = [
     "TaskBatch",
     "Verdict",
     "expected_achievement",
+    "exploration_rate",
     "success",
     "team_success",
 ]
@@ -577,6 +579,18 @@ FLOOR_RATE = 0.05
 #: barely moved), dimensionless.
 MAX_SPEEDUP = 10.0
 
+#: η: the share of the best-case swath (2·laser × distance at nominal speed) that an explorer
+#: maps anew while it covers unknown space.  Measured in the role tests' harness runs:
+#: 0.4–0.9 (the mean ratio of mapped area to 2·laser·v_nom·t over healthy intervals).
+SWATH_EFFICIENCY = 0.5
+
+
+def exploration_rate(laser_range_m: float, nominal_speed_m_per_s: float) -> float:
+    """Predicted exploration rate E_0 of eq 16 (m² per sim second) from an explorer's
+    capabilities: ``η · 2 · laser range · nominal speed``."""
+    return SWATH_EFFICIENCY * 2.0 * laser_range_m * nominal_speed_m_per_s
+
+
 Role = Literal["explorer", "planner"]
 
 
@@ -618,6 +632,16 @@ def expected_achievement(
 
     An expectation of 0 leaves the sub-category not judged (module docstring).  Inputs are
     not checked here: the monitor rejects a negative or non-finite RA′ (:meth:`Schema.vector`).
+
+    Why ``sense.area`` scales what was mapped instead of being the capability figure
+    ``E_0 · t`` (:func:`exploration_rate`) alone: measured on the in-test worlds (16 m and
+    38.4 m, healthy teams), ``mapped / (E_0 · t)`` per interval had p10 0.1–0.3, minima near
+    0 and p90 2–6 — with t the time a frontier lay within laser range, or the time the last
+    scan found new cells — and every healthy run raised false PF and PP (clutter limits the
+    swath far below 2·laser; cleaning up a local world's edges maps little while moving).
+    The area a healthy scanner maps depends on the world more than on the robot, so the
+    best case keeps the world's part (what was mapped) and takes the robot's part from its
+    capability (nominal speed over actual).  This is a model difference from the paper.
     """
     if role == "planner":
         return {"plan": {"plans": float(plans_requested)},

@@ -18,11 +18,13 @@ Utility factor (eq 6)
     8-adjacent to it), ``TS_ej`` for another explorer's neighbour areas, 1 elsewhere (own
     takes precedence where they overlap); with task-score feedback off, ``uf_j = 1``.
     A weak explorer (TS < 1) thus favours local worlds near itself and leaves the others'
-    surroundings to them.  By default TS is taken *relative to the team mean*
-    (``TS_ej / mean_k TS_ek``): eq 15 makes TS a team figure (eq 12 divides by the summed
-    expected achievement of all n explorers, so equal explorers each score about 1/n), and
-    only differences in TS should bias the choice — with equal scores uf has no effect.
-    ``relative_task_scores=False`` applies eq 6 to the raw scores.
+    surroundings to them.  By default TS is eq 15's ``TS_ej = OTES_ej,tm`` itself, as eq 6
+    writes it.  That is a team figure (eq 12 divides by the summed expected achievement of
+    all n explorers, so equal explorers each score about 1/n): even equal explorers then
+    favour their own surroundings n-fold, and a lone explorer's uf is 1/TS ≥ 1 near itself.
+    ``relative_task_scores=True`` (a scenario's ``task_scores = "relative"``) takes TS
+    relative to the team mean (``TS_ej / mean_k TS_ek``) instead, so only differences in TS
+    bias the choice — with equal scores, or one explorer, uf has no effect.
 
 ECT (eq 16)
     When fewer free unexplored worlds remain than idle explorers, the remaining worlds go to
@@ -167,7 +169,7 @@ class AssignmentConfig:
 
     cost_weight_m2_per_m: float = 1.0
     task_score_feedback: bool = True
-    relative_task_scores: bool = True
+    relative_task_scores: bool = False
     completion_estimates: bool = True
     monitor_period_s: float = 30.0
     min_unexplored_m2: float = 0.0

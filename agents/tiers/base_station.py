@@ -109,6 +109,7 @@ def group_task(
     tes_threshold: float | None = None,
     otes_threshold: float | None = None,
     policy: str = "paper",
+    task_scores: str = "absolute",
 ) -> GroupTask:
     """The group task of level A: the area, prior terrain knowledge (bog) and the switches."""
     bits = b"" if bog is None else np.packbits(np.asarray(bog, dtype=np.bool_).ravel()).tobytes()
@@ -125,4 +126,5 @@ def group_task(
         tes_threshold=tes_threshold,
         otes_threshold=otes_threshold,
         policy=policy,  # type: ignore[arg-type]
+        task_scores=task_scores,  # type: ignore[arg-type]
     )

@@ -11,7 +11,7 @@ mean(A)/mean(B) − 1 over the pairs, with a 95 % percentile bootstrap interval 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 from deploy.experiments.configs import FAILURE_CLASSES, POLICIES, table1_row
@@ -20,7 +20,7 @@ from deploy.experiments.plan import Plan
 from deploy.experiments.report import METRICS, metric, ok_results
 from deploy.experiments.stats import PairedEstimate, holm, paired_bootstrap
 
-Metric = Literal["time_s", "area_m2"]
+Metric = Literal["time_s", "area_m2", "seen_area_m2"]
 ClaimKind = Literal["direction", "no_change", "ratio", "extra_explorers"]
 Verdict = Literal["agree", "disagree", "inconclusive"]
 
@@ -39,8 +39,8 @@ class Claim:
 
     number: int
     statement: str
-    a: tuple[int, ...]
-    b: tuple[int, ...]
+    a: tuple[int | str, ...]
+    b: tuple[int | str, ...]
     metric: Metric
     kind: ClaimKind
     value: float | None = None
@@ -226,16 +226,28 @@ class ClaimResult:
         }
 
 
-def assess(plan: Plan, records: Sequence[RunRecord]) -> list[ClaimResult]:
+def second_measures() -> tuple[Claim, ...]:
+    """The claims again, measured the other way where the paper's meaning is open: the area
+    claims by ground truth (area any scan saw) instead of the team's map, and the
+    task-score claims with TS relative to the team mean (configurations ``3r``, ``4r``,
+    ``9r``, ``10r``) instead of eq 15's TS."""
+    area = [replace(c, metric="seen_area_m2") for c in CLAIMS if c.metric == "area_m2"]
+    ts = [replace(c, a=tuple(f"{x}r" for x in c.a)) for c in CLAIMS if c.number in (9, 10, 11)]
+    return (*area, *ts)
+
+
+def assess(
+    plan: Plan, records: Sequence[RunRecord], claims: Sequence[Claim] = CLAIMS
+) -> list[ClaimResult]:
     """Every claim of §7 judged by sign and by size, with Holm over the family."""
     rows: list[tuple[Claim, PairedEstimate | None, str, str, int, int,
                      tuple[tuple[float, PairedEstimate], ...]]] = []  # fmt: skip
-    for i, claim in enumerate(CLAIMS):
+    for i, claim in enumerate(claims):
         if claim.kind == "extra_explorers":
             if not any(str(c) in {k.key for k in plan.configs} for c in claim.a):
                 rows.append((claim, None, "no TR configuration was run", "–", 0, 0, ()))
             else:
-                v, why, ours = _extra_explorers(records, claim.a)
+                v, why, ours = _extra_explorers(records, [int(c) for c in claim.a])
                 rows.append((claim, None, f"{v}: {why}", ours, 0, 0, ()))
             continue
         a, b = _present(plan, claim)
@@ -293,7 +305,9 @@ def _extra_explorers(
     return "disagree", "more than six additional explorers on average", ours
 
 
-def _present(plan: Plan, claim: Claim) -> tuple[tuple[int, ...], tuple[int, ...]]:
+def _present(
+    plan: Plan, claim: Claim
+) -> tuple[tuple[int | str, ...], tuple[int | str, ...]]:
     """The claim's configuration pairs (a[i], b[i]) of which both were part of the plan."""
     keys = {c.key for c in plan.configs}
     both = [
@@ -305,6 +319,7 @@ def _present(plan: Plan, claim: Claim) -> tuple[tuple[int, ...], tuple[int, ...]
 def paper_comparison(
     plan: Plan, records: Sequence[RunRecord], wall_time_s: float,
     results: Sequence[ClaimResult] | None = None,
+    second: Sequence[ClaimResult] | None = None,
 ) -> str:  # fmt: skip
     ok = ok_results(records)
     timed_out = sum(1 for r in ok if r.results and r.results.get("timed_out"))
@@ -357,6 +372,31 @@ def paper_comparison(
             per_density.append(
                 f"| {claim.number} | {round(100 * d)} % | {e.n} | {_ours(claim, e)} |"
             )
+    second = list(second) if second is not None else assess(plan, records, second_measures())
+    lines += [
+        "",
+        "## Second measures",
+        "",
+        "The area claims by ground truth (explorable area any robot's scans saw, reported or "
+        "not) instead of the team's map; the task-score claims with TS relative to the team "
+        "mean (configurations 3r, 4r, 9r, 10r) instead of eq 15's TS = OTES_tm.",
+        "",
+        "| # | measured as | pairs | mean A / mean B | ours [95 % CI] | sign | size | why |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in second:
+        how = ("ground-truth area" if r.claim.metric == "seen_area_m2"
+               else "TS relative to the team mean")
+        if r.est is None:
+            lines.append(f"| {r.claim.number} | {how} | – | – | {r.ours} | **{r.sign}** | | "
+                         f"{r.why} |")  # fmt: skip
+            continue
+        unit = METRICS[r.claim.metric][1]
+        means = ("–" if r.est.mean_a is None
+                 else f"{r.est.mean_a:.0f} / {r.est.mean_b:.0f} {unit}")  # fmt: skip
+        size = f"**{r.size}**" if r.size is not None else ""
+        lines.append(f"| {r.claim.number} | {how} | {r.est.n} | {means} | {r.ours} | "
+                     f"**{r.sign}** | {size} | {r.why} |")  # fmt: skip
     lines += [
         "",
         "## By obstacle density",
@@ -375,7 +415,7 @@ def paper_comparison(
     return "\n".join(lines)
 
 
-def _timed_out(records: Sequence[RunRecord], configs: Sequence[int]) -> int:
+def _timed_out(records: Sequence[RunRecord], configs: Sequence[int | str]) -> int:
     keys = {str(c) for c in configs}
     return sum(
         1
@@ -388,7 +428,7 @@ def _cfgs(claim: Claim) -> str:
     return _cfgs_of(claim.a, claim.b)
 
 
-def _cfgs_of(a: Sequence[int], b: Sequence[int]) -> str:
+def _cfgs_of(a: Sequence[int | str], b: Sequence[int | str]) -> str:
     return ", ".join(str(c) for c in (*a, *b))
 
 

@@ -212,6 +212,7 @@ def _scenario(
     policy: Policy,
     test: FailureClass,
     settings: WorldSettings,
+    task_scores: Literal["absolute", "relative"] = "absolute",
 ) -> Scenario:
     window = failure_window(settings.world_size_m, density, planners, explorers, timeout_s)
     return Scenario(
@@ -225,7 +226,8 @@ def _scenario(
         ),
         team=TeamSection(quantities={"planner": planners, "explorer": explorers}),
         run=RunSection(timeout_s=timeout_s, speed="max"),
-        feedback=FeedbackSection(tr_feedback=tr, task_score_feedback=ts, policy=policy),
+        feedback=FeedbackSection(tr_feedback=tr, task_score_feedback=ts, policy=policy,
+                                 task_scores=task_scores),
         failures=(),
         random_failures=RandomFailures(
             poor_performance=int(test == "PP"),
@@ -243,13 +245,20 @@ def density_code(density: float) -> str:
     return f"d{round(density * 100):02d}"
 
 
+#: The task-score-feedback-only rows (Table 1 column E without D): run a second time with TS
+#: relative to the team mean (configuration key ``"<row>r"``) to report beside eq 15's TS.
+RELATIVE_TS_ROWS: tuple[int, ...] = (3, 4, 9, 10)
+
+
 def table1_scenario(
-    row: Table1Row, density: float, seed: int, settings: WorldSettings = DEFAULT_SETTINGS
+    row: Table1Row, density: float, seed: int, settings: WorldSettings = DEFAULT_SETTINGS,
+    *, relative_ts: bool = False,
 ) -> Scenario:
-    """The scenario of Table 1 row ``row`` at obstacle ``density`` for ``seed``."""
+    """The scenario of Table 1 row ``row`` at obstacle ``density`` for ``seed`` (with
+    ``relative_ts``, task scores relative to the team mean instead of eq 15's TS)."""
     base = TIMEOUT_ONE_EXPLORER_S if row.explorers == 1 else TIMEOUT_THREE_EXPLORERS_S
     return _scenario(
-        name=f"table1-c{row.row:02d}-{density_code(density)}",
+        name=f"table1-c{row.row:02d}{'r' if relative_ts else ''}-{density_code(density)}",
         seed=seed,
         density=density,
         bog=row.bog_pct / 100.0,
@@ -261,6 +270,7 @@ def table1_scenario(
         policy="paper",
         test=row.test,
         settings=settings,
+        task_scores="relative" if relative_ts else "absolute",
     )
 
 

@@ -11,11 +11,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from deploy.experiments.compare import assess, baselines_comparison, paper_comparison
+from deploy.experiments.compare import (
+    assess,
+    baselines_comparison,
+    paper_comparison,
+    second_measures,
+)
 from deploy.experiments.execute import ResumeMismatch, Runner, RunRecord, execute
 from deploy.experiments.figures import write_figures
 from deploy.experiments.plan import Plan
 from deploy.experiments.report import write_runs_csv, write_summary
+from deploy.experiments.sensitivity import assess_sensitivity, sensitivity_report
 
 
 class ExperimentError(ValueError):
@@ -135,14 +141,23 @@ def write_outputs(
         hosting=hosting,
         extra={"sessions": sessions or []},
     )
+    if plan.kind == "sensitivity":
+        rows = assess_sensitivity(plan, records)
+        md = out / "sensitivity.md"
+        md.write_text(sensitivity_report(plan, rows, wall_time_s), encoding="utf-8")
+        (out / "sensitivity.json").write_text(json.dumps(rows, indent=2) + "\n",
+                                              encoding="utf-8")
+        return (csv_path, out / "summary.json", md, out / "sensitivity.json")
     figs = write_figures(plan, summary["groups"], out)
     if plan.kind == "table1":
         md = out / "paper_comparison.md"
         claims = assess(plan, records)
-        md.write_text(paper_comparison(plan, records, wall_time_s, claims), encoding="utf-8")
-        (out / "claims.json").write_text(
-            json.dumps([c.as_dict() for c in claims], indent=2) + "\n", encoding="utf-8"
-        )
+        second = assess(plan, records, second_measures())
+        md.write_text(paper_comparison(plan, records, wall_time_s, claims, second),
+                      encoding="utf-8")
+        doc = [c.as_dict() for c in claims] + [
+            {**c.as_dict(), "second_measure": True} for c in second]
+        (out / "claims.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     else:
         md = out / "comparison.md"
         md.write_text(baselines_comparison(plan, records, wall_time_s), encoding="utf-8")

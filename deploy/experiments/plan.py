@@ -13,6 +13,7 @@ from typing import Literal
 
 from deploy.experiments.configs import (
     DEFAULT_SETTINGS,
+    RELATIVE_TS_ROWS,
     TABLE1,
     BaselineConfig,
     Table1Row,
@@ -24,7 +25,7 @@ from deploy.experiments.configs import (
 from deploy.scenario import Scenario
 from deploy.toml_out import to_toml
 
-ExperimentKind = Literal["table1", "baselines"]
+ExperimentKind = Literal["table1", "baselines", "sensitivity"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,20 +84,27 @@ def table1_plan(
     rows: Sequence[int] | None = None,
     densities: Sequence[float] = (0.05, 0.10),
     settings: WorldSettings = DEFAULT_SETTINGS,
+    relative_ts: bool = True,
 ) -> Plan:
-    """Every (row, density, seed) of Table 1 (or of the ``rows`` subset)."""
+    """Every (row, density, seed) of Table 1 (or of the ``rows`` subset); with
+    ``relative_ts``, also each chosen row of :data:`RELATIVE_TS_ROWS` with task scores
+    relative to the team mean (configuration ``"<row>r"``, run ids ``c03r-…``)."""
     _check(densities, seeds)
     chosen: list[Table1Row] = (
         list(TABLE1) if rows is None else [TABLE1[r - 1] for r in _valid_rows(rows)]
     )
     infos: list[ConfigInfo] = []
     runs: list[RunSpec] = []
-    for row in chosen:
-        sc0 = table1_scenario(row, densities[0], seeds[0], settings)
+    variants = [(row, False) for row in chosen]
+    if relative_ts:
+        variants += [(row, True) for row in chosen if row.row in RELATIVE_TS_ROWS]
+    for row, rel in variants:
+        tag = "r" if rel else ""
+        sc0 = table1_scenario(row, densities[0], seeds[0], settings, relative_ts=rel)
         infos.append(
             ConfigInfo(
-                key=str(row.row),
-                label=row.label,
+                key=f"{row.row}{tag}",
+                label=f"{row.row}{tag}" + row.label[len(str(row.row)):],  # "3r: bog …"
                 planners=row.planners,
                 explorers=row.explorers,
                 timeout_s=sc0.run.timeout_s,
@@ -107,11 +115,11 @@ def table1_plan(
             for s in seeds:
                 runs.append(
                     RunSpec(
-                        run_id=f"c{row.row:02d}-{density_code(d)}-s{s}",
-                        config=str(row.row),
+                        run_id=f"c{row.row:02d}{tag}-{density_code(d)}-s{s}",
+                        config=f"{row.row}{tag}",
                         density=d,
                         seed=s,
-                        scenario=table1_scenario(row, d, s, settings),
+                        scenario=table1_scenario(row, d, s, settings, relative_ts=rel),
                     )
                 )
     return Plan("table1", tuple(infos), tuple(densities), tuple(seeds), tuple(runs), settings)

@@ -20,7 +20,8 @@ LEAD_COLUMNS: tuple[str, ...] = (
 # The metrics summarised per group: name → (results path, unit).
 METRICS: dict[str, tuple[str, str]] = {
     "time_s": ("exploration_time_s", "sim s"),
-    "area_m2": ("explored_area_m2", "m²"),
+    "area_m2": ("mapped_area_m2", "m²"),  # the team's map (the paper's "area explored")
+    "seen_area_m2": ("explored_area_m2", "m²"),  # ground truth: seen by any scan
     "explored_fraction": ("explored_fraction", ""),
     "planners_employed": ("workers_employed.planner", ""),
     "explorers_employed": ("workers_employed.explorer", ""),

@@ -134,3 +134,29 @@ def test_partial_failure_tes_below_threshold(fault: str) -> None:
     tes_t = mgr.team.monitoring.tes_threshold
     after = [a.pair("d2", "explorer") for a in mgr.assessments if a.interval >= 4]
     assert after and all(p.tes_ind < tes_t for p in after)
+
+
+@pytest.mark.parametrize("fault", ["drive", "sensor"])
+def test_without_feedback_a_failed_explorers_world_stalls_the_run(fault: str) -> None:
+    """A partly failed explorer keeps its local world; the others finish the rest and go
+    idle.  (A killed one's world, in this small world, is mostly seen by the others and
+    closes; in the Table 1 worlds it stalls too.)
+    The planner then says exploration stalled (nobody explores, nothing to give out) and
+    the manager ends it — the paper's runs without feedback end too, with less area."""
+    from agents.brains.planner import STALL_PERIODS
+
+    def ended(h: Harness) -> bool:
+        return bool(h.events("exploration_complete") or h.events("exploration_stalled"))
+
+    h, mgr = team_harness(TEAM, faults=(Fault(20.0, "d2", fault),), tr_feedback=False,
+                          task_score_feedback=False, **WORLD)  # type: ignore[arg-type]
+    h.run(1500.0, stop=ended)
+    assert not h.events("exploration_complete")
+    [stall] = h.events("exploration_stalled")
+    [planner] = h.events("planner_stalled")
+    assert "d2 holds" in planner.record.detail
+    assert stall.now >= 20.0 + STALL_PERIODS * T_M
+    assert mgr.complete  # the manager stops its feedback loop as for a completed run
+    # With feedback the same failure is repaired and the run completes instead.
+    h2, _ = run(Fault(20.0, "d2", fault), until=1500.0)
+    assert h2.events("exploration_complete") and not h2.events("exploration_stalled")

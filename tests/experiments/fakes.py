@@ -25,6 +25,7 @@ def fake_results(scenario: Scenario, seed: int) -> dict[str, Any]:
         "scenario": scenario.name,
         "seed": seed,
         "exploration_time_s": round(time_s, 3),
+        "mapped_area_m2": round(0.95 * area, 3),
         "explored_area_m2": round(area, 3),
         "explorable_area_m2": 1300.0,
         "explored_fraction": round(area / 1300.0, 6),

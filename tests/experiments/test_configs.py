@@ -123,7 +123,9 @@ def test_plan_subset_ids_and_counts() -> None:
     assert plan.runs[0].run_id == "c01-d05-s1"
     assert len({r.run_id for r in plan.runs}) == len(plan.runs)
     full = table1_plan([1, 2, 3, 4, 5])
-    assert len(full.runs) == 200
+    assert len(full.runs) == 200 + 4 * 2 * 5  # rows 3, 4, 9, 10 again with relative TS
+    assert len(table1_plan([1, 2, 3, 4, 5], relative_ts=False).runs) == 200
+    assert {c.key for c in full.configs} >= {"3r", "4r", "9r", "10r"}
     with pytest.raises(ValueError, match=r"1\.\.20"):
         table1_plan([1], rows=[0])
     with pytest.raises(ValueError, match="distinct"):

@@ -44,14 +44,15 @@ def test_outputs_from_fake_results(tmp_path: Path) -> None:
     plan = _plan()
     runner = FakeRunner()
     outcome = run_experiment(plan, tmp_path, runner, jobs=3, progress=None)
-    assert len(runner.calls) == 120 and outcome.failed == 0
+    # 20 rows × 2 densities × 3 seeds, and rows 3, 4, 9, 10 again with relative TS
+    assert len(runner.calls) == 120 + 24 and outcome.failed == 0
     for name in ("runs.csv", "summary.json", "fig3_time.png", "fig3_area.png",
                  "fig4_workers.png", "paper_comparison.md"):  # fmt: skip
         p = tmp_path / name
         assert p.is_file() and p.stat().st_size > 0, name
     assert (tmp_path / "fig3_time.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = _csv(tmp_path / "runs.csv")
-    assert len(rows) == 120
+    assert len(rows) == 144
     r0 = rows[0]
     assert (r0["run_id"], r0["config"], r0["density"], r0["seed"], r0["status"]) == (
         "c01-d05-s1", "1", "0.05", "1", "ok",
@@ -61,8 +62,8 @@ def test_outputs_from_fake_results(tmp_path: Path) -> None:
                 "failures_detected.count", "policy", "timed_out"):  # fmt: skip
         assert col in r0, col
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["wall_time_s"] >= 0 and summary["runs"]["ok"] == 120
-    assert len(summary["groups"]) == 40
+    assert summary["wall_time_s"] >= 0 and summary["runs"]["ok"] == 144
+    assert len(summary["groups"]) == 48
     g = next(g for g in summary["groups"] if g["config"] == "7" and g["density"] == 0.05)
     assert g["n"] == 3
     # fake: 350 × 0.8 × (1 + 0.05) × (1.01, 1.02, 1.03) → mean 294 × 1.02
@@ -79,8 +80,18 @@ def test_outputs_from_fake_results(tmp_path: Path) -> None:
     assert "**disagree**" in line4  # the fake adds 10 % area with TR: not "no change"
     line8 = next(ln for ln in md.splitlines() if ln.startswith("| 8 |"))
     assert "ratio 0.35" in line8 and "**agree**" in line8
+    assert "| 2 | ground-truth area |" in md and "| 9 | TS relative to the team mean |" in md
     claims = json.loads((tmp_path / "claims.json").read_text())
-    assert [c["id"] for c in claims] == [c.number for c in CLAIMS]
+    main = [c for c in claims if not c.get("second_measure")]
+    assert [c["id"] for c in main] == [c.number for c in CLAIMS]
+    second = [(c["id"], c["metric"], c["configs_a"]) for c in claims if c.get("second_measure")]
+    assert second == [(2, "seen_area_m2", [1, 2]), (4, "seen_area_m2", [7, 8]),
+                      (7, "seen_area_m2", [13, 14, 17, 18]), (10, "seen_area_m2", [3, 4]),
+                      (9, "time_s", ["3r", "4r"]), (10, "area_m2", ["3r", "4r"]),
+                      (11, "time_s", ["9r", "10r"])]  # fmt: skip
+    # the fake's team map is 0.95 of its ground truth: the same +10 % with TR either way
+    c2 = next(c for c in claims if c["id"] == 2 and c.get("second_measure"))
+    assert c2["ours"] == pytest.approx(0.1) and c2["pairs"] == 12
     c1 = claims[0]
     assert c1["paper_value"] == -0.195 and c1["ours"] == pytest.approx(-0.2)
     assert c1["sign_verdict"] == "agree" and c1["pairs"] == 12  # 2 configs × 2 × 3 seeds

@@ -200,13 +200,33 @@ def test_never_one_world_to_two_explorers(
 
 @settings(max_examples=200, deadline=None)
 @given(scenes(), st.floats(0.05, 1.5))
-def test_equal_task_scores_make_uf_irrelevant(
+def test_equal_task_scores_make_relative_uf_irrelevant(
     scene: tuple[list[float], list[ExplorerState], list[bool]], ts: float
 ) -> None:
+    """The relative variant: equal scores (or one explorer) leave uf at 1."""
     areas, explorers, special = scene
     same = [replace(e, task_score=ts) for e in explorers]
-    on = assign_local_worlds(WORLDS, areas, same, AssignmentConfig(task_score_feedback=True),
-                             needs_special_drive=special)
+    rel = AssignmentConfig(task_score_feedback=True, relative_task_scores=True)
+    on = assign_local_worlds(WORLDS, areas, same, rel, needs_special_drive=special)
     off = assign_local_worlds(WORLDS, areas, same, AssignmentConfig(task_score_feedback=False),
                               needs_special_drive=special)
     assert on == off
+
+
+def test_absolute_task_score_changes_a_lone_explorers_choice() -> None:
+    """Eq 6 with TS = OTES_tm (the default): a lone explorer with TS < 1 prefers a smaller
+    world beside it over a larger one farther off, where uf = 1 would take the larger —
+    so task-score feedback is not a no-op with one explorer."""
+    lone = replace(A, task_score=0.5)
+    areas = [0.0] * len(WORLDS)
+    home = WORLDS.world_at(lone.cell)
+    near = min(WORLDS.neighbours[home])
+    far = max(range(len(WORLDS)), key=lambda w: abs(w - home))
+    assert far not in WORLDS.neighbours[home] and far != home
+    areas[near], areas[far] = 40.0, 60.0
+    absolute = assign_local_worlds(WORLDS, areas, [lone], AssignmentConfig(
+        cost_weight_m2_per_m=0.0))
+    relative = assign_local_worlds(WORLDS, areas, [lone], AssignmentConfig(
+        cost_weight_m2_per_m=0.0, relative_task_scores=True))
+    assert absolute.world_of(lone.name) == near  # 40 / 0.5 = 80 > 60
+    assert relative.world_of(lone.name) == far  # uf = 1: 60 > 40
