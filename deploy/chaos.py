@@ -3,7 +3,9 @@
 :func:`draw` makes each run's fault schedule (pure: a seeded generator, no clock); the
 faults go into the scenario's ``[[failures]]`` so the driver injects them at exact sim
 times with real signals — a SIGKILL, or a SIGSTOP followed by a SIGCONT ``hang_s`` later —
-and the run is as deterministic as any other.  :func:`judge` reads one run's results and
+or a real link cut: the robot alone on a host in a network namespace of its own, that
+host's link taken down and brought up again ``hang_s`` later (:mod:`deploy.netns`), and the
+run is as deterministic as any other.  :func:`judge` reads one run's results and
 says whether it did what a fault-tolerant team must: complete, or end with the clear
 ``no_manager`` result exactly when no manager-capable robot was left; lose no acknowledged
 cell; accept no stale manager; detect no failure that was not injected.
@@ -33,6 +35,10 @@ class ChaosPlan:
     def hung(self) -> tuple[str, ...]:
         return tuple(f.robot for f in self.failures if f.kind == "hang")
 
+    @property
+    def cut(self) -> tuple[str, ...]:
+        return tuple(f.robot for f in self.failures if f.kind == "cut")
+
 
 def draw(
     robots: tuple[str, ...],
@@ -41,16 +47,20 @@ def draw(
     seed: int,
     kills: int,
     hangs: int,
+    cuts: int = 0,
     window_s: tuple[float, float] = (20.0, 300.0),
     hang_s: float = 30.0,
 ) -> list[ChaosPlan]:
-    """``runs`` schedules: ``kills`` SIGKILLs and ``hangs`` SIGSTOP/SIGCONT pairs of distinct
-    robots (workers and grandmothers alike), at times uniform in ``window_s`` rounded to
-    0.5 s, from ``numpy.random.default_rng([seed, run])``."""
-    if kills < 0 or hangs < 0 or runs < 1:
-        raise ValueError(f"runs must be >= 1, kills and hangs >= 0, got {runs}, {kills}, {hangs}")
-    if kills + hangs > len(robots):
-        raise ValueError(f"{kills} kills and {hangs} hangs but only {len(robots)} robots")
+    """``runs`` schedules: ``kills`` SIGKILLs, ``hangs`` SIGSTOP/SIGCONT pairs and ``cuts``
+    link cut/heal pairs of distinct robots (workers and grandmothers alike), at times
+    uniform in ``window_s`` rounded to 0.5 s, from ``numpy.random.default_rng([seed, run])``
+    (with no cuts, the same schedules as before cuts existed)."""
+    if kills < 0 or hangs < 0 or cuts < 0 or runs < 1:
+        raise ValueError(f"runs must be >= 1, kills, hangs and cuts >= 0, got {runs}, "
+                         f"{kills}, {hangs}, {cuts}")  # fmt: skip
+    if kills + hangs + cuts > len(robots):
+        raise ValueError(f"{kills} kills, {hangs} hangs and {cuts} cuts but only "
+                         f"{len(robots)} robots")  # fmt: skip
     lo, hi = window_s
     if not 0 <= lo < hi:
         raise ValueError(f"window_s must be 0 <= lo < hi, got {window_s}")
@@ -66,6 +76,13 @@ def draw(
             else:
                 failures.append(FailureSpec(kind="hang", robot=robot, at_s=float(t)))
                 failures.append(FailureSpec(kind="resume", robot=robot, at_s=float(t) + hang_s))
+        if cuts:  # drawn after, so that adding cuts leaves the kills and hangs as they were
+            rest = [r for r in robots if r not in victims]
+            cut = [rest[j] for j in rng.permutation(len(rest))[:cuts]]
+            for robot, t in zip(cut, np.round(rng.uniform(lo, hi, size=cuts) * 2) / 2,
+                                strict=True):  # fmt: skip
+                failures.append(FailureSpec(kind="cut", robot=robot, at_s=float(t)))
+                failures.append(FailureSpec(kind="heal", robot=robot, at_s=float(t) + hang_s))
         out.append(ChaosPlan(i, seed, tuple(sorted(failures, key=lambda f: f.at_s))))
     return out
 
@@ -83,20 +100,30 @@ def judge(
         "kills": " ".join(f"{f.robot}@{f.at_s:g}" for f in plan.failures
                           if f.kind == "complete_failure"),
         "hangs": " ".join(f"{f.robot}@{f.at_s:g}" for f in plan.failures if f.kind == "hang"),
+        "cuts": " ".join(f"{f.robot}@{f.at_s:g}" for f in plan.failures if f.kind == "cut"),
     }
     if results is None:
         return {**row, "outcome": "error", "ok": False, "why": error or "the run failed"}
     h = results.get("history", {})
-    injected = set(plan.killed) | set(plan.hung)
+    injected = set(plan.killed) | set(plan.hung) | set(plan.cut)
     detected = [f for f in results.get("failures_detected", []) if f.get("kind") == "CF"]
     false_cf = sum(1 for f in detected if f["robot"] not in injected)
     timed = [f for f in results.get("failures_injected", [])
              if f.get("kind") == "CF" and f.get("detect_ms") is not None]  # fmt: skip
-    detect_ms = [f["detect_ms"] for f in timed if f["robot"] not in managers]
+    detect_ms = [f["detect_ms"] for f in timed
+                 if f["robot"] not in managers and f.get("signal") != "cut"]  # fmt: skip
     takeover_ms = [f["detect_ms"] for f in timed if f["robot"] in managers]
+    cut_ms = [f["detect_ms"] for f in timed
+              if f["robot"] not in managers and f.get("signal") == "cut"]  # fmt: skip
+    rejoin_ms = [f["rejoin_ms"] for f in results.get("failures_injected", [])
+                 if f.get("kind") == "heal" and f.get("rejoin_ms") is not None]  # fmt: skip
+    unhealed = [f["robot"] for f in results.get("failures_injected", [])
+                if f.get("kind") == "heal" and f.get("rejoin_ms") is None]  # fmt: skip
     # A hung grandmother is gone too (and once fenced, never appointed again), so a plan
-    # that kills or hangs every one of them leaves the team without a manager.
-    no_capable_left = bool(managers) and set(managers) <= set(plan.killed) | set(plan.hung)
+    # that kills, hangs or cuts off every one of them leaves the team without a manager.
+    # (a cut one steps down when its link heals and, like a hung one, stands by no more)
+    no_capable_left = bool(managers) and set(managers) <= (
+        set(plan.killed) | set(plan.hung) | set(plan.cut))
     outcome = results.get("outcome", "complete" if not results.get("timed_out") else "timeout")
     why: list[str] = []
     if outcome == "no_manager" and not no_capable_left:
@@ -115,6 +142,8 @@ def judge(
         why.append(f"split brain: {h['split_brain']}")
     if false_cf:
         why.append(f"{false_cf} false complete failure(s)")
+    if unhealed:
+        why.append(f"not back within 15 s of the heal: {', '.join(unhealed)}")
     return {
         **row,
         "outcome": outcome,
@@ -129,6 +158,8 @@ def judge(
         "false_cf": false_cf,
         "detect_ms": detect_ms,  # a worker's fault → the manager's CF (wall ms)
         "takeover_ms": takeover_ms,  # a grandmother's fault → its standby's takeover
+        "partition_cf_ms": cut_ms,  # a worker's link cut → the manager's CF
+        "rejoin_ms": rejoin_ms,  # a healed link → readmitted (or the old manager stepped down)
         "takeovers": len(results.get("takeovers", [])),
         "reallocations": results.get("reallocations"),
     }

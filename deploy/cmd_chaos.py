@@ -15,6 +15,7 @@ from agents.coordination.team import managing_robots
 from deploy.argtypes import CliError
 from deploy.chaos import draw, judge, with_failures
 from deploy.driver import RunError, RunOptions, run_sync
+from deploy.netns import unavailable
 from deploy.scenario import ScenarioError, default_scenario, load_scenario, resolve_team
 
 
@@ -22,9 +23,12 @@ def register(sub: Any, bench_sub: Any) -> None:
     del bench_sub
     p = sub.add_parser(
         "chaos",
-        help="runs with random kills and hangs of workers and managers; a table of what held",
+        help="runs with random kills, hangs and link cuts of workers and managers; a table "
+        "of what held",
         description="Run SCENARIO (default: the embedded one, its own failures dropped) "
-        "--runs times, each with --kills SIGKILLs and --hangs SIGSTOP/SIGCONT pairs of "
+        "--runs times, each with --kills SIGKILLs, --hangs SIGSTOP/SIGCONT pairs and --cuts "
+        "link cut/heal pairs (the robot alone on a host in a network namespace of its own, "
+        "its link taken down, up again --hold sim s later; needs root and `ip`) of "
         "distinct robots — workers and grandmothers alike — at sim times drawn from --seed. "
         "Writes OUT/chaos.csv, OUT/summary.json and OUT/latencies.png, prints a table, and "
         "exits 1 if a run went wrong (it may end without a manager only when every "
@@ -37,9 +41,12 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--kills", type=int, default=2, help="SIGKILLs per run (default 2)")
     p.add_argument("--hangs", type=int, default=1, help="SIGSTOP/SIGCONT pairs per run (default 1)")
     p.add_argument("--cuts", type=int, default=0,
-                   help="link cuts per run (need network namespaces: not built; 0)")  # fmt: skip
+                   help="link cut/heal pairs per run (default 0; need root and `ip`)")
     p.add_argument("--window", type=float, nargs=2, default=(20.0, 300.0), metavar=("LO", "HI"),
                    help="sim seconds within which faults strike (default 20 300)")  # fmt: skip
+    p.add_argument("--hold", type=float, default=30.0, metavar="S",
+                   help="sim seconds a hang or a cut lasts before SIGCONT or the heal "
+                   "(default 30)")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true", help="no line per run")
     p.set_defaults(func=cmd_chaos)
@@ -47,7 +54,11 @@ def register(sub: Any, bench_sub: Any) -> None:
 
 def cmd_chaos(args: argparse.Namespace) -> int:
     if args.cuts:
-        raise CliError("--cuts: link cuts need network namespaces, which are not built yet")
+        why = unavailable()
+        if why is not None:
+            raise CliError(f"--cuts: link cuts need network namespaces: {why}")
+    if not args.hold > 0:
+        raise CliError(f"--hold must be > 0 sim seconds, got {args.hold}")
     if args.runs < 1:
         raise CliError(f"--runs must be >= 1, got {args.runs}")
     try:
@@ -60,7 +71,8 @@ def cmd_chaos(args: argparse.Namespace) -> int:
     try:
         _, team = resolve_team(scenario, base, out)
         plans = draw(tuple(r.name for r in team.robots), runs=args.runs, seed=args.seed,
-                     kills=args.kills, hangs=args.hangs, window_s=tuple(args.window))  # fmt: skip
+                     kills=args.kills, hangs=args.hangs, cuts=args.cuts,
+                     window_s=tuple(args.window), hang_s=args.hold)  # fmt: skip
     except (ScenarioError, ValueError) as exc:
         raise CliError(str(exc)) from exc
     managers = managing_robots(team)
@@ -81,12 +93,13 @@ def cmd_chaos(args: argparse.Namespace) -> int:
         if not args.quiet:
             mark = "ok  " if row["ok"] else "FAIL"
             print(f"{mark} run {plan.run:3d}  {row['outcome']:<10} kills {row['kills'] or '-'}"
-                  f"  hangs {row['hangs'] or '-'}  {row['why']}", flush=True)  # fmt: skip
+                  f"  hangs {row['hangs'] or '-'}  cuts {row['cuts'] or '-'}  {row['why']}",
+                  flush=True)  # fmt: skip
     wall = time.monotonic() - t0
     _write(out, rows, args, wall)
     bad = [r for r in rows if not r["ok"]]
     print(f"chaos: {len(rows) - len(bad)} of {len(rows)} runs held ({args.kills} kills, "
-          f"{args.hangs} hangs each; {wall:.0f} s); {out / 'chaos.csv'}")  # fmt: skip
+          f"{args.hangs} hangs, {args.cuts} cuts each; {wall:.0f} s); {out / 'chaos.csv'}")
     return 1 if bad else 0
 
 
@@ -99,11 +112,14 @@ def _write(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, wall
             w.writerow({k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()})
     detect = [x for r in rows for x in r.get("detect_ms") or []]
     takeover = [x for r in rows for x in r.get("takeover_ms") or []]
+    cut = [x for r in rows for x in r.get("partition_cf_ms") or []]
+    rejoin = [x for r in rows for x in r.get("rejoin_ms") or []]
     summary = {
         "runs": len(rows),
         "held": sum(1 for r in rows if r["ok"]),
         "kills_per_run": args.kills,
         "hangs_per_run": args.hangs,
+        "cuts_per_run": args.cuts,
         "seed": args.seed,
         "wall_s": round(wall, 1),
         # cells lost where a manager was left (with none left, nobody holds the map)
@@ -113,6 +129,8 @@ def _write(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, wall
         "false_cf": sum(r.get("false_cf") or 0 for r in rows),
         "detect_ms_max": max(detect, default=None),
         "takeover_ms_max": max(takeover, default=None),
+        "partition_cf_ms_max": max(cut, default=None),
+        "rejoin_ms_max": max(rejoin, default=None),
         "outcomes": {o: sum(1 for r in rows if r["outcome"] == o)
                      for o in sorted({r["outcome"] for r in rows})},
     }
@@ -124,9 +142,10 @@ def _write(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, wall
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6, 3.5))
-        labels = ["worker fault → CF", "manager fault → takeover"]
-        ax.hist([detect, takeover], bins=20, label=labels)
-        ax.set_xlabel("wall ms from the signal")
+        labels = ["worker fault → CF", "manager fault → takeover", "worker cut → CF",
+                  "heal → back"]
+        ax.hist([detect, takeover, cut, rejoin], bins=20, label=labels)
+        ax.set_xlabel("wall ms from the signal, cut or heal")
         ax.set_ylabel("faults")
         ax.set_title(f"chaos: {len(rows)} runs")
         ax.legend()

@@ -36,6 +36,7 @@ import numpy as np
 
 from deploy.history import check_run
 from deploy.launcher import DeployError, Deployment, DeployOptions
+from deploy.netns import Hosts, NetnsError, unavailable
 from deploy.operator import complete_failure_of, takeover_from
 from deploy.scenario import (
     Failure,
@@ -45,7 +46,7 @@ from deploy.scenario import (
     draw_failures,
     resolve_team,
 )
-from protocol.messages import Fault, Message, WorldControl, WorldStatus
+from protocol.messages import Event, Fault, Message, WorldControl, WorldStatus
 from worldsim.files import load_world, save_world
 from worldsim.generate import generate_world
 from worldsim.world import World
@@ -71,6 +72,8 @@ class RunOptions:
     # Run beside the driver once the team is up (benches and chaos inject faults of their
     # own); when it returns, the run is finished.
     during: Callable[[Deployment], Awaitable[None]] | None = None
+    hosts: Hosts | None = None  # robots on hosts in network namespaces (deploy.netns)
+    placement: tuple[tuple[str, str], ...] = ()  # robot → host
 
 
 def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
@@ -98,6 +101,17 @@ class _Driver:
     injected: list[dict[str, Any]] = field(default_factory=list)
     resumes: dict[float, WorldControl] = field(default_factory=dict)
 
+    def _hosts(self) -> Hosts:
+        if self.d.options.hosts is None:
+            raise RunError("a cut needs hosts in network namespaces (none were made)")
+        return self.d.options.hosts
+
+    def _host_of(self, robot: str) -> str:
+        host = dict(self.d.options.placement).get(robot, "a")
+        if host == "a":
+            raise RunError(f"{robot} is on host a (with the world): cut a robot on its own host")
+        return host
+
     def on_status(self, msg: Message) -> None:
         if isinstance(msg, WorldStatus):
             self.status.put_nowait(msg)
@@ -112,13 +126,16 @@ class _Driver:
         due = [f for f in self.failures if abs(f.at_s - bp) < 1e-6]
         faults: list[Fault] = []
         for f in due:
-            if f.kind in ("complete_failure", "hang"):
+            if f.kind in ("complete_failure", "hang", "cut"):
                 sig = signal.SIGKILL if f.kind == "complete_failure" else signal.SIGSTOP
                 t0 = time.time()
                 manager = self.d.manager
                 try:
-                    self.d.signal(f.robot, sig)
-                except DeployError as exc:
+                    if f.kind == "cut":
+                        self._hosts().cut(self._host_of(f.robot))
+                    else:
+                        self.d.signal(f.robot, sig)
+                except (DeployError, NetnsError) as exc:
                     raise RunError(f"failures: {f.kind} of {f.robot}: {exc}") from None
                 if f.robot == manager:
                     seen = await self._takeover_after(f.robot)
@@ -128,17 +145,31 @@ class _Driver:
                         seen = True
                     except TimeoutError:
                         raise RunError(
-                            f"the manager never saw {f.robot} fail after {sig.name}"
+                            f"the manager never saw {f.robot} fail after "
+                            f"{'its link was cut' if f.kind == 'cut' else sig.name}"
                         ) from None
                 self.injected.append(
                     {
                         "robot": f.robot,
                         "kind": "CF",
-                        "signal": sig.name,
+                        "signal": "cut" if f.kind == "cut" else sig.name,
                         "sim_time_s": bp,
                         "detect_ms": round((time.time() - t0) * 1000, 1) if seen else None,
                     }
                 )
+            elif f.kind == "heal":
+                t0 = time.time()
+                try:
+                    self._hosts().heal(self._host_of(f.robot))
+                except NetnsError as exc:
+                    raise RunError(f"failures: heal of {f.robot}: {exc}") from None
+                try:  # back: readmitted as a spare, or (an old manager) stepped down
+                    await self.d.wait_event(_back(f.robot), within=15.0)
+                    rejoin: float | None = round((time.time() - t0) * 1000, 1)
+                except TimeoutError:
+                    rejoin = None
+                self.injected.append({"robot": f.robot, "kind": "heal", "sim_time_s": bp,
+                                      "rejoin_ms": rejoin})  # fmt: skip
             elif f.kind == "resume":
                 try:
                     self.d.signal(f.robot, signal.SIGCONT)
@@ -207,6 +238,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
     )
     scenario_json = out / "scenario.json"
     scenario_json.write_text(resolved.to_json() + "\n", encoding="utf-8")
+    hosts, placement, made = _hosts_for_cuts(opts, failures)
     options = DeployOptions(
         run_dir=out,
         team_path=team_path,
@@ -216,7 +248,57 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         scan_cache=opts.scan_cache,
         drop_mail=opts.drop_mail,
         seed=opts.seed,
+        hosts=hosts,
+        placement=placement,
     )
+    try:
+        results, setup_s, wall_run, injected = await _deployed(opts, options, failures, team,
+                                                               t_setup)  # fmt: skip
+    finally:
+        if made and hosts is not None:
+            hosts.close()
+    results = collect_results(out, world, team, resolved, injected, setup_s, wall_run)
+    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    if opts.draw_map:
+        try:
+            render_map(out, world, results)
+        except Exception as exc:  # a picture must never lose the results
+            print(f"warning: map.png not written: {exc}", file=sys.stderr)
+    return results
+
+
+def _back(robot: str) -> Callable[[Event], bool]:
+    """A healed robot is back: readmitted as a spare, or (an old manager) stepped down."""
+    return lambda e: e.robot == robot and e.event in ("readmitted", "step_down")
+
+
+def _hosts_for_cuts(
+    opts: RunOptions, failures: tuple[Failure, ...]
+) -> tuple[Hosts | None, tuple[tuple[str, str], ...], bool]:
+    """The hosts a run's link cuts need: each robot to be cut alone on a host of its own
+    (made here, unless the caller brought hosts and a placement).  Returns the hosts, the
+    placement and whether they were made here (and so are removed after the run)."""
+    cut = sorted({f.robot for f in failures if f.kind in ("cut", "heal")})
+    if opts.hosts is not None or not cut:
+        return opts.hosts, opts.placement, False
+    if opts.hosting != "processes":
+        raise RunError("link cuts need --hosting processes (hosts are network namespaces)")
+    why = unavailable()
+    if why is not None:
+        raise RunError(f"link cuts need hosts in network namespaces: {why}")
+    names = [f"b{i}" for i in range(1, len(cut) + 1)]
+    try:
+        hosts = Hosts.create(names)
+    except (NetnsError, ValueError) as exc:
+        raise RunError(f"could not make hosts for the link cuts: {exc}") from None
+    return hosts, tuple(zip(cut, names, strict=True)), True
+
+
+async def _deployed(
+    opts: RunOptions, options: DeployOptions, failures: tuple[Failure, ...], team: Any,
+    t_setup: float,
+) -> tuple[None, float, float, list[dict[str, Any]]]:  # fmt: skip
+    out = opts.out
     wall_run = 0.0
     async with Deployment(options) as d:
         setup_s = time.monotonic() - t_setup
@@ -253,14 +335,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
             await asyncio.gather(side, return_exceptions=True)
         if opts.hosting == "processes":
             await asyncio.sleep(0.2)  # the manager process's last events reach its file
-    results = collect_results(out, world, team, resolved, driver.injected, setup_s, wall_run)
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
-    if opts.draw_map:
-        try:
-            render_map(out, world, results)
-        except Exception as exc:  # a picture must never lose the results
-            print(f"warning: map.png not written: {exc}", file=sys.stderr)
-    return results
+    return None, setup_s, wall_run, driver.injected
 
 
 async def _beside(d: Deployment, during: Callable[[Deployment], Awaitable[None]]) -> None:

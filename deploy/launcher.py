@@ -33,6 +33,7 @@ import zenoh
 
 from agents.coordination.team import TeamConfig, default_team_path, load_team
 from deploy.agent import AgentOptions, build
+from deploy.netns import Hosts
 from deploy.operator import Operator
 from protocol.keys import Keys
 from protocol.messages import Event, HealthTable, Message
@@ -62,10 +63,22 @@ class DeployOptions:
     scan_cache: Path | None = None  # the world keeps built scan tables here
     drop_mail: float = 0.0  # test hook: every robot loses this share of its mail at sending
     seed: int = 0  # seeds the drop draw
+    # Hosts as network namespaces (deploy.netns): robot → host name; unplaced robots, the
+    # world and the base station run on host "a" (here).  Each host gets its own router.
+    hosts: Hosts | None = None
+    placement: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.hosting not in ("processes", "tasks"):
             raise ValueError(f"hosting must be 'processes' or 'tasks', got {self.hosting!r}")
+        if self.placement and self.hosts is None:
+            raise ValueError("placement needs hosts (deploy.netns.Hosts)")
+        if self.hosts is not None and self.hosting != "processes":
+            raise ValueError("hosts in network namespaces need hosting='processes'")
+        for robot, host in self.placement:
+            if self.hosts is not None and host not in self.hosts.names:
+                raise ValueError(f"placement: {robot} on unknown host {host!r} "
+                                 f"(hosts: {', '.join(self.hosts.names)})")
 
 
 def free_port() -> int:
@@ -198,12 +211,13 @@ class Deployment:
         if opts.hosting == "tasks":
             await self._start_router_here()
         else:
-            self._spawn(
-                "router",
-                "router",
-                "router",
-                [sys.executable, "-m", "deploy.router", "--listen", self.endpoint],
-            )
+            cmd = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint]
+            if opts.hosts is not None:  # reachable from every other host, links leased
+                for h in opts.hosts.hosts.values():
+                    if h.netns is not None:
+                        cmd += ["--listen", f"tcp/{h.address}:{port}"]
+                cmd += ["--lease-ms", str(opts.lease_ms)]
+            self._spawn("router", "router", "router", cmd)
         deadline = time.monotonic() + 10
         while not port_open(port):
             if self.children["router"].poll() is not None or time.monotonic() > deadline:
@@ -211,6 +225,10 @@ class Deployment:
                     f"router did not start on {self.endpoint}: see {self._log('router')}"
                 )
             await asyncio.sleep(0.05)
+        endpoints = {"a": self.endpoint}
+        if opts.hosts is not None:
+            endpoints.update(await self._start_host_routers(opts.hosts, port))
+        where = dict(opts.placement)
 
         common = AgentOptions(
             robot="",
@@ -253,7 +271,10 @@ class Deployment:
             if opts.hosting == "tasks":
                 self._start_task(tier, role, agent)
             else:
-                self._spawn(agent.robot, tier, role, agent_command(agent))
+                host = where.get(agent.robot, "a")
+                agent = replace(agent, connect=(endpoints[host],))
+                prefix = opts.hosts[host].prefix() if opts.hosts is not None else []
+                self._spawn(agent.robot, tier, role, [*prefix, *agent_command(agent)])
         self.write_agents_json()
 
         # Only now, with every child started, open our own session.
@@ -261,6 +282,29 @@ class Deployment:
         self.link.on_event = self._on_event
         await self.link.open()
         await self.wait_ready()
+
+    async def _start_host_routers(self, hosts: Hosts, port_a: int) -> dict[str, str]:
+        """One router per other host, in its namespace, linked to host a's router."""
+        out: dict[str, str] = {}
+        for h in hosts.hosts.values():
+            if h.netns is None:
+                continue
+            port = free_port()  # any port is free in a namespace of our own
+            out[h.name] = f"tcp/127.0.0.1:{port}"
+            name = f"router-{h.name}"
+            self._spawn(name, "router", "router", [
+                *h.prefix(), sys.executable, "-m", "deploy.router", "--listen", out[h.name],
+                "--connect", f"tcp/{h.address}:{port_a}",
+                "--lease-ms", str(self.options.lease_ms)])  # fmt: skip
+            probe = [*h.prefix(), "bash", "-c", f"exec 3<>/dev/tcp/127.0.0.1/{port}"]
+            deadline = time.monotonic() + 10
+            while (await asyncio.to_thread(subprocess.run, probe, capture_output=True,
+                                           check=False)).returncode != 0:
+                if self.children[name].poll() is not None or time.monotonic() > deadline:
+                    raise DeployError(f"router of host {h.name} did not start on "
+                                      f"{out[h.name]}: see {self._log(name)}")  # fmt: skip
+                await asyncio.sleep(0.05)
+        return out
 
     # --- hosting tasks -------------------------------------------------------------------------
     async def _start_router_here(self) -> None:
@@ -385,6 +429,7 @@ class Deployment:
             [c for c in self.children.values() if c.tier == "grandmother" or c.name == "base"],
             [c for c in self.children.values() if c.tier in ("mother", "daughter")],
             [c for c in self.children.values() if c.name == "world"],
+            [c for c in self.children.values() if c.tier == "router" and c.name != "router"],
             [c for c in self.children.values() if c.name == "router"],
         ]
         for group in groups:

@@ -22,13 +22,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--connect", action="append", default=[], help="another router's endpoint, repeatable"
     )
+    parser.add_argument(
+        "--lease-ms", type=int, default=None, metavar="MS",
+        help="lease of this router's links (Zenoh's default 10 s if not given): a router "
+        "linked to another notices a cut link after about this long",
+    )
     args = parser.parse_args(argv)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     zenoh.init_log_from_env_or("warn")
     session = zenoh.open(
-        zenoh_config("router", connect=tuple(args.connect), listen=tuple(args.listen))
+        zenoh_config("router", connect=tuple(args.connect), listen=tuple(args.listen),
+                     lease_ms=args.lease_ms)
     )
     try:
         print(f"router listening on {', '.join(args.listen)}", flush=True)

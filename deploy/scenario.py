@@ -46,8 +46,10 @@ Shape (TOML, validated by pydantic; an error names the file and the field path):
     robot = "d3"
     at_s = 900
     # kind = "hang" is a real SIGSTOP (--hosting processes): pulses stop, the token goes
-    # after the lease; kind = "resume" a SIGCONT of a hung robot.  Any of them may name a
-    # grandmother: its standby takes over (and a resumed old manager steps down).
+    # after the lease; kind = "resume" a SIGCONT of a hung robot.  kind = "cut" puts the
+    # robot on a host of its own (a network namespace with its own router; root and `ip`)
+    # and takes that host's link down; kind = "heal" brings it up again.  Any of them may
+    # name a grandmother: its standby takes over (and the old manager, back, steps down).
 
     [random_failures]               # drawn from the seed among the first explorers
     poor_performance = 0
@@ -119,7 +121,8 @@ class FeedbackSection(_Strict):
 
 
 class FailureSpec(_Strict):
-    kind: Literal["poor_performance", "partial_failure", "complete_failure", "hang", "resume"]
+    kind: Literal["poor_performance", "partial_failure", "complete_failure", "hang", "resume",
+                  "cut", "heal"]
     robot: str
     at_s: Annotated[float, Field(ge=0, allow_inf_nan=False)]
     factor: Annotated[float, Field(gt=0, le=1)] = 0.3
@@ -186,7 +189,7 @@ def default_scenario() -> Scenario:
 class Failure:
     """One scheduled failure at sim time ``at_s``."""
 
-    kind: str  # poor_performance | partial_failure | complete_failure | hang | resume
+    kind: str  # poor_performance | partial_failure | complete_failure | hang | resume | cut | heal
     robot: str
     at_s: float
     factor: float = 1.0
@@ -195,7 +198,8 @@ class Failure:
     @property
     def short(self) -> str:
         return {"poor_performance": "PP", "partial_failure": "PF", "complete_failure": "CF",
-                "hang": "CF", "resume": "resume"}[self.kind]  # fmt: skip
+                "hang": "CF", "resume": "resume", "cut": "CF",
+                "heal": "heal"}[self.kind]  # fmt: skip
 
 
 def resolve_team(

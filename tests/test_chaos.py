@@ -27,6 +27,20 @@ def test_draw_is_seeded_distinct_and_pairs_each_hang_with_a_resume() -> None:
         draw(ROBOTS, runs=1, seed=1, kills=5, hangs=2)
 
 
+def test_cuts_pair_with_heals_on_other_victims_and_leave_kills_and_hangs_as_drawn() -> None:
+    without = draw(ROBOTS, runs=2, seed=7, kills=2, hangs=1, window_s=(10, 100), hang_s=30)
+    with_cuts = draw(ROBOTS, runs=2, seed=7, kills=2, hangs=1, cuts=2, window_s=(10, 100),
+                     hang_s=30)  # fmt: skip
+    for a, b in zip(without, with_cuts, strict=True):
+        assert [f for f in b.failures if f.kind not in ("cut", "heal")] == list(a.failures)
+        assert len(b.cut) == 2 and not set(b.cut) & (set(b.killed) | set(b.hung))
+        for c in (f for f in b.failures if f.kind == "cut"):
+            [heal] = [f for f in b.failures if f.kind == "heal" and f.robot == c.robot]
+            assert heal.at_s == c.at_s + 30
+    with pytest.raises(ValueError, match="2 cuts but only 6 robots"):
+        draw(ROBOTS, runs=1, seed=1, kills=3, hangs=2, cuts=2)
+
+
 def plan(*kills: str) -> ChaosPlan:
     return ChaosPlan(0, 1, tuple(FailureSpec(kind="complete_failure", robot=r, at_s=50.0)
                                  for r in kills))  # fmt: skip
