@@ -54,6 +54,7 @@ class AgentOptions:
     history: Path | None = None  # robots: append their history to DIR/<robot>.jsonl
     drop_mail: float = 0.0  # test hook: the share of mail this agent loses at sending
     seed: int = 0  # seeds the drop hook's generator (with the robot's name)
+    rejections: Path | None = None  # write DIR/<agent>.rejected.json (counters) when leaving
 
 
 def configure_logging(name: str, level: str) -> None:
@@ -75,6 +76,8 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
         lease_ms=options.lease_ms,
         zenoh_cfg=options.zenoh_cfg,
         exit_with_parent=options.exit_with_parent,
+        rejections_file=(options.rejections / f"{options.robot}.rejected.json"
+                         if options.rejections is not None else None),
     )
     role: Role
     if options.robot == "base":
@@ -229,6 +232,9 @@ def register_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument("--history", type=Path, metavar="DIR",
                    help="robots: append acknowledgements, accepted manager epochs and fenced "
                    "mail to DIR/<robot>.jsonl (what a fault checker reads)")  # fmt: skip
+    p.add_argument("--rejections", type=Path, metavar="DIR",
+                   help="when leaving, write what this agent rejected (by reason and by key) "
+                   "to DIR/<agent>.rejected.json")  # fmt: skip
     p.add_argument("--drop-mail", type=share, default=0.0, metavar="P",
                    help="test hook: lose this share of the agent's mail at sending (the "
                    "superstep protocol recovers it)")  # fmt: skip
@@ -258,6 +264,7 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
         brain_thread=not args.brain_inline,
         scan_cache=args.scan_cache,
         history=args.history,
+        rejections=args.rejections,
         drop_mail=args.drop_mail,
         seed=args.seed,
     )

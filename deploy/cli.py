@@ -26,6 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_experiment",  # experiment table1, experiment baselines
     "deploy.cmd_failover",  # bench failover
     "deploy.cmd_chaos",  # chaos
+    "deploy.cmd_fuzz",  # bench fuzz
 )
 
 

@@ -240,6 +240,7 @@ class Deployment:
             lease_ms=opts.lease_ms,
             exit_with_parent=os.getpid(),
             seed=opts.seed,
+            rejections=run / "history",
         )
         robot = replace(common, history=run / "history", drop_mail=opts.drop_mail)
         plan: list[tuple[str, str, AgentOptions]] = [
@@ -493,7 +494,8 @@ def agent_command(agent: AgentOptions) -> list[str]:
         cmd += ["--drop-mail", repr(agent.drop_mail), "--seed", str(agent.seed)]
     for flag, value in (("--events", agent.events), ("--scenario", agent.scenario),
                         ("--out", agent.out_dir), ("--scan-cache", agent.scan_cache),
-                        ("--history", agent.history)):  # fmt: skip
+                        ("--history", agent.history),
+                        ("--rejections", agent.rejections)):  # fmt: skip
         if value is not None:
             cmd += [flag, str(value)]
     return cmd

@@ -56,27 +56,30 @@ def decode(payload: bytes, *, team: str, key: str = "", key_sender: str | None =
     sender = key_sender or "?"
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise RemoteProtocolError(
-            f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}", key=key, sender=sender
+            f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}", key=key, sender=sender,
+            code="oversize",
         )
     try:
         body = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types on garbage
         raise RemoteProtocolError(
-            f"not msgpack: {type(exc).__name__}", key=key, sender=sender
+            f"not msgpack: {type(exc).__name__}", key=key, sender=sender, code="not_msgpack"
         ) from None
     if not isinstance(body, dict):
-        raise RemoteProtocolError("payload is not a map", key=key, sender=sender)
+        raise RemoteProtocolError("payload is not a map", key=key, sender=sender, code="not_map")
     claimed = body.get("sender")
     if isinstance(claimed, str):
         sender = claimed if key_sender in (None, claimed) else f"{key_sender}(claims {claimed})"
     version = body.pop("v", None)
     if version != SCHEMA_VERSION:
         raise RemoteProtocolError(
-            f"schema version {version!r}, expected {SCHEMA_VERSION}", key=key, sender=sender
+            f"schema version {version!r}, expected {SCHEMA_VERSION}", key=key, sender=sender,
+            code="schema_version",
         )
     their_team = body.pop("team", None)
     if their_team != team:
-        raise RemoteProtocolError(f"team {their_team!r}, expected {team!r}", key=key, sender=sender)
+        raise RemoteProtocolError(f"team {their_team!r}, expected {team!r}", key=key, sender=sender,
+                                  code="other_team")
     try:
         message = MESSAGE_ADAPTER.validate_python(body)
     except ValidationError as exc:
@@ -86,10 +89,12 @@ def decode(payload: bytes, *, team: str, key: str = "", key_sender: str | None =
             f"invalid {body.get('kind', '?')!s:.32}: {where}: {first.get('msg', '')}",
             key=key,
             sender=sender,
+            code="invalid",
         ) from None
     if key_sender is not None and key_sender not in _ROLE_SENDERS and message.sender != key_sender:
         raise RemoteProtocolError(
-            f"sender {message.sender!r} does not match key", key=key, sender=sender
+            f"sender {message.sender!r} does not match key", key=key, sender=sender,
+            code="sender_mismatch",
         )
     return message
 

@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -43,6 +43,7 @@ class Pulse(_Message):
     seq: Count
     sim_time: SimTime
     term: Term | None = None
+    incarnation: Count = 0  # the sender process's start (ns); (incarnation, seq) only grows
 
 
 class Status(_Message):
@@ -54,6 +55,8 @@ class Status(_Message):
     sim_time: SimTime
     tasks: tuple[Name, ...] = ()
     rejected: Count = 0
+    rejected_by: dict[Annotated[str, Field(max_length=32)], Count] = Field(
+        default_factory=dict, max_length=32)  # by reason (protocol.errors.REJECT_CODES)
 
 
 class Command(_Message):
@@ -116,6 +119,7 @@ class HealthEntry(BaseModel):
     role: Annotated[str, Field(max_length=64)] = ""
     last_pulse_age_s: Annotated[float, Field(ge=-1.0)] = -1.0
     rejected: Count = 0
+    rejected_by: dict[str, Count] = Field(default_factory=dict)  # by reason
 
 
 class HealthTable(_Message):

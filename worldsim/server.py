@@ -179,7 +179,8 @@ class SteppedWorld:
         name = message.sender
         if name not in self.sched.slots:
             self._refuse(name, "done", "not a participant of this world")
-            raise RemoteProtocolError("not a participant of this world", key=key, sender=name)
+            raise RemoteProtocolError("not a participant of this world", key=key, sender=name,
+                                      code="not_participant")
         if message.step == -1:
             self.sched.ready(name)
         elif message.step == self.step and name in self.sched.waiting:
@@ -260,10 +261,10 @@ class SteppedWorld:
     # --- the loop ----------------------------------------------------------------------------
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
-        rt.subscribe(rt.keys.all_acts, self.on_done)
-        rt.subscribe(rt.keys.world_control, self.on_control)
-        rt.subscribe(rt.keys.events, self.on_event)
-        rt.subscribe(rt.keys.handover, self.on_handover)
+        rt.subscribe(rt.keys.all_acts, self.on_done, (Done,))
+        rt.subscribe(rt.keys.world_control, self.on_control, (WorldControl,))
+        rt.subscribe(rt.keys.events, self.on_event, (Event,))
+        rt.subscribe(rt.keys.handover, self.on_handover, (Handover,))
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
         for name in self.sched.slots:
             rt.declare(rt.keys.obs(name))  # see Runtime.declare

@@ -50,7 +50,7 @@ class BaseStation:
         log.info("manager by capability: %s (standing by: %s)", self.manager,
                  ", ".join(self.standbys) or "none")  # fmt: skip
         for name in (self.manager, *self.standbys):
-            rt.subscribe(rt.keys.ack(name), self.on_ack)
+            rt.subscribe(rt.keys.ack(name), self.on_ack, (HandoverAck,))
         seq = 0
         manager_acked_at: float | None = None
         loop = asyncio.get_running_loop()

@@ -128,6 +128,7 @@ class Manager:
     readmitted: set[str] = field(default_factory=set)
     roles: dict[str, str] = field(default_factory=dict)
     reported_rejects: dict[str, int] = field(default_factory=dict)
+    reported_reasons: dict[str, dict[str, int]] = field(default_factory=dict)
     log: list[ReplicaEntry] = field(default_factory=list)
     progress: ReplicaProgress = field(default_factory=ReplicaProgress)
     acked: dict[str, list[np.ndarray]] = field(default_factory=dict)
@@ -150,7 +151,7 @@ class Manager:
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
-        rt.subscribe(rt.keys.handover, self.on_handover)
+        rt.subscribe(rt.keys.handover, self.on_handover, (Handover,))
         rt.serve_queries(rt.keys.status, self.on_status_query)
         rt.serve_queries(rt.keys.replica(rt.name), self.on_replicate)
         await self._handed.wait()
@@ -159,11 +160,11 @@ class Manager:
         if self.active:
             rt.term = self.failover.term
             self.record(HealthEvent(rt.name, "manager", "handover", self.clock(), rt.sim_time))
-        rt.subscribe(rt.keys.all_pulses, self.on_pulse)
+        rt.subscribe(rt.keys.all_pulses, self.on_pulse, (Pulse,))
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
-        rt.subscribe(rt.keys.all_reports, self.on_report)
-        rt.subscribe(rt.keys.events, self.on_event)
-        rt.subscribe(rt.keys.world_status, self.on_world_status)
+        rt.subscribe(rt.keys.all_reports, self.on_report, (Status,))
+        rt.subscribe(rt.keys.events, self.on_event, (Event,))
+        rt.subscribe(rt.keys.world_status, self.on_world_status, (WorldStatus,))
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._check_loop(rt))
@@ -370,7 +371,8 @@ class Manager:
         assert rt is not None
         msg = rt.decode(key, payload)
         if not isinstance(msg, Replicate) or msg.manager != msg.sender:
-            raise RemoteProtocolError("not a replicate from its manager", key=key, sender="?")
+            raise RemoteProtocolError("not a replicate from its manager", key=key, sender="?",
+                                      code="wrong_kind")
         if self.team is None and msg.team_toml:
             first = select_manager(parse_team(msg.team_toml, source="replica"))
             named = msg.manager if msg.term == 1 else first
@@ -489,7 +491,7 @@ class Manager:
             self.team = parse_team(team_toml, source="handover")
         except TeamConfigError as exc:
             raise RemoteProtocolError(f"handover team invalid: {exc}", key=key,
-                                      sender=sender) from None  # fmt: skip
+                                      sender=sender, code="invalid") from None  # fmt: skip
         self.task = task
         self._named = named
         self._team_toml = team_toml
@@ -564,6 +566,7 @@ class Manager:
     def on_report(self, key: str, message: Message) -> None:
         if isinstance(message, Status):
             self.reported_rejects[message.sender] = message.rejected
+            self.reported_reasons[message.sender] = dict(message.rejected_by)
 
     def on_status_query(self, key: str, payload: bytes) -> HealthTable:
         rt = self._rt
@@ -588,6 +591,9 @@ class Manager:
                         rejected=rt.rejected_total
                         if robot.name == rt.name
                         else self.reported_rejects.get(robot.name, 0),
+                        rejected_by=dict(rt.rejected_by)
+                        if robot.name == rt.name
+                        else self.reported_reasons.get(robot.name, {}),
                     )
                 )
         fo = self.failover

@@ -55,8 +55,8 @@ class Worker:
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
-        rt.subscribe(rt.keys.cmd(rt.name), self.on_command)
-        rt.subscribe(rt.keys.operator_cmd(rt.name), self.on_command)
+        rt.subscribe(rt.keys.cmd(rt.name), self.on_command, (Command,))
+        rt.subscribe(rt.keys.operator_cmd(rt.name), self.on_command, (Command,))
         peers = self.team.peers_of(rt.name) if self.team else ()
         self._stepper = stepper = Stepper(
             self.brain_factory(rt.name, self.team),
@@ -70,7 +70,7 @@ class Worker:
         robots = self.team.robots if self.team else ()
         self._managers = frozenset(r.name for r in robots if r.tier == "grandmother")
         for g in sorted(self._managers):
-            rt.subscribe(rt.keys.pulse(g), self.on_manager_pulse)
+            rt.subscribe(rt.keys.pulse(g), self.on_manager_pulse, (Pulse,))
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(stepper.run(rt))
@@ -120,6 +120,7 @@ class Worker:
                 state=self.state,  # type: ignore[arg-type]
                 sim_time=rt.sim_time,
                 rejected=rt.rejected_total,
+                rejected_by=dict(rt.rejected_by),
             ),
         )
 

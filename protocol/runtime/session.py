@@ -24,6 +24,7 @@ import time
 from collections import Counter
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import zenoh
@@ -60,6 +61,8 @@ class AgentConfig:
     # False for an observer (the launcher, operator tools): no liveliness token and no
     # pulses, so nobody counts it as a member of the team.
     announce: bool = True
+    # Where to write the rejection counters (by reason and by key) when the agent leaves.
+    rejections_file: Path | None = None
 
     def __post_init__(self) -> None:
         if self.pulse_period <= 0:
@@ -111,10 +114,14 @@ class _Route:
     kind: str  # "message" | "token" | "query"
     handler: Any
     entity: Any = None  # the zenoh Subscriber / Queryable, kept referenced
+    kinds: tuple[type, ...] = ()  # the message kinds this key carries (empty: any)
 
 
 class ShutdownRequested(Exception):
     """Raised inside the root task group to end it in order."""
+
+
+LOG_FIRST_REJECTS = 20  # per reason; after that every 1000th is logged, all are counted
 
 
 @dataclass(slots=True)
@@ -125,8 +132,13 @@ class Runtime:
     keys: Keys = field(init=False)
     sim_time: float = 0.0
     term: int | None = None  # our manager epoch while we are the active manager (pulses say it)
-    rejected: Counter[str] = field(default_factory=Counter)
+    rejected: Counter[str] = field(default_factory=Counter)  # by key
+    rejected_by: Counter[str] = field(default_factory=Counter)  # by reason (REJECT_CODES)
     sent: int = 0
+    # This process's start (ns since the epoch): a restarted robot pulses with a higher one,
+    # so (incarnation, seq) only grows and a replayed pulse is told apart from a new one.
+    incarnation: int = field(default_factory=time.time_ns)
+    _pulse_seen: dict[str, tuple[int, int]] = field(default_factory=dict)
     _session: Any = None
     _token: Any = None
     _pulse_pub: Any = None
@@ -156,7 +168,7 @@ class Runtime:
         if self.config.announce:
             self._token = self._session.liveliness().declare_token(self.keys.alive(self.name))
             self._pulse_pub = self._session.declare_publisher(self.keys.pulse(self.name))
-        self.subscribe(self.keys.clock, self._on_clock)
+        self.subscribe(self.keys.clock, self._on_clock, (Clock,))
 
     async def close(self) -> None:
         for route in self._routes:
@@ -188,11 +200,14 @@ class Runtime:
         return self._stop.is_set()
 
     # --- subscriptions -------------------------------------------------------------------
-    def subscribe(self, key_expr: str, handler: MessageHandler) -> None:
-        """Deliver every valid message published on ``key_expr`` to ``handler(key, msg)``."""
+    def subscribe(
+        self, key_expr: str, handler: MessageHandler, kinds: tuple[type, ...] = ()
+    ) -> None:
+        """Deliver every valid message published on ``key_expr`` to ``handler(key, msg)``;
+        with ``kinds``, a valid message of another kind is rejected (``wrong_kind``)."""
         route = len(self._routes)
         sub = self._session.declare_subscriber(key_expr, self.inbox.sample_callback(route))
-        self._routes.append(_Route("message", handler, sub))
+        self._routes.append(_Route("message", handler, sub, kinds))
 
     def watch_liveliness(self, key_expr: str, handler: TokenHandler) -> None:
         """Call ``handler(key, present)`` for tokens now present and on every PUT/DELETE."""
@@ -275,6 +290,7 @@ class Runtime:
                         seq=self._pulse_seq,
                         sim_time=self.sim_time,
                         term=self.term,
+                        incarnation=self.incarnation,
                     ),
                     self.config.team_id,
                 )
@@ -314,6 +330,16 @@ class Runtime:
             except RemoteProtocolError as exc:
                 self.reject(exc)
                 return
+            if route.kinds and not isinstance(message, route.kinds):
+                self.reject(RemoteProtocolError(
+                    f"a {message.kind} on a key for {'/'.join(k.__name__ for k in route.kinds)}",
+                    key=item.key, sender=message.sender, code="wrong_kind"))  # fmt: skip
+                return
+            if isinstance(message, Pulse) and not self._fresh_pulse(message):
+                self.reject(RemoteProtocolError(
+                    f"pulse {message.incarnation}/{message.seq} not newer than the last seen",
+                    key=item.key, sender=message.sender, code="replayed"))  # fmt: skip
+                return
             try:
                 result = route.handler(item.key, message)
             except RemoteProtocolError as exc:
@@ -340,11 +366,36 @@ class Runtime:
             with contextlib.suppress(Exception):
                 query.drop()
 
+    def _fresh_pulse(self, pulse: Pulse) -> bool:
+        """A pulse counts only if its (incarnation, seq) is past the last one of its sender
+        (the same pulse heard twice, or a captured one replayed, does not)."""
+        mark = (pulse.incarnation, pulse.seq)
+        last = self._pulse_seen.get(pulse.sender)
+        if last is not None and mark <= last:
+            return False
+        self._pulse_seen[pulse.sender] = mark
+        return True
+
+    def write_rejections(self) -> None:
+        """The counters, as JSON, to ``config.rejections_file`` (if set)."""
+        path = self.config.rejections_file
+        if path is None:
+            return
+        doc = {"agent": self.name, "total": self.rejected_total,
+               "by_reason": dict(sorted(self.rejected_by.items())),
+               "by_key": dict(sorted(self.rejected.items()))}  # fmt: skip
+        with contextlib.suppress(OSError):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+
     def reject(self, exc: RemoteProtocolError) -> None:
         self.rejected[exc.key] += 1
-        log.warning(
-            "%s: dropped message on %s from %s: %s", self.name, exc.key, exc.sender, exc.reason
-        )
+        self.rejected_by[exc.code] += 1
+        n = self.rejected_by[exc.code]
+        if n <= LOG_FIRST_REJECTS or n % 1000 == 0:  # a flood must not flood the log too
+            log.warning("%s: dropped message on %s from %s: %s%s", self.name, exc.key,
+                        exc.sender, exc.reason,
+                        f" ({n} {exc.code} so far)" if n > LOG_FIRST_REJECTS else "")
 
     def _on_clock(self, key: str, message: Message) -> None:
         if isinstance(message, Clock) and message.sim_time >= self.sim_time:
@@ -390,6 +441,7 @@ async def serve(config: AgentConfig, role: Role, *, handle_signals: bool = True)
         except* ShutdownRequested:
             pass
     finally:
+        rt.write_rejections()
         await rt.close()
         for sig in installed:
             loop.remove_signal_handler(sig)

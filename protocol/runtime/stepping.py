@@ -82,8 +82,8 @@ class Stepper:
     async def run(self, rt: Runtime) -> None:
         book = self.book = StepBook(rt.name)
         self._rt = rt
-        rt.subscribe(rt.keys.obs(rt.name), self._on_tick)
-        rt.subscribe(rt.keys.mail_to(rt.name), self._on_mail)
+        rt.subscribe(rt.keys.obs(rt.name), self._on_tick, (Tick, Rejected))
+        rt.subscribe(rt.keys.mail_to(rt.name), self._on_mail, (Mail,))
         rt.serve_queries(rt.keys.outbox(rt.name, "*"), self._on_mail_request)
         rt.declare(rt.keys.act(rt.name))
         for peer in self.peers:
@@ -113,8 +113,15 @@ class Stepper:
             log.warning("the world refused %s: %s", message.what, message.reason)
 
     def _on_mail(self, key: str, message: Message) -> None:
-        if isinstance(message, Mail) and self.book is not None and self.book.on_mail(message):
-            self._mail_arrived.set()
+        if not isinstance(message, Mail) or self.book is None:
+            return
+        if message.to != self.book.name:
+            raise RemoteProtocolError(f"mail to {message.to!r} on our key", key=key,
+                                      sender=message.sender, code="refused")
+        if not self.book.on_mail(message):  # (recovered mails come by query, not here)
+            raise RemoteProtocolError(f"mail seq {message.seq} already held or taken",
+                                      key=key, sender=message.sender, code="replayed")
+        self._mail_arrived.set()
 
     def _on_mail_request(self, key: str, payload: bytes) -> MailBatch:
         """A receiver asks for mails again: the ones we still hold, in seq order."""
@@ -122,7 +129,8 @@ class Stepper:
         to = key.rsplit("/", 1)[-1]
         request = self._rt.decode(key, payload)
         if not isinstance(request, MailRequest) or request.sender != to:
-            raise RemoteProtocolError("not a mail_request from the receiver", key=key, sender=to)
+            raise RemoteProtocolError("not a mail_request from the receiver", key=key, sender=to,
+                                      code="wrong_kind")
         held = self._outbox.get(to, {})
         for seq in [s for s in held if s < request.floor]:
             del held[seq]

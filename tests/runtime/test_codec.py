@@ -98,3 +98,28 @@ def test_keys_layout_names_the_publisher() -> None:
     assert KEYS.sender_of("elsewhere/x") == "?"
     with pytest.raises(ValueError, match="team id"):
         Keys("bad team")
+
+
+_MSGPACK_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats()
+    | st.text(max_size=20) | st.binary(max_size=20),
+    lambda inner: st.lists(inner, max_size=5)
+    | st.dictionaries(st.text(max_size=10), inner, max_size=5),
+    max_leaves=20,
+)  # fmt: skip
+
+
+@settings(max_examples=300, deadline=None)
+@given(payload=st.binary(max_size=300) | _MSGPACK_VALUES.map(lambda v: msgpack.packb(v)),
+       cut=st.integers(0, 400))  # fmt: skip
+def test_decode_refuses_any_garbage_with_a_reason_code(payload: bytes, cut: int) -> None:
+    """Random bytes, random msgpack documents and valid messages cut short: decode either
+    returns a valid message or raises RemoteProtocolError with a known code — never
+    anything else (a crash in a subscriber)."""
+    from protocol.errors import REJECT_CODES
+
+    for data in (payload, encode(_pulse(), "alpha")[:cut]):
+        try:
+            decode(data, team="alpha", key=KEYS.pulse("d1"), key_sender="d1")
+        except RemoteProtocolError as exc:
+            assert exc.code in REJECT_CODES
