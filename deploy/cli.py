@@ -8,9 +8,13 @@ that take validated values (``main(config)`` separate from parsing).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import sys
 from collections.abc import Sequence
+
+import zenoh
 
 from deploy.argtypes import CliError
 
@@ -27,6 +31,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_failover",  # bench failover
     "deploy.cmd_chaos",  # chaos
     "deploy.cmd_fuzz",  # bench fuzz
+    "deploy.cmd_flood",  # bench flood
 )
 
 
@@ -59,6 +64,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. `fcoord status | head`: the reader left; so do we
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except zenoh.ZError as exc:  # a dead router or run: one line, not a traceback
+        why = str(exc).split(" at /", 1)[0].strip()  # (Zenoh appends its source path)
+        print(f"fcoord: error: cannot reach the team's Zenoh router ({why}); is the run "
+              "still up?", file=sys.stderr)  # fmt: skip
+        return 2
     return int(code or 0)
 
 

@@ -99,10 +99,13 @@ def fuzz_during(
                 session.put(t.key, data)
                 report.sent.append((t, "replay"))
                 report.classes["replay"] += 1
-        finally:
-            for s in subs:
-                s.undeclare()  # type: ignore[no-untyped-call]
-            session.close()  # type: ignore[no-untyped-call]
+        finally:  # (off the loop: closing waits for Zenoh's callback threads)
+            def close() -> None:
+                for s in subs:
+                    s.undeclare()  # type: ignore[no-untyped-call]
+                session.close()  # type: ignore[no-untyped-call]
+
+            await asyncio.to_thread(close)
         report.wall_s = time.monotonic() - t0
         await asyncio.Event().wait()  # the run ends by itself (this task is then cancelled)
 

@@ -186,6 +186,8 @@ def status_rows(
                 if entry
                 else ("n/a" if name in ("router", "world", "base") else "unknown"),
                 "process": "running" if pid_alive(int(info["pid"])) else "gone",
+                "rejected": entry.rejected if entry else None,
+                "rejected_by": dict(entry.rejected_by) if entry else {},
             }
         )
     return rows, table

@@ -117,6 +117,8 @@ class Child:
     role: str
     proc: subprocess.Popen[bytes] | None = None
     task: asyncio.Task[None] | None = None
+    cmd: tuple[str, ...] = ()  # how it was started (a supervised child is started again so)
+    restarts: int = 0
 
     @property
     def pid(self) -> int:
@@ -147,6 +149,7 @@ class Deployment:
     _on_event: Callable[[Event], None] | None = None
     _router: Any = None
     _log_handler: logging.FileHandler | None = None
+    _supervisor: asyncio.Task[None] | None = None
 
     def __post_init__(self) -> None:
         self.keys = Keys(self.options.team_id)
@@ -350,7 +353,9 @@ class Deployment:
             close_fds=True,
         )
         log.close()
-        self.children[name] = Child(name, tier, role, proc)
+        old = self.children.get(name)
+        self.children[name] = Child(name, tier, role, proc, cmd=tuple(cmd),
+                                    restarts=old.restarts if old is not None else 0)
 
     def write_agents_json(self) -> None:
         doc = {
@@ -467,15 +472,62 @@ class Deployment:
             with contextlib.suppress(Exception):
                 router.close()
 
+    # --- supervision (an OTP-style one-for-one supervisor of the infrastructure) ------------
+    def _supervised(self) -> list[str]:
+        """The router(s) always; the world only when it holds no run (a clock world)."""
+        names = [c.name for c in self.children.values() if c.tier == "router"]
+        if self.options.scenario is None and "world" in self.children:
+            names.append("world")
+        return names
+
+    async def supervise(self, period: float = 0.1, max_restarts: int = 5) -> None:
+        """Restart a router (on the same endpoint: agents reconnect by themselves, Zenoh
+        retries every 0.1–0.5 s) or a clock world that died, saying so on the console and
+        in ``events.jsonl``; a world that holds a run cannot be restarted (its state is the
+        run): the driver ends the run naming it."""
+        if self.options.hosting != "processes":
+            return
+        while True:
+            await asyncio.sleep(period)
+            for name in self._supervised():
+                child = self.children[name]
+                code = child.poll()
+                if code is None or not child.cmd:
+                    continue
+                if child.restarts >= max_restarts:
+                    continue
+                child.restarts += 1
+                t0 = time.monotonic()
+                self._spawn(name, child.tier, child.role, list(child.cmd))
+                self.write_agents_json()
+                what = f"{name} exited ({code}); restarted (pid {self.children[name].pid}, " \
+                       f"restart {self.children[name].restarts} of {max_restarts})"  # fmt: skip
+                print(f"supervisor: {what}", flush=True)
+                self._launcher_event(f"{name}_restarted", name, what,
+                                     round((time.monotonic() - t0) * 1000, 1))
+
+    def _launcher_event(self, event: str, robot: str, detail: str, ms: float) -> None:
+        line = {"sender": "launcher", "event": event, "robot": robot, "cause": "supervisor",
+                "wall_time": time.time(), "sim_time": -1.0, "detail": detail,
+                "term": 0, "spawn_ms": ms}  # fmt: skip
+        with contextlib.suppress(OSError), (self.run_dir / "events.jsonl").open(
+                "a", encoding="utf-8") as f:  # fmt: skip
+            f.write(json.dumps(line) + "\n")
+
     async def __aenter__(self) -> Deployment:
         try:
             await self.start()
         except BaseException:
             await self.stop()
             raise
+        self._supervisor = asyncio.create_task(self.supervise(), name="supervisor")
         return self
 
     async def __aexit__(self, *exc: object) -> None:
+        if self._supervisor is not None:
+            self._supervisor.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._supervisor
         await self.stop()
 
 
