@@ -13,8 +13,9 @@ Decisions:
 * **Stalled** (the paper's other end of a run: explorers "become idle when no suitable
   unexplored areas remain", §6).  Open worlds remain, but each is held by an explorer
   that has not moved :data:`STALL_MOVE_M` (or not been heard from) for
-  :data:`STALL_PERIODS` · T_m, every other explorer is idle, and the planner's map has
-  not grown for as long: nobody is exploring and nothing is left to give out.  Without TR
+  :data:`STALL_PERIODS` · T_m or is suitable for no idle explorer (each was told "none"),
+  every other explorer is idle, and the planner's map has not grown for as long: nobody
+  is exploring and nothing is left to give out.  Without TR
   feedback this is how a run with a failed explorer ends (it keeps its local world); with
   it the failure is detected and the world reallocated well within that time.
 * **Who asks.**  The planner plans only for explorers it has heard from (a planner that
@@ -372,11 +373,19 @@ class PlannerBrain:
         for w in opened:
             e = holders.get(w)
             if e is None:
-                return False  # a free open world: someone can still take it
+                # A free open world stops the stall only while some idle explorer may still
+                # be given it: one not told "nothing suitable" (a world reserved by ECT for
+                # a failed explorer, or bog for wheeled ones, is suitable for nobody).
+                if any(x.world < 0 and not x.told_none and not self._silent(x, now)
+                       for x in self._info.values()):
+                    return False
+                continue
             if not self._silent(e, now) and now - e.moved_at < window - 1e-9:
                 return False  # its holder is on the move
-        # Everyone else idle: no explorer is between worlds or finishing an explored one.
-        return all(e.world < 0 or e.world in opened for e in self._info.values())
+        # Everyone else idle: no explorer is between worlds or finishing an explored one
+        # (one not heard from for a while is doing neither).
+        return all(e.world < 0 or e.world in opened or self._silent(e, now)
+                   for e in self._info.values())
 
     def _candidates(self) -> list[Candidate]:
         out = []

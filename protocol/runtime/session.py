@@ -122,6 +122,7 @@ class ShutdownRequested(Exception):
 
 
 LOG_FIRST_REJECTS = 20  # per reason; after that every 1000th is logged, all are counted
+DISPATCH_SLICE = 32  # messages dispatched before the other tasks get a turn
 
 
 @dataclass(slots=True)
@@ -306,9 +307,15 @@ class Runtime:
             await asyncio.sleep(next_at - now)
 
     async def dispatch_loop(self) -> None:
+        n = 0
         while True:
             item = await self.inbox.get()
             await self.dispatch(item)
+            n += 1
+            if n % DISPATCH_SLICE == 0:
+                # A full inbox never suspends ``get``: without this, a flood of messages
+                # would starve the pulse task (and every other) until it ends.
+                await asyncio.sleep(0)
 
     async def dispatch(self, item: Received) -> None:
         route = self._routes[item.route]
