@@ -55,6 +55,7 @@ class AgentOptions:
     drop_mail: float = 0.0  # test hook: the share of mail this agent loses at sending
     seed: int = 0  # seeds the drop hook's generator (with the robot's name)
     rejections: Path | None = None  # write DIR/<agent>.rejected.json (counters) when leaving
+    credentials: Path | None = None  # processes: pass RUN/secrets/<name>/zenoh.json5 on
 
 
 def configure_logging(name: str, level: str) -> None:
@@ -232,6 +233,10 @@ def register_agent(p: argparse.ArgumentParser) -> None:
     p.add_argument("--history", type=Path, metavar="DIR",
                    help="robots: append acknowledgements, accepted manager epochs and fenced "
                    "mail to DIR/<robot>.jsonl (what a fault checker reads)")  # fmt: skip
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="this agent's client config with its credentials "
+                   "(RUN/secrets/<name>/zenoh.json5, made by fcoord keys / deploy / run); "
+                   "its endpoint is used unless --connect is given")  # fmt: skip
     p.add_argument("--rejections", type=Path, metavar="DIR",
                    help="when leaving, write what this agent rejected (by reason and by key) "
                    "to DIR/<agent>.rejected.json")  # fmt: skip
@@ -245,11 +250,18 @@ def register_agent(p: argparse.ArgumentParser) -> None:
 
 def options_from_args(args: argparse.Namespace) -> AgentOptions:
     """The ``agent`` command's parsed arguments as :class:`AgentOptions`."""
+    connect = tuple(args.connect or ())
+    auth: tuple[tuple[str, str], ...] = ()
+    if args.zenoh_config is not None:  # RUN/secrets/<name>/zenoh.json5 (deploy.secrets)
+        from deploy.secrets import credentials
+
+        endpoints, auth = credentials(args.zenoh_config)
+        connect = connect or endpoints
     return AgentOptions(
         robot=args.robot,
         team=args.team,
         team_id=args.team_id,
-        connect=tuple(args.connect or ("tcp/127.0.0.1:7447",)),
+        connect=connect or ("tcp/127.0.0.1:7447",),
         mode=args.mode,
         pulse_period=args.pulse_period,
         miss_limit=args.miss_limit,
@@ -258,7 +270,7 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
         speed=args.speed,
         scenario=args.scenario,
         out_dir=args.out,
-        zenoh_cfg=tuple(args.cfg),
+        zenoh_cfg=(*tuple(args.cfg), *auth),
         exit_with_parent=args.exit_with_parent,
         log_level=args.log_level,
         brain_thread=not args.brain_inline,

@@ -33,6 +33,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_fuzz",  # bench fuzz
     "deploy.cmd_flood",  # bench flood
     "deploy.cmd_soak",  # bench soak, bench reliability
+    "deploy.cmd_keys",  # keys
 )
 
 

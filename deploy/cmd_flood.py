@@ -119,7 +119,8 @@ def cmd_bench_flood(args: argparse.Namespace) -> int:
 
     try:
         r = run_sync(RunOptions(scenario=sc, out=tmp / "run", seed=args.seed,
-                                hosting="processes", draw_map=False, during=during))
+                                hosting="processes", draw_map=False, during=during,
+                                secure=False))  # (the flood must reach the agents)
     except RunError as exc:
         raise CliError(f"{exc} (run directory kept: {tmp})") from exc
     result = {"rate_per_key": args.rate, "seconds": args.seconds, "keys": 2, **measured,

@@ -155,8 +155,10 @@ def fuzzed_run(
     oversize_every: int = 500,
 ) -> tuple[dict[str, Any], FuzzReport]:  # fmt: skip
     report = FuzzReport()
+    # Insecure: the garbage must reach the agents (with access control the router drops
+    # most of it first) — this measures the agents' own defences.
     r = run_sync(RunOptions(scenario=scenario, out=out, seed=seed, hosting="processes",
-                            draw_map=False, wall_limit_s=wall_limit_s,
+                            draw_map=False, wall_limit_s=wall_limit_s, secure=False,
                             during=fuzz_during(n, seed, rate, report,
                                                oversize_every=oversize_every)))  # fmt: skip
     return r, report
@@ -170,7 +172,7 @@ def cmd_bench_fuzz(args: argparse.Namespace) -> int:
     sc = base.model_copy(update={"run": base.run.model_copy(update={"speed": speed})})
     try:
         run_sync(RunOptions(scenario=base, out=tmp / "clean", seed=args.seed,
-                                    hosting="processes", draw_map=False))  # fmt: skip
+                            hosting="processes", draw_map=False, secure=False))  # fmt: skip
         r, report = fuzzed_run(sc, tmp / "fuzzed", args.seed, args.payloads, args.rate,
                                wall_limit_s=3600, oversize_every=5000)  # fmt: skip
     except RunError as exc:

@@ -71,6 +71,10 @@ def register(sub: Any, bench_sub: Any) -> None:
         help="test hook: every robot loses this share of its mail at sending, drawn from "
         "the seed; the superstep protocol asks for it again, so results do not change",
     )
+    p.add_argument("--insecure", action="store_true",
+                   help="no per-run credentials and router access control (by default the "
+                   "run directory gets RUN/secrets/: every agent authenticates and may "
+                   "publish only under its own keys)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -85,6 +89,10 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--speed", type=_speed, help="override the pacing ('max' or sim s per wall s)")
     p.add_argument("--out", type=Path, help="run directory (default: ./runs/demo-<time>)")
     _add_hosting(p)
+    p.add_argument("--insecure", action="store_true",
+                   help="no per-run credentials and router access control (by default the "
+                   "run directory gets RUN/secrets/: every agent authenticates and may "
+                   "publish only under its own keys)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("scenario", help="scenario files")
@@ -167,6 +175,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         scan_cache=args.scan_cache,
         draw_map=not args.no_map,
         drop_mail=args.drop_mail,
+        secure=not args.insecure,
     )
     t0 = time.monotonic()
     try:
@@ -261,6 +270,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         hosting=args.hosting,
         speed=speed,
         progress=_progress_line,
+        secure=not args.insecure,
     )
     t0 = time.monotonic()
     try:

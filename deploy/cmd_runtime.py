@@ -56,6 +56,10 @@ def register(sub: Any, bench_sub: Any) -> None:
     )
     p.add_argument("--duration", type=positive(float), help="stop after this many wall seconds")
     add_timing(p)
+    p.add_argument("--insecure", action="store_true",
+                   help="no per-run credentials and router access control (by default the "
+                   "run directory gets RUN/secrets/: every agent authenticates and may "
+                   "publish only under its own keys)")
     p.set_defaults(func=cmd_deploy)
 
     p = sub.add_parser(
@@ -121,6 +125,7 @@ def _options(args: argparse.Namespace, run_dir: Path, team: Path | None) -> Depl
         miss_limit=getattr(args, "miss_limit", 3),
         lease_ms=getattr(args, "lease_ms", 1000),
         speed=getattr(args, "speed", 1.0),
+        secure=not getattr(args, "insecure", False),
     )
 
 
@@ -171,7 +176,7 @@ def status_rows(
     run_dir: Path, timeout: float = 3.0
 ) -> tuple[list[dict[str, Any]], HealthTable | None]:
     doc = load_run(run_dir)
-    table = ask_health(doc["router"], doc["team_id"], timeout)
+    table = ask_health(doc["router"], doc["team_id"], timeout, doc["auth"])
     seen = {e.robot: e for e in table.entries} if table else {}
     rows = []
     for name, info in doc["agents"].items():
@@ -244,7 +249,7 @@ def _world_fault(doc: dict[str, Any], fault: str, robot: str, factor: float) -> 
         raise DeployError(f"--factor must be in (0, 1], got {factor}")
     f = Fault(robot=robot, fault=WORLD_FAULTS[fault], factor=factor if fault == "degrade" else 1.0)  # type: ignore[arg-type]
     msg = WorldControl(sender="operator", action="faults", faults=(f,))
-    send(doc["router"], doc["team_id"], lambda k: k.world_control, msg)
+    send(doc["router"], doc["team_id"], lambda k: k.world_control, msg, doc["auth"])
     return f"{robot}: {fault} sent to the world simulator"
 
 
@@ -260,7 +265,7 @@ def inject(run_dir: Path, fault: str, robot: str, seconds: float = 2.0, factor: 
         raise DeployError(f"{robot} (pid {pid}) is not running")
     if fault == "stall":
         cmd = Command(sender="operator", target=robot, action="stall", seconds=seconds)
-        send(doc["router"], doc["team_id"], lambda k: k.operator_cmd(robot), cmd)
+        send(doc["router"], doc["team_id"], lambda k: k.operator_cmd(robot), cmd, doc["auth"])
         return f"{robot}: event loop stalled for {seconds} s"
     if fault in WORLD_FAULTS:
         return _world_fault(doc, fault, robot, factor)

@@ -74,6 +74,7 @@ class RunOptions:
     during: Callable[[Deployment], Awaitable[None]] | None = None
     hosts: Hosts | None = None  # robots on hosts in network namespaces (deploy.netns)
     placement: tuple[tuple[str, str], ...] = ()  # robot → host
+    secure: bool = True  # per-run credentials and router access control (deploy.secrets)
 
 
 def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
@@ -250,6 +251,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         seed=opts.seed,
         hosts=hosts,
         placement=placement,
+        secure=opts.secure,
     )
     try:
         results, setup_s, wall_run, injected = await _deployed(opts, options, failures, team,

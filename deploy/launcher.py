@@ -35,6 +35,8 @@ from agents.coordination.team import TeamConfig, default_team_path, load_team
 from deploy.agent import AgentOptions, build
 from deploy.netns import Hosts
 from deploy.operator import Operator
+from deploy.router import router_config
+from deploy.secrets import OPERATOR, Secrets, credentials, make_secrets
 from protocol.keys import Keys
 from protocol.messages import Event, HealthTable, Message
 from protocol.runtime.session import serve, zenoh_config
@@ -67,6 +69,9 @@ class DeployOptions:
     # world and the base station run on host "a" (here).  Each host gets its own router.
     hosts: Hosts | None = None
     placement: tuple[tuple[str, str], ...] = ()
+    # Per-run credentials and router access control (deploy.secrets).  Hosts in network
+    # namespaces run without (their routers would need credentials of their own).
+    secure: bool = True
 
     def __post_init__(self) -> None:
         if self.hosting not in ("processes", "tasks"):
@@ -150,6 +155,7 @@ class Deployment:
     _router: Any = None
     _log_handler: logging.FileHandler | None = None
     _supervisor: asyncio.Task[None] | None = None
+    secrets: Secrets | None = None
 
     def __post_init__(self) -> None:
         self.keys = Keys(self.options.team_id)
@@ -210,11 +216,15 @@ class Deployment:
         events.unlink(missing_ok=True)
         port = opts.port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
+        if opts.secure and opts.hosts is None:
+            self.secrets = make_secrets(self.team, opts.team_id, run / "secrets", self.endpoint)
 
         if opts.hosting == "tasks":
             await self._start_router_here()
         else:
             cmd = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint]
+            if self.secrets is not None:
+                cmd += ["--config", str(self.secrets.router)]
             if opts.hosts is not None:  # reachable from every other host, links leased
                 for h in opts.hosts.hosts.values():
                     if h.netns is not None:
@@ -245,6 +255,10 @@ class Deployment:
             seed=opts.seed,
             rejections=run / "history",
         )
+
+        def creds(name: str) -> tuple[tuple[str, str], ...]:
+            return credentials(self.secrets.client(name))[1] if self.secrets else ()
+
         robot = replace(common, history=run / "history", drop_mail=opts.drop_mail)
         plan: list[tuple[str, str, AgentOptions]] = [
             (
@@ -273,8 +287,10 @@ class Deployment:
         plan.append(("base", "base", replace(common, robot="base", scenario=opts.scenario)))
         for role, tier, agent in plan:
             if opts.hosting == "tasks":
-                self._start_task(tier, role, agent)
+                self._start_task(tier, role, replace(agent, zenoh_cfg=creds(agent.robot)))
             else:
+                if self.secrets is not None:
+                    agent = replace(agent, credentials=self.secrets.client(agent.robot))
                 host = where.get(agent.robot, "a")
                 agent = replace(agent, connect=(endpoints[host],))
                 prefix = opts.hosts[host].prefix() if opts.hosts is not None else []
@@ -282,7 +298,7 @@ class Deployment:
         self.write_agents_json()
 
         # Only now, with every child started, open our own session.
-        self.link = Operator(self.endpoint, opts.team_id)
+        self.link = Operator(self.endpoint, opts.team_id, creds(OPERATOR))
         self.link.on_event = self._on_event
         await self.link.open()
         await self.wait_ready()
@@ -312,9 +328,10 @@ class Deployment:
 
     # --- hosting tasks -------------------------------------------------------------------------
     async def _start_router_here(self) -> None:
-        router = await asyncio.to_thread(
-            zenoh.open, zenoh_config("router", listen=(self.endpoint,))
-        )
+        conf = zenoh_config("router", listen=(self.endpoint,))
+        if self.secrets is not None:
+            conf = router_config(self.secrets.router, (self.endpoint,))
+        router = await asyncio.to_thread(zenoh.open, conf)
         self._router = router
         # Agents hosted here log to one file, as processes would to theirs.
         handler = logging.FileHandler(self._log("agents"), encoding="utf-8")
@@ -547,7 +564,8 @@ def agent_command(agent: AgentOptions) -> list[str]:
     for flag, value in (("--events", agent.events), ("--scenario", agent.scenario),
                         ("--out", agent.out_dir), ("--scan-cache", agent.scan_cache),
                         ("--history", agent.history),
-                        ("--rejections", agent.rejections)):  # fmt: skip
+                        ("--rejections", agent.rejections),
+                        ("--zenoh-config", agent.credentials)):  # fmt: skip
         if value is not None:
             cmd += [flag, str(value)]
     return cmd
@@ -567,6 +585,11 @@ def load_run(run_dir: Path) -> dict[str, Any]:
             f"the deployment in {run_dir} is not running (launcher pid "
             f"{doc.get('launcher_pid')} is gone)"
         )
+    creds = Secrets(run_dir / "secrets").client(OPERATOR)
+    try:
+        doc["auth"] = credentials(creds)[1] if creds.is_file() else ()
+    except ValueError as exc:
+        raise DeployError(str(exc)) from None
     return doc
 
 

@@ -46,7 +46,7 @@ def takeover_from(manager: str) -> Callable[[Event], bool]:
     return pred
 
 
-def _config(endpoint: str, team_id: str) -> AgentConfig:
+def _config(endpoint: str, team_id: str, auth: tuple[tuple[str, str], ...] = ()) -> AgentConfig:
     return AgentConfig(
         robot="operator",
         tier="base",
@@ -54,6 +54,7 @@ def _config(endpoint: str, team_id: str) -> AgentConfig:
         connect=(endpoint,),
         lease_ms=None,
         announce=False,
+        zenoh_cfg=auth,
     )
 
 
@@ -64,8 +65,12 @@ class Operator:
     is present; ``on_event`` is called on the event loop for each new event.
     """
 
-    def __init__(self, endpoint: str, team_id: str = "default") -> None:
-        self.rt = Runtime(_config(endpoint, team_id))
+    def __init__(
+        self, endpoint: str, team_id: str = "default", auth: tuple[tuple[str, str], ...] = ()
+    ) -> None:
+        """``auth``: the operator's credentials (``deploy.secrets.credentials``), if the
+        run has any."""
+        self.rt = Runtime(_config(endpoint, team_id, auth))
         self.keys: Keys = self.rt.keys
         self.events: list[Event] = []
         self.live: set[str] = set()
@@ -163,22 +168,24 @@ def speaking_table(tables: list[HealthTable]) -> HealthTable | None:
 
 
 # --- one-shot forms for the CLI ---------------------------------------------------------------
-def send(endpoint: str, team_id: str, key: Callable[[Keys], str], message: Message) -> None:
+def send(endpoint: str, team_id: str, key: Callable[[Keys], str], message: Message,
+         auth: tuple[tuple[str, str], ...] = ()) -> None:  # fmt: skip
     """Put one message on ``key(keys)`` and let it leave before closing."""
 
     async def go() -> None:
-        async with Operator(endpoint, team_id) as op:
+        async with Operator(endpoint, team_id, auth) as op:
             op.put_once(key(op.keys), message)
             await asyncio.sleep(LINGER_S)
 
     asyncio.run(go())
 
 
-def ask_health(endpoint: str, team_id: str, timeout: float) -> HealthTable | None:
+def ask_health(endpoint: str, team_id: str, timeout: float,
+               auth: tuple[tuple[str, str], ...] = ()) -> HealthTable | None:  # fmt: skip
     """The manager's health table, or ``None`` if it did not answer within ``timeout``."""
 
     async def go() -> HealthTable | None:
-        async with Operator(endpoint, team_id) as op:
+        async with Operator(endpoint, team_id, auth) as op:
             try:
                 return await op.health(timeout)
             except OperatorError:

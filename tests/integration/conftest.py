@@ -83,6 +83,15 @@ async def deployment(tmp_path: Path, small_team: Path) -> AsyncIterator[Deployme
         yield d
 
 
+@pytest.fixture
+async def insecure_deployment(tmp_path: Path, small_team: Path) -> AsyncIterator[Deployment]:
+    """Without credentials and access control: garbage from outside reaches the agents,
+    whose own defences a test then checks (the router would drop most of it first)."""
+    run = tmp_path / "run"
+    async with Deployment(DeployOptions(run_dir=run, team_path=small_team, secure=False)) as d:
+        yield d
+
+
 def cli(*args: str) -> subprocess.CompletedProcess[str]:
     """Run ``fcoord ARGS…`` as a separate process, as a user would."""
     return subprocess.run(

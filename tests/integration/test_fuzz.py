@@ -22,7 +22,7 @@ def test_every_invalid_payload_is_counted_and_the_run_is_unchanged(tmp_path: Pat
     clean_sc = parse_scenario(text, source="test")
     paced = parse_scenario(text.replace("[run]\n", "[run]\nspeed = 4.0\n"), source="test")
     run_sync(RunOptions(scenario=clean_sc, out=tmp_path / "clean", seed=3, hosting="processes",
-                        draw_map=False))  # fmt: skip
+                        draw_map=False, secure=False))  # fmt: skip
     r, report = fuzzed_run(paced, tmp_path / "fuzzed", 3, 600, 400.0, wall_limit_s=240,
                            oversize_every=200)  # fmt: skip
     assert r["outcome"] == "complete"

@@ -105,9 +105,9 @@ async def test_blocked_event_loop_fails_by_pulse_timeout(deployment: Deployment)
 
 
 async def test_malformed_and_foreign_messages_are_counted_and_dropped(
-    deployment: Deployment,
+    insecure_deployment: Deployment,
 ) -> None:
-    d = deployment
+    d = insecure_deployment
     await _all_alive(d)
     k = d.keys
     team = d.options.team_id

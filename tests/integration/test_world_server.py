@@ -45,7 +45,9 @@ def test_faults_and_refusals_on_a_running_world(tmp_path: Path) -> None:
     scenario.write_text(SCENARIO, encoding="utf-8")
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "run", str(scenario), "--out", str(out), "--quiet"],
+        # insecure: an intruder without credentials must reach the world to be refused by it
+        [sys.executable, "-m", "deploy.cli", "run", str(scenario), "--out", str(out), "--quiet",
+         "--insecure"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
