@@ -25,6 +25,7 @@ from deploy.argtypes import CliError, add_timing, cfg_pair, positive, share
 from protocol.runtime.history import History
 from protocol.runtime.session import AgentConfig, Role, serve
 from protocol.runtime.stepping import mail_dropper
+from protocol.signing import Signing
 
 if TYPE_CHECKING:
     from protocol.bodies import GroupTask
@@ -58,6 +59,14 @@ class AgentOptions:
     credentials: Path | None = None  # processes: pass RUN/secrets/<name>/zenoh.json5 on
 
 
+def _signing(options: AgentOptions) -> Signing | None:
+    if options.credentials is None:
+        return None
+    from deploy.secrets import load_signing
+
+    return load_signing(options.credentials, options.robot)
+
+
 def configure_logging(name: str, level: str) -> None:
     logging.basicConfig(
         level=getattr(logging, level.upper(), logging.INFO),
@@ -79,6 +88,7 @@ def build(options: AgentOptions) -> tuple[AgentConfig, Role]:
         exit_with_parent=options.exit_with_parent,
         rejections_file=(options.rejections / f"{options.robot}.rejected.json"
                          if options.rejections is not None else None),
+        signing=_signing(options),
     )
     role: Role
     if options.robot == "base":
@@ -277,6 +287,7 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
         scan_cache=args.scan_cache,
         history=args.history,
         rejections=args.rejections,
+        credentials=args.zenoh_config,
         drop_mail=args.drop_mail,
         seed=args.seed,
     )

@@ -63,7 +63,7 @@ def fuzz_during(
     oversize_every: int = 500,
 ) -> Callable[[Deployment], Awaitable[None]]:  # fmt: skip
     """A ``RunOptions.during`` hook: once the team is up, send ``n`` payloads at ``rate``
-    per second (and replay ``replays`` captured pulses and mails), then let the run go on
+    per second (and replay ``replays`` captured pulses), then let the run go on
     to its own end."""
 
     async def during(d: Deployment) -> None:
@@ -73,14 +73,10 @@ def fuzz_during(
         session = await asyncio.to_thread(zenoh.open, zenoh_config("client", (d.endpoint,)))
         captured: list[tuple[Target, bytes]] = []
         by_key = {t.key: t for t in ts}
-        pulse_t, mail_t = by_key[d.keys.pulse("d4")], by_key[d.keys.mail("d2", "d1")]
-        replay_mail = Target(d.keys.mail_to("d1"), ("d1",), mail_t.sample)
+        pulse_t = by_key[d.keys.pulse("d4")]
         subs = [
             session.declare_subscriber(d.keys.pulse("d4"), lambda s: captured.append(
                 (pulse_t, bytes(s.payload.to_bytes())))),
-            session.declare_subscriber(d.keys.mail_to("d1"), lambda s: captured.append(
-                (Target(str(s.key_expr), replay_mail.listeners, mail_t.sample),
-                 bytes(s.payload.to_bytes())))),
         ]  # fmt: skip
         t0 = time.monotonic()
         try:
@@ -93,9 +89,10 @@ def fuzz_during(
                     await asyncio.sleep(ahead)
             await asyncio.sleep(0.5)  # something to replay
             real = [c for c in captured if _valid(c[1], team, c[0].key)]  # not our garbage
+            # (a replayed mail is byte for byte a republished one: dropped as a duplicate,
+            # not counted as rejected — so only pulses are replayed here)
             pulses = [c for c in real if c[0] is pulse_t][:replays]
-            mails = [c for c in real if c[0] is not pulse_t][:replays]
-            for t, data in pulses + mails:
+            for t, data in pulses:
                 session.put(t.key, data)
                 report.sent.append((t, "replay"))
                 report.classes["replay"] += 1

@@ -249,7 +249,8 @@ def _world_fault(doc: dict[str, Any], fault: str, robot: str, factor: float) -> 
         raise DeployError(f"--factor must be in (0, 1], got {factor}")
     f = Fault(robot=robot, fault=WORLD_FAULTS[fault], factor=factor if fault == "degrade" else 1.0)  # type: ignore[arg-type]
     msg = WorldControl(sender="operator", action="faults", faults=(f,))
-    send(doc["router"], doc["team_id"], lambda k: k.world_control, msg, doc["auth"])
+    send(doc["router"], doc["team_id"], lambda k: k.world_control, msg, doc["auth"],
+         doc["signing"])
     return f"{robot}: {fault} sent to the world simulator"
 
 
@@ -264,8 +265,10 @@ def inject(run_dir: Path, fault: str, robot: str, seconds: float = 2.0, factor: 
     if not pid_alive(pid):
         raise DeployError(f"{robot} (pid {pid}) is not running")
     if fault == "stall":
-        cmd = Command(sender="operator", target=robot, action="stall", seconds=seconds)
-        send(doc["router"], doc["team_id"], lambda k: k.operator_cmd(robot), cmd, doc["auth"])
+        cmd = Command(sender="operator", target=robot, action="stall", seconds=seconds,
+                      seq=time.time_ns())
+        send(doc["router"], doc["team_id"], lambda k: k.operator_cmd(robot), cmd, doc["auth"],
+             doc["signing"])
         return f"{robot}: event loop stalled for {seconds} s"
     if fault in WORLD_FAULTS:
         return _world_fault(doc, fault, robot, factor)

@@ -5,7 +5,9 @@ what each agent must then have counted as rejected.
 refused, never acted on): random bytes, a valid message cut short, a map of the right kind
 with fields of the wrong types, another schema version, another team, a message of a kind
 the key does not carry, a sender that is not the robot the key names, an oversize
-payload, and — for pulses and mail — a captured real message sent again (a replay).
+payload, and a captured real pulse sent again (a replay; a replayed *mail* is byte for
+byte a republished one, which the superstep protocol sends by design: it is dropped as a
+duplicate, harmlessly, and not counted as rejected).
 Nothing here sends a *valid* message of the key's kind: that would be obeyed, not refused.
 
 :class:`Target` names a key and the agents that listen to it; :func:`expected` turns what

@@ -36,7 +36,7 @@ from deploy.agent import AgentOptions, build
 from deploy.netns import Hosts
 from deploy.operator import Operator
 from deploy.router import router_config
-from deploy.secrets import OPERATOR, Secrets, credentials, make_secrets
+from deploy.secrets import OPERATOR, Secrets, credentials, load_signing, make_secrets
 from protocol.keys import Keys
 from protocol.messages import Event, HealthTable, Message
 from protocol.runtime.session import serve, zenoh_config
@@ -287,7 +287,9 @@ class Deployment:
         plan.append(("base", "base", replace(common, robot="base", scenario=opts.scenario)))
         for role, tier, agent in plan:
             if opts.hosting == "tasks":
-                self._start_task(tier, role, replace(agent, zenoh_cfg=creds(agent.robot)))
+                self._start_task(tier, role, replace(
+                    agent, zenoh_cfg=creds(agent.robot),
+                    credentials=self.secrets.client(agent.robot) if self.secrets else None))
             else:
                 if self.secrets is not None:
                     agent = replace(agent, credentials=self.secrets.client(agent.robot))
@@ -298,7 +300,9 @@ class Deployment:
         self.write_agents_json()
 
         # Only now, with every child started, open our own session.
-        self.link = Operator(self.endpoint, opts.team_id, creds(OPERATOR))
+        self.link = Operator(self.endpoint, opts.team_id, creds(OPERATOR),
+                             load_signing(self.secrets.client(OPERATOR), OPERATOR)
+                             if self.secrets else None)  # fmt: skip
         self.link.on_event = self._on_event
         await self.link.open()
         await self.wait_ready()
@@ -588,6 +592,7 @@ def load_run(run_dir: Path) -> dict[str, Any]:
     creds = Secrets(run_dir / "secrets").client(OPERATOR)
     try:
         doc["auth"] = credentials(creds)[1] if creds.is_file() else ()
+        doc["signing"] = load_signing(creds, OPERATOR) if creds.is_file() else None
     except ValueError as exc:
         raise DeployError(str(exc)) from None
     return doc

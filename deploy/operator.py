@@ -19,6 +19,7 @@ from protocol.codec import encode
 from protocol.keys import Keys
 from protocol.messages import Event, HealthTable, Message
 from protocol.runtime.session import AgentConfig, Runtime
+from protocol.signing import Signing
 
 LINGER_S = 0.2  # a one-shot put must leave before its session closes
 
@@ -46,8 +47,10 @@ def takeover_from(manager: str) -> Callable[[Event], bool]:
     return pred
 
 
-def _config(endpoint: str, team_id: str, auth: tuple[tuple[str, str], ...] = ()) -> AgentConfig:
+def _config(endpoint: str, team_id: str, auth: tuple[tuple[str, str], ...] = (),
+            signing: Signing | None = None) -> AgentConfig:  # fmt: skip
     return AgentConfig(
+        signing=signing,
         robot="operator",
         tier="base",
         team_id=team_id,
@@ -66,11 +69,12 @@ class Operator:
     """
 
     def __init__(
-        self, endpoint: str, team_id: str = "default", auth: tuple[tuple[str, str], ...] = ()
-    ) -> None:
-        """``auth``: the operator's credentials (``deploy.secrets.credentials``), if the
-        run has any."""
-        self.rt = Runtime(_config(endpoint, team_id, auth))
+        self, endpoint: str, team_id: str = "default", auth: tuple[tuple[str, str], ...] = (),
+        signing: Signing | None = None,
+    ) -> None:  # fmt: skip
+        """``auth``: the operator's credentials (``deploy.secrets.credentials``), and
+        ``signing`` its signing key (``deploy.secrets.load_signing``), if the run has any."""
+        self.rt = Runtime(_config(endpoint, team_id, auth, signing))
         self.keys: Keys = self.rt.keys
         self.events: list[Event] = []
         self.live: set[str] = set()
@@ -146,6 +150,8 @@ class Operator:
 
     def put_once(self, key: str, message: Message) -> None:
         """A put without a declared publisher (a one-shot: nothing to match first)."""
+        if self.rt.config.signing is not None:
+            message = self.rt.config.signing.sign(message)
         self.rt.put_raw(key, encode(message, self.rt.config.team_id))
 
     async def health(self, within: float = 2.0) -> HealthTable:
@@ -168,12 +174,14 @@ def speaking_table(tables: list[HealthTable]) -> HealthTable | None:
 
 
 # --- one-shot forms for the CLI ---------------------------------------------------------------
-def send(endpoint: str, team_id: str, key: Callable[[Keys], str], message: Message,
-         auth: tuple[tuple[str, str], ...] = ()) -> None:  # fmt: skip
+def send(
+    endpoint: str, team_id: str, key: Callable[[Keys], str], message: Message,
+    auth: tuple[tuple[str, str], ...] = (), signing: Signing | None = None,
+) -> None:  # fmt: skip
     """Put one message on ``key(keys)`` and let it leave before closing."""
 
     async def go() -> None:
-        async with Operator(endpoint, team_id, auth) as op:
+        async with Operator(endpoint, team_id, auth, signing) as op:
             op.put_once(key(op.keys), message)
             await asyncio.sleep(LINGER_S)
 

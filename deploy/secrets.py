@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.coordination.team import TeamConfig, managing_robots
+from protocol.signing import Signing, new_key
 
 PUBLISH = ["put", "delete", "declare_queryable", "reply", "liveliness_token"]
 READ = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query"]
@@ -120,7 +121,38 @@ def make_secrets(
     for name, pw in users.items():
         (out / name).mkdir(exist_ok=True)
         _private(s.client(name), json.dumps(client_config(endpoint, name, pw), indent=1) + "\n")
+    # Signing keys (Ed25519) for those whose messages others obey; every agent gets the
+    # public keys (protocol.signing).
+    public: dict[str, str] = {}
+    for name in signers(team):
+        priv, pub = new_key()
+        _private(out / name / "sign.key", priv.hex() + "\n")
+        public[name] = pub.hex()
+    for name in users:
+        (out / name / "signers.json").write_text(json.dumps(public, indent=1) + "\n",
+                                                 encoding="utf-8")  # fmt: skip
     return s
+
+
+def signers(team: TeamConfig) -> list[str]:
+    """Who signs: the robots that may manage, the base station and the operator."""
+    return [*managing_robots(team), "base", OPERATOR]
+
+
+def load_signing(client_config_path: Path, name: str) -> Signing | None:
+    """The signing material beside ``RUN/secrets/<name>/zenoh.json5`` (None: there is none,
+    an insecure or older run)."""
+    d = client_config_path.parent
+    pub_file = d / "signers.json"
+    if not pub_file.is_file():
+        return None
+    try:
+        public = {n: bytes.fromhex(h) for n, h in json.loads(pub_file.read_text()).items()}
+        key = d / "sign.key"
+        private = bytes.fromhex(key.read_text().strip()) if key.is_file() else None
+        return Signing(name, private, public)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{d}: unreadable signing keys: {exc}") from None
 
 
 def _private(path: Path, text: str) -> None:

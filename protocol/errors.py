@@ -22,6 +22,7 @@ REJECT_CODES = (
     "wrong_kind",  # a valid message of a kind this key does not carry
     "replayed",  # a sequence number already seen (a replay or a stale copy)
     "not_participant",  # from a robot the world does not run
+    "bad_signature",  # from a signer, but unsigned or with a signature that does not verify
     "refused",  # a handler refused it for another reason (its message says which)
 )
 

@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 7
+SCHEMA_VERSION = 8
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -71,6 +71,8 @@ class Command(_Message):
     target: Name
     action: Literal["stop", "resume", "shutdown", "stall"]
     seconds: Annotated[float, Field(ge=0.0, le=60.0)] = 0.0
+    seq: Count = 0  # per sender, only grows (nanoseconds since the epoch): a replay is older
+    sig: Annotated[bytes, Field(max_length=64)] = b""  # Ed25519 (protocol.signing)
 
 
 class Handover(_Message):
@@ -82,6 +84,7 @@ class Handover(_Message):
     team_toml: Annotated[str, Field(max_length=1_000_000)]
     seq: Count
     task: GroupTask | None = None
+    sig: Annotated[bytes, Field(max_length=64)] = b""  # Ed25519 (protocol.signing)
 
 
 class HandoverAck(_Message):
@@ -288,6 +291,7 @@ class Mail(_Message):
     seq: Count
     body: TeamBody
     term: Term | None = None
+    sig: Annotated[bytes, Field(max_length=64)] = b""  # Ed25519 when the sender signs
 
 
 class MailRequest(_Message):

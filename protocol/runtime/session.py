@@ -32,8 +32,9 @@ import zenoh
 from protocol.codec import decode, encode
 from protocol.errors import RemoteProtocolError
 from protocol.keys import Keys
-from protocol.messages import Clock, Message, Pulse, Tier
+from protocol.messages import Clock, Command, Message, Pulse, Tier
 from protocol.runtime.bridge import Inbox, Received
+from protocol.signing import Signing
 
 log = logging.getLogger("fcoord.runtime")
 
@@ -63,6 +64,9 @@ class AgentConfig:
     announce: bool = True
     # Where to write the rejection counters (by reason and by key) when the agent leaves.
     rejections_file: Path | None = None
+    # Our signing key and the signers' public keys (protocol.signing); None: nothing is
+    # signed or checked (an insecure run).
+    signing: Signing | None = None
 
     def __post_init__(self) -> None:
         if self.pulse_period <= 0:
@@ -140,6 +144,7 @@ class Runtime:
     # so (incarnation, seq) only grows and a replayed pulse is told apart from a new one.
     incarnation: int = field(default_factory=time.time_ns)
     _pulse_seen: dict[str, tuple[int, int]] = field(default_factory=dict)
+    _command_seq: dict[str, int] = field(default_factory=dict)
     _session: Any = None
     _token: Any = None
     _pulse_pub: Any = None
@@ -226,6 +231,8 @@ class Runtime:
 
     # --- publishing ------------------------------------------------------------------------
     def publish(self, key: str, message: Message) -> None:
+        if self.config.signing is not None:
+            message = self.config.signing.sign(message)
         self.declare(key).put(encode(message, self.config.team_id))
         self.sent += 1
 
@@ -342,6 +349,8 @@ class Runtime:
                     f"a {message.kind} on a key for {'/'.join(k.__name__ for k in route.kinds)}",
                     key=item.key, sender=message.sender, code="wrong_kind"))  # fmt: skip
                 return
+            if not self._authentic(item.key, message):
+                return
             if isinstance(message, Pulse) and not self._fresh_pulse(message):
                 self.reject(RemoteProtocolError(
                     f"pulse {message.incarnation}/{message.seq} not newer than the last seen",
@@ -372,6 +381,30 @@ class Runtime:
         finally:
             with contextlib.suppress(Exception):
                 query.drop()
+
+    def _authentic(self, key: str, message: Message) -> bool:
+        """Signed where it must be, and (a command) not a replay; rejected otherwise."""
+        signing = self.config.signing
+        if signing is None:
+            return True
+        why = signing.check(message)
+        if why:
+            self.reject(RemoteProtocolError(why, key=key, sender=message.sender,
+                                            code="bad_signature"))  # fmt: skip
+            return False
+        if isinstance(message, Command):
+            last = self._command_seq.get(message.sender, -1)
+            if message.seq <= last:
+                self.reject(RemoteProtocolError(
+                    f"command seq {message.seq} not past {last}", key=key,
+                    sender=message.sender, code="replayed"))  # fmt: skip
+                return False
+            self._command_seq[message.sender] = message.seq
+        return True
+
+    def verify(self, message: Message, key: str = "") -> bool:
+        """For messages that arrive other than by a subscription (recovered mail)."""
+        return self._authentic(key, message)
 
     def _fresh_pulse(self, pulse: Pulse) -> bool:
         """A pulse counts only if its (incarnation, seq) is past the last one of its sender

@@ -69,6 +69,7 @@ class Stepper:
     resent: int = 0
     recovered: int = 0  # mails that came by a resend request
     dropped: int = 0  # mails the drop hook lost
+    duplicates: int = 0  # mails heard again (republished answers, replays): dropped
     book: StepBook | None = None
     _outbox: dict[str, dict[int, Mail]] = field(default_factory=dict)
     _rt: Runtime | None = None
@@ -118,9 +119,11 @@ class Stepper:
         if message.to != self.book.name:
             raise RemoteProtocolError(f"mail to {message.to!r} on our key", key=key,
                                       sender=message.sender, code="refused")
-        if not self.book.on_mail(message):  # (recovered mails come by query, not here)
-            raise RemoteProtocolError(f"mail seq {message.seq} already held or taken",
-                                      key=key, sender=message.sender, code="replayed")
+        if not self.book.on_mail(message):
+            # Held or taken already: a republished answer (a repeated tick) or a replay,
+            # byte for byte the same mail.  Idempotent, so dropped and counted apart.
+            self.duplicates += 1
+            return
         self._mail_arrived.set()
 
     def _on_mail_request(self, key: str, payload: bytes) -> MailBatch:
@@ -179,7 +182,8 @@ class Stepper:
             for reply in replies:
                 if isinstance(reply, MailBatch):
                     for m in reply.mails:
-                        if m.sender == sender and m.to == rt.name and book.on_mail(m):
+                        if (m.sender == sender and m.to == rt.name and rt.verify(m)
+                                and book.on_mail(m)):
                             self.recovered += 1
             log.info("%s: step %d: asked %s again for %s", rt.name, book.step, sender, seqs)
 
@@ -206,6 +210,8 @@ class Stepper:
         assert self.book is not None and self.book.last is not None
         mails, done = self.book.last
         for m in mails:
+            if rt.config.signing is not None:  # the outbox keeps it signed, for recovery
+                m = rt.config.signing.sign(m)  # type: ignore[assignment]
             self._keep(m)
             if self.drop is not None and self.drop(m):
                 self.dropped += 1

@@ -26,7 +26,7 @@ def test_every_invalid_payload_is_counted_and_the_run_is_unchanged(tmp_path: Pat
     r, report = fuzzed_run(paced, tmp_path / "fuzzed", 3, 600, 400.0, wall_limit_s=240,
                            oversize_every=200)  # fmt: skip
     assert r["outcome"] == "complete"
-    # every class of garbage was sent, and some real pulses and mails replayed
+    # every class of garbage was sent, and some real pulses replayed
     assert set(report.classes) == {"random", "truncated", "wrong_types", "schema", "team",
                                    "kind", "sender", "oversize", "replay"}, report.classes
     cmp = compare(report, tmp_path / "fuzzed")

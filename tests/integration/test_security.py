@@ -123,8 +123,57 @@ def test_insecure_deployment_has_no_secrets_and_runs(tmp_path: Path) -> None:
 
     async def go() -> bool:
         async with Deployment(DeployOptions(run_dir=run, secure=False)) as d:
-            table = await d.health()
-            return d.secrets is None and all(e.health == "alive" for e in table.entries)
+            for _ in range(20):  # every robot is alive as the manager sees it
+                table = await d.health()
+                if all(e.health == "alive" for e in table.entries):
+                    return d.secrets is None
+                await asyncio.sleep(0.25)
+            return False
 
     assert asyncio.run(go())
     assert not (run / "secrets").exists()
+
+
+def test_operator_commands_are_signed_and_a_replayed_or_forged_one_is_refused(
+    tmp_path: Path,
+) -> None:
+    """A real operator command (``fcoord inject stall``) is captured with d1's credentials
+    (reading is open to the team), then sent again and sent with its signature broken,
+    both with the operator's own credentials (which may publish there): d3 refuses both
+    and counts them by reason."""
+    from tests.integration.conftest import cli
+
+    run = tmp_path / "run"
+
+    async def go() -> None:
+        async with Deployment(DeployOptions(run_dir=run)) as d:
+            assert d.secrets is not None
+            keys, ep = d.keys, d.endpoint
+            d1 = await asyncio.to_thread(_open, ep, d.secrets.client("d1"))
+            captured: list[bytes] = []
+            sub = d1.declare_subscriber(keys.operator_cmd("d3"),
+                                        lambda s: captured.append(bytes(s.payload.to_bytes())))
+            await asyncio.sleep(0.5)
+            done = await asyncio.to_thread(cli, "inject", "stall", "d3", "--seconds", "0.1",
+                                           "--run-dir", str(run))  # fmt: skip
+            assert done.returncode == 0, done.stderr
+            for _ in range(50):
+                if captured:
+                    break
+                await asyncio.sleep(0.1)
+            assert captured, "the signed command was not seen"
+            cmd = decode(captured[0], team=d.options.team_id)
+            assert isinstance(cmd, Command) and len(cmd.sig) == 64
+            op = await asyncio.to_thread(_open, ep, d.secrets.client("operator"))
+            op.put(keys.operator_cmd("d3"), captured[0])  # the same command, again
+            broken = cmd.model_copy(update={"seconds": 30.0, "seq": cmd.seq + 1})
+            op.put(keys.operator_cmd("d3"), encode(broken, d.options.team_id))  # sig kept
+            await asyncio.sleep(1.0)
+            sub.undeclare()
+            d1.close()
+            op.close()
+
+    asyncio.run(go())
+    got = json.loads((run / "history" / "d3.rejected.json").read_text())
+    assert got["by_reason"].get("replayed") == 1, got
+    assert got["by_reason"].get("bad_signature") == 1, got

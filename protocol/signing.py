@@ -1,0 +1,84 @@
+"""Signed messages (Ed25519): what a manager, the base station or the operator sends that
+others obey — mail, commands, handovers — carries a signature over the whole message
+(payload, epoch, sequence number: every field but ``sig``), and a receiver that knows the
+signers' public keys refuses a message from a signer without a valid one
+(``bad_signature``).  The keys are made per run with the credentials (deploy.secrets).
+
+Pure: no Zenoh, no asyncio (the runtime calls it on the way in and out).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import msgpack
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives.asymmetric.ed25519 import (
+    Ed25519PrivateKey,
+    Ed25519PublicKey,
+)
+
+from protocol.messages import Command, Handover, Mail, Message
+
+SIGNED = (Mail, Command, Handover)
+"""The kinds a signer signs; Command and Handover are accepted only signed (when keys are
+known), Mail only when its sender is a signer."""
+
+
+def signed_bytes(message: Message) -> bytes:
+    """What the signature covers: the message's fields but ``sig``, as msgpack."""
+    doc = message.model_dump(mode="python", exclude={"sig"})
+    out = msgpack.packb(doc, use_bin_type=True)
+    assert isinstance(out, bytes)
+    return out
+
+
+@dataclass(slots=True)
+class Signing:
+    """One agent's signing key (if it signs) and every signer's public key (raw 32 bytes)."""
+
+    name: str
+    private: bytes | None = None
+    public: Mapping[str, bytes] = field(default_factory=dict)
+    _key: Ed25519PrivateKey | None = None
+    _pub: dict[str, Ed25519PublicKey] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.private is not None:
+            self._key = Ed25519PrivateKey.from_private_bytes(self.private)
+        self._pub = {n: Ed25519PublicKey.from_public_bytes(k) for n, k in self.public.items()}
+
+    def sign(self, message: Message) -> Message:
+        """``message`` with its signature, if we sign and it is of a signed kind."""
+        if self._key is None or not isinstance(message, SIGNED):
+            return message
+        return message.model_copy(update={"sig": self._key.sign(signed_bytes(message))})
+
+    def check(self, message: Message) -> str:
+        """"" if ``message`` may be accepted, else why not."""
+        if not isinstance(message, SIGNED) or not self._pub:
+            return ""
+        key = self._pub.get(message.sender)
+        if key is None:
+            if isinstance(message, Mail):
+                return ""  # mail from a robot that does not sign (a worker's)
+            return f"a {message.kind} from {message.sender!r}, who may not sign one"
+        if not message.sig:
+            return f"a {message.kind} from signer {message.sender!r} without a signature"
+        try:
+            key.verify(message.sig, signed_bytes(message))
+        except InvalidSignature:
+            return f"a {message.kind} from {message.sender!r} with a bad signature"
+        return ""
+
+
+def new_key() -> tuple[bytes, bytes]:
+    """A fresh Ed25519 key pair as raw (private, public) bytes."""
+    from cryptography.hazmat.primitives import serialization
+
+    k = Ed25519PrivateKey.generate()
+    raw = serialization.Encoding.Raw
+    priv = k.private_bytes(raw, serialization.PrivateFormat.Raw, serialization.NoEncryption())
+    pub = k.public_key().public_bytes(raw, serialization.PublicFormat.Raw)
+    return priv, pub

@@ -1,0 +1,41 @@
+"""Ed25519 signatures on what others obey (protocol.signing), worked by hand."""
+
+from __future__ import annotations
+
+from protocol.bodies import PatchAck
+from protocol.messages import Command, Handover, Mail, Pulse
+from protocol.signing import Signing, new_key
+
+GM_PRIV, GM_PUB = new_key()
+OP_PRIV, OP_PUB = new_key()
+PUBLIC = {"gm": GM_PUB, "operator": OP_PUB}
+
+
+def test_signed_mail_and_commands_verify_and_tampering_does_not() -> None:
+    gm = Signing("gm", GM_PRIV, PUBLIC)
+    worker = Signing("d1", None, PUBLIC)
+    mail = Mail(sender="gm", to="d1", step=3, seq=7, body=PatchAck(seq=1), term=2)
+    signed = gm.sign(mail)
+    assert len(signed.sig) == 64 and worker.check(signed) == ""
+    assert gm.sign(mail) == signed  # deterministic: a republished mail is the same bytes
+    # the epoch and the sequence number are covered, as is the body
+    for change in ({"term": 3}, {"seq": 8}, {"body": PatchAck(seq=2)}):
+        assert "bad signature" in worker.check(signed.model_copy(update=change))
+    assert "without a signature" in worker.check(mail)
+    op = Signing("operator", OP_PRIV, PUBLIC)
+    cmd = op.sign(Command(sender="operator", target="d1", action="stop", seq=5))
+    assert worker.check(cmd) == ""
+    # a command signed with another signer's key, or from someone who may not sign
+    forged = gm.sign(Command(sender="operator", target="d1", action="stop", seq=6))
+    assert "bad signature" in worker.check(forged)
+    assert "may not sign" in worker.check(Command(sender="d2", target="d1", action="stop"))
+    assert "may not sign" in worker.check(
+        Handover(sender="d2", manager="d2", group_task="explore", team_toml="", seq=0))
+
+
+def test_unsigned_kinds_and_workers_mail_pass_and_no_keys_checks_nothing() -> None:
+    worker = Signing("d1", None, PUBLIC)
+    assert worker.check(Pulse(sender="d2", tier="daughter", seq=0, sim_time=0.0)) == ""
+    assert worker.check(Mail(sender="d2", to="d1", step=0, seq=0, body=PatchAck(seq=0))) == ""
+    assert Signing("d1").check(Command(sender="x", target="d1", action="stop")) == ""
+    assert Signing("d1").sign(Command(sender="d1", target="d1", action="stop")).sig == b""
