@@ -152,12 +152,23 @@ async def _deploy_foreground(options: DeployOptions, duration: float | None) -> 
         print("stopping…", flush=True)
 
 
+MANAGERLESS_GRACE_S = 3.0
+"""How long no manager-capable robot must be seen before the deployment gives up: our own
+link dropping (the router restarted by the supervisor) hides every token for a moment."""
+
+
 async def _watch_managers(d: Deployment, stop: asyncio.Event) -> None:
     """End the deployment, saying why, once no manager-capable robot is alive."""
     managers = set(d.managers)
+    since: float | None = None
     while not stop.is_set():
         await asyncio.sleep(0.5)
-        if managers and not managers & d.live:
+        if not managers or managers & d.live:
+            since = None
+            continue
+        alive = [m for m in managers if d.children[m].poll() is None]
+        since = since if since is not None else time.monotonic()
+        if not alive or time.monotonic() - since >= MANAGERLESS_GRACE_S:
             print("no manager-capable robot alive: the team cannot be managed; stopping",
                   flush=True)  # fmt: skip
             stop.set()
