@@ -92,10 +92,11 @@ async def insecure_deployment(tmp_path: Path, small_team: Path) -> AsyncIterator
         yield d
 
 
-def cli(*args: str) -> subprocess.CompletedProcess[str]:
+def cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     """Run ``fcoord ARGS…`` as a separate process, as a user would."""
     return subprocess.run(
-        [sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True,
+        timeout=timeout,
     )
 
 

@@ -185,12 +185,14 @@ def test_deploy_survives_its_manager_status_answers_from_the_standby_and_ends_wh
     assert "no manager-capable robot alive" in out
 
 
+@pytest.mark.timeout(300)  # two whole chaos runs, each a team over processes
 def test_chaos_kills_and_hangs_workers_and_managers_and_says_what_held(tmp_path: Path) -> None:
     scenario = tmp_path / "small.toml"
     scenario.write_text(small_scenario(timeout=600), encoding="utf-8")
     out = tmp_path / "chaos"
     done = cli("chaos", str(scenario), "--runs", "2", "--kills", "1", "--hangs", "1",
-               "--seed", "4", "--window", "10", "40", "--out", str(out))  # fmt: skip
+               "--seed", "4", "--window", "10", "40", "--out", str(out),
+               timeout=240)  # (two whole runs; a loaded machine takes its time)  # fmt: skip
     rows = list(csv.DictReader((out / "chaos.csv").read_text().splitlines()))
     assert len(rows) == 2, done.stdout + done.stderr
     summary = json.loads((out / "summary.json").read_text())

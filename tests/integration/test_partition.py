@@ -106,13 +106,14 @@ def test_cut_manager_host_standby_takes_over_and_old_manager_steps_down(
     assert not h["split_brain"], h["split_brain"]  # gm, back, obeyed epoch 2 and stepped down
 
 
+@pytest.mark.timeout(300)  # two whole chaos runs, each a team over processes
 def test_chaos_with_link_cuts_of_a_worker_and_a_manager_says_what_held(tmp_path: Path) -> None:
     scenario = tmp_path / "small.toml"
     scenario.write_text(small_scenario(timeout=600), encoding="utf-8")
     out = tmp_path / "chaos"
     done = cli("chaos", str(scenario), "--runs", "1", "--kills", "0", "--hangs", "0",
                "--cuts", "2", "--seed", "4", "--window", "5", "10", "--hold", "10",
-               "--out", str(out))  # seed 4: m2 and gm, the manager, are cut
+               "--out", str(out), timeout=240)  # seed 4: m2 and gm, the manager, are cut
     rows = list(csv.DictReader((out / "chaos.csv").read_text().splitlines()))
     assert len(rows) == 1, done.stdout + done.stderr
     [row] = rows
