@@ -84,7 +84,8 @@ def _common(
 def register(sub: Any, bench_sub: Any) -> None:
     """Add this module's sub-commands to ``sub`` and benchmarks to ``bench_sub``."""
     del bench_sub
-    p = sub.add_parser("experiment", help="the paper's experiments (Table 1) and baselines")
+    p = sub.add_parser("experiment",
+                       help="the paper's experiments (Table 1), baselines and sensitivity")
     esub = p.add_subparsers(dest="experiment_cmd", metavar="CMD", required=True)
     t = esub.add_parser(
         "table1",

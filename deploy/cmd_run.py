@@ -36,7 +36,7 @@ def _speed(text: str) -> float | str:
 def register(sub: Any, bench_sub: Any) -> None:
     p = sub.add_parser(
         "run",
-        help="run a scenario to completion or timeout and write its results",
+        help="run a scenario to its end (complete, stalled or timeout) and write its results",
         description="Run a scenario (default: the embedded one) and write OUT/results.json, "
         "OUT/map.png and OUT/events.jsonl.",
     )
