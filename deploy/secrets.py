@@ -66,7 +66,7 @@ def publish_prefixes(team: TeamConfig, team_id: str, name: str) -> list[str]:
     if name in managing_robots(team):
         out.append(f"{p}/manager/**")
     if name == OPERATOR:
-        out += [f"{p}/{OPERATOR}/**", f"{p}/world/control"]
+        out.append(f"{p}/world/control")
     return out
 
 
