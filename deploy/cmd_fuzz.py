@@ -131,8 +131,17 @@ def compare(report: FuzzReport, run_dir: Path) -> dict[str, Any]:
     want = expected(report.sent)
     got = counted(run_dir)
     agents = sorted(set(want) | set(got))
-    wrong = {a: {"expected": want.get(a, 0), "counted": got.get(a, {}).get("total", 0)}
-             for a in agents if want.get(a, 0) != got.get(a, {}).get("total", 0)}  # fmt: skip
+
+    def seen(a: str) -> tuple[int, int]:
+        doc = got.get(a, {})
+        return int(doc.get("total", 0)), int(doc.get("inbox_dropped", 0))
+
+    # A payload an agent's full inbox dropped unread was never judged: it counts neither
+    # way, so an agent matches when counted ≤ expected ≤ counted + dropped.
+    wrong = {a: {"expected": want.get(a, 0), "counted": seen(a)[0],
+                 "inbox_dropped": seen(a)[1]}
+             for a in agents
+             if not seen(a)[0] <= want.get(a, 0) <= sum(seen(a))}  # fmt: skip
     reasons: Counter[str] = Counter()
     for doc in got.values():
         reasons.update(doc.get("by_reason", {}))

@@ -22,6 +22,7 @@ from deploy.cmd_flood import rss_mb
 from deploy.cmd_runtime import _bench_team, _options
 from deploy.experiments.stats import percentile
 from deploy.launcher import Deployment
+from deploy.operator import OperatorError
 
 
 def register(sub: Any, bench_sub: Any) -> None:
@@ -118,13 +119,16 @@ async def _router_faults() -> dict[str, Any]:
             while d.children["router"].pid == first and time.monotonic() - t0 < 10:  # noqa: ASYNC110 (the supervisor task swaps the child)
                 await asyncio.sleep(0.02)
             restart_ms = (time.monotonic() - t0) * 1000
-            robots = {r.name for r in d.team.robots} - {d.manager}
-            back: set[str] = set()
-            n1 = len(d.events)
-            while time.monotonic() - t0 < 20 and back != robots:
+            rejoin_ms: float | None = None
+            while time.monotonic() - t0 < 20:  # every robot alive as the manager sees it
                 await asyncio.sleep(0.1)
-                back |= {e.robot for e in d.events[n1:] if e.event in ("readmitted", "alive")}
-            rejoin_ms = (time.monotonic() - t0) * 1000 if back == robots else None
+                try:
+                    table = await d.health(within=0.5)
+                except OperatorError:  # no manager answers yet: keep asking
+                    continue
+                if all(e.health == "alive" for e in table.entries):
+                    rejoin_ms = (time.monotonic() - t0) * 1000
+                    break
     return {"router_outage_s": 0.15, "router_outage_false_cf": outage_cf,
             "router_restart_ms": round(restart_ms, 1),
             "router_kill_all_back_ms": round(rejoin_ms, 1) if rejoin_ms else None}  # fmt: skip
@@ -174,7 +178,11 @@ def cmd_bench_reliability(args: argparse.Namespace) -> int:
         "chaos_runs": len(rows),
         "chaos_completed": sum(1 for r in rows if r.get("outcome") == "complete"),
         "chaos_held": sum(1 for r in rows if r.get("ok")),
-        "acked_cells_lost": sum(r.get("acked_cells_lost") or 0 for r in rows),
+        # (cells lost where a manager was left: with none left nobody holds the map)
+        "acked_cells_lost": sum(r.get("acked_cells_lost") or 0 for r in rows
+                                if r.get("outcome") != "no_manager"),
+        "chaos_outcomes": sorted(str(r.get("outcome")) for r in rows),
+        "chaos_failed_why": [str(r.get("why")) for r in rows if not r.get("ok")],
         "false_cf": sum(r.get("false_cf") or 0 for r in rows),
         "kill_to_cf_ms_p95": p95(detect),
         "takeover_ms_p95": p95(takeover),

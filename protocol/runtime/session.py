@@ -423,7 +423,9 @@ class Runtime:
             return
         doc = {"agent": self.name, "total": self.rejected_total,
                "by_reason": dict(sorted(self.rejected_by.items())),
-               "by_key": dict(sorted(self.rejected.items()))}  # fmt: skip
+               "by_key": dict(sorted(self.rejected.items())),
+               # dropped unread by the full inbox (the oldest go first), whatever they were
+               "inbox_dropped": self._inbox.dropped if self._inbox is not None else 0}  # fmt: skip
         with contextlib.suppress(OSError):
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
