@@ -14,6 +14,7 @@ import json
 import signal
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -67,8 +68,7 @@ async def _soak(n: int, minutes: float, hosting: str, pulse: float) -> dict[str,
         team.write_text(_bench_team(n - 1), encoding="utf-8")
         ns = argparse.Namespace(pulse_period=pulse)
         opts = _options(ns, run, team)
-        opts = type(opts)(**{**{f: getattr(opts, f) for f in opts.__dataclass_fields__},
-                             "hosting": hosting, "ready_timeout": 300.0})  # fmt: skip
+        opts = replace(opts, hosting=hosting, ready_timeout=300.0)
         async with Deployment(opts) as d:
             pids = sorted({c.pid for c in d.children.values()})
             start = {p: rss_mb(p) or 0.0 for p in pids}
@@ -161,7 +161,7 @@ def cmd_bench_reliability(args: argparse.Namespace) -> int:
         main(["chaos", "--runs", str(args.chaos_runs), "--kills", "1", "--hangs", "1",
               "--cuts", cuts, "--window", "20", "200", "--hold", "20", "--quiet",
               "--out", f"{tmp}/chaos"])  # fmt: skip
-        rows = [json.loads(x) for x in _chaos_rows(Path(tmp) / "chaos")]
+        rows = _chaos_rows(Path(tmp) / "chaos")
     detect = [x for r in rows for x in r.get("detect_ms") or []]
     takeover = [x for r in rows for x in r.get("takeover_ms") or []]
     cut = [x for r in rows for x in r.get("partition_cf_ms") or []]
@@ -208,21 +208,17 @@ def cmd_bench_reliability(args: argparse.Namespace) -> int:
     return 0
 
 
-def _chaos_rows(out: Path) -> list[str]:
+def _chaos_rows(out: Path) -> list[dict[str, Any]]:
+    """``chaos.csv`` back as the rows :func:`deploy.chaos.judge` made (lists and flags)."""
     import csv
 
+    def value(v: str) -> Any:
+        if v in ("True", "False"):
+            return v == "True"
+        try:
+            return json.loads(v)
+        except (TypeError, ValueError):
+            return v
+
     with (out / "chaos.csv").open(encoding="utf-8", newline="") as f:
-        rows = list(csv.DictReader(f))
-    conv: list[str] = []
-    for r in rows:
-        doc: dict[str, Any] = {}
-        for k, v in r.items():
-            if v in ("True", "False"):
-                doc[k] = v == "True"
-                continue
-            try:
-                doc[k] = json.loads(v)
-            except (TypeError, ValueError):
-                doc[k] = v
-        conv.append(json.dumps(doc))
-    return conv
+        return [{k: value(v) for k, v in r.items()} for r in csv.DictReader(f)]

@@ -254,7 +254,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         secure=opts.secure,
     )
     try:
-        results, setup_s, wall_run, injected = await _deployed(opts, options, failures, team,
+        setup_s, wall_run, injected = await _deployed(opts, options, failures, team,
                                                                t_setup)  # fmt: skip
     finally:
         if made and hosts is not None:
@@ -299,7 +299,7 @@ def _hosts_for_cuts(
 async def _deployed(
     opts: RunOptions, options: DeployOptions, failures: tuple[Failure, ...], team: Any,
     t_setup: float,
-) -> tuple[None, float, float, list[dict[str, Any]]]:  # fmt: skip
+) -> tuple[float, float, list[dict[str, Any]]]:  # fmt: skip
     out = opts.out
     wall_run = 0.0
     async with Deployment(options) as d:
@@ -337,7 +337,7 @@ async def _deployed(
             await asyncio.gather(side, return_exceptions=True)
         if opts.hosting == "processes":
             await asyncio.sleep(0.2)  # the manager process's last events reach its file
-    return None, setup_s, wall_run, driver.injected
+    return setup_s, wall_run, driver.injected
 
 
 async def _beside(d: Deployment, during: Callable[[Deployment], Awaitable[None]]) -> None:

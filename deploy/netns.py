@@ -123,18 +123,17 @@ class Hosts:
 
     def cut(self, name: str) -> None:
         """Take host ``name``'s link to ``a`` down: nothing crosses it until :meth:`heal`."""
-        host = self[name]
-        if host.netns is None:
-            raise ValueError("host a is where the others are linked to: cut one of the others")
-        _ip("link", "set", host.veth, "down")
-        self.cut_now.add(name)
+        self._link(name, up=False)
 
     def heal(self, name: str) -> None:
+        self._link(name, up=True)
+
+    def _link(self, name: str, *, up: bool) -> None:
         host = self[name]
         if host.netns is None:
-            raise ValueError("host a has no link of its own to heal")
-        _ip("link", "set", host.veth, "up")
-        self.cut_now.discard(name)
+            raise ValueError("host a is where the others are linked to: cut or heal another")
+        _ip("link", "set", host.veth, "up" if up else "down")
+        (self.cut_now.discard if up else self.cut_now.add)(name)
 
     def close(self) -> None:
         """Kill what still runs on the hosts made here and delete their namespaces (and so

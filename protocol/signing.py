@@ -50,8 +50,9 @@ class Signing:
         self._pub = {n: Ed25519PublicKey.from_public_bytes(k) for n, k in self.public.items()}
 
     def sign(self, message: Message) -> Message:
-        """``message`` with its signature, if we sign and it is of a signed kind."""
-        if self._key is None or not isinstance(message, SIGNED):
+        """``message`` with its signature, if we sign and it is of a signed kind (one
+        signed already, e.g. a mail the outbox keeps, is returned as it is)."""
+        if self._key is None or not isinstance(message, SIGNED) or message.sig:
             return message
         return message.model_copy(update={"sig": self._key.sign(signed_bytes(message))})
 

@@ -19,6 +19,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from deploy.experiments.compare import pairs
 from deploy.experiments.configs import (
     DEFAULT_SETTINGS,
     WorldSettings,
@@ -134,19 +135,6 @@ def sensitivity_plan(
                 settings)  # fmt: skip
 
 
-def _pairs(records: Sequence[RunRecord], a: str, b: str) -> tuple[list[float], list[float]]:
-    by = {(r.spec.config, r.spec.density, r.spec.seed): r.results for r in ok_results(records)}
-    xa: list[float] = []
-    xb: list[float] = []
-    for (cfg, d, s), res in sorted(by.items(), key=lambda kv: (kv[0][1], kv[0][2])):
-        other = by.get((b, d, s))
-        if cfg != a or other is None or res is None:
-            continue
-        xa.append(float(res["exploration_time_s"]))
-        xb.append(float(other["exploration_time_s"]))
-    return xa, xb
-
-
 def assess_sensitivity(plan: Plan, records: Sequence[RunRecord]) -> list[dict[str, object]]:
     keys = {c.key for c in plan.configs}
     settings = [c.group for c in plan.configs]
@@ -156,7 +144,7 @@ def assess_sensitivity(plan: Plan, records: Sequence[RunRecord]) -> list[dict[st
             ka, kb = f"{st}|{a}", f"{st}|{b}"
             if ka not in keys or kb not in keys:
                 continue
-            xa, xb = _pairs(records, ka, kb)
+            xa, xb = pairs(records, [ka], [kb], "time_s")
             est: PairedEstimate = paired_bootstrap(xa, xb, seed=5000 + 10 * i + claim)
             timeouts = sum(1 for r in ok_results(records) if r.spec.config in (ka, kb)
                            and r.results is not None and r.results.get("timed_out"))
