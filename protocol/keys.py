@@ -104,6 +104,11 @@ class Keys:
         return f"{self.prefix}/manager/events"
 
     @property
+    def map(self) -> str:
+        """The active manager's global map (:class:`protocol.messages.MapSnapshot`)."""
+        return f"{self.prefix}/manager/map"
+
+    @property
     def status(self) -> str:
         return f"{self.prefix}/manager/status"
 

@@ -123,6 +123,12 @@ class HealthEntry(BaseModel):
     last_pulse_age_s: Annotated[float, Field(ge=-1.0)] = -1.0
     rejected: Count = 0
     rejected_by: dict[str, Count] = Field(default_factory=dict)  # by reason
+    # The manager's last monitoring figures for the robot's first task (eq 11-12, 15):
+    # TES_tm, OTES_tm and TS; None before the first assessment or for an unassigned robot.
+    task: Annotated[str, Field(max_length=64)] = ""
+    tes: Annotated[float, Field(ge=-1e9, le=1e9, allow_inf_nan=False)] | None = None
+    otes: Annotated[float, Field(ge=-1e9, le=1e9, allow_inf_nan=False)] | None = None
+    ts: Annotated[float, Field(ge=-1e9, le=1e9, allow_inf_nan=False)] | None = None
 
 
 class HealthTable(_Message):
@@ -351,6 +357,28 @@ class ReplicaAck(_Message):
     refused: bool = False
 
 
+class MapSnapshot(_Message):
+    """Active manager → anyone watching (``manager/map``): its global map, for views and
+    recordings (``fcoord watch``, Foxglove, ``run.mcap``); no robot decides on it.
+
+    ``cells`` is the zlib-compressed int8 row-major ``rows × cols`` grid of ROS
+    OccupancyGrid values (−1 unknown, 0 free, 100 occupied); ``bog`` the task's prior bog
+    layer as ``numpy.packbits`` of the row-major mask (empty: no bog).  Decode both with
+    :mod:`protocol.mapgrid`.  ``final`` marks the snapshot sent when the run finished (equal
+    to ``RUN/global_map.npy``)."""
+
+    kind: Literal["map_snapshot"] = "map_snapshot"
+    sim_time: SimTime
+    term: Annotated[int, Field(ge=0, le=2**62)] = 0
+    seq: Count
+    rows: Annotated[int, Field(ge=1, le=100_000)]
+    cols: Annotated[int, Field(ge=1, le=100_000)]
+    resolution: Annotated[float, Field(gt=0.0, le=100.0)]
+    cells: Annotated[bytes, Field(max_length=8 * 1024 * 1024)]
+    bog: Annotated[bytes, Field(max_length=8 * 1024 * 1024)] = b""
+    final: bool = False
+
+
 Message = Annotated[
     Pulse
     | Status
@@ -369,7 +397,8 @@ Message = Annotated[
     | MailRequest
     | MailBatch
     | Replicate
-    | ReplicaAck,
+    | ReplicaAck
+    | MapSnapshot,
     Field(discriminator="kind"),
 ]
 MESSAGE_TYPES: tuple[type[_Message], ...] = (
@@ -391,5 +420,6 @@ MESSAGE_TYPES: tuple[type[_Message], ...] = (
     MailBatch,
     Replicate,
     ReplicaAck,
+    MapSnapshot,
 )
 MESSAGE_ADAPTER: TypeAdapter[Message] = TypeAdapter(Message)

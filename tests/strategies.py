@@ -233,6 +233,10 @@ STRATEGIES.update(
                            team_toml=short_text),
     m.ReplicaAck: st.builds(m.ReplicaAck, sender=names, term=counts, upto=counts,
                             refused=st.booleans()),
+    m.MapSnapshot: st.builds(m.MapSnapshot, sender=names, sim_time=sim_times, term=counts,
+                             seq=counts, rows=st.integers(1, 50), cols=st.integers(1, 50),
+                             resolution=st.floats(0.01, 1.0), cells=st.binary(max_size=64),
+                             bog=st.binary(max_size=16), final=st.booleans()),
     }
 )
 

@@ -61,6 +61,7 @@ from protocol.brain import Brain, IdleBrain, StepInput, StepOutput
 from protocol.codec import encode
 from protocol.errors import LocalProtocolError, RemoteProtocolError
 from protocol.health import Health, HealthEvent, HealthTracker, TokenLosses
+from protocol.mapgrid import encode_grid
 from protocol.messages import (
     Event,
     Handover,
@@ -68,6 +69,7 @@ from protocol.messages import (
     HealthEntry,
     HealthTable,
     Mail,
+    MapSnapshot,
     Message,
     Pulse,
     ReplicaAck,
@@ -82,6 +84,7 @@ from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.manager")
 
+MAP_PERIOD_S = 5.0  # sim seconds between the active manager's map snapshots (views, recordings)
 REPLICA_CHUNK = 64  # log entries per replication query, at most
 REPLICA_BYTES = 2 * 1024 * 1024  # ... and about this many bytes (the codec caps at 4 MiB)
 
@@ -144,6 +147,10 @@ class Manager:
     _replicating: asyncio.Lock = field(default_factory=asyncio.Lock)
     _losses: TokenLosses | None = None
     _catch_up: asyncio.Event = field(default_factory=asyncio.Event)
+    _map_due: float = 0.0  # sim time of the next map snapshot
+    _map_sent: tuple[int, int] = (-1, -1)  # (revision, term) of the last snapshot sent
+    _map_seq: int = 0
+    _map_final: bool = False
 
     @property
     def active(self) -> bool:
@@ -431,6 +438,9 @@ class Manager:
             self.record(
                 HealthEvent(rec.robot, rec.event, rec.cause, self.clock(), inp.now), rec.detail
             )
+        if inp.now >= self._map_due:
+            self._map_due = inp.now + MAP_PERIOD_S
+            self.publish_map(inp.now)
         roles = self._bookkeep(inp, out)
         if roles is not None:
             self.record(
@@ -467,6 +477,29 @@ class Manager:
             if isinstance(body, PatchAck) and (to, body.seq) in patches:
                 cells = np.frombuffer(patches[(to, body.seq)], dtype="<i4")
                 self.acked.setdefault(to, []).append(cells.astype(np.int32))
+
+    def publish_map(self, now: float, *, final: bool = False) -> None:
+        """Publish the global map (``manager/map``) if it changed since the last snapshot:
+        for watchers and recordings only — no robot decides on it."""
+        rt = self._rt
+        brain_map = getattr(self._brain, "map", None)
+        if rt is None or brain_map is None or not self.active or self.task is None:
+            return
+        term = rt.term or 0
+        mark = (int(brain_map.revision), term)
+        if mark == self._map_sent and not final:
+            return
+        self._map_sent = mark
+        self._map_seq += 1
+        rows, cols = brain_map.shape
+        rt.publish(
+            rt.keys.map,
+            MapSnapshot(
+                sender=rt.name, sim_time=now, term=term, seq=self._map_seq, rows=rows,
+                cols=cols, resolution=self.task.cell_size,
+                cells=encode_grid(brain_map.states()), bog=self.task.bog_bits, final=final,
+            ),
+        )  # fmt: skip
 
     def write_final(self, run_dir: Path) -> None:
         """The global map (OccupancyGrid states) and each robot's acknowledged cells."""
@@ -536,6 +569,9 @@ class Manager:
         """The world's sim time (a standby is rarely released: its events need the time)."""
         if self._rt is not None and isinstance(message, WorldStatus):
             self._rt.sim_time = max(self._rt.sim_time, message.sim_time)
+            if message.state == "finished" and not self._map_final:
+                self._map_final = True  # once: a finished world repeats its status
+                self.publish_map(message.sim_time, final=True)
 
     def on_token(self, key: str, present: bool) -> None:
         if self.tracker is None or self._rt is None:
@@ -573,6 +609,7 @@ class Manager:
         assert rt is not None
         entries: list[HealthEntry] = []
         now = self.clock()
+        figures = self._figures()
         if self.team is not None and self.tracker is not None:
             for robot in self.team.robots:
                 if robot.name == rt.name:
@@ -581,6 +618,7 @@ class Manager:
                     health = self.tracker.health(robot.name).value
                     last = self.tracker.last_pulse(robot.name)
                     age = now - last if last >= 0 else -1.0
+                task, tes, otes, ts = figures.get(robot.name, ("", None, None, None))
                 entries.append(
                     HealthEntry(
                         robot=robot.name,
@@ -594,6 +632,10 @@ class Manager:
                         rejected_by=dict(rt.rejected_by)
                         if robot.name == rt.name
                         else self.reported_reasons.get(robot.name, {}),
+                        task=task,
+                        tes=tes,
+                        otes=otes,
+                        ts=ts,
                     )
                 )
         fo = self.failover
@@ -606,6 +648,23 @@ class Manager:
             role=fo.role.value if fo is not None else "candidate",
             standbys=tuple(fo.appointed) if fo is not None and fo.active else (),
         )
+
+    def _figures(self) -> dict[str, tuple[str, float | None, float | None, float | None]]:
+        """Per robot, its first task and that pair's TES_tm, OTES_tm and TS (eq 11-12, 15)
+        at the last assessment (None where not finite)."""
+        assessments = getattr(self._brain, "assessments", None) if self.active else None
+        if not assessments:
+            return {}
+
+        def fig(v: float) -> float | None:
+            return round(float(v), 4) if np.isfinite(v) else None
+
+        out: dict[str, tuple[str, float | None, float | None, float | None]] = {}
+        for pair in assessments[-1].pairs():
+            if pair.robot not in out:
+                out[pair.robot] = (pair.task, fig(pair.tes_tm), fig(pair.otes_tm),
+                                   fig(pair.task_score))  # fmt: skip
+        return out
 
     # --- events --------------------------------------------------------------------------
     def record(
