@@ -143,6 +143,11 @@ class ExplorerBrain:
     manager: str
     planner: str
     pause_s: float = 1.0  # pause after being stopped (plus a name-dependent share)
+    # Patch numbering continues a dropped predecessor's (see WorkerBrain): the manager and
+    # planners merge a (robot, seq) only once, so a restarted count would see new cells
+    # acknowledged as duplicates and dropped.  ``carried``: its unacknowledged patches.
+    first_patch_seq: int = 0
+    carried: dict[int, Patch] = field(default_factory=dict)
     mode: Mode = "idle"
     local_world: int = -1
     map: OccupancyMap = field(init=False)
@@ -167,6 +172,7 @@ class ExplorerBrain:
     _bogged: bool = False
     _heading: float = 0.0  # radians (atan2(d_row, d_col)) it was heading when stopped
     _unacked: dict[int, _Sent] = field(default_factory=dict)
+    _last_patch_seq: int = 0
     _next_report: float = -1.0
     _state_dirty: bool = True
     _seeds: int = 0
@@ -188,6 +194,10 @@ class ExplorerBrain:
         self._offsets = clearance_cells(self.robot.capabilities.act.base_size or 0.2,
                                         self.task.cell_size)
         self._pose = (self.task.start_x, self.task.start_y)
+        self._last_patch_seq = self.first_patch_seq
+        for seq, body in self.carried.items():  # re-sent at the first step
+            self._unacked[seq] = _Sent(body, -math.inf)
+        self.carried = {}
 
     # -- the public face --------------------------------------------------------------------
 
@@ -650,11 +660,22 @@ class ExplorerBrain:
                 sent.at = now
                 self._send(sent.body, mails)
         patch = self.map.take_patch()
+        self._last_patch_seq = self.first_patch_seq + patch.seq
         if patch.is_empty:
             return
-        body = patch_body(patch, self._states())
+        body = patch_body(patch, self._states()).model_copy(
+            update={"seq": self._last_patch_seq})
         self._unacked[body.seq] = _Sent(body, now)
         self._send(body, mails)
+
+    @property
+    def last_patch_seq(self) -> int:
+        """The seq of this explorer's last patch (a successor numbers after it)."""
+        return self._last_patch_seq
+
+    def unacked_patches(self) -> dict[int, Patch]:
+        """Patches sent and not yet acknowledged by the manager, by seq."""
+        return {seq: sent.body for seq, sent in self._unacked.items()}
 
     def _send(self, body: Patch, mails: list[tuple[str, TeamBody]]) -> None:
         self.tally.sent += 1

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from agents.brains.common import interval_index, next_boundary
-from agents.brains.explorer import ExplorerBrain
+from agents.brains.explorer import RESEND_PERIODS, ExplorerBrain
 from agents.brains.planner import PlannerBrain
 from agents.coordination.team import TeamConfig
 from protocol.bodies import (
@@ -50,6 +50,12 @@ class WorkerBrain:
     _next_report: float = -1.0
     _t0: float = 0.0
     _assigns: list[Assign] = field(default_factory=list)
+    # Between explorers (the task dropped, perhaps given back later): the last patch seq
+    # used, and the unacknowledged patches, re-sent to the manager until it acknowledges
+    # them — what a worker saw is never lost because its task changed.
+    _patch_seq: int = 0
+    _orphans: dict[int, Patch] = field(default_factory=dict)
+    _orphans_at: float = -math.inf
 
     def step(self, inp: StepInput) -> StepOutput:
         now = inp.now
@@ -68,6 +74,8 @@ class WorkerBrain:
                     self._apply(sender, body, now, commands, records)
             elif isinstance(body, ExplorerState | TaskScores | Patch | Progress):
                 to_planner.append((sender, body))
+            elif isinstance(body, PatchAck) and self.explorer is None:
+                self._orphans.pop(body.seq, None)
             elif isinstance(body, AreaAssign | PatchAck):
                 to_explorer.append((sender, body))
         mails: list[tuple[str, TeamBody]] = []
@@ -85,6 +93,13 @@ class WorkerBrain:
             records += out.records
             wakes.append(out.wake_at)
             watch = out.watch
+        if self.explorer is None and self._orphans and self.manager:
+            resend_at = self._orphans_at + RESEND_PERIODS * self._period
+            if now >= resend_at - 1e-9:
+                self._orphans_at = now
+                resend_at = now + RESEND_PERIODS * self._period
+                mails += [(self.manager, body) for _, body in sorted(self._orphans.items())]
+            wakes.append(resend_at)
         if self.manager and self._next_report >= 0 and now >= self._next_report - 1e-9:
             report = self._achievement(now)
             if report is not None:
@@ -123,12 +138,18 @@ class WorkerBrain:
         if "explorer" in self.tasks and task is not None:
             if self.explorer is None:
                 self.explorer = ExplorerBrain(self.name, self.team.robot(self.name), task,
-                                              sender, body.planner)
+                                              sender, body.planner,
+                                              first_patch_seq=self._patch_seq,
+                                              carried=self._orphans)
+                self._orphans = {}
             else:
                 self.explorer.set_manager(sender)
                 self.explorer.set_planner(body.planner)
         elif self.explorer is not None:
             commands += self.explorer.stop()
+            self._patch_seq = self.explorer.last_patch_seq
+            self._orphans.update(self.explorer.unacked_patches())
+            self._orphans_at = -math.inf
             self.explorer = None
         if self._next_report < 0:
             self._next_report = next_boundary(now, self._period)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from agents.brains.common import decode_cells, encode_cells, pack_bog, patch_body
-from agents.brains.explorer import ExplorerBrain
+from agents.brains.explorer import RESEND_PERIODS, ExplorerBrain
 from agents.brains.manager import ManagerBrain
 from agents.brains.planner import PlannerBrain
 from agents.brains.worker import WorkerBrain
@@ -351,6 +351,40 @@ def test_explorer_patches_until_acknowledged() -> None:
     e.step(StepInput(3, 21.0, mails=(("gm", PatchAck(seq=body.seq)),), obs=still))
     out = e.step(StepInput(4, 60.0, obs=still))
     assert not [b for _, b in out.mails if isinstance(b, Patch)]
+
+
+def test_a_task_dropped_and_given_back_loses_no_patch_and_reuses_no_seq() -> None:
+    """The bug chaos found: an explorer dropped and given back restarted its patch count, so
+    the manager took its new patches for duplicates of old ones (acknowledged, not merged)
+    and the unacknowledged ones of the dropped explorer were never sent again."""
+    t = task(80, period_s=10.0)
+    w = WorkerBrain("d1", TEAM)
+
+    def seen(cells: list[int]) -> RobotObs:
+        return RobotObs(x=0.45, y=0.45, heading=0.0, moving=False, scans=1,
+                        free_cells=encode_cells(np.array(cells, dtype=np.int64)))
+
+    def patches(out: StepOutput) -> list[tuple[str, Patch]]:
+        return [(to, b) for to, b in out.mails if isinstance(b, Patch)]
+
+    def assign(epoch: int, tasks: tuple[str, ...]) -> tuple[tuple[str, Assign], ...]:
+        return (("gm", Assign(epoch=epoch, tasks=tasks, planner="m1", task=t)),)
+
+    w.step(StepInput(0, 0.0, mails=assign(1, ("explorer",)), obs=seen([])))
+    first = [b for to, b in patches(w.step(StepInput(1, 1.0, obs=seen([10, 11])))) if to == "gm"]
+    second = [b for to, b in patches(w.step(StepInput(2, 2.0, obs=seen([12])))) if to == "gm"]
+    assert len(first) == len(second) == 1 and second[0].seq > first[0].seq
+    w.step(StepInput(3, 3.0, mails=(("gm", PatchAck(seq=first[0].seq)),)))
+    # Dropped before the second patch was acknowledged: the worker, a spare now, re-sends it.
+    out = w.step(StepInput(4, 4.0, mails=assign(2, ())))
+    assert w.explorer is None
+    assert [b.seq for to, b in patches(out) if to == "gm"] == [second[0].seq]
+    assert out.wake_at == 4.0 + RESEND_PERIODS * 10.0  # ... and wakes to re-send it again
+    # Given back: the orphan goes to the new explorer, numbering goes on after it.
+    out = w.step(StepInput(5, 5.0, mails=assign(3, ("explorer",)), obs=seen([13])))
+    sent = [b for to, b in patches(out) if to == "gm"]
+    assert sent[0].seq == second[0].seq and all(b.seq > second[0].seq for b in sent[1:])
+    assert len(sent) == 2 and decode_cells(sent[1].cells).tolist() == [13]
 
 
 def test_explorer_hands_the_world_what_would_change_its_mind() -> None:
