@@ -70,6 +70,9 @@ class Assign(_Body):
     task_score_feedback: bool = False
     reason: Annotated[str, Field(max_length=512)] = ""
     task: GroupTask | None = None  # the area, bog mask and switches (planners, explorers)
+    # A manager that took over without its predecessor's log: send me your whole map again
+    # (agents.coordination.failover, "When the manager fails and none of the standbys…").
+    resync: bool = False
 
 
 class TaskScores(_Body):

@@ -7,6 +7,12 @@ which it saw them (pulses and liveliness are wall-clock mechanisms, DESIGN.md pr
 * A pulse or a liveliness PUT makes an unseen robot ``ALIVE``.
 * ``check(now)``: no pulse for more than ``suspect_after`` periods → ``SUSPECT``; for
   more than ``miss_limit`` periods → ``FAILED`` with cause ``pulse-timeout``.
+* Many pulse timeouts at once (``burst`` or more, and half the robots seen or more) are
+  the observer's own inbox running late — a starved process, its pulses queued — not the
+  robots: each of those robots gets ``burst_grace`` more seconds, once per silence, before
+  it times out (chaos on an overloaded machine: one such blip at start-up failed the whole
+  team and left the manager with no standby).  A real mass failure is declared
+  ``burst_grace`` later; a lost liveliness token still fails a robot at once.
 * A liveliness DELETE → ``FAILED`` with cause ``liveliness`` at once.
 * A pulse from a ``FAILED`` robot (it was hung and resumed, SIGCONT) → ``ALIVE`` again,
   recorded as ``readmitted``; the coordination layer takes it back as a spare.
@@ -82,6 +88,8 @@ class _Entry:
     last_pulse_wall: float = -1.0
     token: bool = False
     failed_at: float = -1.0  # wall time of the last move to FAILED
+    grace_until: float = -1.0  # a burst's extra time (see the module docstring) ends here
+    graced_pulse: float = -2.0  # ... given for the silence after this pulse (once each)
 
 
 @dataclass(slots=True)
@@ -92,6 +100,9 @@ class HealthTracker:
     pulse_period: float = 0.1
     miss_limit: int = 3
     suspect_after: float = 1.5
+    burst: int = 3  # timeouts at once that mean our own inbox is late (0: never)
+    burst_grace: float = 2.0  # wall seconds more such robots get
+    bursts: int = 0  # bursts forgiven so far
     _entries: dict[str, _Entry] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -175,21 +186,38 @@ class HealthTracker:
     def check(self, wall: float, sim: float) -> list[HealthEvent]:
         """Judge pulse deadlines at wall time ``wall``; return the events, robots by name."""
         out: list[HealthEvent] = []
+        facts: dict[str, Fact] = {}
         for robot in sorted(self._entries):
             entry = self._entries[robot]
             if entry.health not in (Health.ALIVE, Health.SUSPECT) or entry.last_pulse_wall < 0:
                 continue
             silent = wall - entry.last_pulse_wall
-            if silent > self.miss_limit * self.pulse_period:
-                fact = Fact.PULSE_TIMEOUT
+            if silent > self.miss_limit * self.pulse_period and wall >= entry.grace_until:
+                facts[robot] = Fact.PULSE_TIMEOUT
             elif silent > self.suspect_after * self.pulse_period:
-                fact = Fact.PULSE_LATE
-            else:
-                continue
+                facts[robot] = Fact.PULSE_LATE
+        self._forgive_burst(facts, wall)
+        for robot, fact in facts.items():
             ev = self._apply(robot, fact, wall, sim)
             if ev is not None:
                 out.append(ev)
         return out
+
+    def _forgive_burst(self, facts: dict[str, Fact], wall: float) -> None:
+        """Turn a burst of first timeouts into lateness with ``burst_grace`` more time."""
+        fresh = [
+            r for r, f in facts.items()
+            if f is Fact.PULSE_TIMEOUT
+            and self._entries[r].graced_pulse != self._entries[r].last_pulse_wall
+        ]  # fmt: skip
+        seen = sum(e.health is not Health.UNKNOWN for e in self._entries.values())
+        if not self.burst or len(fresh) < max(self.burst, seen // 2):
+            return
+        self.bursts += 1
+        for r in fresh:
+            entry = self._entries[r]
+            entry.graced_pulse, entry.grace_until = entry.last_pulse_wall, wall + self.burst_grace
+            facts[r] = Fact.PULSE_LATE
 
 
 @dataclass(slots=True)

@@ -44,6 +44,7 @@ class Pulse(_Message):
     sim_time: SimTime
     term: Term | None = None
     incarnation: Count = 0  # the sender process's start (ns); (incarnation, seq) only grows
+    standbys: tuple[Name, ...] = Field(default=(), max_length=16)  # the active manager's
 
 
 class Status(_Message):

@@ -126,6 +126,7 @@ class SteppedWorld:
     # within ``headless_timeout`` wall seconds.
     managers: Sequence[str] = ()
     headless_timeout: float = 10.0
+    capable_grace: float = 3.0  # wall seconds with no manager-capable robot before the end
     ready_timeout: float = 60.0  # wall seconds to wait for every participant's first Done
     done_timeout: float = 30.0  # wall seconds to wait for one release's Done
     resend_period: float = 1.0  # wall seconds between repeats of an unanswered release
@@ -141,6 +142,8 @@ class SteppedWorld:
     term: int = 0  # its epoch: events of older epochs are ignored (fencing)
     takeovers: list[dict[str, object]] = field(default_factory=list)
     _headless_since: float | None = None
+    _tokens: set[str] = field(default_factory=set)  # agents whose liveliness token is up
+    _capable_seen: float = 0.0  # wall time a manager-capable robot was last seen alive
     delete_hold: float = 0.015  # wall seconds a token DELETE waits (see on_token)
     _losses: TokenLosses = field(init=False)
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
@@ -198,7 +201,9 @@ class SteppedWorld:
         name = self._rt.keys.sender_of(key)
         if present:
             self._losses.back(name)
+            self._tokens.add(name)
             return
+        self._tokens.discard(name)
         slot = self.sched.slots.get(name)
         if slot is None or not slot.live:
             return
@@ -322,8 +327,14 @@ class SteppedWorld:
     async def _wait_takeover(self) -> None:
         """No live manager: hold sim time until one takes over, or end the run."""
         assert self._headless_since is not None
-        live = [m for m in self.managers if (s := self.sched.slots.get(m)) and s.live]
-        if self.managers and not live:
+        live = [m for m in self.managers
+                if ((s := self.sched.slots.get(m)) and s.live) or m in self._tokens]
+        now = time.monotonic()
+        if live or self._capable_seen < self._headless_since:
+            self._capable_seen = now  # (also: the start of this headless spell)
+        if self.managers and not live and now - self._capable_seen > self.capable_grace:
+            # None for a while: a robot stopped (SIGSTOP) and resumed comes back with its
+            # token within about a second, and may then take over as a candidate.
             self.finished = "no_manager"
             self.ended_because = "no manager-capable robot alive"
         elif time.monotonic() - self._headless_since > self.headless_timeout:

@@ -673,6 +673,13 @@ class ExplorerBrain:
         """The seq of this explorer's last patch (a successor numbers after it)."""
         return self._last_patch_seq
 
+    def claim_patch_seq(self) -> int:
+        """A seq for a patch someone else sends for this robot (a resync): numbering goes
+        on after it, so the robot's seqs stay unique."""
+        self.first_patch_seq += 1
+        self._last_patch_seq += 1
+        return self._last_patch_seq
+
     def unacked_patches(self) -> dict[int, Patch]:
         """Patches sent and not yet acknowledged by the manager, by seq."""
         return {seq: sent.body for seq, sent in self._unacked.items()}

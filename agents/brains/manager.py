@@ -118,6 +118,7 @@ class ManagerBrain:
     _work: dict[str, float] = field(default_factory=dict)
     _map_seq: int = 0
     _announce: bool = False  # a takeover: tell every worker who manages now
+    _resync: bool = False  # ... and ask each for its whole map (see take_over)
 
     def __post_init__(self) -> None:
         self.team = monitoring_for(self.team, self.task)
@@ -135,12 +136,17 @@ class ManagerBrain:
         """Sim seconds after a boundary at which the interval's reports are assessed."""
         return min(0.5, 0.05 * self.period)
 
-    def take_over(self, name: str) -> None:
+    def take_over(self, name: str, *, resync: bool = False, epoch_floor: int = 0) -> None:
         """A standby's replica becomes the manager ``name``: at its next step it sends every
         worker its tasks again (an ``Assign`` from the new sender), so workers mail it from
-        then on and resend what the old manager never acknowledged."""
+        then on and resend what the old manager never acknowledged.  ``resync``: this brain
+        lacks the old manager's log (a candidate took over), so those Assigns ask every
+        worker for its whole map.  ``epoch_floor``: Assign epochs go on from here, so a
+        fresh brain's are newer than any the old manager sent (workers obey only newer)."""
         self.name = name
+        self.epoch = max(self.epoch, epoch_floor)
         self._announce = True
+        self._resync = resync
 
     # -- the step ---------------------------------------------------------------------------
 
@@ -148,6 +154,7 @@ class ManagerBrain:
         mails: list[tuple[str, TeamBody]] = []
         records: list[Record] = []
         if self.allocation is None:
+            self._announce = False  # the devolution tells every worker who manages
             self._devolve(inp.now, mails, records)
         elif self._announce:
             self._announce = False
@@ -243,10 +250,12 @@ class ManagerBrain:
                 task_score_feedback=self.task.task_score_feedback,
                 reason=why[:512],
                 task=self.task,
+                resync=self._resync,
             )))
             for t in link.tasks:
                 self.workers_employed.setdefault(t, set()).add(r)
         self._links = links
+        self._resync = False  # asked once, of every worker (force=True after a takeover)
 
     def _send_map(self, robot: str, mails: list[tuple[str, TeamBody]]) -> None:
         states = self.map.states().reshape(-1)

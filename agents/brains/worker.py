@@ -14,10 +14,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from agents.brains.common import interval_index, next_boundary
+import numpy as np
+
+from agents.brains.common import encode_cells, interval_index, next_boundary
 from agents.brains.explorer import RESEND_PERIODS, ExplorerBrain
 from agents.brains.planner import PlannerBrain
 from agents.coordination.team import TeamConfig
+from agents.exploration.occupancy import CellState
 from protocol.bodies import (
     Achievement,
     AchievementEntry,
@@ -72,11 +75,14 @@ class WorkerBrain:
             if isinstance(body, Assign):
                 if body.epoch > self.epoch:
                     self._apply(sender, body, now, commands, records)
+                    if body.resync:
+                        self._resync(records)
             elif isinstance(body, ExplorerState | TaskScores | Patch | Progress):
                 to_planner.append((sender, body))
-            elif isinstance(body, PatchAck) and self.explorer is None:
+            elif isinstance(body, PatchAck):
                 self._orphans.pop(body.seq, None)
-            elif isinstance(body, AreaAssign | PatchAck):
+                to_explorer.append((sender, body))
+            elif isinstance(body, AreaAssign):
                 to_explorer.append((sender, body))
         mails: list[tuple[str, TeamBody]] = []
         wakes: list[float | None] = []
@@ -93,7 +99,7 @@ class WorkerBrain:
             records += out.records
             wakes.append(out.wake_at)
             watch = out.watch
-        if self.explorer is None and self._orphans and self.manager:
+        if self._orphans and self.manager:
             resend_at = self._orphans_at + RESEND_PERIODS * self._period
             if now >= resend_at - 1e-9:
                 self._orphans_at = now
@@ -147,7 +153,7 @@ class WorkerBrain:
                 self.explorer.set_planner(body.planner)
         elif self.explorer is not None:
             commands += self.explorer.stop()
-            self._patch_seq = self.explorer.last_patch_seq
+            self._patch_seq = max(self._patch_seq, self.explorer.last_patch_seq)
             self._orphans.update(self.explorer.unacked_patches())
             self._orphans_at = -math.inf
             self.explorer = None
@@ -157,6 +163,31 @@ class WorkerBrain:
         if before != self.tasks:
             records.append(Record("tasks", self.name, cause=f"epoch {body.epoch}",
                                   detail=",".join(self.tasks) or "spare"))
+
+    def _resync(self, records: list[Record]) -> None:
+        """The new manager lacks the old one's log: send it everything this worker's maps
+        know (the planner's holds its explorers' cells; the explorer's its own), as one
+        state patch re-sent until acknowledged."""
+        maps = [b.map for b in (self.planner, self.explorer) if b is not None]
+        if not maps:
+            return
+        states = maps[0].states().reshape(-1)
+        for other in maps[1:]:
+            more = other.states().reshape(-1)
+            states = np.where(states == CellState.UNKNOWN, more, states)
+        known = np.flatnonzero(states != CellState.UNKNOWN)
+        if known.size == 0:
+            return
+        if self.explorer is not None:
+            seq = self.explorer.claim_patch_seq()
+        else:
+            self._patch_seq += 1
+            seq = self._patch_seq
+        self._orphans[seq] = Patch(seq=seq, cells=encode_cells(known),
+                                   states=states[known].astype(np.int8).tobytes())
+        self._orphans_at = -math.inf
+        records.append(Record("resync", self.name, cause=f"patch {seq}",
+                              detail=f"{known.size} cells"))
 
     def _achievement(self, now: float) -> Achievement | None:
         entries: list[AchievementEntry] = []

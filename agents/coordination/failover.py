@@ -21,8 +21,23 @@ Decisions the paper leaves open, taken here:
 * A standby takes over only if it holds the whole log (a standby still catching up would
   lose what the manager acknowledged before it was appointed) and no standby before it in
   devolution order is alive, so two standbys never take over one epoch.
-* A robot that has failed once (completely) is never appointed again: the world dropped it
-  from the superstep barrier when its token went, so it could not act as manager.
+* A robot that failed (completely) is appointed again once it is back: the world readmits
+  a robot to its superstep barrier when a takeover names it.  (Until chaos runs on an
+  overloaded machine showed one false failure at start-up leaving a team with no standby
+  for the whole run, a robot that had failed once was never appointed again.)
+* A standby that could not listen for longer than the miss window (its process stalled,
+  SIGSTOP) is a candidate until the manager replicates to it again: its replica may lack
+  what the manager acknowledged without it.
+* The active manager's pulses name its standbys.  A standby its manager no longer names
+  (dismissed while it could not hear, e.g. cut off or falsely failed) is a candidate again:
+  it must not take over with a log it no longer receives.
+* When the manager fails and none of the standbys its last pulse named is alive, the first
+  live candidate in devolution order takes over anyway (``TakeOver.complete`` False): a
+  team with a capable robot left is never headless.  It holds no log, so the new manager
+  asks every worker to send its whole map again (``Assign.resync``); what the old manager
+  acknowledged survives in the workers' maps (a planner holds its explorers' cells too).
+  The shell gives a candidate longer than a standby before it acts, so a live standby's
+  takeover (a newer epoch) reaches it first.
 """
 
 from __future__ import annotations
@@ -44,6 +59,7 @@ class TakeOver:
 
     term: int
     failed: str
+    complete: bool = True  # False: a candidate without the log (the workers resync)
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +108,7 @@ class Failover:
     caught_up: bool = False  # STANDBY: we hold every entry the manager has
     settled: bool = False  # appoint only once the first sightings are in (see settle)
     strikes: dict[str, int] = field(default_factory=dict)  # replications not answered
+    named: tuple[str, ...] = ()  # the standbys our manager's last pulse named
     max_strikes: int = 3  # ... before a robot is never appointed again
 
     def __post_init__(self) -> None:
@@ -119,6 +136,7 @@ class Failover:
             if robot in self.alive:
                 return []
             self.alive.add(robot)
+            self.failed_once.discard(robot)  # back: may stand by again (module docstring)
             return self._fill() if self.active else []
         self.alive.discard(robot)
         self.failed_once.add(robot)
@@ -131,16 +149,38 @@ class Failover:
             and self.caught_up
             and self._first_live_standby()
         ):
-            failed = self.manager
-            self.term += 1
-            self.manager = self.me
-            self.role = Role.ACTIVE
-            self.appointed = []
-            self.settled = True  # everyone alive has long been seen
-            return [TakeOver(self.term, failed), *self._fill()]
+            return self._take_over(complete=True)
         if self.role is Role.STANDBY and robot in self.peers:
             return self.health(self.manager, False) if self.manager not in self.alive else []
+        if (
+            self.role is Role.CANDIDATE
+            and robot == self.manager
+            and self.term >= 1
+            and self.me in self.candidates
+            and not any(s in self.alive for s in self.named if s != self.me)
+            and self._first_live_candidate()
+        ):
+            return self._take_over(complete=False)
         return []
+
+    def deaf(self) -> None:
+        """We heard nothing for longer than the miss window (our own process stalled): a
+        standby's replica may lack what the manager acknowledged meanwhile, so it is a
+        candidate until the manager replicates to it again."""
+        if self.role is Role.STANDBY:
+            self.role = Role.CANDIDATE
+            self.caught_up = False
+            self.peers = ()
+
+    def manager_pulse(self, term: int, manager: str, standbys: tuple[str, ...]) -> None:
+        """A pulse of the active manager of epoch ``term``, naming its standbys."""
+        if term != self.term or manager != self.manager or self.active:
+            return
+        self.named = standbys
+        if self.role is Role.STANDBY and self.me not in standbys:
+            self.role = Role.CANDIDATE  # dismissed: our replica no longer grows
+            self.caught_up = False
+            self.peers = ()
 
     def unresponsive(self, robot: str) -> list[Action]:
         """An appointed standby did not answer a replication in time: dismissed, and
@@ -169,8 +209,10 @@ class Failover:
         """``manager`` of epoch ``term`` replicates to us; accept (True) unless we know a
         newer epoch (the offerer is stale: refuse, and it steps down).  The shell then says
         whether we are :meth:`caught` up."""
-        if term < self.term or self.role is Role.FENCED:
+        if term < self.term:
             return False
+        if self.role is Role.FENCED and term == self.term and manager != self.manager:
+            return False  # fenced by another manager of this epoch: not this one's standby
         if self.active and term == self.term:
             return False  # two managers of one epoch: never accept the other one
         self.saw_term(term, manager)
@@ -193,6 +235,24 @@ class Failover:
         self.caught_up = self.role is Role.STANDBY and complete
 
     # --- helpers ---------------------------------------------------------------------------
+    def _take_over(self, *, complete: bool) -> list[Action]:
+        failed = self.manager
+        self.term += 1
+        self.manager = self.me
+        self.role = Role.ACTIVE
+        self.appointed = []
+        self.named = ()
+        self.settled = True  # everyone alive has long been seen
+        return [TakeOver(self.term, failed, complete), *self._fill()]
+
+    def _first_live_candidate(self) -> bool:
+        for c in self.candidates:
+            if c == self.me:
+                return True
+            if c in self.alive and c != self.manager:
+                return False
+        return False
+
     def _first_live_standby(self) -> bool:
         for s in self.peers or (self.me,):
             if s == self.me:

@@ -84,6 +84,7 @@ from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.manager")
 
+EPOCHS_PER_TERM = 2**32  # a manager of term t numbers its allocations from t · 2³² on
 MAP_PERIOD_S = 5.0  # sim seconds between the active manager's map snapshots (views, recordings)
 REPLICA_CHUNK = 64  # log entries per replication query, at most
 REPLICA_BYTES = 2 * 1024 * 1024  # ... and about this many bytes (the codec caps at 4 MiB)
@@ -113,6 +114,8 @@ class Manager:
     check_period: float = 0.01  # wall seconds between pulse-deadline checks
     hang_grace: float = 2.0  # wall seconds a pulse-timeout must last to reach coordination
     takeover_grace: float = 0.5  # ... and to make a standby take over (token loss: at once)
+    candidate_delay: float = 1.5  # wall seconds since the manager's last pulse before a
+    # candidate (no live standby) takes over: a live standby's takeover reaches it first
     replica_timeout: float = 1.0  # wall seconds a standby has to answer a replication
     settle_after: float = 0.3  # wall seconds of first sightings before appointing standbys
     delete_hold: float = 0.015  # wall seconds a token DELETE waits (protocol.health.TokenLosses)
@@ -210,16 +213,29 @@ class Manager:
                 # Our own loop was stalled: we did not listen, so nobody missed a pulse.
                 log.warning("manager stalled for %.0f ms; not counted against pulses", lag * 1000)
                 self.tracker.forgive(lag)
+                if lag > self.miss_limit * self.pulse_period:
+                    self.failover.deaf()
             last = now
             self._judge_deletes(now)
+            bursts = self.tracker.bursts
             for ev in self.tracker.check(now, rt.sim_time):
                 self.record(ev)
+            if self.tracker.bursts > bursts:
+                log.warning("many pulses late at once: our own inbox is behind; %.1f s more "
+                            "before they count", self.tracker.burst_grace)  # fmt: skip
             fo = self.failover
             if not fo.settled and now >= settle_at:
                 self._apply(fo.settle())
             if fo.role is Role.STANDBY and fo.manager in self.tracker.gone(
                 now, self.takeover_grace
             ):
+                self._apply(fo.health(fo.manager, False))
+            elif (
+                fo.role is Role.CANDIDATE
+                and fo.term >= 1
+                and fo.manager in self.tracker.gone(now, self.takeover_grace)
+                and now - self.tracker.last_pulse(fo.manager) > self.candidate_delay
+            ):  # no standby took over (a newer epoch would have named another manager)
                 self._apply(fo.health(fo.manager, False))
             await asyncio.sleep(self.check_period)
 
@@ -233,6 +249,13 @@ class Manager:
     def _apply(self, actions: list[Action]) -> None:
         rt = self._rt
         assert rt is not None and self.failover is not None
+        if actions:
+            self._apply_actions(rt, actions)
+        fo = self.failover
+        rt.standbys = tuple(fo.appointed) if fo.active else ()
+
+    def _apply_actions(self, rt: Runtime, actions: list[Action]) -> None:
+        assert self.failover is not None
         for act in actions:
             if isinstance(act, TakeOver):
                 self._take_over(rt, act)
@@ -258,15 +281,27 @@ class Manager:
         cause = "pulse-timeout" if self.tracker.has_token(act.failed) else "liveliness"
         self.roles[act.failed] = "failed"
         self.roles[rt.name] = "manager"
+        entries = len(self.log)
+        if not act.complete:
+            # No log of the old manager (we were no standby): a fresh brain, devolving
+            # again, which asks every worker for its whole map (failover docstring).
+            self.log, self.acked, self._held = [], {}, {}
+            self._replica_of = ""
+            if self.team is not None and self.task is not None:
+                self._brain = self.brain_factory(rt.name, self.team, self.task)
+            log.warning("taking over without %s's log: asking every worker for its map",
+                        act.failed)  # fmt: skip
         if self._brain is not None and hasattr(self._brain, "take_over"):
-            self._brain.take_over(rt.name)
+            self._brain.take_over(rt.name, resync=not act.complete,
+                                  epoch_floor=act.term * EPOCHS_PER_TERM)
         if self._stepper is not None:
             self._stepper.term = act.term
             if self._brain is not None:
                 self._stepper.brain = self._brain
         now = self.clock()
         self.record(HealthEvent(act.failed, "manager_failed", cause, now, rt.sim_time))
-        detail = {"epoch": act.term, "from": act.failed, "entries": len(self.log),
+        detail = {"epoch": act.term, "from": act.failed, "entries": entries,
+                  "complete": act.complete,
                   "since_last_pulse_ms": round(latency_ms, 1)}  # fmt: skip
         self.record(HealthEvent(rt.name, "takeover", f"epoch {act.term}", now, rt.sim_time),
                     json.dumps(detail, sort_keys=True))  # fmt: skip
@@ -553,6 +588,7 @@ class Manager:
             return
         if message.term is not None and self.failover is not None:
             self._apply(self.failover.saw_term(message.term, message.sender))
+            self.failover.manager_pulse(message.term, message.sender, message.standbys)
         ev = self.tracker.on_pulse(message.sender, self.clock(), self._rt.sim_time)
         if ev is not None:
             self.record(ev)
@@ -678,8 +714,9 @@ class Manager:
             if ev.event in ("alive", "recovered", "readmitted"):
                 self._apply(fo.health(ev.robot, True))
             elif ev.event == "complete_failure" and not (
-                fo.role is Role.STANDBY and ev.robot == fo.manager
-            ):  # the manager's own failure: the check loop judges it (takeover_grace)
+                fo.role in (Role.STANDBY, Role.CANDIDATE) and ev.robot == fo.manager
+            ):  # the manager's own failure: the check loop judges it (takeover_grace,
+                # candidate_delay)
                 self._apply(fo.health(ev.robot, False))
         if ev.event == "complete_failure":
             self.ever_failed.add(ev.robot)

@@ -137,6 +137,7 @@ class Runtime:
     keys: Keys = field(init=False)
     sim_time: float = 0.0
     term: int | None = None  # our manager epoch while we are the active manager (pulses say it)
+    standbys: tuple[str, ...] = ()  # ... and our standbys (pulses name them)
     rejected: Counter[str] = field(default_factory=Counter)  # by key
     rejected_by: Counter[str] = field(default_factory=Counter)  # by reason (REJECT_CODES)
     sent: int = 0
@@ -299,6 +300,7 @@ class Runtime:
                         sim_time=self.sim_time,
                         term=self.term,
                         incarnation=self.incarnation,
+                        standbys=self.standbys if self.term is not None else (),
                     ),
                     self.config.team_id,
                 )

@@ -387,6 +387,36 @@ def test_a_task_dropped_and_given_back_loses_no_patch_and_reuses_no_seq() -> Non
     assert len(sent) == 2 and decode_cells(sent[1].cells).tolist() == [13]
 
 
+def test_a_resync_sends_the_whole_map_to_a_manager_that_took_over_without_the_log() -> None:
+    t = task(80, period_s=10.0)
+    w = WorkerBrain("d1", TEAM)
+    obs = RobotObs(x=0.45, y=0.45, heading=0.0, moving=False, scans=1,
+                   free_cells=encode_cells(np.array([10, 11, 12], dtype=np.int64)),
+                   hit_cells=encode_cells(np.array([13], dtype=np.int64)))
+    w.step(StepInput(0, 0.0, mails=(("gm", Assign(epoch=1, tasks=("explorer",), planner="m1",
+                                                  task=t)),), obs=obs))
+    w.step(StepInput(1, 1.0, mails=(("gm", PatchAck(seq=1)),)))  # gm had it all
+    # gm is gone; gm2 took over without its log and asks for everything.
+    out = w.step(StepInput(2, 2.0, mails=(("gm2", Assign(epoch=2, tasks=("explorer",),
+                                                         planner="m1", task=t,
+                                                         resync=True)),)))
+    [(to, body)] = [(to, b) for to, b in out.mails if isinstance(b, Patch)]
+    assert to == "gm2" and not body.deltas
+    cells, got = decode_cells(body.cells).tolist(), np.frombuffer(body.states, np.int8).tolist()
+    states = dict(zip(cells, got, strict=True))
+    assert states == {10: 0, 11: 0, 12: 0, 13: 100}
+    assert [r.event for r in out.records if r.event == "resync"] == ["resync"]
+    # Re-sent until acknowledged, never after; the explorer's numbering goes on after it.
+    out = w.step(StepInput(3, 22.0))
+    assert [b.seq for _, b in out.mails if isinstance(b, Patch)] == [body.seq]
+    w.step(StepInput(4, 23.0, mails=(("gm2", PatchAck(seq=body.seq)),)))
+    out = w.step(StepInput(5, 60.0, obs=RobotObs(
+        x=0.45, y=0.45, heading=0.0, moving=False, scans=1,
+        free_cells=encode_cells(np.array([20], dtype=np.int64)))))
+    after = [(to, b.seq) for to, b in out.mails if isinstance(b, Patch)]
+    assert [to for to, _ in after] == ["gm2", "m1"] and all(q > body.seq for _, q in after)
+
+
 def test_explorer_hands_the_world_what_would_change_its_mind() -> None:
     from agents.brains.explorer import CHECK_PERIOD
 

@@ -1,7 +1,8 @@
 """Manager failover as a pure machine (agents.coordination.failover): handover, appointment,
 takeover, fencing — one machine by hand, then several through an in-memory network that
 kills, hangs and resumes them in any order (Hypothesis), checked afterwards: never two
-managers in one epoch, epochs only grow, a takeover only by a standby holding the log."""
+managers in one epoch, epochs only grow, a takeover without the log only when no standby
+holding it is alive."""
 
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ def test_the_named_manager_is_active_and_appoints_the_first_live_candidate() -> 
     assert f.settle() == [Appoint("gm2")]  # devolution order, not the first one seen
     assert f.appointed == ["gm2"]  # one standby is enough
     assert f.health("gm2", False) == [Dismiss("gm2"), Appoint("gm3")]
-    assert f.health("gm2", True) == []  # failed once: never appointed again
+    assert f.health("gm2", True) == []  # back, but one standby is enough
+    assert f.health("gm3", False) == [Dismiss("gm3"), Appoint("gm2")]  # back: appointable
 
 
 def test_a_standby_takes_over_only_when_it_holds_the_whole_log() -> None:
@@ -85,8 +87,52 @@ def test_a_manager_that_sees_a_newer_epoch_steps_down_and_stays_out() -> None:
     assert f.saw_term(1, "gm2") == []  # not newer
     assert f.saw_term(2, "gm2") == [StepDown(2, "gm2")]
     assert f.role is Role.FENCED and not f.active
-    assert not f.replica_offered(2, "gm2", ("gm",))  # a fenced manager stays out
-    assert f.health("gm2", False) == []
+    assert not f.replica_offered(2, "gm3", ("gm",))  # not the manager that fenced it
+    assert f.health("gm2", False) == []  # fenced: never takes over on its own
+    assert f.replica_offered(2, "gm2", ("gm",))  # ... but stands by for the new one
+    assert f.role is Role.STANDBY and f.term == 2
+
+
+def test_a_standby_its_manager_no_longer_names_is_a_candidate_again() -> None:
+    f = Failover("gm2", G)
+    f.handover("gm")
+    for r in G:
+        f.health(r, True)
+    assert f.replica_offered(1, "gm", ("gm2",))
+    f.caught(True)
+    f.manager_pulse(1, "gm", ("gm2",))
+    assert f.role is Role.STANDBY
+    f.manager_pulse(1, "gm", ("gm3",))  # dismissed while it could not hear
+    assert f.role is Role.CANDIDATE and not f.caught_up
+    # gm dies: gm3, its standby, is alive and takes over; gm2 must not (no log).
+    assert f.health("gm", False) == []
+
+
+def test_a_standby_that_was_deaf_does_not_take_over_with_its_old_log() -> None:
+    f = Failover("gm2", ("gm", "gm2"))
+    f.handover("gm")
+    f.health("gm", True)
+    f.replica_offered(1, "gm", ("gm2",))
+    f.caught(True)
+    f.deaf()  # SIGSTOP: gm may have acknowledged much without us
+    assert f.role is Role.CANDIDATE
+    assert f.health("gm", False) == [TakeOver(2, "gm", complete=False)]  # resync, then
+
+
+def test_with_no_live_standby_the_first_live_candidate_takes_over_without_the_log() -> None:
+    f = Failover("gm2", G)
+    f.handover("gm")
+    for r in G:
+        f.health(r, True)
+    f.manager_pulse(1, "gm", ("gm3",))
+    assert f.health("gm3", False) == []  # the standby died: the manager appoints another
+    assert f.health("gm", False) == [TakeOver(2, "gm", complete=False)]
+    assert f.active and f.term == 2
+    g = Failover("gm3", G)  # gm3, behind gm2 in devolution order, leaves it to gm2
+    g.handover("gm")
+    for r in G:
+        g.health(r, True)
+    assert g.health("gm", False) == []
 
 
 def test_a_stale_offer_is_refused() -> None:
@@ -130,6 +176,10 @@ class Net:
     def apply(self, who: str, actions: list[object]) -> None:
         for a in actions:
             if isinstance(a, TakeOver):
+                if not a.complete:
+                    holders = [m.me for m in self.listeners() if m.me != who
+                               and m.role is Role.STANDBY and m.caught_up]
+                    assert not holders, (who, holders)
                 self.history.append((a.term, who))
                 for m in self.listeners():
                     if m.me != who:

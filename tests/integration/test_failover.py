@@ -91,6 +91,29 @@ def test_hung_manager_is_taken_over_and_steps_down_when_resumed(tmp_path: Path) 
     assert all(e["term"] == 2 for e in ev if e["wall_time"] > t and e["event"] != "step_down")
 
 
+def test_a_standby_deaf_when_the_manager_died_takes_over_without_its_log_and_resyncs(
+    tmp_path: Path,
+) -> None:
+    """The loss chaos found: gm2 stopped (SIGSTOP), gm acknowledged patches without it,
+    then gm died and gm2 came back.  gm2 must not take over with its old replica as if it
+    were whole; it takes over as a candidate, every worker sends its map again, and
+    nothing gm acknowledged is lost."""
+    text = small_scenario(
+        failure("hang", "gm2", 20) + failure("complete_failure", "gm", 40)
+        + failure("resume", "gm2", 40),
+        timeout=900,
+    )
+    r, out = run(tmp_path, text, "processes")
+    assert r["outcome"] == "complete", r
+    assert [(t["manager"], t["from"]) for t in r["takeovers"]] == [("gm2", "gm")]
+    ev = events(out)
+    [takeover] = [e for e in ev if e["event"] == "takeover"]
+    assert json.loads(takeover["detail"])["complete"] is False
+    h = r["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0, h
+    assert h["split_brain"] == 0 and h["epochs"] == {"1": ["gm"], "2": ["gm2"]}
+
+
 def test_a_new_standby_is_appointed_after_the_first_dies(tmp_path: Path) -> None:
     team = three_grandmothers(tmp_path)
     text = small_scenario(

@@ -101,6 +101,41 @@ def test_forgive_discounts_the_observers_own_stall() -> None:
     assert ev.event == "complete_failure"
 
 
+def test_a_burst_of_timeouts_is_our_own_late_inbox_once_per_silence() -> None:
+    names = tuple(f"d{i}" for i in range(6))
+    t = HealthTracker(names, pulse_period=0.1, miss_limit=3, burst=3, burst_grace=2.0)
+    for r in names:
+        t.on_pulse(r, 0.0, 0.0)
+    # All six silent past the miss window at once: suspects, not failures (3 >= 6 // 2).
+    events = t.check(0.35, 1.0)
+    assert {e.event for e in events} == {"suspect"} and t.bursts == 1
+    assert all(t.health(r) is Health.SUSPECT for r in names)
+    # Their pulses were only queued: they arrive, nobody failed.
+    for r in names[:4]:
+        t.on_pulse(r, 0.5, 1.0)
+    # The two still silent get the grace once, then time out.
+    for r in names[:4]:
+        t.on_pulse(r, 2.25, 2.0)
+    assert t.check(2.3, 2.0) == []
+    assert sorted(e.robot for e in t.check(2.36, 2.0)) == ["d4", "d5"]
+    assert t.bursts == 1
+    # A robot dying alone is declared on time, burst or no burst.
+    t2 = HealthTracker(names, pulse_period=0.1, miss_limit=3)
+    for r in names:
+        t2.on_pulse(r, 0.0, 0.0)
+    for r in names[1:]:
+        t2.on_pulse(r, 0.3, 0.0)
+    assert [(e.robot, e.event) for e in t2.check(0.31, 0.0)] == [("d0", "complete_failure")]
+
+
+def test_no_burst_rule_with_burst_zero() -> None:
+    names = ("d1", "d2", "d3", "d4")
+    t = HealthTracker(names, pulse_period=0.1, miss_limit=3, burst=0)
+    for r in names:
+        t.on_pulse(r, 0.0, 0.0)
+    assert [e.event for e in t.check(0.31, 0.0)] == ["complete_failure"] * 4
+
+
 def test_token_losses_count_after_the_hold_and_a_burst_is_our_own_link() -> None:
     from protocol.health import TokenLosses
 
