@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from deploy.launcher import load_run
-from deploy.operator import Operator
+from deploy.operator import Operator, OperatorError
 from protocol.mapgrid import decode_bog, decode_grid
 from protocol.messages import (
     Event,
@@ -213,7 +213,7 @@ class Observer:
     async def _poll_health(self) -> None:
         loop = asyncio.get_running_loop()
         while True:
-            with contextlib.suppress(TimeoutError, asyncio.TimeoutError):
+            with contextlib.suppress(OperatorError, TimeoutError):  # nobody answered (yet)
                 table = await self.op.health(within=max(0.2, self.health_period_s))
                 self._on_health(table)
             self._judge_manager(loop.time())
@@ -221,8 +221,8 @@ class Observer:
 
     def _on_health(self, table: HealthTable) -> None:
         view = self.view
-        if table.term < view.term:
-            return
+        if table.term < view.term or table.role != "active":
+            return  # a stale manager's, or a standby's (it knows no tasks or figures)
         view.health_answered = True
         view.manager, view.term = table.sender, table.term
         view.sim_time = max(view.sim_time, table.sim_time)
