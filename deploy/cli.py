@@ -30,6 +30,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_experiment",  # experiment table1, experiment baselines
     "deploy.cmd_failover",  # bench failover
     "deploy.cmd_chaos",  # chaos
+    "deploy.cmd_watch",  # watch
     "deploy.cmd_fuzz",  # bench fuzz
     "deploy.cmd_flood",  # bench flood
     "deploy.cmd_soak",  # bench soak, bench reliability

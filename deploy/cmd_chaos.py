@@ -16,6 +16,7 @@ from deploy.argtypes import CliError
 from deploy.chaos import draw, judge, with_failures
 from deploy.driver import RunError, RunOptions, run_sync
 from deploy.netns import unavailable
+from deploy.progress import RunBar, wanted
 from deploy.scenario import ScenarioError, default_scenario, load_scenario, resolve_team
 
 
@@ -48,7 +49,9 @@ def register(sub: Any, bench_sub: Any) -> None:
                    help="sim seconds a hang or a cut lasts before SIGCONT or the heal "
                    "(default 30)")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
-    p.add_argument("--quiet", action="store_true", help="no line per run")
+    p.add_argument("--quiet", action="store_true",
+                   help="no line per run and no progress bar (there is no bar either when "
+                   "standard output or standard error is not a terminal)")
     p.set_defaults(func=cmd_chaos)
 
 
@@ -78,23 +81,26 @@ def cmd_chaos(args: argparse.Namespace) -> int:
     managers = managing_robots(team)
     rows: list[dict[str, Any]] = []
     t0 = time.monotonic()
-    for plan in plans:
-        run_dir = out / f"run-{plan.run:03d}"
-        results: dict[str, Any] | None = None
-        error = ""
-        try:
-            results = run_sync(RunOptions(
-                scenario=with_failures(scenario, plan), out=run_dir, seed=args.seed + plan.run,
-                base_dir=base, hosting="processes", draw_map=False))  # fmt: skip
-        except RunError as exc:
-            error = str(exc)
-        row = judge(plan, results, managers, error)
-        rows.append(row)
-        if not args.quiet:
-            mark = "ok  " if row["ok"] else "FAIL"
-            print(f"{mark} run {plan.run:3d}  {row['outcome']:<10} kills {row['kills'] or '-'}"
-                  f"  hangs {row['hangs'] or '-'}  cuts {row['cuts'] or '-'}  {row['why']}",
-                  flush=True)  # fmt: skip
+    with RunBar(len(plans), "chaos", enabled=wanted(args.quiet)) as bar:
+        for plan in plans:
+            run_dir = out / f"run-{plan.run:03d}"
+            results: dict[str, Any] | None = None
+            error = ""
+            try:
+                results = run_sync(RunOptions(
+                    scenario=with_failures(scenario, plan), out=run_dir,
+                    seed=args.seed + plan.run, base_dir=base, hosting="processes",
+                    draw_map=False))  # fmt: skip
+            except RunError as exc:
+                error = str(exc)
+            row = judge(plan, results, managers, error)
+            rows.append(row)
+            bar.advance(failed=not row["ok"])
+            if not args.quiet:
+                mark = "ok  " if row["ok"] else "FAIL"
+                bar.print(f"{mark} run {plan.run:3d}  {row['outcome']:<10} kills "
+                          f"{row['kills'] or '-'}  hangs {row['hangs'] or '-'}  cuts "
+                          f"{row['cuts'] or '-'}  {row['why']}")  # fmt: skip
     wall = time.monotonic() - t0
     _write(out, rows, args, wall)
     bad = [r for r in rows if not r["ok"]]

@@ -23,6 +23,7 @@ from deploy.experiments.experiment import ExperimentError, ExperimentOutcome, ru
 from deploy.experiments.plan import Plan, baselines_plan, table1_plan
 from deploy.experiments.sensitivity import SETTINGS as SENSITIVITY_SETTINGS
 from deploy.experiments.sensitivity import sensitivity_plan
+from deploy.progress import RunBar, wanted
 
 
 def _int_list(text: str) -> list[int]:
@@ -78,7 +79,9 @@ def _common(
                    help=f"obstacle densities (default {','.join(f'{d:.2f}' for d in densities)})")
     p.add_argument("--run-wall-limit", type=float, default=3600.0, metavar="S",
                    help="kill a run after S wall s, record it failed (default 3600)")  # fmt: skip
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                   help="no progress bar (there is none either when standard output or "
+                   "standard error is not a terminal)")
 
 
 def register(sub: Any, bench_sub: Any) -> None:
@@ -157,17 +160,20 @@ def _run(plan: Plan, args: argparse.Namespace) -> int:
         f"→ {args.out}",
         file=sys.stderr,
     )
+    bar = RunBar(len(plan.runs), plan.kind, enabled=wanted(args.quiet))
     try:
-        outcome = run_experiment(
-            plan,
-            args.out,
-            runner,
-            jobs=args.jobs,
-            resume=args.resume,
-            hosting=args.hosting,
-            progress=None if args.no_progress else sys.stderr,
-            on_interrupt=runner.terminate_all,
-        )
+        with bar:
+            outcome = run_experiment(
+                plan,
+                args.out,
+                runner,
+                jobs=args.jobs,
+                resume=args.resume,
+                hosting=args.hosting,
+                progress=None,
+                on_interrupt=runner.terminate_all,
+                on_record=lambda r: bar.advance(failed=r.status == "failed", resumed=r.resumed),
+            )
     except ExperimentError as exc:
         raise CliError(str(exc)) from exc
     _report(outcome, args.out)

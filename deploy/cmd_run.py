@@ -88,6 +88,9 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--minutes", type=float, default=2.0, help="target wall time (default 2)")
     p.add_argument("--speed", type=_speed, help="override the pacing ('max' or sim s per wall s)")
     p.add_argument("--out", type=Path, help="run directory (default: ./runs/demo-<time>)")
+    p.add_argument("--watch", action="store_true",
+                   help="show the live view of `fcoord watch` in this terminal instead of "
+                   "the progress line (Ctrl-C stops the demo, as without it)")
     _add_hosting(p)
     p.add_argument("--insecure", action="store_true",
                    help="no per-run credentials and router access control (by default the "
@@ -269,17 +272,30 @@ def cmd_demo(args: argparse.Namespace) -> int:
         seed=scenario.seed,
         hosting=args.hosting,
         speed=speed,
-        progress=_progress_line,
+        progress=None if args.watch else _progress_line,
         secure=not args.insecure,
     )
     t0 = time.monotonic()
     try:
-        results = run_sync(opts)
+        results = _run_watched(opts) if args.watch else run_sync(opts)
     except RunError as exc:
         raise CliError(f"{exc} (run directory: {out})") from exc
-    sys.stderr.write("\n")
+    if not args.watch:
+        sys.stderr.write("\n")
     _summary(results, out, time.monotonic() - t0)
     return 0
+
+
+def _run_watched(opts: RunOptions) -> dict[str, Any]:
+    import asyncio
+
+    from deploy.cmd_watch import console_for, run_watched
+    from deploy.launcher import DeployError
+
+    try:
+        return asyncio.run(run_watched(opts, console_for()))
+    except* DeployError as group:
+        raise RunError(str(group.exceptions[0])) from None
 
 
 def cmd_scenario_show(args: argparse.Namespace) -> int:

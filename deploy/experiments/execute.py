@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Literal, TextIO
 
 from deploy.experiments.plan import RunSpec, scenario_to_toml
+from deploy.progress import eta_s, hms
 from deploy.scenario import Scenario, ScenarioError, load_scenario
 
 Runner = Callable[[Scenario, int, Path], dict[str, Any]]
@@ -147,16 +148,10 @@ def _last_line(path: Path) -> str:
 
 
 # --- progress -----------------------------------------------------------------------------------
-def _hms(seconds: float) -> str:
-    s = round(seconds)
-    h, rem = divmod(s, 3600)
-    m, s = divmod(rem, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:d}:{s:02d}"
-
-
 class Progress:
     """A plain-text progress bar with ETA on ``stream`` (redrawn in place on a terminal,
-    one line per finished run otherwise).  ETA = elapsed ÷ runs finished in this session
+    one line per finished run otherwise), for callers that pass a stream; the CLI draws
+    :class:`deploy.progress.RunBar` instead.  ETA = elapsed ÷ runs finished in this session
     (resumed ones excluded) × runs left: with ``--jobs`` in parallel that is the measured
     throughput, not the time of one run."""
 
@@ -171,10 +166,7 @@ class Progress:
         self.tty = bool(stream is not None and hasattr(stream, "isatty") and stream.isatty())
 
     def eta_s(self) -> float | None:
-        fresh = self.done - self.resumed
-        if fresh <= 0:
-            return None
-        return (time.monotonic() - self.t0) / fresh * (self.total - self.done)
+        return eta_s(self.done, self.resumed, self.total, time.monotonic() - self.t0)
 
     def line(self, last: RunRecord | None = None) -> str:
         frac = self.done / self.total if self.total else 1.0
@@ -183,7 +175,7 @@ class Progress:
         text = (
             f"[{'#' * fill}{'.' * (self.width - fill)}] {self.done}/{self.total} "
             f"({100 * frac:3.0f} %)  failed {self.failed}  resumed {self.resumed}  "
-            f"elapsed {_hms(time.monotonic() - self.t0)}  ETA {'?' if eta is None else _hms(eta)}"
+            f"elapsed {hms(time.monotonic() - self.t0)}  ETA {'?' if eta is None else hms(eta)}"
         )
         if last is not None and not self.tty:
             text += f"  {last.spec.run_id} {last.status}"
@@ -263,11 +255,14 @@ def execute(
     resume: bool = False,
     progress: TextIO | None = None,
     on_interrupt: Callable[[], None] | None = None,
+    on_record: Callable[[RunRecord], None] | None = None,
 ) -> list[RunRecord]:
     """Run ``specs`` (``jobs`` at a time) into ``out/runs/<id>``; records in ``specs`` order.
 
     With ``resume``, a run whose ``results.json`` exists (for the same scenario) is not run
     again.  A run that raises is recorded as ``failed`` with its message and log path.
+    ``progress`` gets a plain-text bar; ``on_record`` is called with each record as it
+    comes (resumed ones first), e.g. a :class:`deploy.progress.RunBar`'s.
     """
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
@@ -285,6 +280,8 @@ def execute(
             rec = RunRecord(spec, "ok", done, "", log, True, 0.0)
             records[spec.run_id] = rec
             bar.update(rec)
+            if on_record is not None:
+                on_record(rec)
         else:
             todo.append(spec)
     pool = ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="fcoord-exp")
@@ -296,6 +293,8 @@ def execute(
                 rec = fut.result()
                 records[rec.spec.run_id] = rec
                 bar.update(rec)
+                if on_record is not None:
+                    on_record(rec)
     except KeyboardInterrupt:
         for fut in pending:
             fut.cancel()

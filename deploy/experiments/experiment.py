@@ -50,6 +50,7 @@ def run_experiment(
     hosting: str = "processes",
     progress: TextIO | None = sys.stderr,
     on_interrupt: Callable[[], None] | None = None,
+    on_record: Callable[[RunRecord], None] | None = None,
 ) -> ExperimentOutcome:
     runs_dir = out / "runs"
     if not resume and runs_dir.is_dir() and any(runs_dir.iterdir()):
@@ -68,6 +69,7 @@ def run_experiment(
             resume=resume,
             progress=progress,
             on_interrupt=on_interrupt,
+            on_record=on_record,
         )
     except ResumeMismatch as exc:
         raise ExperimentError(str(exc)) from exc

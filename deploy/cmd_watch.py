@@ -1,0 +1,173 @@
+"""``fcoord watch``: a live terminal view of a running ``deploy``, ``run`` or ``demo``; and
+the glue that lets ``fcoord demo --watch`` show the same view in its own terminal.
+
+The view only listens (:class:`deploy.observe.Observer`: the operator's credentials, the
+team's health, maps, events and world status over Zenoh); it sends the team nothing but
+the health queries any ``fcoord status`` sends, so attaching and detaching (Ctrl-C) leave
+the run as it was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from deploy.argtypes import CliError, positive
+from deploy.launcher import DeployError, pid_alive
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from deploy.driver import RunOptions
+    from deploy.observe import Observer
+
+ONCE_WIDTH = 110  # columns of a frame printed to a file or a pipe
+
+
+def register(sub: Any, bench_sub: Any) -> None:
+    del bench_sub
+    p = sub.add_parser(
+        "watch",
+        help="a live terminal view of a running deploy, run or demo",
+        description="Attach to the run in DIR (started by `fcoord deploy`, `run` or `demo`) "
+        "and show, live: every robot's tier, role, health, task, TES/OTES/TS and pose as "
+        "the manager reports them; the explored share of the manager's map; the event "
+        "feed (failures detected, reallocations, takeovers; newest last); and a coarse map "
+        "with the robots on it.  It only listens: Ctrl-C detaches (exit 0) and the run "
+        "goes on.  It says when the run ends (with its outcome) or its manager is gone, "
+        "and leaves when the run ends or stops.",
+    )
+    p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
+                   help="the run directory (it holds agents.json while the run is up)")
+    p.add_argument("--once", action="store_true",
+                   help="print one frame to standard output and exit (for scripts): exit 1 "
+                   "if the manager's health table did not arrive within --wait")
+    p.add_argument("--wait", type=positive(float), default=5.0, metavar="S",
+                   help="with --once: wall seconds to wait for the health table, the map "
+                   "and the world's status (default 5)")
+    p.add_argument("--events", type=int, default=10, metavar="N",
+                   help="events shown, newest last (default 10)")
+    p.add_argument("--width", type=positive(int), metavar="COLUMNS",
+                   help=f"frame width (default: the terminal's; {ONCE_WIDTH} when standard "
+                   "output is not a terminal)")
+    p.set_defaults(func=cmd_watch)
+
+
+def console_for(width: int | None = None) -> Console:
+    from rich.console import Console
+
+    probe = Console()
+    if width is None and not probe.is_terminal:
+        width = ONCE_WIDTH
+    return Console(width=width) if width is not None else probe
+
+
+def cmd_watch(args: argparse.Namespace) -> int:
+    if args.events < 0:
+        raise CliError(f"--events must be >= 0, got {args.events}")
+    try:
+        return asyncio.run(watch(args.run_dir, once=args.once, wait_s=args.wait,
+                                 events=args.events, console=console_for(args.width)))  # fmt: skip
+    except* DeployError as group:
+        raise CliError(str(group.exceptions[0])) from None
+
+
+def _launcher_gone(run_dir: Path) -> str:
+    """Why the run is no longer there ("" while its launcher lives)."""
+    try:
+        pid = int(json.loads((run_dir / "agents.json").read_text(encoding="utf-8"))
+                  ["launcher_pid"])  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"the run stopped ({run_dir / 'agents.json'} is gone)"
+    return "" if pid_alive(pid) else f"the run stopped (its launcher, pid {pid}, is gone)"
+
+
+async def settle(observer: Observer, wait_s: float, grace_s: float = 2.0) -> bool:
+    """Wait until the view holds the health table, the map and the world's status, at most
+    ``wait_s``; once the health table is in, at most ``grace_s`` more for the rest.
+    True if the health table arrived."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + wait_s
+    while loop.time() < deadline:
+        v = observer.view
+        if v.robots:
+            if v.grid is not None and v.world is not None:
+                break
+            deadline = min(deadline, loop.time() + grace_s)
+            grace_s = float("inf")  # (the grace starts once)
+        await asyncio.sleep(0.05)
+    return bool(observer.view.robots)
+
+
+async def watch(run_dir: Path, *, once: bool, wait_s: float, events: int,
+                console: Console) -> int:  # fmt: skip
+    from deploy.observe import Observer
+    from deploy.watch import live_view, render
+
+    async with Observer.for_run(run_dir) as obs:
+        if once:
+            heard = await settle(obs, wait_s)
+            console.print(render(obs.view, events=events, width=console.width))
+            if not heard:
+                print(f"fcoord watch: warning: the manager did not answer within {wait_s:g} s",
+                      file=sys.stderr)  # fmt: skip
+                return 1
+            return 0
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        try:
+            why = await live_view(obs, console, stop=stop, events=events,
+                                  gone=lambda: _launcher_gone(run_dir))  # fmt: skip
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+    print(f"fcoord watch: {why}", file=sys.stderr)
+    return 0
+
+
+# --- fcoord demo --watch ------------------------------------------------------------------------
+async def _attach(run_dir: Path, run: asyncio.Task[Any], since: float) -> Observer | None:
+    """The observer of the run being set up in ``run_dir`` once its agents.json is there
+    (written after ``since``: not one an earlier run left), or None if the run ended first."""
+    from deploy.observe import Observer
+
+    path = run_dir / "agents.json"
+    while not run.done():
+        try:
+            if path.stat().st_mtime >= since:
+                return Observer.for_run(run_dir)
+        except (OSError, DeployError):
+            pass  # not written yet, or half set up: look again
+        await asyncio.sleep(0.2)
+    return None
+
+
+async def run_watched(opts: RunOptions, console: Console) -> dict[str, Any]:
+    """Run a scenario (:func:`deploy.driver.run_scenario`) with the live view in
+    ``console`` while the team is up; returns the run's results.  The view is a guest: if
+    it fails, it says so and the run goes on without it."""
+    from deploy.driver import run_scenario
+    from deploy.watch import live_view
+
+    since = time.time() - 1.0  # (file times are coarse on some file systems)
+    run = asyncio.create_task(run_scenario(opts))
+    stop = asyncio.Event()
+    run.add_done_callback(lambda _: stop.set())
+    try:
+        observer = await _attach(opts.out, run, since)
+        if observer is not None:
+            async with observer as obs:
+                why = await live_view(obs, console, stop=stop)
+            if why != "detached":
+                console.print(f"{why}; writing the results…")
+    except Exception as exc:  # the view must never cost the run
+        console.print(f"warning: the live view stopped: {type(exc).__name__}: {exc}")
+    return await run
