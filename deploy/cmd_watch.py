@@ -20,12 +20,14 @@ from typing import TYPE_CHECKING, Any
 
 from deploy.argtypes import CliError, positive
 from deploy.launcher import DeployError, pid_alive
+from deploy.observe import EVENTS_KEPT
 
 if TYPE_CHECKING:
     from rich.console import Console
 
     from deploy.driver import RunOptions
-    from deploy.observe import Observer
+    from deploy.observe import Observer, TeamView
+    from protocol.messages import Event
 
 ONCE_WIDTH = 110  # columns of a frame printed to a file or a pipe
 
@@ -89,20 +91,60 @@ def _launcher_gone(run_dir: Path) -> str:
 
 
 async def settle(observer: Observer, wait_s: float, grace_s: float = 2.0) -> bool:
-    """Wait until the view holds the health table, the map and the world's status, at most
-    ``wait_s``; once the health table is in, at most ``grace_s`` more for the rest.
+    """Wait until the view holds two health tables (the first query after subscribing can
+    race the routes to the active manager and hear only a standby), the map and the world's
+    status, at most ``wait_s``; once a table is in, at most ``grace_s`` more for the rest.
     True if the health table arrived."""
+    tables = 0
+
+    def count(kind: str, view: TeamView, message: object) -> None:
+        nonlocal tables
+        tables += kind == "health"
+
+    observer.listeners.append(count)
     loop = asyncio.get_running_loop()
     deadline = loop.time() + wait_s
-    while loop.time() < deadline:
-        v = observer.view
-        if v.robots:
-            if v.grid is not None and v.world is not None:
-                break
-            deadline = min(deadline, loop.time() + grace_s)
-            grace_s = float("inf")  # (the grace starts once)
-        await asyncio.sleep(0.05)
-    return bool(observer.view.robots)
+    try:
+        while loop.time() < deadline:
+            v = observer.view
+            if v.health_answered:
+                if tables >= 2 and v.grid is not None and v.world is not None:
+                    break
+                deadline = min(deadline, loop.time() + grace_s)
+                grace_s = float("inf")  # (the grace starts once)
+            await asyncio.sleep(0.05)
+    finally:
+        observer.listeners.remove(count)
+    return observer.view.health_answered
+
+
+def backfill(view: TeamView, path: Path) -> int:
+    """Put the events the manager wrote to ``RUN/events.jsonl`` before this watch attached
+    ahead of the ones heard live (the file's lines first, then live ones the file did not
+    yet hold), so a view attached mid-run shows what happened before.  Lines that are not
+    manager events (the launcher's supervisor lines) are skipped.  Returns how many were
+    added."""
+    from pydantic import ValidationError
+
+    from protocol.messages import Event
+
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError:
+        return 0
+    older: list[Event] = []
+    for line in lines:
+        try:
+            older.append(Event.model_validate_json(line))
+        except ValidationError:
+            continue
+    seen = {_event_key(e) for e in older}
+    view.events[:] = (older + [e for e in view.events if _event_key(e) not in seen])[-EVENTS_KEPT:]
+    return len(older)
+
+
+def _event_key(e: Event) -> tuple[object, ...]:
+    return (e.sender, e.event, e.robot, e.cause, e.sim_time, e.term, e.detail)
 
 
 async def watch(run_dir: Path, *, once: bool, wait_s: float, events: int,
@@ -111,6 +153,7 @@ async def watch(run_dir: Path, *, once: bool, wait_s: float, events: int,
     from deploy.watch import live_view, render
 
     async with Observer.for_run(run_dir) as obs:
+        backfill(obs.view, run_dir / "events.jsonl")  # (after subscribing: no gap)
         if once:
             heard = await settle(obs, wait_s)
             console.print(render(obs.view, events=events, width=console.width))
@@ -165,6 +208,7 @@ async def run_watched(opts: RunOptions, console: Console) -> dict[str, Any]:
         observer = await _attach(opts.out, run, since)
         if observer is not None:
             async with observer as obs:
+                backfill(obs.view, opts.out / "events.jsonl")
                 why = await live_view(obs, console, stop=stop)
             if why != "detached":
                 console.print(f"{why}; writing the results…")

@@ -121,7 +121,7 @@ def status_lines(view: TeamView) -> Group:
     elif view.manager_gone:
         lines.append(Text("MANAGER GONE: its liveliness token went away and no standby "
                           "took over", style="bold red"))  # fmt: skip
-    elif not view.robots:
+    elif not view.health_answered:
         lines.append(Text("waiting for the manager's health table…", style="dim"))
     return Group(*lines)
 
@@ -178,14 +178,27 @@ def explored_bar(view: TeamView, width: int = 40) -> Table:
 
 
 def feed_lines(events: Iterable[Event], limit: int) -> list[Text]:
-    """The last ``limit`` events worth watching, oldest first (newest last)."""
-    shown = [e for e in events if e.event in FEED]
+    """The last ``limit`` lines of events worth watching, oldest first (newest last).
+    Events alike but for the robot (same event, cause, detail and sim time — say every
+    robot ``recovered`` after one slow pulse) share a line that names them all."""
+    groups: list[tuple[Event, list[str]]] = []
+    for e in events:
+        if e.event not in FEED:
+            continue
+        if groups:
+            last, robots = groups[-1]
+            if (last.event, last.cause, last.detail, last.sim_time, last.term) == (
+                    e.event, e.cause, e.detail, e.sim_time, e.term):  # fmt: skip
+                if e.robot not in robots:
+                    robots.append(e.robot)
+                continue
+        groups.append((e, [e.robot]))
     out = []
-    for e in shown[-limit:] if limit > 0 else []:
+    for e, robots in groups[-limit:] if limit > 0 else []:
         label, style = FEED[e.event]
         line = Text(f"{e.sim_time:7.1f} s  ", style="dim")
         line.append(f"{label:<10}", style=style)
-        line.append(f" {e.robot}")
+        line.append(" " + ", ".join(robots), style="bold")
         if e.event == "failure_detected":
             what = FAILURE_NAMES.get(e.cause, e.cause)
             line.append(f" {e.cause}: {what}" + (f" in {e.detail}" if e.detail else ""))
@@ -213,7 +226,7 @@ def _blocks(n: int, parts: int) -> npt.NDArray[np.intp]:
 
 def map_chars(
     grid: Grid, resolution: float, robots: Sequence[tuple[str, float, float]],
-    rows: int = 16, cols: int = 40,
+    rows: int = 16, cols: int = 40, trail: npt.NDArray[np.float64] | None = None,
 ) -> list[list[tuple[str, str]]]:  # fmt: skip
     """The grid downsampled to at most ``rows`` × ``cols`` characters (each block twice as
     tall as wide), as ``(char, style)`` cells: ``░`` unknown (less than half of the block
@@ -243,32 +256,57 @@ def map_chars(
             else:
                 line.append((" ", ""))
         out.append(line)
-    for mark, x, y in robots:
-        row, col = int(y / resolution), int(x / resolution)
-        if 0 <= row < h and 0 <= col < w:
-            i = int(np.searchsorted(r0, row, side="right")) - 1
-            j = int(np.searchsorted(c0, col, side="right")) - 1
-            out[i][j] = (mark, "")
+    if trail is not None and len(trail):
+        for i, j in _block_of(trail, resolution, r0, c0, h, w):
+            out[i][j] = ("·", "")
+    points = np.array([(x, y) for _, x, y in robots], dtype=np.float64).reshape(-1, 2)
+    inside = _inside(points, resolution, h, w)
+    for (mark, _, _), (i, j) in zip([r for r, ok in zip(robots, inside, strict=True) if ok],
+                                    _block_of(points, resolution, r0, c0, h, w),
+                                    strict=True):  # fmt: skip
+        out[i][j] = (mark, "")
     return out
+
+
+def _inside(
+    xy: npt.NDArray[np.float64], resolution: float, h: int, w: int
+) -> npt.NDArray[np.bool_]:
+    col, row = np.floor(xy[:, 0] / resolution), np.floor(xy[:, 1] / resolution)
+    return (row >= 0) & (row < h) & (col >= 0) & (col < w)
+
+
+def _block_of(
+    xy: npt.NDArray[np.float64], resolution: float, r0: npt.NDArray[np.intp],
+    c0: npt.NDArray[np.intp], h: int, w: int,
+) -> list[tuple[int, int]]:  # fmt: skip
+    """The character block of each point (x, y metres) inside the grid, in order."""
+    xy = xy[_inside(xy, resolution, h, w)]
+    rows = np.floor(xy[:, 1] / resolution).astype(np.intp)
+    cols = np.floor(xy[:, 0] / resolution).astype(np.intp)
+    i = np.searchsorted(r0, rows, side="right") - 1
+    j = np.searchsorted(c0, cols, side="right") - 1
+    return list(zip(i.tolist(), j.tolist(), strict=True))
 
 
 def coarse_map(view: TeamView, rows: int = 16, cols: int = 40) -> Panel:
     """The manager's map, coarse, with each robot's mark (coloured by its health) and its
     recent trail (dim dots)."""
-    title = "map" if view.map_sim_time is None else f"map at {view.map_sim_time:.0f} s"
+    title = "map" if view.grid is None else f"map at {view.map_sim_time:.0f} s"
     if view.grid is None or not view.resolution:
-        return Panel(Text("no map yet (the manager publishes it every few sim seconds)",
-                          style="dim"), title=title, title_align="left", border_style="dim")  # fmt: skip
+        note = Text("no map yet (the manager publishes it every few sim seconds)", style="dim")
+        return Panel(note, title=title, title_align="left", border_style="dim")
     marks = markers(view)
     style_of = {marks[r.name]: HEALTH_STYLE.get(r.health, "") for r in view.robots.values()}
-    trails = [("·", x, y) for r in view.robots.values() for x, y in r.trail[-200:]]
-    poses = [(marks[r.name], r.x, r.y) for r in ordered(view) if r.x is not None and r.y is not None]
-    chars = map_chars(view.grid, view.resolution, trails + poses, rows, cols)  # type: ignore[arg-type]
+    trail = np.array([p for r in view.robots.values() for p in r.trail],
+                     dtype=np.float64).reshape(-1, 2)  # fmt: skip
+    poses = [(marks[r.name], r.x, r.y) for r in ordered(view)
+             if r.x is not None and r.y is not None]  # fmt: skip
+    chars = map_chars(view.grid, view.resolution, poses, rows, cols, trail)
     text = Text(no_wrap=True, overflow="crop")
     for k, line in enumerate(chars):
         for ch, style in line:
             if ch == "·":
-                style = "dim cyan"
+                style = "cyan"
             elif ch in style_of:
                 style = "bold " + (style_of[ch] or "white")
             text.append(ch, style=style)

@@ -279,7 +279,7 @@ def test_cli_table1_with_a_fake_runner(
     assert main(argv) == 0
     captured = capsys.readouterr()
     assert "wall time" in captured.out and "16 of 16 runs ok" in captured.out
-    assert "16/16" in captured.err
+    assert "16/16" not in captured.err  # no bar off a terminal (tests/test_watch.py)
     assert len(fake.calls) == 16
     sc = load_scenario(out / "runs" / "c07-d10-s2" / "input.toml")
     assert sc.world.size_m == 8.0 and sc.run.timeout_s == pytest.approx(300.0)
