@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import signal
 import sys
@@ -179,15 +180,31 @@ async def watch(run_dir: Path, *, once: bool, wait_s: float, events: int,
 # --- fcoord demo --watch ------------------------------------------------------------------------
 async def _attach(run_dir: Path, run: asyncio.Task[Any], since: float) -> Observer | None:
     """The observer of the run being set up in ``run_dir`` once its agents.json is there
-    (written after ``since``: not one an earlier run left), or None if the run ended first."""
+    (written after ``since``: not one an earlier run left) and its manager answers, or
+    None if the run ended first.
+
+    (Waiting for the manager's first answer works around the observer's health poll,
+    which ends for good at the first query nobody answers — as during a team's start.)"""
+    import zenoh
+
+    from deploy.launcher import load_run
     from deploy.observe import Observer
+    from deploy.operator import Operator, OperatorError
 
     path = run_dir / "agents.json"
     while not run.done():
         try:
             if path.stat().st_mtime >= since:
-                return Observer.for_run(run_dir)
-        except (OSError, DeployError):
+                doc = load_run(run_dir)
+                async with Operator(doc["router"], doc["team_id"], doc["auth"],
+                                    doc["signing"]) as op:  # fmt: skip
+                    while not run.done():
+                        with contextlib.suppress(OperatorError):
+                            await op.health(within=1.0)
+                            return Observer.for_run(run_dir)
+                        await asyncio.sleep(0.2)
+                return None
+        except (OSError, DeployError, zenoh.ZError):
             pass  # not written yet, or half set up: look again
         await asyncio.sleep(0.2)
     return None
@@ -204,6 +221,7 @@ async def run_watched(opts: RunOptions, console: Console) -> dict[str, Any]:
     run = asyncio.create_task(run_scenario(opts))
     stop = asyncio.Event()
     run.add_done_callback(lambda _: stop.set())
+    console.print("setting up the team…", style="dim")
     try:
         observer = await _attach(opts.out, run, since)
         if observer is not None:

@@ -61,7 +61,7 @@ MARKS = "123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
 # "roles" with its JSON) stays in RUN/events.jsonl.  event → (label, style).
 FEED: dict[str, tuple[str, str]] = {
     "failure_detected": ("FAILURE", "bold red"),
-    "complete_failure": ("lost", "red"),
+    "complete_failure": ("CF", "bold red"),
     "manager_failed": ("MANAGER LOST", "bold red"),
     "suspect": ("suspect", "yellow"),
     "reallocation": ("realloc", "cyan"),

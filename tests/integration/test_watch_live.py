@@ -1,0 +1,63 @@
+"""The live view attached to a real deployment: a worker killed with SIGKILL shows up as
+failed, with the manager's complete-failure event, both in a view that was watching and in
+``fcoord watch --once`` attached afterwards."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import signal
+import time
+
+import pytest
+from rich.console import Console
+
+from deploy.launcher import Deployment
+from deploy.observe import Observer, TeamView
+from deploy.watch import render
+from tests.integration.conftest import ROBOTS, cli
+
+pytestmark = pytest.mark.integration
+
+
+async def _until(obs: Observer, ok: object, within: float, what: str) -> None:
+    deadline = time.monotonic() + within
+    while not ok(obs.view):  # type: ignore[operator]
+        if time.monotonic() > deadline:
+            raise AssertionError(f"no {what} within {within} s: {obs.view}")
+        await asyncio.sleep(0.05)
+
+
+def _all_alive(v: TeamView) -> bool:
+    return all(v.robots.get(r) is not None and v.robots[r].health == "alive" for r in ROBOTS)
+
+
+def _d2_down(v: TeamView) -> bool:
+    return v.robots["d2"].health == "failed" and any(
+        e.event == "complete_failure" and e.robot == "d2" for e in v.events)
+
+
+async def test_a_killed_worker_appears_failed_in_the_view(deployment: Deployment) -> None:
+    d = deployment
+    async with Observer.for_run(d.run_dir) as obs:
+        await _until(obs, _all_alive, 20.0, "health table with every robot alive")
+        d.signal("d2", signal.SIGKILL)
+        await _until(obs, _d2_down, 10.0, "complete failure of d2")
+        console = Console(record=True, width=120, file=io.StringIO())
+        console.print(render(obs.view, width=120))
+    text = console.export_text()
+    for robot in ROBOTS:
+        assert robot in text
+    d2 = next(line for line in text.splitlines() if " d2 " in line and "daughter" in line)
+    assert "failed" in d2
+    assert "CF" in text and "d2 (liveliness)" in text
+    # attached afterwards: the failure is in the health table and, from RUN/events.jsonl,
+    # in the feed
+    proc = await asyncio.to_thread(cli, "watch", "--run-dir", str(d.run_dir), "--once",
+                                   "--width", "120", timeout=90.0)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    for robot in ROBOTS:
+        assert robot in proc.stdout
+    d2 = next(line for line in proc.stdout.splitlines() if " d2 " in line and "daughter" in line)
+    assert "failed" in d2
+    assert "d2 (liveliness)" in proc.stdout
