@@ -163,6 +163,8 @@ async def watch(run_dir: Path, *, once: bool, wait_s: float, events: int,
                       file=sys.stderr)  # fmt: skip
                 return 1
             return 0
+        print(f"fcoord watch: attached to {run_dir} (Ctrl-C detaches; the run goes on)",
+              file=sys.stderr, flush=True)  # fmt: skip
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -58,17 +58,17 @@ TIER_ORDER = {"grandmother": 0, "mother": 1, "daughter": 2}
 MARKS = "123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
 
 # The feed shows what a person watches for; the manager's bookkeeping ("alive" at start,
-# "roles" with its JSON) stays in RUN/events.jsonl.  event → (label, style).
+# "roles" with its JSON) and a late pulse ("suspect", then "recovered": on a loaded
+# machine, many a minute; the health column shows them while they last) stay in
+# RUN/events.jsonl.  event → (label, style).
 FEED: dict[str, tuple[str, str]] = {
     "failure_detected": ("FAILURE", "bold red"),
     "complete_failure": ("CF", "bold red"),
     "manager_failed": ("MANAGER LOST", "bold red"),
-    "suspect": ("suspect", "yellow"),
     "reallocation": ("realloc", "cyan"),
     "takeover": ("TAKEOVER", "bold magenta"),
     "step_down": ("step down", "magenta"),
     "readmitted": ("readmitted", "green"),
-    "recovered": ("recovered", "green"),
     "devolved": ("devolved", "blue"),
     "handover": ("handover", "blue"),
     "manager": ("manager", "blue"),
@@ -180,7 +180,7 @@ def explored_bar(view: TeamView, width: int = 40) -> Table:
 def feed_lines(events: Iterable[Event], limit: int) -> list[Text]:
     """The last ``limit`` lines of events worth watching, oldest first (newest last).
     Events alike but for the robot (same event, cause, detail and sim time — say every
-    robot ``recovered`` after one slow pulse) share a line that names them all."""
+    robot ``readmitted`` after a partition heals) share a line that names them all."""
     groups: list[tuple[Event, list[str]]] = []
     for e in events:
         if e.event not in FEED:
@@ -335,6 +335,12 @@ def render(view: TeamView, *, events: int = 10, map_rows: int = 16, map_cols: in
 
 
 # --- the live loop --------------------------------------------------------------------------
+def map_rows(height: int, robots: int) -> int:
+    """Map rows that let a whole frame fit ``height`` lines (header, table, bar and the
+    map's frame take about 12 lines besides one per robot): 6 to 16."""
+    return max(6, min(16, height - 12 - robots))
+
+
 async def live_view(
     observer: Observer,
     console: Console,
@@ -366,7 +372,9 @@ async def live_view(
                 if changed.is_set() or loop.time() - drawn >= 1.0 or view.ended:
                     changed.clear()
                     drawn = loop.time()
-                    live.update(render(view, events=events, width=console.width), refresh=True)
+                    live.update(render(view, events=events, width=console.width,
+                                       map_rows=map_rows(console.height, len(view.robots))),
+                                refresh=True)  # fmt: skip
                 if view.ended:
                     why = f"the run ended: {view.ended}"
                     break

@@ -111,11 +111,12 @@ def test_coarse_map_keeps_the_frame_and_places_robots() -> None:
 
 
 def test_alike_events_share_a_line() -> None:
-    events = [_event("recovered", r, 135.0, cause="pulse") for r in ("m1", "d1", "d2")]
-    events.append(_event("suspect", "d3", 140.0, cause="pulse-late"))
+    events = [_event("readmitted", r, 135.0, cause="pulse") for r in ("m1", "d1", "d2")]
+    events.append(_event("suspect", "d1", 139.0, cause="pulse-late"))  # (not in the feed)
+    events.append(_event("takeover", "gm2", 140.0, detail="epoch 2"))
     lines = [t.plain for t in feed_lines(events, limit=10)]
     assert len(lines) == 2
-    assert "m1, d1, d2 (pulse)" in lines[0] and "d3" in lines[1]
+    assert "m1, d1, d2 (pulse)" in lines[0] and "TAKEOVER   gm2 epoch 2" in lines[1]
     assert [t.plain for t in feed_lines(events, limit=1)] == [lines[1]]  # newest last
 
 

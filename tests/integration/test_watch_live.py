@@ -1,12 +1,13 @@
 """The live view attached to a real deployment: a worker killed with SIGKILL shows up as
 failed, with the manager's complete-failure event, both in a view that was watching and in
-``fcoord watch --once`` attached afterwards."""
+``fcoord watch --once`` attached afterwards; a live ``fcoord watch`` detaches on Ctrl-C."""
 
 from __future__ import annotations
 
 import asyncio
 import io
 import signal
+import sys
 import time
 
 import pytest
@@ -61,3 +62,27 @@ async def test_a_killed_worker_appears_failed_in_the_view(deployment: Deployment
     d2 = next(line for line in proc.stdout.splitlines() if " d2 " in line and "daughter" in line)
     assert "failed" in d2
     assert "d2 (liveliness)" in proc.stdout
+    # a live watch attaches and detaches on Ctrl-C with exit 0; the team does not notice
+    watch = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "deploy.cli", "watch", "--run-dir", str(d.run_dir),
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+    )
+    try:
+        assert watch.stderr is not None
+        line = await asyncio.wait_for(watch.stderr.readline(), 60.0)
+        assert b"attached" in line
+        await asyncio.sleep(1.0)
+        watch.send_signal(signal.SIGINT)
+        stdout, stderr = await asyncio.wait_for(watch.communicate(), 30.0)
+    finally:
+        if watch.returncode is None:
+            watch.kill()
+            await watch.wait()
+    out, err = stdout.decode(), stderr.decode()
+    assert watch.returncode == 0, err
+    assert "detached" in err and "d2" in out  # the last frame stays
+    # (a loaded machine may delay a pulse now and then, so no claim on suspects here)
+    gone = [c.name for c in d.children.values() if c.poll() is not None and c.name != "base"]
+    assert gone == ["d2"]
+    assert not [e for e in d.events if e.event == "complete_failure" and e.robot != "d2"
+                and e.cause == "liveliness"]  # fmt: skip
