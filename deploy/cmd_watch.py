@@ -39,12 +39,13 @@ def register(sub: Any, bench_sub: Any) -> None:
         "watch",
         help="a live terminal view of a running deploy, run or demo",
         description="Attach to the run in DIR (started by `fcoord deploy`, `run` or `demo`) "
-        "and show, live: every robot's tier, role, health, task, TES/OTES/TS and pose as "
-        "the manager reports them; the explored share of the manager's map; the event "
-        "feed (failures detected, reallocations, takeovers; newest last); and a coarse map "
-        "with the robots on it.  It only listens: Ctrl-C detaches (exit 0) and the run "
-        "goes on.  It says when the run ends (with its outcome) or its manager is gone, "
-        "and leaves when the run ends or stops.",
+        "and show, live: every robot's tier, role, health, task and TES/OTES/TS as the "
+        "manager reports them and its pose as the world does; the explored share of the "
+        "manager's map; the event feed (failures detected, reallocations, takeovers; "
+        "newest last); and a coarse map with the robots and their trails.  It only "
+        "listens (and asks the manager for its health table, as `fcoord status` does): "
+        "Ctrl-C detaches (exit 0) and the run goes on.  It says when the run ends (with "
+        "its outcome) or its manager is gone, and leaves when the run ends or stops.",
     )
     p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
                    help="the run directory (it holds agents.json while the run is up)")

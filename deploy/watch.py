@@ -107,17 +107,18 @@ def markers(view: TeamView) -> dict[str, str]:
 # --- the parts of a frame -------------------------------------------------------------------
 def status_lines(view: TeamView) -> Group:
     """The header line, and a banner when the run has ended or lost its manager."""
-    state = view.world.state if view.world is not None else "?"
     manager = view.manager or "none yet"
     head = Text.assemble(
         ("fcoord watch", "bold"),
         f"  team {view.team}  manager {manager}",
         f" (epoch {view.term})" if view.manager else "",
-        f"  sim {view.sim_time:.1f} s  world {state}",
+        f"  sim {view.sim_time:.1f} s",
+        f"  world {view.world.state}" if view.world is not None else "",
     )
     lines: list[RenderableType] = [head]
     if view.ended:
-        lines.append(Text(f"RUN ENDED: {view.ended}", style=OUTCOME_STYLE.get(view.ended, "bold")))
+        lines.append(Text(f"RUN ENDED at {view.sim_time:.1f} sim s: {view.ended}",
+                          style=OUTCOME_STYLE.get(view.ended, "bold")))  # fmt: skip
     elif view.manager_gone:
         lines.append(Text("MANAGER GONE: its liveliness token went away and no standby "
                           "took over", style="bold red"))  # fmt: skip
@@ -289,8 +290,8 @@ def _block_of(
 
 
 def coarse_map(view: TeamView, rows: int = 16, cols: int = 40) -> Panel:
-    """The manager's map, coarse, with each robot's mark (coloured by its health) and its
-    recent trail (dim dots)."""
+    """The manager's map, coarse, with each robot's mark (coloured by its health) over
+    the trails (cyan dots)."""
     title = "map" if view.grid is None else f"map at {view.map_sim_time:.0f} s"
     if view.grid is None or not view.resolution:
         note = Text("no map yet (the manager publishes it every few sim seconds)", style="dim")
@@ -319,8 +320,8 @@ def coarse_map(view: TeamView, rows: int = 16, cols: int = 40) -> Panel:
 
 def render(view: TeamView, *, events: int = 10, map_rows: int = 16, map_cols: int = 40,
            width: int | None = None) -> RenderableType:  # fmt: skip
-    """One whole frame.  With ``width`` below about 100 columns the map goes under the
-    event feed instead of beside it."""
+    """One whole frame.  With ``width`` below ``map_cols + 60`` columns the map goes above
+    the event feed instead of beside it."""
     feed = event_feed(view, events)
     chart = coarse_map(view, map_rows, map_cols)
     if width is not None and width < map_cols + 60:

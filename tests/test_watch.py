@@ -87,7 +87,7 @@ def test_the_end_and_a_lost_manager_are_said_plainly() -> None:
     view.manager_gone = True
     assert "MANAGER GONE" in _text(render(view))
     view.ended = "no_manager"
-    assert "RUN ENDED: no_manager" in _text(render(view))
+    assert "RUN ENDED at 123.5 sim s: no_manager" in _text(render(view))
 
 
 def test_a_view_before_anything_arrived() -> None:
