@@ -124,6 +124,7 @@ class RunBar:
         """A line of the command's own output: above the bar when one is drawn, else on
         standard output as ``print`` would."""
         if self._progress is not None:
-            self._progress.console.print(line, markup=False, highlight=False, soft_wrap=True)
+            # (a Text, not markup=False: that option would reach the bar's own columns too)
+            self._progress.console.print(Text(line), highlight=False, soft_wrap=True)
         else:
             print(line, flush=True)

@@ -177,11 +177,13 @@ def test_a_bar_on_a_terminal_counts_runs_and_failures() -> None:
     with RunBar(3, "chaos", enabled=True, stream=stream) as bar:
         bar.advance()
         bar.advance(failed=True)
-        bar.print("FAIL run 1")
+        bar.print("FAIL run 1 [x]")
         bar.advance()
     out = stream.plain()
     assert "chaos" in out and "3/3" in out and "failed 1" in out and "ETA" in out
-    assert "FAIL run 1" in out
+    assert "FAIL run 1 [x]" in out and "[progress" not in out  # a line above the bar, no markup
+    bar_lines = [ln for ln in out.splitlines() if "3/3" in ln]
+    assert bar_lines and all(ln.startswith("chaos") for ln in bar_lines)
 
 
 def _experiment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, *extra: str) -> None:
