@@ -321,11 +321,13 @@ def coarse_map(view: TeamView, rows: int = 16, cols: int = 40) -> Panel:
 def render(view: TeamView, *, events: int = 10, map_rows: int = 16, map_cols: int = 40,
            width: int | None = None) -> RenderableType:  # fmt: skip
     """One whole frame.  With ``width`` below ``map_cols + 60`` columns the map goes above
-    the event feed instead of beside it."""
+    the event feed instead of beside it; with ``events`` 0 there is no feed."""
     feed = event_feed(view, events)
     chart = coarse_map(view, map_rows, map_cols)
-    if width is not None and width < map_cols + 60:
-        bottom: RenderableType = Group(chart, feed)
+    if events <= 0:
+        bottom: RenderableType = chart
+    elif width is not None and width < map_cols + 60:
+        bottom = Group(chart, feed)
     else:
         bottom = Table.grid(padding=(0, 1), expand=True)
         bottom.add_column(no_wrap=True)

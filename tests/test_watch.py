@@ -82,6 +82,11 @@ def test_frame_fits_a_narrow_terminal() -> None:
     assert "FAILURE" in text and "d3" in text
 
 
+def test_no_feed_with_no_events_asked_for() -> None:
+    text = _text(render(_view(), events=0))
+    assert "events" not in text and "map at 120 s" in text
+
+
 def test_the_end_and_a_lost_manager_are_said_plainly() -> None:
     view = _view()
     view.manager_gone = True
