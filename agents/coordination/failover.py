@@ -31,6 +31,12 @@ Decisions the paper leaves open, taken here:
 * The active manager's pulses name its standbys.  A standby its manager no longer names
   (dismissed while it could not hear, e.g. cut off or falsely failed) is a candidate again:
   it must not take over with a log it no longer receives.
+* A takeover needs a majority: more than half of ``team`` (when given; every robot, this
+  one included) alive in this robot's view.  A standby cut off from the rest sees everyone
+  fail at once; without this rule it took over inside its partition with a replica that
+  stopped growing when the manager dismissed it, and what the manager acknowledged
+  meanwhile was lost when the link healed (chaos, a cut standby).  The price: a team that
+  loses its manager together with half its robots stays without one.
 * When the manager fails and none of the standbys its last pulse named is alive, the first
   live candidate in devolution order takes over anyway (``TakeOver.complete`` False): a
   team with a capable robot left is never headless.  It holds no log, so the new manager
@@ -109,6 +115,7 @@ class Failover:
     settled: bool = False  # appoint only once the first sightings are in (see settle)
     strikes: dict[str, int] = field(default_factory=dict)  # replications not answered
     named: tuple[str, ...] = ()  # the standbys our manager's last pulse named
+    team: tuple[str, ...] = ()  # every robot (for the majority rule; empty: no rule)
     max_strikes: int = 3  # ... before a robot is never appointed again
 
     def __post_init__(self) -> None:
@@ -148,6 +155,7 @@ class Failover:
             and robot == self.manager
             and self.caught_up
             and self._first_live_standby()
+            and self._majority()
         ):
             return self._take_over(complete=True)
         if self.role is Role.STANDBY and robot in self.peers:
@@ -159,6 +167,7 @@ class Failover:
             and self.me in self.candidates
             and not any(s in self.alive for s in self.named if s != self.me)
             and self._first_live_candidate()
+            and self._majority()
         ):
             return self._take_over(complete=False)
         return []
@@ -244,6 +253,12 @@ class Failover:
         self.named = ()
         self.settled = True  # everyone alive has long been seen
         return [TakeOver(self.term, failed, complete), *self._fill()]
+
+    def _majority(self) -> bool:
+        if not self.team:
+            return True
+        alive = len(self.alive & set(self.team) - {self.me}) + (self.me in self.team)
+        return 2 * alive > len(self.team)
 
     def _first_live_candidate(self) -> bool:
         for c in self.candidates:

@@ -221,8 +221,9 @@ class Manager:
             for ev in self.tracker.check(now, rt.sim_time):
                 self.record(ev)
             if self.tracker.bursts > bursts:
-                log.warning("many pulses late at once: our own inbox is behind; %.1f s more "
-                            "before they count", self.tracker.burst_grace)  # fmt: skip
+                log.warning("many pulses late at once: our own inbox is behind or our link "
+                            "is down; %.1f s more before they count", self.tracker.burst_grace)
+                self.failover.deaf()  # whatever we hold may have stopped growing
             fo = self.failover
             if not fo.settled and now >= settle_at:
                 self._apply(fo.settle())
@@ -567,7 +568,8 @@ class Manager:
         self.tracker = HealthTracker(others, self.pulse_period, self.miss_limit)
         self._losses = TokenLosses(len(others), hold=self.delete_hold)
         self.failover = Failover(
-            rt.name, standby_candidates(self.team), self.team.manager.standbys
+            rt.name, standby_candidates(self.team), self.team.manager.standbys,
+            team=tuple(r.name for r in self.team.robots),
         )
         for r in self.team.robots:
             self.roles[r.name] = "manager" if r.name == named else "worker"

@@ -145,6 +145,23 @@ def test_a_stale_offer_is_refused() -> None:
     assert not active.replica_offered(1, "gm", ())  # never two managers of one epoch
 
 
+def test_a_takeover_needs_a_majority_of_the_team_alive() -> None:
+    team = ("gm", "gm2", "d1", "d2", "d3")
+    f = Failover("gm2", ("gm", "gm2"), team=team)
+    f.handover("gm")
+    for r in team:
+        f.health(r, True)
+    f.replica_offered(1, "gm", ("gm2",))
+    f.caught(True)
+    for r in ("d1", "d2", "d3"):  # cut off: everyone fails at once, the manager too
+        f.health(r, False)
+    assert f.health("gm", False) == [] and f.role is Role.STANDBY  # a partition of one
+    f.health("d1", True)
+    f.health("d2", True)  # back: gm2, d1, d2 are 3 of 5
+    f.health("gm", True)
+    assert f.health("gm", False) == [TakeOver(2, "gm")]
+
+
 def test_replica_progress_names_who_lacks_what() -> None:
     p = ReplicaProgress()
     p.appoint("gm2")
