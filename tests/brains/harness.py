@@ -46,7 +46,7 @@ from worldsim.world import World
 class Fault:
     time: float
     robot: str
-    kind: str  # "degrade" | "sensor" | "drive" | "kill"
+    kind: str  # "degrade" | "sensor" | "drive" | "kill" | "hang" | "resume"
     factor: float = 1.0
 
 
@@ -84,6 +84,7 @@ class Harness:
     records: list[Logged] = field(default_factory=list)
     mail_log: list[tuple[float, str, str, TeamBody]] = field(default_factory=list)
     dead: set[str] = field(default_factory=set)
+    readmitted: set[str] = field(default_factory=set)
     _wake: dict[str, float | None] = field(default_factory=dict)
     _inbox: dict[str, list[tuple[str, int, TeamBody]]] = field(
         default_factory=lambda: defaultdict(list))
@@ -137,7 +138,8 @@ class Harness:
             box = sorted(self._inbox.pop(name, []), key=lambda m: (m[0], m[1]))
             inp = StepInput(step=self.step_no, now=self.now,
                             mails=tuple((s, b) for s, _, b in box),
-                            obs=self._obs(name), failed=failed)
+                            obs=self._obs(name), failed=failed,
+                            readmitted=frozenset(self.readmitted))
             outputs[name] = self.brains[name].step(inp)
         for name in due:
             out = outputs[name]
@@ -239,6 +241,14 @@ class Harness:
     def _apply_faults(self) -> None:
         while self.faults and self.faults[0].time <= self.now + 1e-9:
             f = self.faults.pop(0)
+            if f.kind == "hang":  # SIGSTOP: hears nothing, does nothing; its body coasts
+                self.dead.add(f.robot)
+                self._inbox.pop(f.robot, None)
+                continue
+            if f.kind == "resume":  # SIGCONT: back, and the manager is told (readmitted)
+                self.dead.discard(f.robot)
+                self.readmitted.add(f.robot)
+                continue
             self.sim.apply_fault(f.robot, f.kind, f.factor)
             if f.kind == "kill":
                 self.dead.add(f.robot)

@@ -160,3 +160,15 @@ def test_without_feedback_a_failed_explorers_world_stalls_the_run(fault: str) ->
     # With feedback the same failure is repaired and the run completes instead.
     h2, _ = run(Fault(20.0, "d2", fault), until=1500.0)
     assert h2.events("exploration_complete") and not h2.events("exploration_stalled")
+
+
+def test_a_planner_hung_and_resumed_is_readmitted_then_planner_again_and_the_run_ends() -> None:
+    """The swap chaos met: the planner hangs (CF), a spare plans, the old one comes back as
+    a spare and is ranked planner again near the end — the team still finishes."""
+    h, mgr = run(Fault(40.0, "m1", "hang"), Fault(60.0, "m1", "resume"), until=1500.0)
+    assert [(r.record.robot, r.record.detail) for r in h.events("readmitted")] == [
+        ("m1", "spare")]
+    planners = [r.record.robot for r in h.events("reallocation")
+                if "assigned planner" in r.record.detail]
+    assert planners == ["m2", "m1"]  # m2 stood in, m1 took the task back
+    assert finished(h) and h.coverage(mgr.map.states()) > 0.97
