@@ -143,6 +143,7 @@ class SteppedWorld:
     takeovers: list[dict[str, object]] = field(default_factory=list)
     _headless_since: float | None = None
     _tokens: set[str] = field(default_factory=set)  # agents whose liveliness token is up
+    _killed: set[str] = field(default_factory=set)  # bodies a world fault killed
     _capable_seen: float = 0.0  # wall time a manager-capable robot was last seen alive
     delete_hold: float = 0.015  # wall seconds a token DELETE waits (see on_token)
     _losses: TokenLosses = field(init=False)
@@ -202,6 +203,9 @@ class SteppedWorld:
         if present:
             self._losses.back(name)
             self._tokens.add(name)
+            slot = self.sched.slots.get(name)
+            if slot is not None and not slot.live:
+                self._rejoin(name)
             return
         self._tokens.discard(name)
         slot = self.sched.slots.get(name)
@@ -219,6 +223,20 @@ class SteppedWorld:
             slot = self.sched.slots.get(name)
             if slot is not None and slot.live:
                 self._vanish(name)
+
+    def _rejoin(self, name: str) -> None:
+        """A participant dropped from the barrier is back (its token again: a healed link,
+        a resumed process): released and waited for again, its body revived where it
+        stands.  Without this a robot cut off once was never stepped again, and a team that
+        later gave it a task (a planner, in chaos) waited for it until the timeout."""
+        log.info("%s is back at sim %.2f s: in the barrier again", name, self.sim.now)
+        self.sched.readmit(name)
+        self.sched.body_event(name)
+        if name in self._obs and name in self.sim.robots and name not in self._killed:
+            self.sim.revive(name)  # (a body the world's own fault killed stays dead)
+        if name == self.manager and self._headless_since is not None:
+            self._headless_since = None
+        self._changed.set()
 
     def _vanish(self, name: str) -> None:
         log.info("%s vanished at sim %.2f s: out of the barrier, body stays", name, self.sim.now)
@@ -598,6 +616,8 @@ class SteppedWorld:
                 continue
             try:
                 self.sim.apply_fault(f.robot, f.fault, f.factor)
+                if f.fault == "kill":
+                    self._killed.add(f.robot)
             except ValueError as exc:
                 self.rejected_commands += 1
                 log.warning("fault %s on %s refused: %s", f.fault, f.robot, exc)

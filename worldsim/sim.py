@@ -357,6 +357,13 @@ class Sim:
         self._replan(b, lambda: setattr(b, "alive", False))
         b.plan = None
 
+    def revive(self, name: str) -> None:
+        """A robot taken for dead is back (its link healed, its process resumed): it senses
+        and moves again from where it stands, with no plan."""
+        b = self._body(name)
+        b.alive = True
+        b.plan = None
+
     def _replan(self, b: _Body, change: Callable[[], None]) -> None:
         """Apply a change to the body's factors at ``now``, re-timing its plan from here."""
         if b.plan is not None:

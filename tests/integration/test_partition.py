@@ -80,6 +80,9 @@ def test_cut_worker_host_is_a_complete_failure_and_rejoins_as_spare(tmp_path: Pa
     assert got["heal_ms"] < 5000
     others = {e.robot for e in evs if e.event == "complete_failure"} - {"d1"}
     assert not others, f"false complete failures: {others}"
+    # ... and stepped by the world again (before, a robot cut once was never released
+    # again, so a task given to it later hung the team until the timeout)
+    assert "d1 is back at sim" in (tmp_path / "run" / "logs" / "world.log").read_text()
     h = r["history"]
     assert h["acked_cells_lost"] == 0 and not h["split_brain"]
 
