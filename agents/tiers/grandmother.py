@@ -31,6 +31,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -84,6 +85,7 @@ from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.manager")
 
+DOUBLED_EVERY_S = 10.0  # wall seconds between two credentials_twice events of one robot
 EPOCHS_PER_TERM = 2**32  # a manager of term t numbers its allocations from t · 2³² on
 MAP_PERIOD_S = 5.0  # sim seconds between the active manager's map snapshots (views, recordings)
 REPLICA_CHUNK = 64  # log entries per replication query, at most
@@ -154,6 +156,7 @@ class Manager:
     _map_sent: tuple[int, int] = (-1, -1)  # (revision, term) of the last snapshot sent
     _map_seq: int = 0
     _map_final: bool = False
+    _doubled_said: dict[str, float] = field(default_factory=dict)
 
     @property
     def active(self) -> bool:
@@ -170,6 +173,7 @@ class Manager:
         if self.active:
             rt.term = self.failover.term
             self.record(HealthEvent(rt.name, "manager", "handover", self.clock(), rt.sim_time))
+        rt.on_doubled = self.on_doubled
         rt.subscribe(rt.keys.all_pulses, self.on_pulse, (Pulse,))
         rt.watch_liveliness(rt.keys.all_alive, self.on_token)
         rt.subscribe(rt.keys.all_reports, self.on_report, (Status,))
@@ -595,6 +599,20 @@ class Manager:
         if ev is not None:
             self.record(ev)
 
+    def on_doubled(self, robot: str) -> None:
+        """Two live processes pulse as ``robot`` (see Runtime._fresh_pulse): its key is in
+        use somewhere else.  Said once per ``DOUBLED_EVERY_S`` per robot."""
+        rt = self._rt
+        now = self.clock()
+        if rt is None or now - self._doubled_said.get(robot, -math.inf) < DOUBLED_EVERY_S:
+            return
+        self._doubled_said[robot] = now
+        self.record(
+            HealthEvent(robot, "credentials_twice", "pulse", now, rt.sim_time),
+            f"{robot}'s pulses come from two live processes ({rt.doubled[robot]} so far): "
+            "its credentials are used from elsewhere",
+        )
+
     def on_event(self, key: str, message: Message) -> None:
         """Another manager's events: a takeover with a newer epoch fences us."""
         rt = self._rt
@@ -730,7 +748,8 @@ class Manager:
             return
         level = (
             logging.WARNING
-            if ev.event in ("complete_failure", "suspect", "manager_failed", "step_down")
+            if ev.event in ("complete_failure", "suspect", "manager_failed", "step_down",
+                            "credentials_twice")
             else logging.INFO
         )
         log.log(level, "%s %s (%s) at sim %.2f s", ev.robot, ev.event, ev.cause, ev.sim_time)

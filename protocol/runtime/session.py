@@ -125,6 +125,7 @@ class ShutdownRequested(Exception):
     """Raised inside the root task group to end it in order."""
 
 
+PULSE_STREAMS_KEPT = 4096  # (sender, incarnation) streams remembered, the oldest forgotten
 LOG_FIRST_REJECTS = 20  # per reason; after that every 1000th is logged, all are counted
 DISPATCH_SLICE = 32  # messages dispatched before the other tasks get a turn
 
@@ -145,6 +146,9 @@ class Runtime:
     # so (incarnation, seq) only grows and a replayed pulse is told apart from a new one.
     incarnation: int = field(default_factory=time.time_ns)
     _pulse_seen: dict[str, tuple[int, int]] = field(default_factory=dict)
+    _pulse_streams: dict[tuple[str, int], int] = field(default_factory=dict)  # last seq each
+    doubled: Counter[str] = field(default_factory=Counter)  # pulses of a second live stream
+    on_doubled: Callable[[str], None] | None = None  # ... called with the robot's name
     _command_seq: dict[str, int] = field(default_factory=dict)
     _session: Any = None
     _token: Any = None
@@ -413,7 +417,19 @@ class Runtime:
         (the same pulse heard twice, or a captured one replayed, does not)."""
         mark = (pulse.incarnation, pulse.seq)
         last = self._pulse_seen.get(pulse.sender)
+        stream = (pulse.sender, pulse.incarnation)
+        before = self._pulse_streams.pop(stream, None)
+        self._pulse_streams[stream] = max(pulse.seq, before if before is not None else -1)
+        while len(self._pulse_streams) > PULSE_STREAMS_KEPT:
+            del self._pulse_streams[next(iter(self._pulse_streams))]
         if last is not None and mark <= last:
+            if pulse.incarnation != last[0] and before is not None and pulse.seq > before:
+                # Not a replay: an older incarnation that goes on pulsing beside the newer
+                # one.  Two live processes speak as this robot — its credentials are used
+                # from two places (with access control, nobody else may pulse as it).
+                self.doubled[pulse.sender] += 1
+                if self.on_doubled is not None:
+                    self.on_doubled(pulse.sender)
             return False
         self._pulse_seen[pulse.sender] = mark
         return True

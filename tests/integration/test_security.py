@@ -177,3 +177,39 @@ def test_operator_commands_are_signed_and_a_replayed_or_forged_one_is_refused(
     got = json.loads((run / "history" / "d3.rejected.json").read_text())
     assert got["by_reason"].get("replayed") == 1, got
     assert got["by_reason"].get("bad_signature") == 1, got
+
+
+def test_a_robots_credentials_used_from_a_second_process_are_reported(tmp_path: Path) -> None:
+    """A second process with d2's own credentials (which may pulse as d2) pulses beside the
+    real d2: the manager records ``credentials_twice`` for d2, and d2 is not failed."""
+    run = tmp_path / "run"
+
+    async def go() -> tuple[Any, str]:
+        async with Deployment(DeployOptions(run_dir=run)) as d:
+            assert d.secrets is not None
+            keys, ep, team = d.keys, d.endpoint, d.options.team_id
+            await d.wait_event(lambda e: e.event == "alive" and e.robot == "d2", within=20.0)
+            twin = await asyncio.to_thread(_open, ep, d.secrets.client("d2"))
+            inc = 1  # an older incarnation than the real d2's (ns since the epoch)
+
+            async def pulse_as_d2() -> None:
+                seq = 0
+                while True:
+                    twin.put(keys.pulse("d2"), encode(Pulse(
+                        sender="d2", tier="daughter", seq=seq, sim_time=0.0,
+                        incarnation=inc), team))  # fmt: skip
+                    seq += 1
+                    await asyncio.sleep(0.05)
+
+            task = asyncio.get_running_loop().create_task(pulse_as_d2())
+            try:
+                ev = await d.wait_event(lambda e: e.event == "credentials_twice", within=10.0)
+            finally:
+                task.cancel()
+                twin.close()
+            table = await d.health()
+            return ev, next(e.health for e in table.entries if e.robot == "d2")
+
+    ev, health = asyncio.run(go())
+    assert ev.robot == "d2" and "two live processes" in ev.detail
+    assert health == "alive"

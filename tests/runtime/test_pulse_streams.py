@@ -1,0 +1,34 @@
+"""Pulse freshness (Runtime._fresh_pulse): a replay is dropped quietly; a second live stream
+of pulses under one robot's name — its credentials in two places — is noticed."""
+
+from __future__ import annotations
+
+from protocol.messages import Pulse
+from protocol.runtime.session import AgentConfig, Runtime
+
+
+def pulse(inc: int, seq: int) -> Pulse:
+    return Pulse(sender="d2", tier="daughter", seq=seq, sim_time=0.0, incarnation=inc)
+
+
+def test_a_replay_is_stale_but_not_a_second_stream() -> None:
+    rt = Runtime(AgentConfig(robot="gm", tier="grandmother"))
+    said: list[str] = []
+    rt.on_doubled = said.append
+    assert all(rt._fresh_pulse(pulse(100, s)) for s in range(5))
+    assert not rt._fresh_pulse(pulse(100, 3))  # heard again / replayed
+    assert rt._fresh_pulse(pulse(200, 0))  # restarted: a newer incarnation
+    assert not rt._fresh_pulse(pulse(100, 4))  # the old process's last pulse, late
+    assert said == [] and not rt.doubled
+
+
+def test_an_older_stream_that_keeps_growing_is_a_second_live_process() -> None:
+    rt = Runtime(AgentConfig(robot="gm", tier="grandmother"))
+    said: list[str] = []
+    rt.on_doubled = said.append
+    rt._fresh_pulse(pulse(100, 0))
+    rt._fresh_pulse(pulse(200, 0))  # a second process with d2's key starts
+    assert not rt._fresh_pulse(pulse(100, 1))  # ... and the first goes on: both alive
+    assert rt._fresh_pulse(pulse(200, 1))
+    assert not rt._fresh_pulse(pulse(100, 2))
+    assert said == ["d2", "d2"] and rt.doubled["d2"] == 2
