@@ -28,6 +28,8 @@ from protocol.codec import decode
 from protocol.errors import RemoteProtocolError
 from protocol.runtime.session import zenoh_config
 
+BLOCK = zenoh.CongestionControl.BLOCK  # every payload leaves (DROP lost ~6 % at 5 000/s)
+
 
 def register(sub: Any, bench_sub: Any) -> None:
     del sub
@@ -81,7 +83,7 @@ def fuzz_during(
         t0 = time.monotonic()
         try:
             for i, (t, cls, data) in enumerate(payloads(ts, team, n, seed, oversize_every)):
-                session.put(t.key, data)
+                session.put(t.key, data, congestion_control=BLOCK)
                 report.sent.append((t, cls))
                 report.classes[cls] += 1
                 ahead = (i + 1) / rate - (time.monotonic() - t0)
@@ -93,7 +95,7 @@ def fuzz_during(
             # not counted as rejected — so only pulses are replayed here)
             pulses = [c for c in real if c[0] is pulse_t][:replays]
             for t, data in pulses:
-                session.put(t.key, data)
+                session.put(t.key, data, congestion_control=BLOCK)
                 report.sent.append((t, "replay"))
                 report.classes["replay"] += 1
         finally:  # (off the loop: closing waits for Zenoh's callback threads)

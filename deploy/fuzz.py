@@ -55,7 +55,7 @@ class Target:
 
 
 def targets(keys: Keys, managers: Sequence[str]) -> tuple[Target, ...]:
-    """Keys of the default team (d1–d5, the world, the grandmothers), one per kind of
+    """Keys of the default team (d1, d2, d4, d5, the world, the grandmothers), one per kind of
     listener: a robot's mail, the world's control key, a robot's manager commands, a
     robot's pulse (every grandmother listens), a robot's observations from the world."""
     return (
@@ -63,7 +63,9 @@ def targets(keys: Keys, managers: Sequence[str]) -> tuple[Target, ...]:
                Mail(sender="d2", to="d1", step=0, seq=0, body=PatchAck(seq=0)), "d2"),
         Target(keys.world_control, ("world",),
                WorldControl(sender="operator", action="resume", breakpoint=0.0)),
-        Target(keys.cmd("d3"), ("d3",), Command(sender="gm", target="d3", action="stop")),
+        # (d2, not d3: the default scenario kills d3 at 600 s, and a killed robot writes
+        # no rejection counts — the 10^5 bench then found 20 000 payloads "uncounted")
+        Target(keys.cmd("d2"), ("d2",), Command(sender="gm", target="d2", action="stop")),
         Target(keys.pulse("d4"), tuple(managers),
                Pulse(sender="d4", tier="daughter", seq=0, sim_time=0.0), "d4"),
         Target(keys.obs("d5"), ("d5",), Clock(sender="world", sim_time=0.0, speed=1.0)),
