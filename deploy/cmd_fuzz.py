@@ -198,7 +198,11 @@ def cmd_bench_fuzz(args: argparse.Namespace) -> int:
         "same_results_as_clean": truth_of(tmp / "fuzzed") == truth_of(tmp / "clean"),
         "outcome": r["outcome"],
     }
-    shutil.rmtree(tmp, ignore_errors=True)
+    if not result["same_results_as_clean"]:  # say how, and keep both runs to look at
+        result["clean"], result["with_garbage"] = truth_of(tmp / "clean"), truth_of(tmp / "fuzzed")
+        result["kept"] = str(tmp)
+    if "kept" not in result:
+        shutil.rmtree(tmp, ignore_errors=True)
     print(json.dumps(result))
     ok = not crashed and not cmp["mismatched"] and result["same_results_as_clean"]
     return 0 if ok else 1
