@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import shutil
 import signal
 import tempfile
 import time
@@ -22,7 +23,7 @@ from deploy.argtypes import CliError, positive
 from deploy.cmd_flood import rss_mb
 from deploy.cmd_runtime import _bench_team, _options
 from deploy.experiments.stats import percentile
-from deploy.launcher import Deployment
+from deploy.launcher import DeployError, Deployment
 from deploy.operator import OperatorError
 
 
@@ -62,26 +63,35 @@ def register(sub: Any, bench_sub: Any) -> None:
 
 
 async def _soak(n: int, minutes: float, hosting: str, pulse: float) -> dict[str, Any]:
-    with tempfile.TemporaryDirectory(prefix="fcoord-soak-") as tmp:
-        run = Path(tmp)
-        team = run / "soak_team.toml"
-        team.write_text(_bench_team(n - 1), encoding="utf-8")
-        ns = argparse.Namespace(pulse_period=pulse)
-        opts = _options(ns, run, team)
-        opts = replace(opts, hosting=hosting, ready_timeout=300.0)
-        async with Deployment(opts) as d:
-            pids = sorted({c.pid for c in d.children.values()})
-            start = {p: rss_mb(p) or 0.0 for p in pids}
-            t0 = time.monotonic()
-            before = len(d.events)
-            samples: list[float] = []
-            while time.monotonic() - t0 < minutes * 60:
-                await asyncio.sleep(min(5.0, minutes * 60))
-                samples.append(sum(rss_mb(p) or 0.0 for p in pids))
-            end = {p: rss_mb(p) or 0.0 for p in pids}
-            during = d.events[before:]
-            cf = [e.robot for e in during if e.event == "complete_failure"]
-            suspects = sum(1 for e in during if e.event == "suspect")
+    tmp = tempfile.mkdtemp(prefix="fcoord-soak-")
+    try:
+        r = await _soak_in(Path(tmp), n, minutes, hosting, pulse)
+    except DeployError as exc:  # keep the logs it points to
+        raise CliError(f"{exc} (run directory kept: {tmp})") from None
+    shutil.rmtree(tmp, ignore_errors=True)
+    return r
+
+
+async def _soak_in(run: Path, n: int, minutes: float, hosting: str,
+                   pulse: float) -> dict[str, Any]:  # fmt: skip
+    team = run / "soak_team.toml"
+    team.write_text(_bench_team(n - 1), encoding="utf-8")
+    ns = argparse.Namespace(pulse_period=pulse)
+    opts = _options(ns, run, team)
+    opts = replace(opts, hosting=hosting, ready_timeout=300.0)
+    async with Deployment(opts) as d:
+        pids = sorted({c.pid for c in d.children.values()})
+        start = {p: rss_mb(p) or 0.0 for p in pids}
+        t0 = time.monotonic()
+        before = len(d.events)
+        samples: list[float] = []
+        while time.monotonic() - t0 < minutes * 60:
+            await asyncio.sleep(min(5.0, minutes * 60))
+            samples.append(sum(rss_mb(p) or 0.0 for p in pids))
+        end = {p: rss_mb(p) or 0.0 for p in pids}
+        during = d.events[before:]
+        cf = [e.robot for e in during if e.event == "complete_failure"]
+        suspects = sum(1 for e in during if e.event == "suspect")
     growth = [end[p] - start[p] for p in pids if start[p]]
     return {
         "soak_agents": n, "soak_minutes": minutes, "hosting": hosting,
