@@ -354,6 +354,7 @@ class Deployment:
         # The agents here share one GIL: brains step inline (see Stepper.in_thread); they
         # end with this process, so they watch no parent.
         config, agent_role = build(replace(agent, brain_thread=False, exit_with_parent=None))
+        config = replace(config, open_attempts=6)  # hundreds open at once: see Runtime
         name = agent.robot
         task = asyncio.create_task(serve(config, agent_role, handle_signals=False), name=name)
         task.add_done_callback(_log_task_end)
