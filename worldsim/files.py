@@ -10,6 +10,12 @@
   ``fcoord_start_radius``) and ``<stem>.png`` (picture: obstacles black, bog brown, free white,
   free but unreachable pockets grey, start area light blue).  A directory gets stem ``world``.
   Loading the YAML gives back the same grids, cell size and start.
+* ``save_team_map(states, dir_or_stem, …)``: a team's OccupancyGrid (-1 unknown, 0 free,
+  100 occupied; e.g. the manager's final ``global_map.npy``) as a map_server trinary pair
+  ``<stem>.pgm`` + ``<stem>.yaml`` (semantics in :mod:`worldsim.formats`), with the run's
+  bog layer and start so that ``load_world`` makes a world of it (unknown and occupied cells
+  blocked: the explored part of the world becomes the world).  ``load_team_map`` reads the
+  values back.
 """
 
 from __future__ import annotations
@@ -22,8 +28,11 @@ import numpy.typing as npt
 
 from worldsim.formats import (
     MapFormatError,
+    RosMapMeta,
     read_movingai_map,
+    read_occupancy_map,
     read_ros_map,
+    write_occupancy_map,
     write_png,
     write_ros_map,
 )
@@ -129,3 +138,50 @@ def save_world(world: World, dir_or_stem: Path | str, *, png_scale: int = 2) -> 
     png = stem.with_name(stem.name + ".png")
     write_png(png, world_rgb(world, png_scale))
     return SavedWorld(yaml=yaml_path, pgm=written[0], bog_pgm=written[1], png=png)
+
+
+@dataclass(frozen=True, slots=True)
+class SavedMap:
+    """Paths written by :func:`save_team_map` (``bog_pgm`` is ``None`` without a bog layer)."""
+
+    yaml: Path
+    pgm: Path
+    bog_pgm: Path | None
+
+
+def save_team_map(
+    states: npt.NDArray[np.int8],
+    dir_or_stem: Path | str,
+    resolution: float,
+    *,
+    bog: npt.NDArray[np.bool_] | None = None,
+    start: tuple[float, float] | None = None,
+    start_radius_m: float = 1.0,
+) -> SavedMap:
+    """Write a team's map ``states`` (-1/0/100) as ``<stem>.pgm`` + ``<stem>.yaml`` (a directory
+    gets stem ``global_map``); ``bog`` is kept only on known free cells, ``start`` (metres,
+    worldsim's frame) goes to ``fcoord_start`` so that the loaded world starts there."""
+    p = Path(dir_or_stem)
+    if p.is_dir():
+        stem = p / "global_map"
+    elif p.suffix.lower() in (".yaml", ".yml", ".pgm"):
+        stem = p.with_suffix("")
+    else:
+        stem = p
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    extra: dict[str, float | list[float]] = {}
+    if start is not None:
+        extra["fcoord_start"] = [start[0], start[1]]
+        extra["fcoord_start_radius"] = start_radius_m
+    known_bog = None if bog is None else (np.asarray(bog, dtype=np.bool_) & (states == 0))
+    written = write_occupancy_map(
+        stem.with_name(stem.name + ".yaml"), states, resolution, known_bog, dict(extra)
+    )
+    return SavedMap(
+        yaml=written[-1], pgm=written[0], bog_pgm=written[1] if bog is not None else None
+    )
+
+
+def load_team_map(path: Path | str) -> tuple[npt.NDArray[np.int8], RosMapMeta]:
+    """The OccupancyGrid values (-1/0/100) and the YAML fields of a map_server pair."""
+    return read_occupancy_map(path)

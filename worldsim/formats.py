@@ -447,6 +447,110 @@ def write_ros_map(
 
 
 # ---------------------------------------------------------------------------------------------
+# Occupancy maps (a team's map, not ground truth) as map_server PGM + YAML.
+#
+# The values are those of a ROS ``nav_msgs/OccupancyGrid``: -1 unknown, 0 free, 100 occupied.
+# ``write_occupancy_map`` writes them the way ROS ``map_saver`` does in trinary mode:
+#
+#     value   pixel   p = (255 - pixel) / 255   read back (free_thresh 0.196, occupied 0.65)
+#     -1      205     0.196 (just above 0.196)  unknown (neither p < 0.196 nor p > 0.65)
+#      0      254     0.004                     free
+#     100       0     1.0                       occupied
+#
+# with ``negate: 0``, ``occupied_thresh: 0.65``, ``free_thresh: 0.196``, ``mode: trinary``,
+# ``origin: [0.0, 0.0, 0.0]`` (the lower-left pixel at the map frame's origin, y up: image
+# row 0 is the top of the map, as in worldsim's y-down frame) and ``resolution`` in metres
+# per pixel.  ``read_occupancy_map`` inverts it for any mode: trinary (p > occupied_thresh:
+# 100, p < free_thresh: 0, else -1), scale (in between: rint(100 (p - free_thresh) /
+# (occupied_thresh - free_thresh)), nav2's rule) and raw (the pixel is the value, > 100
+# unknown).  Loaded as a *world* (:func:`read_ros_map`), unknown
+# cells are blocked like occupied ones: nobody may drive into ground nobody has seen.
+# ---------------------------------------------------------------------------------------------
+
+OCCUPANCY_PIXELS = {-1: 205, 0: 254, 100: 0}
+"""map_server trinary pixels of the OccupancyGrid values (``map_saver``'s choice)."""
+
+
+def write_occupancy_map(
+    yaml_path: Path | str,
+    states: npt.NDArray[np.int8],
+    resolution: float,
+    bog: npt.NDArray[np.bool_] | None = None,
+    extra: dict[str, YamlValue] | None = None,
+) -> list[Path]:
+    """Write an OccupancyGrid ``states[row, col]`` (-1/0/100) as ``<stem>.pgm`` + YAML.
+
+    ``bog`` (optional, same shape) goes to ``<stem>.bog.pgm`` named by ``fcoord_bog_image``;
+    ``extra`` keys are appended to the YAML.  Returns the paths written, the YAML last.
+    Raises ``ValueError`` naming the parameter for a bad grid or resolution.
+    """
+    grid = np.asarray(states)
+    if grid.ndim != 2 or grid.size == 0:
+        raise ValueError(f"states must be a non-empty 2-D grid, got shape {grid.shape}")
+    if not np.isin(grid, tuple(OCCUPANCY_PIXELS)).all():
+        raise ValueError("states must hold only -1 (unknown), 0 (free) and 100 (occupied)")
+    if not (resolution > 0 and math.isfinite(resolution)):
+        raise ValueError(f"resolution must be > 0 metres per cell, got {resolution}")
+    if bog is not None and bog.shape != grid.shape:
+        raise ValueError(f"bog has shape {bog.shape}, states {grid.shape}")
+    yp = Path(yaml_path)
+    stem = yp.with_suffix("")
+    pgm = stem.with_name(stem.name + ".pgm")
+    image = np.full(grid.shape, OCCUPANCY_PIXELS[-1], dtype=np.uint8)
+    image[grid == 0] = OCCUPANCY_PIXELS[0]
+    image[grid == 100] = OCCUPANCY_PIXELS[100]
+    write_pgm(pgm, image)
+    written = [pgm]
+    lines = [
+        f"image: {pgm.name}",
+        "mode: trinary",
+        f"resolution: {float(resolution)!r}",
+        "origin: [0.0, 0.0, 0.0]",
+        "negate: 0",
+        "occupied_thresh: 0.65",
+        "free_thresh: 0.196",
+    ]
+    if bog is not None:
+        bog_pgm = stem.with_name(stem.name + ".bog.pgm")
+        write_pgm(bog_pgm, np.where(bog, 255, 0).astype(np.uint8))
+        written.append(bog_pgm)
+        lines.append(f"fcoord_bog_image: {bog_pgm.name}")
+    for k, v in (extra or {}).items():
+        if isinstance(v, list):
+            lines.append(f"{k}: [{', '.join(repr(float(x)) for x in v)}]")
+        else:
+            lines.append(f"{k}: {v!r}" if not isinstance(v, str) else f"{k}: {v}")
+    yp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    written.append(yp)
+    return written
+
+
+def read_occupancy_map(path: Path | str) -> tuple[npt.NDArray[np.int8], RosMapMeta]:
+    """Read a map_server YAML + PGM as OccupancyGrid values (-1/0/100; scale mode: 0..100
+    in between); see the section's comment for the rules.  Errors name file and line."""
+    p = Path(path)
+    meta = read_ros_yaml(p)
+    img, maxval = read_pgm(p.parent / meta.image)
+    states = np.full(img.shape, -1, dtype=np.int8)
+    if meta.mode == "raw":
+        known = img <= 100
+        states[known] = img[known].astype(np.int8)
+        return states, meta
+    v = img.astype(np.float64) / maxval
+    prob = v if meta.negate else 1.0 - v
+    occupied = prob > meta.occupied_thresh
+    free = prob < meta.free_thresh
+    states[occupied] = 100
+    states[free] = 0
+    if meta.mode == "scale":
+        between = ~occupied & ~free
+        span = max(meta.occupied_thresh - meta.free_thresh, 1e-12)
+        scaled = np.rint(100.0 * (prob - meta.free_thresh) / span)
+        states[between] = np.clip(scaled, 0, 100)[between].astype(np.int8)
+    return states, meta
+
+
+# ---------------------------------------------------------------------------------------------
 # PNG: a minimal encoder (8-bit RGB, filter 0), enough for pictures of worlds.
 # ---------------------------------------------------------------------------------------------
 
