@@ -1,0 +1,1 @@
+"""Seeing a run with the field's tools: Foxglove live, MCAP recordings, replays as video."""

@@ -1,0 +1,243 @@
+"""A team's state as Foxglove well-known messages (pure: values in, messages out).
+
+Frames.  Everything is drawn in one fixed frame, ``map``, laid out as ROS lays out a
+``map_server`` map: ``x`` east (worldsim's ``x``), ``y`` north, the origin at the lower-left
+corner of the grid, ``z`` up.  worldsim measures ``y`` downward from the top-left corner
+(:mod:`worldsim.world`), so a point ``(x, y)`` there is ``(x, H - y)`` here with ``H`` the
+world's height in metres, and a heading ``θ`` (from ``+x`` toward worldsim's ``+y``) is a yaw
+of ``-θ``.  Each robot also has a frame of its own, ``robot/<name>``, published as a
+``FrameTransform`` from ``map``.
+
+Grid.  The map is a ``foxglove.Grid`` of two one-byte fields per cell: ``occupancy`` (int8,
+ROS OccupancyGrid values: -1 unknown, 0 free, 100 occupied) and ``bog`` (uint8, 1 where the
+task's prior marks bog).  Grid rows run along ``+y`` from the pose's origin, so the bottom
+row of the picture comes first: worldsim's row ``rows - 1`` is the grid's row 0.
+
+Time.  Every message carries the sim time it describes, in nanoseconds, as its header
+timestamp; the recorder and the live server also use it as the log time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    FrameTransform,
+    Grid,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Log,
+    LogLevel,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point3,
+    PointCloud,
+    Pose,
+    PoseInFrame,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    TextPrimitive,
+    Timestamp,
+    Vector2,
+    Vector3,
+)
+
+FRAME = "map"
+
+# tab10, as matplotlib draws trails in RUN/map.png and in replays
+PALETTE: tuple[tuple[float, float, float], ...] = (
+    (0.122, 0.467, 0.706), (1.000, 0.498, 0.055), (0.173, 0.627, 0.173),
+    (0.839, 0.153, 0.157), (0.580, 0.404, 0.741), (0.549, 0.337, 0.294),
+    (0.890, 0.467, 0.761), (0.498, 0.498, 0.498), (0.737, 0.741, 0.133),
+    (0.090, 0.745, 0.812),
+)  # fmt: skip
+
+
+def nanos(sim_time: float) -> int:
+    """Sim seconds → integer nanoseconds (the SDK's ``log_time``); negative times clamp to 0."""
+    if not math.isfinite(sim_time):
+        raise ValueError(f"sim_time must be finite seconds, got {sim_time}")
+    return max(0, round(sim_time * 1e9))
+
+
+def stamp(sim_time: float) -> Timestamp:
+    ns = nanos(sim_time)
+    return Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    """A rotation of ``yaw`` radians about ``+z`` (identity: ``w = 1``)."""
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+IDENTITY = Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=yaw_quaternion(0.0))
+
+
+def to_map(x: float, y: float, height_m: float) -> tuple[float, float]:
+    """worldsim ``(x, y)`` (y down from the top) → ``map`` ``(x, y)`` (y up from the bottom)."""
+    return x, height_m - y
+
+
+def robot_frame(name: str) -> str:
+    return f"robot/{name}"
+
+
+def colour(index: int, alpha: float = 1.0) -> Color:
+    r, g, b = PALETTE[index % len(PALETTE)]
+    return Color(r=r, g=g, b=b, a=alpha)
+
+
+def grid_message(
+    states: npt.NDArray[np.int8],
+    resolution: float,
+    sim_time: float,
+    bog: npt.NDArray[np.bool_] | None = None,
+) -> Grid:
+    """The team's map as a ``foxglove.Grid`` (see the module docstring for the layout)."""
+    if states.ndim != 2:
+        raise ValueError(f"states must be a 2-D grid, got shape {states.shape}")
+    rows, cols = states.shape
+    cells = np.zeros((rows, cols, 2), dtype=np.uint8)
+    cells[..., 0] = states.astype(np.int8).view(np.uint8)
+    if bog is not None:
+        if bog.shape != states.shape:
+            raise ValueError(f"bog has shape {bog.shape}, states {states.shape}")
+        cells[..., 1] = bog
+    return Grid(
+        timestamp=stamp(sim_time),
+        frame_id=FRAME,
+        pose=IDENTITY,
+        column_count=cols,
+        cell_size=Vector2(x=resolution, y=resolution),
+        row_stride=2 * cols,
+        cell_stride=2,
+        fields=[
+            PackedElementField(name="occupancy", offset=0, type=PackedElementFieldNumericType.Int8),
+            PackedElementField(name="bog", offset=1, type=PackedElementFieldNumericType.Uint8),
+        ],
+        data=cells[::-1].tobytes(),
+    )
+
+
+def grid_values(
+    data: bytes, column_count: int, row_stride: int, cell_stride: int, offset: int = 0
+) -> npt.NDArray[np.int8]:
+    """One int8 field of a Grid back as worldsim's ``[row, col]`` (the inverse of
+    :func:`grid_message`, for readers of a recording)."""
+    if column_count <= 0 or row_stride <= 0 or len(data) % row_stride:
+        raise ValueError(
+            f"grid of {len(data)} bytes does not hold rows of {row_stride} bytes "
+            f"({column_count} columns)"
+        )
+    raw = np.frombuffer(data, dtype=np.uint8).reshape(-1, row_stride)
+    field = raw[:, offset : offset + cell_stride * column_count : cell_stride]
+    return np.ascontiguousarray(field.view(np.int8)[::-1])
+
+
+def pose_in_frame(x: float, y: float, heading: float, height_m: float, sim_time: float
+                  ) -> PoseInFrame:  # fmt: skip
+    mx, my = to_map(x, y, height_m)
+    return PoseInFrame(
+        timestamp=stamp(sim_time),
+        frame_id=FRAME,
+        pose=Pose(position=Vector3(x=mx, y=my, z=0.0), orientation=yaw_quaternion(-heading)),
+    )
+
+
+def transform(name: str, x: float, y: float, heading: float, height_m: float, sim_time: float
+              ) -> FrameTransform:  # fmt: skip
+    mx, my = to_map(x, y, height_m)
+    return FrameTransform(
+        timestamp=stamp(sim_time),
+        parent_frame_id=FRAME,
+        child_frame_id=robot_frame(name),
+        translation=Vector3(x=mx, y=my, z=0.0),
+        rotation=yaw_quaternion(-heading),
+    )
+
+
+def cell_points(cells: bytes, cols: int, resolution: float, height_m: float
+                ) -> npt.NDArray[np.float32]:  # fmt: skip
+    """Cell centres in ``map`` (``n × 3`` float32) of little-endian int32 flat indices
+    ``row * cols + col`` (the wire form of a scan's hit cells)."""
+    if len(cells) % 4:
+        raise ValueError(f"cell list of {len(cells)} bytes is not a whole number of int32")
+    flat = np.frombuffer(cells, dtype="<i4")
+    out = np.zeros((len(flat), 3), dtype=np.float32)
+    out[:, 0] = (flat % cols + 0.5) * resolution
+    out[:, 1] = height_m - (flat // cols + 0.5) * resolution
+    return out
+
+
+def point_cloud(points: npt.NDArray[np.float32], sim_time: float) -> PointCloud:
+    """``n × 3`` points in ``map`` as a ``foxglove.PointCloud`` of float32 x, y, z."""
+    f32 = PackedElementFieldNumericType.Float32
+    return PointCloud(
+        timestamp=stamp(sim_time),
+        frame_id=FRAME,
+        pose=IDENTITY,
+        point_stride=12,
+        fields=[PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")],
+        data=np.ascontiguousarray(points, dtype="<f4").tobytes(),
+    )
+
+
+def robot_entity(
+    name: str,
+    index: int,
+    trail: Sequence[tuple[float, float]],
+    pose: tuple[float, float, float] | None,
+    height_m: float,
+    sim_time: float,
+    label: str = "",
+    failed: bool = False,
+) -> SceneEntity:
+    """A robot in the 3D scene: its trail (a line strip), a box at its pose with its name
+    and ``label`` (health, task) beside it, and a red bar across the box once it failed."""
+    ts = stamp(sim_time)
+    lines = []
+    if len(trail) >= 2:
+        pts = [Point3(x=x, y=height_m - y, z=0.02) for x, y in trail]
+        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=IDENTITY,
+                                   thickness=2.0, scale_invariant=True, points=pts,
+                                   color=colour(index, 0.9)))  # fmt: skip
+    cubes, texts = [], []
+    if pose is not None:
+        x, y, heading = pose
+        mx, my = to_map(x, y, height_m)
+        at = Pose(position=Vector3(x=mx, y=my, z=0.1), orientation=yaw_quaternion(-heading))
+        cubes.append(CubePrimitive(pose=at, size=Vector3(x=0.4, y=0.25, z=0.2),
+                                   color=colour(index)))  # fmt: skip
+        if failed:
+            red = Color(r=0.9, g=0.05, b=0.05, a=1.0)
+            for yaw in (math.pi / 4, -math.pi / 4):
+                bar = Pose(position=Vector3(x=mx, y=my, z=0.25), orientation=yaw_quaternion(yaw))
+                cubes.append(CubePrimitive(pose=bar, size=Vector3(x=0.8, y=0.08, z=0.05),
+                                           color=red))  # fmt: skip
+        above = Pose(position=Vector3(x=mx, y=my, z=0.5), orientation=yaw_quaternion(0.0))
+        texts.append(TextPrimitive(pose=above, billboard=True, font_size=13.0,
+                                   scale_invariant=True, color=Color(r=1, g=1, b=1, a=1),
+                                   text=f"{name} {label}".strip()))  # fmt: skip
+    return SceneEntity(timestamp=ts, frame_id=FRAME, id=f"robot/{name}", lines=lines,
+                       cubes=cubes, texts=texts)  # fmt: skip
+
+
+def scene(entities: list[SceneEntity]) -> SceneUpdate:
+    return SceneUpdate(entities=entities)
+
+
+LEVELS = {"debug": LogLevel.Debug, "info": LogLevel.Info, "warning": LogLevel.Warning,
+          "error": LogLevel.Error}  # fmt: skip
+
+
+def log(sim_time: float, level: str, name: str, text: str) -> Log:
+    """A ``foxglove.Log`` line (``level``: debug, info, warning or error)."""
+    if level not in LEVELS:
+        raise ValueError(f"level must be one of {', '.join(LEVELS)}, got {level!r}")
+    return Log(timestamp=stamp(sim_time), level=LEVELS[level], message=text, name=name)
