@@ -22,6 +22,7 @@ from deploy.scenario import (
     default_scenario_text,
     load_scenario,
 )
+from deploy.viz.flags import add_viz_flags
 
 
 def _speed(text: str) -> float | str:
@@ -38,7 +39,9 @@ def register(sub: Any, bench_sub: Any) -> None:
         "run",
         help="run a scenario to its end (complete, stalled or timeout) and write its results",
         description="Run a scenario (default: the embedded one) and write OUT/results.json, "
-        "OUT/map.png and OUT/events.jsonl.",
+        "OUT/map.png, OUT/events.jsonl, the manager's final map as OUT/global_map.npy and as "
+        "a ROS map_server pair OUT/global_map.pgm + .yaml (-1 unknown → 205, 0 free → 254, "
+        "100 occupied → 0; trinary), and the recording OUT/run.mcap (unless --no-record).",
     )
     p.add_argument("scenario", nargs="?", type=Path, help="scenario file (TOML)")
     p.add_argument("--seed", type=int, help="world and failure draw seed (default: the scenario's)")
@@ -75,6 +78,11 @@ def register(sub: Any, bench_sub: Any) -> None:
                    help="no per-run credentials and router access control (by default the "
                    "run directory gets RUN/secrets/: every agent authenticates and may "
                    "publish only under its own keys)")
+    p.add_argument("--world", type=Path, metavar="FILE",
+                   help="explore this world instead of the scenario's: a .map, a map_server "
+                   ".yaml (e.g. a run's global_map.yaml) or a recorded run.mcap (its final "
+                   "map; unknown cells are blocked)")  # fmt: skip
+    add_viz_flags(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -93,6 +101,7 @@ def register(sub: Any, bench_sub: Any) -> None:
                    help="no per-run credentials and router access control (by default the "
                    "run directory gets RUN/secrets/: every agent authenticates and may "
                    "publish only under its own keys)")
+    add_viz_flags(p)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("scenario", help="scenario files")
@@ -155,8 +164,22 @@ def _progress_line(p: dict[str, Any]) -> None:
     sys.stderr.flush()
 
 
+def _with_world(scenario: Scenario, world: Path | None) -> Scenario:
+    """``--world FILE``: the scenario with that world file (absolute, so that it does not
+    depend on where the scenario lives)."""
+    if world is None:
+        return scenario
+    if not world.is_file():
+        raise CliError(f"--world: no such file: {world}")
+    if world.suffix.lower() not in (".map", ".yaml", ".yml", ".mcap"):
+        raise CliError(f"--world: expected a .map, .yaml or .mcap file, got {world}")
+    section = scenario.world.model_copy(update={"file": str(world.resolve())})
+    return scenario.model_copy(update={"world": section})
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     scenario, base = _load(args.scenario)
+    scenario = _with_world(scenario, args.world)
     if args.timeout is not None:
         _check_timeout(args.timeout)
         scenario = scenario.model_copy(
@@ -176,6 +199,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         draw_map=not args.no_map,
         drop_mail=args.drop_mail,
         secure=not args.insecure,
+        record=not args.no_record,
+        foxglove=args.foxglove,
     )
     t0 = time.monotonic()
     try:
@@ -228,6 +253,9 @@ def _summary(r: dict[str, Any], out: Path, wall: float) -> None:
     )
     drawn = f"  map: {out / 'map.png'}" if (out / "map.png").is_file() else ""
     print(f"  results: {out / 'results.json'}{drawn}  events: {out / 'events.jsonl'}")
+    seen = [f"{out / name}" for name in ("global_map.yaml", "run.mcap") if (out / name).is_file()]
+    if seen:
+        print(f"  map_server map and recording: {'  '.join(seen)}")
 
 
 def demo_speed(scenario: Scenario, minutes: float) -> float:
@@ -271,6 +299,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         speed=speed,
         progress=_progress_line,
         secure=not args.insecure,
+        record=not args.no_record,
+        foxglove=args.foxglove,
     )
     t0 = time.monotonic()
     try:
@@ -300,7 +330,8 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
         update={"run": scenario.run.model_copy(update={"timeout_s": args.timeout, "speed": "max"})}
     )
     tmp = Path(tempfile.mkdtemp(prefix="fcoord-bench-team-"))
-    opts = RunOptions(scenario=scenario, out=tmp, seed=args.seed, hosting=args.hosting)
+    opts = RunOptions(scenario=scenario, out=tmp, seed=args.seed, hosting=args.hosting,
+                      record=False)  # (the team's own speed, without an observer)
     try:
         r = run_sync(opts)
     except RunError as exc:  # its message may name a log in the run directory: keep it

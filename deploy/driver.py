@@ -10,7 +10,10 @@ world — and resumes.  The world ends the run when the manager records
 ``exploration_complete`` (no open local world left) or ``exploration_stalled`` (open worlds
 remain, but nobody explores them and nothing is left to give out — the paper's explorers
 that "become idle when no suitable unexplored areas remain", §6), or at the timeout.
-Results: ``OUT/results.json``, ``OUT/map.png``, ``OUT/events.jsonl``.
+Results: ``OUT/results.json``, ``OUT/map.png``, ``OUT/events.jsonl``, the manager's final map
+as ``OUT/global_map.npy`` and as a map_server pair ``OUT/global_map.pgm`` + ``.yaml``
+(:func:`worldsim.files.save_team_map`), and the recording ``OUT/run.mcap``
+(:mod:`deploy.viz`; ``record=False`` skips it, ``foxglove=PORT`` serves the run live too).
 
 Area explored.  ``mapped_area_m2`` is what the team's map holds at the end: explorable
 cells known in the manager's global map, i.e. what the robots explored *and reported* — the
@@ -22,6 +25,7 @@ robot's scans saw, reported or not.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import signal
@@ -30,7 +34,7 @@ import time
 from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,9 +51,12 @@ from deploy.scenario import (
     resolve_team,
 )
 from protocol.messages import Event, Fault, Message, WorldControl, WorldStatus
-from worldsim.files import load_world, save_world
+from worldsim.files import load_world, save_team_map, save_world
 from worldsim.generate import generate_world
 from worldsim.world import World
+
+if TYPE_CHECKING:
+    from deploy.viz.session import RunViz
 
 
 class RunError(RuntimeError):
@@ -75,6 +82,10 @@ class RunOptions:
     hosts: Hosts | None = None  # robots on hosts in network namespaces (deploy.netns)
     placement: tuple[tuple[str, str], ...] = ()  # robot → host
     secure: bool = True  # per-run credentials and router access control (deploy.secrets)
+    # Seeing the run (deploy.viz): RUN/run.mcap unless record is off; a live Foxglove
+    # server on this port (0: any free one) when not None.
+    record: bool = True
+    foxglove: int | None = None
 
 
 def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
@@ -83,6 +94,10 @@ def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
         path = Path(w.file)
         if not path.is_absolute() and base is not None:
             path = base / path
+        if path.suffix.lower() == ".mcap":  # a recorded run: its final map as the world
+            from deploy.viz.record import recorded_world
+
+            return recorded_world(path)
         return load_world(path, cell_size=w.cell_size)
     return generate_world(
         size_m=w.size_m,
@@ -255,12 +270,13 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
     )
     try:
         setup_s, wall_run, injected = await _deployed(opts, options, failures, team,
-                                                               t_setup)  # fmt: skip
+                                                      t_setup, world)  # fmt: skip
     finally:
         if made and hosts is not None:
             hosts.close()
     results = collect_results(out, world, team, resolved, injected, setup_s, wall_run)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    write_map_files(out, world)
     if opts.draw_map:
         try:
             render_map(out, world, results)
@@ -298,11 +314,23 @@ def _hosts_for_cuts(
 
 async def _deployed(
     opts: RunOptions, options: DeployOptions, failures: tuple[Failure, ...], team: Any,
-    t_setup: float,
+    t_setup: float, world: World,
 ) -> tuple[float, float, list[dict[str, Any]]]:  # fmt: skip
     out = opts.out
     wall_run = 0.0
-    async with Deployment(options) as d:
+    viz = _viz(opts, world, team)
+    async with contextlib.AsyncExitStack() as stack:
+        if viz is not None:
+            stack.push_async_callback(viz.close)
+            try:
+                viz.open_sinks()
+            except ValueError as exc:  # (LiveError, RecordingError: a busy port, a bad path)
+                raise RunError(str(exc)) from None
+        d = await stack.enter_async_context(Deployment(options))
+        if viz is not None:
+            stack.push_async_callback(viz.close)  # (first out: before the team stops)
+            await viz.attach()
+            viz.seen_before(d.events)
         setup_s = time.monotonic() - t_setup
         driver = _Driver(d, failures)
         d.watch(d.keys.world_status, driver.on_status)
@@ -335,9 +363,50 @@ async def _deployed(
         if side is not None:
             side.cancel()
             await asyncio.gather(side, return_exceptions=True)
+        if viz is not None:
+            await viz.finish(within=3.0)  # the manager's final map, for the recording
         if opts.hosting == "processes":
             await asyncio.sleep(0.2)  # the manager process's last events reach its file
     return setup_s, wall_run, driver.injected
+
+
+# --- seeing the run (deploy.viz) ---------------------------------------------------------------
+def _viz(opts: RunOptions, world: World, team: Any) -> RunViz | None:
+    """The recorder and live server of a run, or None when neither is wanted."""
+    from deploy.viz.publish import Geometry  # (foxglove-sdk: only for runs that use it)
+    from deploy.viz.session import RunViz, VizOptions
+
+    options = VizOptions(record=opts.record, foxglove=opts.foxglove)
+    if not options.active:
+        return None
+    meta = {
+        "scenario": opts.scenario.name, "seed": str(opts.seed), "team": options_team(team),
+        "rows": str(world.rows), "cols": str(world.cols), "resolution": repr(world.cell_size),
+        "start_x": repr(world.start[0]), "start_y": repr(world.start[1]),
+        "start_radius": repr(world.start_radius_m), "frame": "map: x east, y north, origin "
+        "at the grid's lower-left corner (worldsim y = rows * resolution - map y)",
+    }  # fmt: skip
+    return RunViz(opts.out, options, Geometry(world.rows, world.cols, world.cell_size), meta,
+                  bog=world.bog)  # fmt: skip
+
+
+def options_team(team: Any) -> str:
+    return ", ".join(f"{r.name} ({r.tier})" for r in team.robots)
+
+
+def write_map_files(out: Path, world: World) -> None:
+    """``OUT/global_map.pgm`` + ``.yaml`` of ``OUT/global_map.npy`` (if the manager wrote
+    it), with the world's bog and start: loadable again as a world."""
+    path = out / "global_map.npy"
+    if not path.is_file():
+        return
+    try:
+        states = np.load(path)
+        save_team_map(states, out / "global_map", world.cell_size,
+                      bog=world.bog if world.bog.shape == states.shape else None,
+                      start=world.start, start_radius_m=world.start_radius_m)  # fmt: skip
+    except (OSError, ValueError) as exc:  # a picture of the map must never lose the results
+        print(f"warning: global_map.pgm not written: {exc}", file=sys.stderr)
 
 
 async def _beside(d: Deployment, during: Callable[[Deployment], Awaitable[None]]) -> None:

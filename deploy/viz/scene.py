@@ -188,44 +188,44 @@ def point_cloud(points: npt.NDArray[np.float32], sim_time: float) -> PointCloud:
     )
 
 
-def robot_entity(
+def trail_entity(
+    name: str, index: int, trail: Sequence[tuple[float, float]], height_m: float, sim_time: float
+) -> SceneEntity:
+    """A robot's trail (worldsim ``(x, y)`` points) as a line strip, entity ``trail/<name>``."""
+    pts = [Point3(x=x, y=height_m - y, z=0.02) for x, y in trail]
+    line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=IDENTITY, thickness=2.0,
+                         scale_invariant=True, points=pts, color=colour(index, 0.9))  # fmt: skip
+    return SceneEntity(timestamp=stamp(sim_time), frame_id=FRAME, id=f"trail/{name}",
+                       lines=[line])  # fmt: skip
+
+
+def marker_entity(
     name: str,
     index: int,
-    trail: Sequence[tuple[float, float]],
-    pose: tuple[float, float, float] | None,
+    pose: tuple[float, float, float],
     height_m: float,
     sim_time: float,
     label: str = "",
     failed: bool = False,
 ) -> SceneEntity:
-    """A robot in the 3D scene: its trail (a line strip), a box at its pose with its name
-    and ``label`` (health, task) beside it, and a red bar across the box once it failed."""
-    ts = stamp(sim_time)
-    lines = []
-    if len(trail) >= 2:
-        pts = [Point3(x=x, y=height_m - y, z=0.02) for x, y in trail]
-        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=IDENTITY,
-                                   thickness=2.0, scale_invariant=True, points=pts,
-                                   color=colour(index, 0.9)))  # fmt: skip
-    cubes, texts = [], []
-    if pose is not None:
-        x, y, heading = pose
-        mx, my = to_map(x, y, height_m)
-        at = Pose(position=Vector3(x=mx, y=my, z=0.1), orientation=yaw_quaternion(-heading))
-        cubes.append(CubePrimitive(pose=at, size=Vector3(x=0.4, y=0.25, z=0.2),
-                                   color=colour(index)))  # fmt: skip
-        if failed:
-            red = Color(r=0.9, g=0.05, b=0.05, a=1.0)
-            for yaw in (math.pi / 4, -math.pi / 4):
-                bar = Pose(position=Vector3(x=mx, y=my, z=0.25), orientation=yaw_quaternion(yaw))
-                cubes.append(CubePrimitive(pose=bar, size=Vector3(x=0.8, y=0.08, z=0.05),
-                                           color=red))  # fmt: skip
-        above = Pose(position=Vector3(x=mx, y=my, z=0.5), orientation=yaw_quaternion(0.0))
-        texts.append(TextPrimitive(pose=above, billboard=True, font_size=13.0,
-                                   scale_invariant=True, color=Color(r=1, g=1, b=1, a=1),
-                                   text=f"{name} {label}".strip()))  # fmt: skip
-    return SceneEntity(timestamp=ts, frame_id=FRAME, id=f"robot/{name}", lines=lines,
-                       cubes=cubes, texts=texts)  # fmt: skip
+    """A robot at ``pose`` (worldsim ``x, y, heading``): a box in its colour with its name and
+    ``label`` (health, task) above, and a red cross over it once it failed; entity
+    ``robot/<name>``."""
+    x, y, heading = pose
+    mx, my = to_map(x, y, height_m)
+    at = Pose(position=Vector3(x=mx, y=my, z=0.1), orientation=yaw_quaternion(-heading))
+    cubes = [CubePrimitive(pose=at, size=Vector3(x=0.4, y=0.25, z=0.2), color=colour(index))]
+    if failed:
+        red = Color(r=0.9, g=0.05, b=0.05, a=1.0)
+        for yaw in (math.pi / 4, -math.pi / 4):
+            bar = Pose(position=Vector3(x=mx, y=my, z=0.25), orientation=yaw_quaternion(yaw))
+            cubes.append(CubePrimitive(pose=bar, size=Vector3(x=0.8, y=0.08, z=0.05), color=red))
+    above = Pose(position=Vector3(x=mx, y=my, z=0.5), orientation=yaw_quaternion(0.0))
+    text = TextPrimitive(pose=above, billboard=True, font_size=13.0, scale_invariant=True,
+                         color=Color(r=1.0, g=1.0, b=1.0, a=1.0),
+                         text=f"{name} {label}".strip())  # fmt: skip
+    return SceneEntity(timestamp=stamp(sim_time), frame_id=FRAME, id=f"robot/{name}",
+                       cubes=cubes, texts=[text])  # fmt: skip
 
 
 def scene(entities: list[SceneEntity]) -> SceneUpdate:
