@@ -34,6 +34,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "deploy.cmd_flood",  # bench flood
     "deploy.cmd_soak",  # bench soak, bench reliability
     "deploy.cmd_keys",  # keys
+    "deploy.cmd_replay",  # replay (deploy.viz)
 )
 
 

@@ -3,7 +3,10 @@
 ``fcoord world generate --obstacles 0.10 --bog 0.05 --seed 7 --out DIR [--size 38.4 --cell 0.1]``
 writes ``DIR/world.pgm``, ``DIR/world.bog.pgm``, ``DIR/world.yaml`` (ROS map_server) and
 ``DIR/world.png``.  ``fcoord world info PATH [--json]`` describes a ``.yaml``/``.map`` world
-(or a directory holding ``world.yaml``).  ``fcoord bench world [--json] [--quick]`` prints
+(or a directory holding ``world.yaml``), or a recorded map: a run's ``run.mcap`` (its final
+map) or its ``global_map.yaml`` — the world such a map makes (known free cells free, unknown
+and occupied blocked, as ``fcoord run --world`` would explore it) and the map's own shares of
+known, free, occupied and unknown cells.  ``fcoord bench world [--json] [--quick]`` prints
 the core's ray-casting and physics throughput as one JSON object.
 """
 
@@ -14,6 +17,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from deploy.cli import CliError
 from worldsim.files import load_world, save_world
@@ -37,8 +42,17 @@ def register(sub: Any, bench_sub: Any) -> None:
     g.add_argument("--json", action="store_true", help="print the world's info as JSON")
     g.set_defaults(func=_run_generate)
 
-    i = wsub.add_parser("info", help="describe a world file (.yaml, .map or a directory)")
-    i.add_argument("path", type=Path, help="world .yaml / .map, or a directory with world.yaml")
+    i = wsub.add_parser(
+        "info",
+        help="describe a world file (.yaml, .map, a recorded run.mcap or a directory)",
+        description="Describe a world: a .map, a map_server .yaml (a generated world, or a "
+        "run's global_map.yaml), a recorded run.mcap (its final map), or a directory holding "
+        "world.yaml.  For a team's map (a recording or a map with unknown cells) also the "
+        "shares of known, free, occupied and unknown cells; as a world, unknown cells are "
+        "blocked.",
+    )
+    i.add_argument("path", type=Path,
+                   help="world .yaml / .map / run.mcap, or a directory with world.yaml")
     i.add_argument("--cell", type=float, default=0.1, help="cell size for .map files, m")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     i.set_defaults(func=_run_info)
@@ -91,6 +105,12 @@ def _print_info(info: dict[str, Any], as_json: bool) -> None:
     print(f"free area    {info['free_area_m2']:.2f} m²")
     print(f"explorable   {info['explorable_area_m2']:.2f} m²")
     print(f"start        ({info['start'][0]}, {info['start'][1]}) m")
+    m = info.get("map")
+    if m is not None:
+        at = f" at {m['sim_time_s']:.1f} sim s" if "sim_time_s" in m else ""
+        print(f"team's map   {m['source']}{at}: known {m['known_pct']:.2f} % (free "
+              f"{m['free_pct']:.2f} %, occupied {m['occupied_pct']:.2f} %), unknown "
+              f"{m['unknown_pct']:.2f} % (blocked as a world)")  # fmt: skip
 
 
 def generate(config: GenerateConfig) -> tuple[World, Path]:
@@ -131,6 +151,13 @@ def load(path: Path, cell: float = 0.1) -> World:
     p = path / "world.yaml" if path.is_dir() else path
     if not p.exists():
         raise CliError(f"no such world file: {p}")
+    if p.suffix.lower() == ".mcap":
+        from deploy.viz.record import RecordingError, recorded_world
+
+        try:
+            return recorded_world(p)
+        except RecordingError as exc:
+            raise CliError(str(exc)) from exc
     try:
         return load_world(p, cell_size=cell)
     except MapFormatError as exc:
@@ -139,9 +166,50 @@ def load(path: Path, cell: float = 0.1) -> World:
         raise CliError(str(exc)) from exc
 
 
+def map_info(path: Path) -> dict[str, Any] | None:
+    """The shares (% of all cells) of a team's map: a recording's final map, or a map_server
+    map with unknown cells; ``None`` for a ground-truth world (nothing unknown)."""
+    suffix = path.suffix.lower()
+    if suffix == ".mcap":
+        from deploy.viz.record import final_map, read_summary
+
+        m = final_map(path)
+        summary = read_summary(path)
+        states = m.states
+        extra: dict[str, Any] = {
+            "source": "recording", "sim_time_s": round(m.sim_time, 3),
+            "recording_messages": summary.messages,
+            "recording_s": round(summary.end_s - summary.start_s, 3),
+        }  # fmt: skip
+    elif suffix in (".yaml", ".yml"):
+        from worldsim.files import load_team_map
+
+        try:
+            states, _ = load_team_map(path)
+        except MapFormatError as exc:
+            raise CliError(str(exc)) from exc
+        if not (states == -1).any():
+            return None
+        extra = {"source": "map_server"}
+    else:
+        return None
+    n = states.size
+    return {
+        **extra,
+        "known_pct": round(100.0 * np.count_nonzero(states != -1) / n, 4),
+        "free_pct": round(100.0 * np.count_nonzero(states == 0) / n, 4),
+        "occupied_pct": round(100.0 * np.count_nonzero(states == 100) / n, 4),
+        "unknown_pct": round(100.0 * np.count_nonzero(states == -1) / n, 4),
+    }
+
+
 def _run_info(args: argparse.Namespace) -> int:
     p = args.path / "world.yaml" if args.path.is_dir() else args.path
-    _print_info(world_info(load(args.path, args.cell), p), args.json)
+    info = world_info(load(args.path, args.cell), p)
+    team_map = map_info(p)
+    if team_map is not None:
+        info["map"] = team_map
+    _print_info(info, args.json)
     return 0
 
 
