@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import signal
@@ -19,6 +20,7 @@ from deploy.experiments.stats import percentile
 from deploy.launcher import DeployError, Deployment, DeployOptions, load_run, pid_alive
 from deploy.operator import ask_health, complete_failure_of, send
 from deploy.toml_out import to_toml
+from deploy.viz.flags import add_viz_flags
 from protocol.messages import Command, Event, Fault, HealthTable, WorldControl
 
 
@@ -37,7 +39,8 @@ def register(sub: Any, bench_sub: Any) -> None:
         help="start a whole team as local processes and stay in the foreground",
         description="Start the Zenoh router, the world simulator, every robot of the team "
         "and the base station as separate processes on 127.0.0.1; stop them all on "
-        "Ctrl-C or SIGTERM.",
+        "Ctrl-C or SIGTERM.  Records what the team publishes to RUN/run.mcap (unless "
+        "--no-record) and serves it live to Foxglove with --foxglove.",
     )
     p.add_argument(
         "team", nargs="?", type=Path, help="team file (default: the embedded default team)"
@@ -60,6 +63,7 @@ def register(sub: Any, bench_sub: Any) -> None:
                    help="no per-run credentials and router access control (by default the "
                    "run directory gets RUN/secrets/: every agent authenticates and may "
                    "publish only under its own keys)")
+    add_viz_flags(p)
     p.set_defaults(func=cmd_deploy)
 
     p = sub.add_parser(
@@ -129,12 +133,21 @@ def _options(args: argparse.Namespace, run_dir: Path, team: Path | None) -> Depl
     )
 
 
-async def _deploy_foreground(options: DeployOptions, duration: float | None) -> None:
+async def _deploy_foreground(
+    options: DeployOptions, duration: float | None, record: bool = False,
+    foxglove: int | None = None,
+) -> None:  # fmt: skip
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
-    async with Deployment(options) as d:
+    async with contextlib.AsyncExitStack() as stack:
+        viz = _viz(stack, options, record, foxglove)
+        d = await stack.enter_async_context(Deployment(options))
+        if viz is not None:  # (RUN/run.mcap, Foxglove: closed before the team stops)
+            stack.push_async_callback(viz.close)
+            await viz.attach()
+            viz.seen_before(d.events)
         d.on_event = _print_event
         for ev in d.events:
             _print_event(ev)
@@ -174,9 +187,29 @@ async def _watch_managers(d: Deployment, stop: asyncio.Event) -> None:
             stop.set()
 
 
+def _viz(
+    stack: contextlib.AsyncExitStack, options: DeployOptions, record: bool, foxglove: int | None
+) -> Any:
+    """The recorder and live server of a deployment (deploy.viz), sinks open, or None."""
+    if not record and foxglove is None:
+        return None
+    from deploy.viz.session import RunViz, VizOptions
+
+    options.run_dir.mkdir(parents=True, exist_ok=True)
+    viz = RunViz(options.run_dir, VizOptions(record=record, foxglove=foxglove),
+                 metadata={"scenario": "deploy", "team_id": options.team_id})  # fmt: skip
+    stack.push_async_callback(viz.close)
+    try:
+        viz.open_sinks()
+    except ValueError as exc:  # a busy port, an unwritable recording
+        raise DeployError(str(exc)) from None
+    return viz
+
+
 def cmd_deploy(args: argparse.Namespace) -> int:
     try:
-        asyncio.run(_deploy_foreground(_options(args, args.run_dir, args.team), args.duration))
+        asyncio.run(_deploy_foreground(_options(args, args.run_dir, args.team), args.duration,
+                                       record=not args.no_record, foxglove=args.foxglove))
     except* DeployError as group:
         raise CliError(str(group.exceptions[0])) from None
     return 0
