@@ -254,7 +254,6 @@ class Publisher:
                                    label, robot.name in self._seen.failed)  # fmt: skip
 
     def _trails(self, view: TeamView, g: Geometry, t: float) -> None:
-        self._seen.trail_at = t
         entities = []
         for name in sorted(view.robots):
             trail = view.robots[name].trail
@@ -264,6 +263,7 @@ class Publisher:
             pts = trail[::step] if trail[-1] == trail[::step][-1] else [*trail[::step], trail[-1]]
             entities.append(scene.trail_entity(name, self._colour(name), pts, g.height_m, t))
         if entities:
+            self._seen.trail_at = t
             update = scene.scene(entities)
             for s in self.sinks:
                 s.scene.log(update, log_time=scene.nanos(t))

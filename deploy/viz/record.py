@@ -98,12 +98,13 @@ def _open(path: Path) -> Any:
 def read_summary(path: Path) -> Summary:
     """The channels, schemas, counts, span and metadata of ``path`` (see :class:`Summary`)."""
     with _open(path) as f:
+        summary, meta = None, {}
         try:
             reader = make_reader(f)
             summary = reader.get_summary()
             meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except McapError as exc:
-            raise RecordingError(f"{path}: not a readable MCAP file: {exc}") from exc
+        except McapError:  # no summary at the end (cut short): scanned below
+            summary = None
         if summary is not None and summary.statistics is not None:
             stats = summary.statistics
             schemas = {c.topic: summary.schemas[c.schema_id].name if c.schema_id else ""
@@ -115,8 +116,9 @@ def read_summary(path: Path) -> Summary:
             return Summary(path, schemas, counts, stats.message_start_time / 1e9,
                            stats.message_end_time / 1e9, meta.get(METADATA, {}), True)  # fmt: skip
     # Cut short: count what a scan finds.
+    if not _is_mcap(path):
+        raise RecordingError(f"{path}: not an MCAP file")
     schemas, counts, times = {}, {}, []
-    meta = {}
     for schema, channel, message in _scan(path):
         schemas[channel.topic] = schema.name if schema is not None else ""
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
@@ -125,6 +127,11 @@ def read_summary(path: Path) -> Summary:
         meta = {m.name: dict(m.metadata) for m in NonSeekingReader(f).iter_metadata()}
     return Summary(path, schemas, counts, min(times, default=0) / 1e9,
                    max(times, default=0) / 1e9, meta.get(METADATA, {}), False)  # fmt: skip
+
+
+def _is_mcap(path: Path) -> bool:
+    with _open(path) as f:
+        return bool(f.read(8) == b"\x89MCAP0\r\n")
 
 
 class _tolerant:
@@ -160,11 +167,11 @@ def iter_messages(
     factory = DecoderFactory()
     decoders: dict[int, Any] = {}
     with _open(path) as f:
+        reader = SeekingReader(f, decoder_factories=[factory])
         try:
-            reader = SeekingReader(f, decoder_factories=[factory])
             summary = reader.get_summary()
-        except McapError as exc:
-            raise RecordingError(f"{path}: not a readable MCAP file: {exc}") from exc
+        except McapError:  # no summary at the end (cut short): scanned below
+            summary = None
         if summary is not None:
             try:
                 for _schema, channel, message, decoded in reader.iter_decoded_messages(
@@ -174,6 +181,8 @@ def iter_messages(
             except McapError as exc:
                 raise RecordingError(f"{path}: {exc}") from exc
             return
+    if not _is_mcap(path):
+        raise RecordingError(f"{path}: not an MCAP file")
     for schema, channel, message in _scan(path):
         if wanted is not None and channel.topic not in wanted:
             continue
