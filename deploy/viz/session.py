@@ -85,15 +85,15 @@ class RunViz:
         opts = self.options
         if self.recorder is not None or self.live is not None:
             return
-        if self.recording is not None:
-            self.recorder = Recorder(self.recording, self.metadata)
-            self.publisher.sinks.append(self.recorder.channels)
-        if opts.foxglove is not None:
+        if opts.foxglove is not None:  # (first: a busy port fails before anything is written)
             self.live = LiveServer(self.publisher, opts.foxglove, opts.host,
                                    name=f"fcoord {self.metadata.get('scenario', '')}".strip())
             if self.announce:
                 print(f"Foxglove: {self.live.url}  (Foxglove → Open connection → Foxglove "
                       "WebSocket)", flush=True)  # fmt: skip
+        if self.recording is not None:
+            self.recorder = Recorder(self.recording, self.metadata)
+            self.publisher.sinks.append(self.recorder.channels)
 
     async def attach(self) -> None:
         period = 0.5 if self.live is not None else 1.0
