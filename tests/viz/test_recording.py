@@ -3,6 +3,7 @@ channels and counts, worked out by hand."""
 
 from __future__ import annotations
 
+import asyncio
 import math
 import time
 from pathlib import Path
@@ -182,3 +183,35 @@ def test_replay_options_and_failures_are_checked(tmp_path: Path) -> None:
     assert parse_failure("d2", "failure_detected PP: explorer", 3.0) is not None
     assert parse_failure("gm", "manager_failed liveliness", 3.0) is not None
     assert parse_failure("gm", "roles: {}", 3.0) is None
+
+
+async def test_live_server_sends_the_last_map_to_a_late_subscriber() -> None:
+    """Only what is logged after a subscribe reaches a client, so the server resends the
+    map (it changes every few sim seconds) to whoever subscribes to /map."""
+    import json as _json
+
+    import websockets
+
+    from deploy.viz.foxglove_live import LiveServer
+
+    pub = Publisher(Geometry(ROWS, COLS, RES))
+    live = LiveServer(pub, port=0)
+    try:
+        view = TeamView(team="default")
+        states = np.zeros((ROWS, COLS), dtype=np.int8)
+        view.grid, view.resolution = states, RES
+        pub("map", view, _snapshot(5.0, states))  # before anyone listens
+        url = f"ws://127.0.0.1:{live.port}"
+        async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as ws:  # type: ignore[list-item]
+            frames = [_json.loads(await ws.recv()) for _ in range(2)]
+            assert [f["op"] for f in frames] == ["serverInfo", "advertise"]
+            ids = {c["topic"]: c["id"] for c in frames[1]["channels"]}
+            await ws.send(_json.dumps({"op": "subscribe",
+                                       "subscriptions": [{"id": 7, "channelId": ids["/map"]}]}))
+            async with asyncio.timeout(5):
+                while isinstance(data := await ws.recv(), str):
+                    pass
+            assert data[0] == 1 and data[1:5] == (7).to_bytes(4, "little")
+            assert int.from_bytes(data[5:13], "little") == 5_000_000_000  # log time: sim time
+    finally:
+        live.stop()
