@@ -11,7 +11,8 @@ worldsim's frame) and the run's ``scenario``, ``seed`` and ``team``.  Open it in
 its known free cells are free, unknown and occupied cells blocked).
 
 A run that ends abruptly (SIGKILL) leaves a file without its summary; the readers then scan
-it from the start and stop at the last whole chunk.
+it from the start and stop at the last whole chunk (the session flushes one every
+``deploy.viz.session.FLUSH_S`` wall seconds, so at most that much is lost).
 """
 
 from __future__ import annotations
@@ -27,7 +28,9 @@ import numpy as np
 import numpy.typing as npt
 from foxglove import Context
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, SeekingReader, make_reader
+from mcap.reader import SeekingReader, make_reader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from deploy.viz.publish import TOPIC_MAP, TeamChannels
@@ -55,6 +58,11 @@ class Recorder:
             raise RecordingError(f"cannot write {path}: {exc}") from exc
         self.writer.write_metadata(METADATA, metadata)
         self.channels = TeamChannels(self.context)
+
+    def flush(self) -> None:
+        """End the current chunk and write it out: a hard exit keeps what came before."""
+        if self.writer is not None:
+            self.writer.flush()
 
     def close(self) -> None:
         """Finish the file (summary and index); idempotent."""
@@ -123,8 +131,7 @@ def read_summary(path: Path) -> Summary:
         schemas[channel.topic] = schema.name if schema is not None else ""
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
         times.append(message.log_time)
-    with _open(path) as f, _tolerant():
-        meta = {m.name: dict(m.metadata) for m in NonSeekingReader(f).iter_metadata()}
+    meta = _scan_metadata(path)
     return Summary(path, schemas, counts, min(times, default=0) / 1e9,
                    max(times, default=0) / 1e9, meta.get(METADATA, {}), False)  # fmt: skip
 
@@ -134,28 +141,35 @@ def _is_mcap(path: Path) -> bool:
         return bool(f.read(8) == b"\x89MCAP0\r\n")
 
 
-class _tolerant:
-    """Suppress the error a truncated file raises at its cut."""
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, kind: type[BaseException] | None, *rest: object) -> bool:
-        return kind is not None and issubclass(kind, McapError | EOFError | ValueError)
-
-
-def _scan(path: Path) -> Iterator[Any]:
-    """(schema, channel, message) of a file without a usable summary, up to its cut."""
+def _records(path: Path) -> Iterator[Any]:
+    """The records of a file without a usable summary (chunks opened), up to its cut."""
     with _open(path) as f:
-        it = NonSeekingReader(f).iter_messages()
+        it = iter(StreamReader(f).records)
         while True:
             try:
-                item = next(it)
+                yield next(it)
             except StopIteration:
                 return
-            except (McapError, EOFError, ValueError):
+            except (McapError, EOFError, ValueError):  # the cut: an unfinished record
                 return
-            yield item
+
+
+def _scan(path: Path) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """(schema, channel, message) of a file without a usable summary, in file order."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    for r in _records(path):
+        if isinstance(r, Schema):
+            schemas[r.id] = r
+        elif isinstance(r, Channel):
+            channels[r.id] = r
+        elif isinstance(r, Message) and r.channel_id in channels:
+            ch = channels[r.channel_id]
+            yield schemas.get(ch.schema_id), ch, r
+
+
+def _scan_metadata(path: Path) -> dict[str, dict[str, str]]:
+    return {r.name: dict(r.metadata) for r in _records(path) if isinstance(r, Metadata)}
 
 
 def iter_messages(
@@ -183,9 +197,9 @@ def iter_messages(
             return
     if not _is_mcap(path):
         raise RecordingError(f"{path}: not an MCAP file")
-    for schema, channel, message in _scan(path):
-        if wanted is not None and channel.topic not in wanted:
-            continue
+    found = [(m.log_time, i, s, c, m) for i, (s, c, m) in enumerate(_scan(path))
+             if wanted is None or c.topic in wanted]  # fmt: skip
+    for _, _, schema, channel, message in sorted(found, key=lambda x: x[:2]):
         decode = decoders.get(channel.id)
         if decode is None:
             decode = factory.decoder_for(channel.message_encoding, schema)

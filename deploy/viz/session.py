@@ -30,6 +30,7 @@ from deploy.viz.record import Recorder
 from protocol.messages import Event
 
 RECORDING = "run.mcap"
+FLUSH_S = 10.0  # wall seconds between two flushes of the recording (what a SIGKILL may lose)
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +65,7 @@ class RunViz:
         self.recording = run_dir / RECORDING if options.record else None
         self.live: LiveServer | None = None
         self.observer: Observer | None = None
+        self._flusher: asyncio.Task[None] | None = None
         self.announce = announce
 
     async def __aenter__(self) -> RunViz:
@@ -100,6 +102,14 @@ class RunViz:
         self.observer = Observer.for_run(self.run_dir, health_period_s=period)
         self.observer.listeners.append(self.publisher)
         await self.observer.open()
+        if self.recorder is not None:
+            self._flusher = asyncio.create_task(self._flush_every(FLUSH_S), name="mcap-flush")
+
+    async def _flush_every(self, period: float) -> None:
+        while self.recorder is not None:
+            await asyncio.sleep(period)
+            if self.recorder is not None:
+                self.recorder.flush()
 
     def seen_before(self, events: Iterable[Event]) -> None:
         """Publish events that came before the observer listened (the handover, the first
@@ -120,6 +130,10 @@ class RunViz:
         return self.publisher.final_map_seen
 
     async def close(self) -> None:
+        if self._flusher is not None:
+            flusher, self._flusher = self._flusher, None
+            flusher.cancel()
+            await asyncio.gather(flusher, return_exceptions=True)
         if self.observer is not None:
             observer, self.observer = self.observer, None
             await observer.close()

@@ -147,15 +147,22 @@ def test_recorded_world_is_the_final_map_with_unknown_blocked(
     assert np.array_equal(w.occupied, states != 0)
 
 
-def test_a_recording_cut_short_is_read_up_to_its_cut(
-    recording: tuple[Path, np.ndarray], tmp_path: Path
-) -> None:
-    path, _ = recording
-    data = path.read_bytes()
-    cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) * 2 // 3])
-    s = read_summary(cut)
-    assert not s.complete and s.messages <= read_summary(path).messages
+def test_a_recording_cut_short_is_read_up_to_its_last_flush(tmp_path: Path) -> None:
+    """A SIGKILL leaves no summary: what was flushed is still read (a scan)."""
+    path, cut = tmp_path / "run.mcap", tmp_path / "cut.mcap"
+    with Recorder(path, {"scenario": "cut"}) as rec:
+        pub = Publisher(Geometry(ROWS, COLS, RES), [rec.channels])
+        _, states = _feed(pub)
+        rec.flush()
+        cut.write_bytes(path.read_bytes())  # the file as a hard exit would leave it
+        view = TeamView(team="default")
+        view.grid, view.resolution = np.zeros_like(states), RES
+        pub("map", view, _snapshot(11.0, np.zeros_like(states)))  # after the flush: lost
+    s, whole = read_summary(cut), read_summary(path)
+    assert not s.complete and whole.complete and s.metadata["scenario"] == "cut"
+    assert s.counts == {**whole.counts, "/map": whole.counts["/map"] - 1}
+    m = final_map(cut)
+    assert m.sim_time == 10.0 and np.array_equal(m.states, states)
     with pytest.raises(RecordingError, match="no such recording"):
         read_summary(tmp_path / "none.mcap")
     (tmp_path / "text.mcap").write_text("not a recording\n" * 10)
