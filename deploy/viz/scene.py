@@ -8,10 +8,12 @@ world's height in metres, and a heading ``θ`` (from ``+x`` toward worldsim's ``
 of ``-θ``.  Each robot also has a frame of its own, ``robot/<name>``, published as a
 ``FrameTransform`` from ``map``.
 
-Grid.  The map is a ``foxglove.Grid`` of two one-byte fields per cell: ``occupancy`` (int8,
-ROS OccupancyGrid values: -1 unknown, 0 free, 100 occupied) and ``bog`` (uint8, 1 where the
-task's prior marks bog).  Grid rows run along ``+y`` from the pose's origin, so the bottom
-row of the picture comes first: worldsim's row ``rows - 1`` is the grid's row 0.
+Grid.  The map is a ``foxglove.Grid`` of three one-byte fields per cell: ``occupancy``
+(int8, ROS OccupancyGrid values: -1 unknown, 0 free, 100 occupied), ``bog`` (uint8, 1 where
+the task's prior marks bog) and ``shade`` (uint8, for a white → black gradient from 0 to 100
+in the 3D panel: free 0, bog 30, unknown 55, occupied 100).  Grid rows run along ``+y``
+from the pose's origin, so the bottom row of the picture comes first: worldsim's row
+``rows - 1`` is the grid's row 0.
 
 Time.  Every message carries the sim time it describes, in nanoseconds, as its header
 timestamp; the recorder and the live server also use it as the log time.
@@ -49,6 +51,7 @@ from foxglove.messages import (
 )
 
 FRAME = "map"
+SHADE_BOG, SHADE_UNKNOWN, SHADE_OCCUPIED = 30, 55, 100  # the ``shade`` field (free: 0)
 
 # tab10, as matplotlib draws trails in RUN/map.png and in replays
 PALETTE: tuple[tuple[float, float, float], ...] = (
@@ -103,23 +106,28 @@ def grid_message(
     if states.ndim != 2:
         raise ValueError(f"states must be a 2-D grid, got shape {states.shape}")
     rows, cols = states.shape
-    cells = np.zeros((rows, cols, 2), dtype=np.uint8)
+    cells = np.zeros((rows, cols, 3), dtype=np.uint8)
     cells[..., 0] = states.astype(np.int8).view(np.uint8)
+    shade = cells[..., 2]
+    shade[states == -1] = SHADE_UNKNOWN
+    shade[states == 100] = SHADE_OCCUPIED
     if bog is not None:
         if bog.shape != states.shape:
             raise ValueError(f"bog has shape {bog.shape}, states {states.shape}")
         cells[..., 1] = bog
+        shade[bog & (states == 0)] = SHADE_BOG
     return Grid(
         timestamp=stamp(sim_time),
         frame_id=FRAME,
         pose=IDENTITY,
         column_count=cols,
         cell_size=Vector2(x=resolution, y=resolution),
-        row_stride=2 * cols,
-        cell_stride=2,
+        row_stride=3 * cols,
+        cell_stride=3,
         fields=[
             PackedElementField(name="occupancy", offset=0, type=PackedElementFieldNumericType.Int8),
             PackedElementField(name="bog", offset=1, type=PackedElementFieldNumericType.Uint8),
+            PackedElementField(name="shade", offset=2, type=PackedElementFieldNumericType.Uint8),
         ],
         data=cells[::-1].tobytes(),
     )

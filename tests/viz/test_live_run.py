@@ -152,7 +152,7 @@ def test_live_server_advertises_the_channels_and_sends_map_and_poses(live_run: L
     grid = decode(seen.first["/map"])
     assert grid.column_count == CELLS and grid.frame_id == "map"
     assert len(grid.data) == CELLS * CELLS * grid.cell_stride
-    assert [f.name for f in grid.fields] == ["occupancy", "bog"]
+    assert [f.name for f in grid.fields] == ["occupancy", "bog", "shade"]
 
 
 def test_recording_reads_back_with_the_final_map_of_the_run(live_run: LiveRun) -> None:

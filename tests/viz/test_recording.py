@@ -48,14 +48,16 @@ def test_grid_rows_run_up_and_come_back() -> None:
     bog = np.array([[0, 1, 0], [0, 0, 0]], dtype=np.bool_)
     msg = scene.grid_message(states, 0.1, 2.0, bog)
     assert msg is not None
-    data = np.zeros((2, 3, 2), dtype=np.uint8)
+    data = np.zeros((2, 3, 3), dtype=np.uint8)
     data[..., 0] = states.view(np.uint8)
     data[..., 1] = bog
+    data[..., 2] = [[55, 30, 100], [0, 0, 55]]  # shade: unknown, bog, occupied; free, unknown
     raw = data[::-1].tobytes()  # the bottom row (worldsim row 1) first
-    assert np.array_equal(scene.grid_values(raw, 3, 6, 2, 0), states)
-    assert np.array_equal(scene.grid_values(raw, 3, 6, 2, 1) != 0, bog)
+    assert raw == msg.encode()[-len(raw):]  # (the Grid's data field ends its encoding)
+    assert np.array_equal(scene.grid_values(raw, 3, 9, 3, 0), states)
+    assert np.array_equal(scene.grid_values(raw, 3, 9, 3, 1) != 0, bog)
     with pytest.raises(ValueError, match="rows of"):
-        scene.grid_values(raw[:-1], 3, 6, 2)
+        scene.grid_values(raw[:-1], 3, 9, 3)
 
 
 def _snapshot(t: float, states: np.ndarray, final: bool = False) -> MapSnapshot:
