@@ -14,10 +14,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from agents.brains.common import interval_index, next_boundary
-from agents.brains.explorer import ExplorerBrain
+import numpy as np
+
+from agents.brains.common import encode_cells, interval_index, next_boundary
+from agents.brains.explorer import RESEND_PERIODS, ExplorerBrain
 from agents.brains.planner import PlannerBrain
 from agents.coordination.team import TeamConfig
+from agents.exploration.occupancy import CellState
 from protocol.bodies import (
     Achievement,
     AchievementEntry,
@@ -50,6 +53,12 @@ class WorkerBrain:
     _next_report: float = -1.0
     _t0: float = 0.0
     _assigns: list[Assign] = field(default_factory=list)
+    # Between explorers (the task dropped, perhaps given back later): the last patch seq
+    # used, and the unacknowledged patches, re-sent to the manager until it acknowledges
+    # them — what a worker saw is never lost because its task changed.
+    _patch_seq: int = 0
+    _orphans: dict[int, Patch] = field(default_factory=dict)
+    _orphans_at: float = -math.inf
 
     def step(self, inp: StepInput) -> StepOutput:
         now = inp.now
@@ -66,9 +75,14 @@ class WorkerBrain:
             if isinstance(body, Assign):
                 if body.epoch > self.epoch:
                     self._apply(sender, body, now, commands, records)
+                    if body.resync:
+                        self._resync(records)
             elif isinstance(body, ExplorerState | TaskScores | Patch | Progress):
                 to_planner.append((sender, body))
-            elif isinstance(body, AreaAssign | PatchAck):
+            elif isinstance(body, PatchAck):
+                self._orphans.pop(body.seq, None)
+                to_explorer.append((sender, body))
+            elif isinstance(body, AreaAssign):
                 to_explorer.append((sender, body))
         mails: list[tuple[str, TeamBody]] = []
         wakes: list[float | None] = []
@@ -85,6 +99,13 @@ class WorkerBrain:
             records += out.records
             wakes.append(out.wake_at)
             watch = out.watch
+        if self._orphans and self.manager:
+            resend_at = self._orphans_at + RESEND_PERIODS * self._period
+            if now >= resend_at - 1e-9:
+                self._orphans_at = now
+                resend_at = now + RESEND_PERIODS * self._period
+                mails += [(self.manager, body) for _, body in sorted(self._orphans.items())]
+            wakes.append(resend_at)
         if self.manager and self._next_report >= 0 and now >= self._next_report - 1e-9:
             report = self._achievement(now)
             if report is not None:
@@ -123,12 +144,18 @@ class WorkerBrain:
         if "explorer" in self.tasks and task is not None:
             if self.explorer is None:
                 self.explorer = ExplorerBrain(self.name, self.team.robot(self.name), task,
-                                              sender, body.planner)
+                                              sender, body.planner,
+                                              first_patch_seq=self._patch_seq,
+                                              carried=self._orphans)
+                self._orphans = {}
             else:
                 self.explorer.set_manager(sender)
                 self.explorer.set_planner(body.planner)
         elif self.explorer is not None:
             commands += self.explorer.stop()
+            self._patch_seq = max(self._patch_seq, self.explorer.last_patch_seq)
+            self._orphans.update(self.explorer.unacked_patches())
+            self._orphans_at = -math.inf
             self.explorer = None
         if self._next_report < 0:
             self._next_report = next_boundary(now, self._period)
@@ -136,6 +163,31 @@ class WorkerBrain:
         if before != self.tasks:
             records.append(Record("tasks", self.name, cause=f"epoch {body.epoch}",
                                   detail=",".join(self.tasks) or "spare"))
+
+    def _resync(self, records: list[Record]) -> None:
+        """The new manager lacks the old one's log: send it everything this worker's maps
+        know (the planner's holds its explorers' cells; the explorer's its own), as one
+        state patch re-sent until acknowledged."""
+        maps = [b.map for b in (self.planner, self.explorer) if b is not None]
+        if not maps:
+            return
+        states = maps[0].states().reshape(-1)
+        for other in maps[1:]:
+            more = other.states().reshape(-1)
+            states = np.where(states == CellState.UNKNOWN, more, states)
+        known = np.flatnonzero(states != CellState.UNKNOWN)
+        if known.size == 0:
+            return
+        if self.explorer is not None:
+            seq = self.explorer.claim_patch_seq()
+        else:
+            self._patch_seq += 1
+            seq = self._patch_seq
+        self._orphans[seq] = Patch(seq=seq, cells=encode_cells(known),
+                                   states=states[known].astype(np.int8).tobytes())
+        self._orphans_at = -math.inf
+        records.append(Record("resync", self.name, cause=f"patch {seq}",
+                              detail=f"{known.size} cells"))
 
     def _achievement(self, now: float) -> Achievement | None:
         entries: list[AchievementEntry] = []
