@@ -121,7 +121,7 @@ def cmd_bench_failover(args: argparse.Namespace) -> int:
     out = args.keep or tmp / "run"
     try:
         r = run_sync(RunOptions(scenario=sc, out=out, seed=args.seed, hosting="processes",
-                                draw_map=False, during=during,
+                                draw_map=False, during=during, record=False,
                                 wall_limit_s=args.quiet + 60 * n + 300))  # fmt: skip
     except RunError as exc:
         raise CliError(f"{exc} (run directory kept: {out})") from exc

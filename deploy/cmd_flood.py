@@ -118,7 +118,7 @@ def cmd_bench_flood(args: argparse.Namespace) -> int:
         await _measure(d, args, measured)
 
     try:
-        r = run_sync(RunOptions(scenario=sc, out=tmp / "run", seed=args.seed,
+        r = run_sync(RunOptions(record=False, scenario=sc, out=tmp / "run", seed=args.seed,
                                 hosting="processes", draw_map=False, during=during,
                                 secure=False))  # (the flood must reach the agents)
     except RunError as exc:

@@ -166,6 +166,7 @@ def fuzzed_run(
     # Insecure: the garbage must reach the agents (with access control the router drops
     # most of it first) — this measures the agents' own defences.
     r = run_sync(RunOptions(scenario=scenario, out=out, seed=seed, hosting="processes",
+                            record=False,
                             draw_map=False, wall_limit_s=wall_limit_s, secure=False,
                             during=fuzz_during(n, seed, rate, report,
                                                oversize_every=oversize_every)))  # fmt: skip
@@ -179,7 +180,7 @@ def cmd_bench_fuzz(args: argparse.Namespace) -> int:
     speed = max(1.0, min(8.0, 800.0 * args.rate / args.payloads))
     sc = base.model_copy(update={"run": base.run.model_copy(update={"speed": speed})})
     try:
-        run_sync(RunOptions(scenario=base, out=tmp / "clean", seed=args.seed,
+        run_sync(RunOptions(scenario=base, out=tmp / "clean", seed=args.seed, record=False,
                             hosting="processes", draw_map=False, secure=False))  # fmt: skip
         r, report = fuzzed_run(sc, tmp / "fuzzed", args.seed, args.payloads, args.rate,
                                wall_limit_s=3600, oversize_every=5000)  # fmt: skip

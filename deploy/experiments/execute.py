@@ -80,6 +80,9 @@ class SubprocessRunner:
             # No map.png per run: importing matplotlib costs ~0.5 s of each run's ~10 s;
             # `fcoord run RUN/input.toml --seed S` redraws any run exactly.
             "--no-map",
+            # No run.mcap either (~1 MB and ~0.5 s of CPU each); the same command redraws
+            # and records any run exactly.
+            "--no-record",
             *(("--scan-cache", str(self.scan_cache)) if self.scan_cache else ()),
         ]  # fmt: skip
 
