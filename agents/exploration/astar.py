@@ -19,21 +19,19 @@ Unknown cells (the planners' policy)
     least one new occupied cell.
 
 Speed
-    The grid is stored once as a padded ``bytearray`` (a one-cell blocked border, so no
-    bounds checks), cells are flat ints, the eight neighbour offsets are precomputed, and
-    g-scores, parents and the closed set are flat lists / a ``bytearray``.  The best child
-    of an expansion skips the heap when its key beats the current one (a "heap bypass",
-    exact: it is the cell the heap would pop next), and a search resets only the cells it
-    expanded or left in the heap.
+    The search is compiled (:func:`agents.exploration.kernels.grid_search`, numba).  The
+    grid is stored once, padded with a one-cell blocked border (no bounds checks); cells are
+    flat indices; g-scores, parents and the closed set are flat arrays kept by the planner.
+    The best child of an expansion skips the heap when its key beats the current one (a
+    "heap bypass", exact: it is the cell the heap would pop next), and a search resets
+    only the cells it touched.
 
 The result is a :class:`GridPath` or an explicit :class:`NoPath`, never ``None``.
 """
 
 from __future__ import annotations
 
-import heapq
 import itertools
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -41,11 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.exploration.grid import SQRT2, Cell, check_cell
-
-_INF = math.inf
-_K = SQRT2 - 2.0  # octile: h = dr + dc + (sqrt2 - 2) * min(dr, dc)
-# Moves as (d_row, d_col); bit k of a cell's legal-move mask is move k.
-_MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+from agents.exploration.kernels import grid_search
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,47 +133,17 @@ def first_blocked_step(blocked: npt.NDArray[np.bool_], path: GridPath, from_inde
     return -1
 
 
-_MOVESET_CACHE: dict[int, tuple[tuple[tuple[int, float], ...], ...]] = {}
-
-
-def _movesets(wp: int) -> tuple[tuple[tuple[int, float], ...], ...]:
-    """Per legal-move mask, its (flat offset, cost) pairs on a padded grid ``wp`` wide."""
-    got = _MOVESET_CACHE.get(wp)
-    if got is None:
-        offsets = [dr * wp + dc for dr, dc in _MOVES]
-        costs = [SQRT2 if dr and dc else 1.0 for dr, dc in _MOVES]
-        got = tuple(
-            tuple((offsets[k], costs[k]) for k in range(8) if mask >> k & 1) for mask in range(256)
-        )
-        if len(_MOVESET_CACHE) < 64:
-            _MOVESET_CACHE[wp] = got
-    return got
-
-
 class GridPlanner:
     """A* over one fixed ``blocked[row, col]`` mask; build once, query many times.
 
     ``plan`` finds an optimal start→goal path.  ``plan_to_region`` finds the cheapest path
     that enters a rectangle, ranking entry cells by ``g + octile(entry, aim)`` (used by the
     two-tier planner's low level).  ``nearest`` is Dijkstra to the closest cell of a mask
-    (used by coverage).  All take and return ``(row, col)`` cells of this mask.
+    (used by coverage).  All take and return ``(row, col)`` cells of this mask.  The search
+    itself is the compiled :func:`agents.exploration.kernels.grid_search`.
     """
 
-    __slots__ = (
-        "_closed",
-        "_colof",
-        "_free",
-        "_free_np",
-        "_g",
-        "_goal",
-        "_h",
-        "_legal",
-        "_movesets",
-        "_parent",
-        "_rowof",
-        "_w",
-        "_wp",
-    )
+    __slots__ = ("_closed", "_free", "_g", "_goal", "_h", "_parent", "_touched", "_w", "_wp")
 
     def __init__(self, blocked: npt.ArrayLike) -> None:
         b = np.asarray(blocked, dtype=np.bool_)
@@ -189,37 +153,16 @@ class GridPlanner:
         hp, wp = self._h + 2, self._w + 2
         self._wp = wp
         padded = np.zeros((hp, wp), dtype=np.uint8)
-        padded[1:-1, 1:-1] = ~b
-        self._free_np = padded
-        self._free = bytearray(padded.tobytes())
-        # Per padded cell, a bitmask of its legal moves (bit k = _MOVES[k]); diagonals need
-        # both orthogonal cells free.  Resolving the rules once makes the inner loop a
-        # plain iteration over precomputed (offset, cost) pairs.
-        f = padded.astype(np.bool_)
-        legal = np.zeros((hp, wp), dtype=np.uint8)
-        inner = f[1:-1, 1:-1]
-
-        def at(dr: int, dc: int) -> npt.NDArray[np.bool_]:
-            return f[1 + dr : hp - 1 + dr, 1 + dc : wp - 1 + dc]
-
-        for bit, (dr, dc) in enumerate(_MOVES):
-            ok = inner & at(dr, dc)
-            if dr and dc:
-                ok = ok & at(dr, 0) & at(0, dc)
-            legal[1:-1, 1:-1] |= (ok.astype(np.uint8) << bit).astype(np.uint8)
-        self._legal = bytearray(legal.tobytes())
-        self._movesets = _movesets(wp)
-        # Row and column of each padded index, for the heuristic: built on the first A*
-        # query (a planner used once for Dijkstra, as coverage does, never needs them).
-        self._rowof: list[int] = []
-        self._colof: list[int] = []
+        np.logical_not(b, out=padded[1:-1, 1:-1], casting="unsafe")
+        self._free = padded.ravel()
         # Scratch reused by every query; a search resets only the cells it wrote, so a
         # short query on a big map costs what it explores, not the map's size.
         n = hp * wp
-        self._g: list[float] = [_INF] * n
-        self._parent: list[int] = [-1] * n
-        self._closed = bytearray(n)
-        self._goal = bytearray(n)
+        self._g = np.full(n, np.inf)
+        self._parent = np.full(n, -1, dtype=np.int64)
+        self._closed = np.zeros(n, dtype=np.uint8)
+        self._touched = np.zeros(n, dtype=np.int64)
+        self._goal = np.zeros(n, dtype=np.uint8)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -251,11 +194,11 @@ class GridPlanner:
         target = self._goal
         target[gi] = 1
         try:
-            _, expanded, path = self._search(s, target, goal, 1.0)
+            path = self._search(s, target, goal, True)
         finally:
             target[gi] = 0
-        if path is None:
-            return NoPath(start, goal, "goal not reachable from start", expanded)
+        if isinstance(path, int):
+            return NoPath(start, goal, "goal not reachable from start", path)
         return path
 
     def plan_to_region(
@@ -277,12 +220,12 @@ class GridPlanner:
             return NoPath(start, goal_repr, "start cell is blocked")
         if r0 >= r1 or c0 >= c1:
             return NoPath(start, goal_repr, "region is empty")
-        t = np.zeros_like(self._free_np)
-        t[r0 + 1 : r1 + 1, c0 + 1 : c1 + 1] = self._free_np[r0 + 1 : r1 + 1, c0 + 1 : c1 + 1]
-        target = bytearray(t.tobytes())
-        _, expanded, path = self._search(self._idx(start), target, aim, 1.0)
-        if path is None:
-            return NoPath(start, goal_repr, "region not reachable from start", expanded)
+        free2 = self._free.reshape(self._h + 2, self._wp)
+        t = np.zeros_like(free2)
+        t[r0 + 1 : r1 + 1, c0 + 1 : c1 + 1] = free2[r0 + 1 : r1 + 1, c0 + 1 : c1 + 1]
+        path = self._search(self._idx(start), t.ravel(), aim, True)
+        if isinstance(path, int):
+            return NoPath(start, goal_repr, "region not reachable from start", path)
         return path
 
     def nearest(self, start: Cell, targets: npt.ArrayLike) -> PathResult:
@@ -297,15 +240,15 @@ class GridPlanner:
             raise ValueError(f"targets has shape {t.shape}, expected {shape}")
         if not self.is_free(start):
             return NoPath(start, start, "start cell is blocked")
-        padded = np.zeros_like(self._free_np)
+        padded = np.zeros((self._h + 2, self._wp), dtype=np.uint8)
         padded[1:-1, 1:-1] = t
-        padded &= self._free_np
-        if not padded.any():
+        flat = padded.ravel()
+        flat &= self._free
+        if not flat.any():
             return NoPath(start, start, "no free target cells")
-        target = bytearray(padded.tobytes())
-        _, expanded, path = self._search(self._idx(start), target, start, 0.0)
-        if path is None:
-            return NoPath(start, start, "no target cell reachable from start", expanded)
+        path = self._search(self._idx(start), flat, start, False)
+        if isinstance(path, int):
+            return NoPath(start, start, "no target cell reachable from start", path)
         return path
 
     # -- the search ------------------------------------------------------------------------
@@ -314,171 +257,34 @@ class GridPlanner:
         return (cell[0] + 1) * self._wp + cell[1] + 1
 
     def _search(
-        self, s: int, target: bytearray, aim: Cell, hw: float
-    ) -> tuple[int, int, GridPath | None]:
-        """Core A*: returns (found padded index or -1, cells expanded, the path or None).
+        self, s: int, target: npt.NDArray[np.uint8], aim: Cell, a_star: bool
+    ) -> GridPath | int:
+        """The path to the first target cell the search pops, or the cells expanded if
+        none is reachable.
 
-        ``target`` marks goal cells (padded indices; callers mask it with ``free``).  With
-        ``hw = 1`` the octile heuristic toward ``aim`` is used (A*); ``hw = 0`` is Dijkstra.
-        The closed set is checked only on pop: with a consistent heuristic a closed cell's
-        g is already optimal, so ``ng < g[n]`` never holds for it.
+        ``target`` marks goal cells (padded flat indices; callers mask it with ``free``).
+        A* (``a_star``) uses the octile heuristic toward ``aim``; otherwise Dijkstra.  Heap
+        key ``f + eps * h``: ties on ``f`` go to the smaller ``h`` (deeper cells first).
+        The true ``f`` values are ``a + b sqrt2`` (integers ``a``, ``b``; ``b < n_cells + h +
+        w``), so two distinct ones differ by more than ``1 / (2.83 (n_cells + h + w)) > eps *
+        h_max = 1 / (4 n_cells)``: the perturbation never reorders distinct ``f``, and A*
+        stays exact.  Equal keys go to the smaller padded index.
         """
-        n_cells = len(self._free)
-        if hw and not self._rowof:
-            idx = np.arange(n_cells)
-            self._rowof = (idx // self._wp).tolist()
-            self._colof = (idx % self._wp).tolist()
-        g = self._g
-        parent = self._parent
-        closed = self._closed
-        done: list[int] = []
-        gr, gc = aim[0] + 1, aim[1] + 1
-        # Heap key f + eps * h: ties on f go to the smaller h (deeper cells first).  The
-        # true f values are a + b sqrt2 (integers a, b; b < n_cells + h + w), so two distinct
-        # ones differ by more than 1 / (2.83 (n_cells + h + w)) > eps * h_max = 1 / (4
-        # n_cells): the perturbation never reorders distinct f, and A* stays exact.  A plain
-        # (f, h) tuple would tie-break on float rounding noise instead.
+        n_cells = self._free.size
         eps = 1.0 / (4.0 * n_cells * (self._h + self._w + 4))
-        g[s] = 0.0
-        # Parents are not reset between searches: every cell on the path back from the
-        # goal had its parent written by this search, and the chain ends at ``s``.
-        parent[s] = -1
-        heap: list[tuple[float, int]] = [(0.0, s)]
-        try:
-            found, expanded = self._loop(heap, target, gr, gc, eps, done, hw)
-        except BaseException:
-            g[:] = [_INF] * len(g)  # interrupted mid-search: reset everything
-            closed[:] = bytes(len(closed))
-            raise
-        path = self._build(found, parent, expanded) if found >= 0 else None
-        # Reset what this search wrote.  Every cell whose g was set is still in the heap,
-        # was expanded (``done``), is the cell found, or is the start: a cell leaves the
-        # heap only by a pop, and a pop or a bypass either expands it or returns it.
-        # Recording expansions rather than every g write keeps appends off the inner loop.
-        for i in done:
-            g[i] = _INF
-            closed[i] = 0
-        for _, i in heap:
-            g[i] = _INF
-        g[s] = _INF
-        if found >= 0:
-            g[found] = _INF
-        return found, expanded, path
-
-    def _loop(
-        self,
-        heap: list[tuple[float, int]],
-        target: bytearray,
-        gr: int,
-        gc: int,
-        eps: float,
-        done: list[int],
-        hw: float,
-    ) -> tuple[int, int]:
-        """The A* (``hw`` = 1) or Dijkstra (``hw`` = 0) loop over the shared scratch."""
-        g = self._g
-        parent = self._parent
-        closed = self._closed
-        legal = self._legal
-        movesets = self._movesets
-        rowof = self._rowof
-        colof = self._colof
-        k = _K
-        heappush = heapq.heappush
-        heappop = heapq.heappop
-        close = done.append
-        one_eps = 1.0 + eps  # key f + eps * h = g + h * (1 + eps)
-        expanded = 0
-        if hw:
-            # Heap bypass: the child with the smallest key, if that key is below the key of
-            # the cell just expanded, is expanded next without a push and a pop.  Every key
-            # left in the heap is >= the current key (it was the minimum, or beat the
-            # minimum), so this is exactly the cell the heap would have popped next; on open
-            # ground, where the best child continues along the heuristic's straight line,
-            # it saves one push and one pop per expansion.  The tie-break term eps * h makes
-            # such a child's key smaller by eps * step cost, far above float rounding.
-            key, i = heappop(heap)
-            while True:
-                if not closed[i]:
-                    if target[i]:
-                        return i, expanded
-                    closed[i] = 1
-                    close(i)
-                    expanded += 1
-                    gi = g[i]
-                    bn = -1
-                    bk = key
-                    for off, cost in movesets[legal[i]]:
-                        n = i + off
-                        ng = gi + cost
-                        if ng < g[n]:
-                            g[n] = ng
-                            parent[n] = i
-                            dr = rowof[n] - gr
-                            if dr < 0:
-                                dr = -dr
-                            dc = colof[n] - gc
-                            if dc < 0:
-                                dc = -dc
-                            nk = ng + (dr + dc + k * (dr if dr < dc else dc)) * one_eps
-                            if nk < bk:
-                                if bn >= 0:
-                                    heappush(heap, (bk, bn))
-                                bk = nk
-                                bn = n
-                            else:
-                                heappush(heap, (nk, n))
-                    if bn >= 0:
-                        key = bk
-                        i = bn
-                        continue
-                if not heap:
-                    break
-                key, i = heappop(heap)
-        else:
-            while heap:
-                i = heappop(heap)[1]
-                if closed[i]:
-                    continue
-                if target[i]:
-                    return i, expanded
-                closed[i] = 1
-                close(i)
-                expanded += 1
-                gi = g[i]
-                for off, cost in movesets[legal[i]]:
-                    n = i + off
-                    ng = gi + cost
-                    if ng < g[n]:
-                        g[n] = ng
-                        parent[n] = i
-                        heappush(heap, (ng, n))
-        return -1, expanded
-
-    def _build(self, found: int, parent: list[int], expanded: int) -> GridPath:
+        cells, expanded, diag = grid_search(
+            self._free, self._wp, s, target, aim[0] + 1, aim[1] + 1, eps, a_star,
+            self._g, self._parent, self._closed, self._touched,
+        )  # fmt: skip
+        if cells.size == 0:
+            return int(expanded)
         wp = self._wp
-        rowof, colof = self._rowof, self._colof
-        out: list[Cell] = []
-        append = out.append
-        diag = 0
-        i = found
-        while True:
-            if rowof:
-                append((rowof[i] - 1, colof[i] - 1))
-            else:  # a Dijkstra-only planner has no row/column tables
-                r, c = divmod(i, wp)
-                append((r - 1, c - 1))
-            p = parent[i]
-            if p < 0:
-                break
-            d = i - p
-            if d != 1 and d != -1 and d != wp and d != -wp:
-                diag += 1
-            i = p
-        out.reverse()
+        rows = (cells // wp - 1).tolist()
+        cols = (cells % wp - 1).tolist()
         # Exact step counting (not the accumulated float g): orthogonal 1, diagonal sqrt 2.
-        length = (len(out) - 1 - diag) + diag * SQRT2
-        return GridPath(cells=tuple(out), length=length, expanded=expanded)
+        length = (len(rows) - 1 - diag) + diag * SQRT2
+        return GridPath(cells=tuple(zip(rows, cols, strict=True)), length=length,
+                        expanded=int(expanded))  # fmt: skip
 
 
 def astar(blocked: npt.ArrayLike, start: Cell, goal: Cell) -> PathResult:

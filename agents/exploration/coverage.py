@@ -88,30 +88,33 @@ def next_goal(
     if margin < 0:
         raise ValueError(f"margin_cells must be >= 0, got {margin_cells!r}")
 
-    blocked = s == CellState.OCCUPIED
-    if extra_blocked is not None:
-        eb = np.asarray(extra_blocked, dtype=np.bool_)
-        if eb.shape != worlds.shape:
-            raise ValueError(f"extra_blocked has shape {eb.shape}, expected {worlds.shape}")
-        blocked = blocked | eb
-    targets = np.zeros(worlds.shape, dtype=np.bool_)
-    t_view = targets[tile.row0 : tile.row1, tile.col0 : tile.col1]
-    t_view[...] = s[tile.row0 : tile.row1, tile.col0 : tile.col1] == CellState.UNKNOWN
-    t_view &= ~blocked[tile.row0 : tile.row1, tile.col0 : tile.col1]
-    targets[pose] = False
-    n_targets = int(np.count_nonzero(targets))
-    if n_targets == 0:
-        return CoverageDone(world=world, unreachable=0)
-
+    # Everything below looks at the search window only (the tile plus its margin, and the
+    # robot's cell), never at the whole grid.
     h, w = worlds.shape
     r0 = max(min(tile.row0 - margin, pose[0]), 0)
     c0 = max(min(tile.col0 - margin, pose[1]), 0)
     r1 = min(max(tile.row1 + margin, pose[0] + 1), h)
     c1 = min(max(tile.col1 + margin, pose[1] + 1), w)
-    win_blocked = blocked[r0:r1, c0:c1].copy()
-    win_blocked[pose[0] - r0, pose[1] - c0] = False  # the robot stands there
-    planner = GridPlanner(win_blocked)
-    res = planner.nearest((pose[0] - r0, pose[1] - c0), targets[r0:r1, c0:c1])
+    win = s[r0:r1, c0:c1]
+    win_blocked = win == CellState.OCCUPIED
+    if extra_blocked is not None:
+        eb = np.asarray(extra_blocked, dtype=np.bool_)
+        if eb.shape != worlds.shape:
+            raise ValueError(f"extra_blocked has shape {eb.shape}, expected {worlds.shape}")
+        win_blocked |= eb[r0:r1, c0:c1]
+    targets = np.zeros(win.shape, dtype=np.bool_)
+    tr0, tc0 = tile.row0 - r0, tile.col0 - c0
+    tr1, tc1 = tile.row1 - r0, tile.col1 - c0
+    t_view = targets[tr0:tr1, tc0:tc1]
+    np.equal(win[tr0:tr1, tc0:tc1], CellState.UNKNOWN, out=t_view)
+    t_view &= ~win_blocked[tr0:tr1, tc0:tc1]
+    pr, pc = pose[0] - r0, pose[1] - c0
+    targets[pr, pc] = False
+    n_targets = int(np.count_nonzero(targets))
+    if n_targets == 0:
+        return CoverageDone(world=world, unreachable=0)
+    win_blocked[pr, pc] = False  # the robot stands there
+    res = GridPlanner(win_blocked).nearest((pr, pc), targets)
     if isinstance(res, NoPath):
         return CoverageDone(world=world, unreachable=n_targets)
     cells = tuple((r + r0, c + c0) for r, c in res.cells)
