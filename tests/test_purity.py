@@ -13,6 +13,7 @@ IMPURE = {"zenoh", "asyncio", "msgpack", "time", "datetime", "random"}
 WORLDSIM_CORE = (
     "world", "generate", "formats", "files", "raycast", "geometry", "robots", "sim",
     "pacing", "conformance", "placement", "schedule", "scantable", "scanning", "motion",
+    "kernels",
 )  # fmt: skip
 
 PROTOCOL_CORE = ("keys", "messages", "bodies", "errors", "brain", "health", "superstep")

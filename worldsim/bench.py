@@ -8,8 +8,9 @@
   (collision-free paths planned beforehand, untimed, between random goals a few metres
   apart; the next path is commanded at each done/blocked event, handled as the superstep
   server would: ``advance_until(..., until_event=True)``) and scanning at 10 Hz with the
-  default scanner and scan model (the grid model; its per-world table is built before the
-  clock starts, like the tours, and its build time is reported as
+  default scanner and scan model (the grid model: its per-world table's entries are
+  computed on first look-up, inside the timed runs as in a real one, each run on a fresh
+  table; the time to compute the whole table at once is reported as
   ``scanner.table_build_s``).  Every scan's ranges and hits are computed.
   ``physics_with_cells_sim_s_per_wall_s`` also lists every scan's seen cells and updates
   ground-truth coverage after each advance; ``physics_only_sim_s_per_wall_s`` is the same
@@ -31,6 +32,7 @@ from worldsim.generate import generate_world
 from worldsim.geometry import Clearance
 from worldsim.raycast import RayCaster
 from worldsim.robots import EventKind, FollowPath, Pose, RobotSpec
+from worldsim.scantable import ScanTable
 from worldsim.sim import Sim
 from worldsim.world import World
 
@@ -252,8 +254,10 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     world = generate_world(obstacle_density=0.10, bog_fraction=0.05, seed=seed)
     probe = Sim(world)
     probe.add_robot(RobotSpec("x"))
+    table = ScanTable(world.occupied, world.cell_size, probe.config.scan_bins,
+                      RobotSpec("x").sensor_range_m)  # fmt: skip
     t0 = time.perf_counter()
-    probe.prepare_scans()
+    table.build_all()
     build_s = time.perf_counter() - t0
     res: dict[str, Any] = {
         "world": {"rows": world.rows, "cols": world.cols, "obstacles": 0.10, "bog": 0.05},

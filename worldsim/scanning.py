@@ -291,8 +291,8 @@ class GridScanner(Scanner):
     def reset(self) -> None:
         super().reset()
         # Rays not yet marked in ``_seen`` (per batch, by serial: start cell and rays per
-        # scan, then per ray bin, table code, cells in range, hit), marked (deduplicated)
-        # when coverage is read — or at once, from the batch's own cell lists, when someone
+        # scan, then per ray bin, table code, cells in range, hit), marked when coverage
+        # is read — or at once, from the batch's own cell lists, when someone
         # lists them (then they are not listed twice).
         self._cov_pending: dict[
             int, tuple[IntArray, IntArray, IntArray, IntArray, IntArray | float, BoolArray]
@@ -300,13 +300,12 @@ class GridScanner(Scanner):
         self._batches = 0
 
     def prepare(self, reach_m: float, cache: Path | None = None) -> float:
-        """Build the table for every direction and ranges up to ``reach_m``; with ``cache``
-        (a directory), load one built before for the same world and range from there, or
-        store the one built now there.  Returns the table's range in metres."""
+        """Make the table for ranges up to ``reach_m`` (its entries are computed on their
+        first look-up); with ``cache`` (a directory), load a whole one built before for the
+        same world and range from there, or build the whole table and store it there.
+        Returns the table's range in metres."""
         t = self.table(reach_m, reach_m)
-        if cache is None:
-            t.build_all()
-        elif not t.load(cache):
+        if cache is not None and not t.load(cache):
             t.save(cache)
         return t.range_m
 
@@ -339,32 +338,23 @@ class GridScanner(Scanner):
         return self._seen
 
     def _mark_pending(self) -> None:
-        """Mark the rays taken since the last call in ``_seen``.
-
-        Rays are deduplicated first: a robot scanning at 10 Hz repeats the same (cell,
-        direction, length) rays many times, and each distinct ray's cells are marked once.
-        """
+        """Mark the rays taken since the last call in ``_seen`` (compiled: each ray's seen
+        prefix of its template, straight into the mask)."""
         if not self._cov_pending:
             return
         table = self._table
         assert table is not None
         pend = list(self._cov_pending.values())
         self._cov_pending = {}
-        flat = np.concatenate([np.repeat(p[0], p[1]) for p in pend])
-        bins = np.concatenate([p[2] for p in pend])
-        last = np.concatenate([table.seen(p[3], _n_in_of(table, p[4], p[2]), p[5]) for p in pend])
-        width = table.k_max + 2
-        key = np.unique((flat * table.n_bins + bins) * width + (last + 1))
-        ray_key, last_u = np.divmod(key, width)
-        flat_u, bins_u = np.divmod(ray_key, table.n_bins)
-        _, rows, cols = table.cells(flat_u, bins_u, last_u - 1)
-        self._seen[rows, cols] = True
+        for p in pend:
+            flat = np.repeat(p[0], p[1])
+            last = table.seen(p[3], _n_in_of(table, p[4], p[2]), p[5])
+            table.mark(self._seen, flat, p[2], last)
 
     def _cast(
         self, rays: _Rays, reach_m: float
     ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists]]:
         shots = rays.shots
-        n_shots = shots.times.size
         mr, per_scan, body_of_ray = rays.mr, rays.per_scan, rays.body_of_ray
         cs = self.world.cell_size
         table = self.table(float(rays.mr_body.max(initial=0.0)), reach_m)
@@ -410,15 +400,17 @@ class GridScanner(Scanner):
         def grid_cells() -> CellLists:
             flat = np.repeat(flat_scan, per_scan)
             n_cells = _n_in_of(table, n_in, bins)
-            ray, seen_rows, seen_cols = table.cells(flat, bins, table.seen(code, n_cells, hit))
-            if self._cov_pending.pop(serial, None) is not None:
-                self._seen[seen_rows, seen_cols] = True
+            last = table.seen(code, n_cells, hit)
+            # Mark coverage while listing, unless coverage was read (and marked) already.
+            mark = self._cov_pending.pop(serial, None) is not None
+            start, seen_rows, seen_cols = table.list_cells(
+                flat, bins, last, self._seen if mark else None
+            )
             hr, hc = table.stop_cells(flat, bins, code)
-            seen_start = np.searchsorted(rays.ray_scans()[ray], np.arange(n_shots + 1))
             return (
                 np.where(hit, hr, -1),
                 np.where(hit, hc, -1),
-                seen_start.astype(np.intp),
+                start[rays.ray_start],
                 seen_rows,
                 seen_cols,
             )

@@ -12,9 +12,9 @@ Why a second scan model
 
     From a cell centre, the cells a ray of direction ``b`` enters are the same offsets
     ``(dr_k, dc_k)`` from every cell (the *template* of ``b``, with the parameter ``t_k`` at
-    which cell ``k`` is entered), so one pass over the grid per template step gives, for
-    every cell, the index of the first template cell that is occupied or off the grid:
-    ``first[b, row, col]``.  A scan is then one gather per ray, and the cells a ray saw are
+    which cell ``k`` is entered), so a table holds, for every cell, the index of the first
+    template cell that is occupied or off the grid: ``first[row, col, b]``.  A scan is then
+    one look-up per ray, and the cells a ray saw are
     a prefix of its template.  The templates are built with the exact caster's own stepping
     rule (Amanatides–Woo, ``x`` first only when its crossing is strictly nearer), so the
     result equals :class:`~worldsim.raycast.RayCaster` cast from the cell centre at the
@@ -24,10 +24,11 @@ Why a second scan model
     start point does; the default 180 bins have no such direction.
 
 Cost
-    Building is ``n_bins × template length`` vectorised passes over the grid (about 1 s for
-    180 bins, 5 m range on 384 × 384) and ``n_bins`` bytes per cell (26 MB there); it is
-    done once per world and sensor range.  A look-up costs a few numpy operations per batch
-    of scans, whatever the range.  :meth:`ScanTable.save` and :meth:`ScanTable.load` keep a
+    An entry is the walk of one template from one cell to its first stop (compiled:
+    :mod:`worldsim.kernels`), done on the entry's first look-up, so a run computes only the
+    cells and directions its robots scan from and set-up builds nothing; the table takes
+    ``n_bins`` bytes per cell (26 MB for 180 bins on 384 × 384).  A look-up of a known
+    entry is a gather.  :meth:`ScanTable.save` and :meth:`ScanTable.load` keep a
     built table in a cache directory under a digest of everything it depends on, so an
     experiment that runs many configurations on one world builds it once.
 """
@@ -40,9 +41,12 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from worldsim.kernels import build_first, first_stops, mark_rays, ray_cells
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -107,7 +111,7 @@ def build_template(theta: float, range_cells: float) -> Template:
 class ScanTable:
     """First-hit tables of one occupancy grid for ``n_bins`` directions up to ``range_m``.
 
-    Bins are built on first use, so a run only pays for the directions its robots look in.
+    Entries are computed on first use (see the module docstring).
     """
 
     def __init__(
@@ -168,9 +172,14 @@ class ScanTable:
         self._t_flat = self.t.ravel()
         # Stored cell-major, first[cell, bin]: the rays of one scan share a cell, so their
         # look-ups fall in a few adjacent cache lines instead of one line per ray.
-        self._first = np.zeros((self.rows * self.cols, n_bins), dtype=dtype)
+        # An entry is computed on its first look-up (``_UNSET`` until then, a value no entry
+        # takes: k <= k_max < 127, or < 2**15), so a run pays only for the cells and
+        # directions its robots scan from; :meth:`build_all` fills the rest.
+        self._unset = int(np.iinfo(dtype).max)
+        self._first = np.full((self.rows * self.cols, n_bins), self._unset, dtype=dtype)
         self._first_flat = self._first.reshape(-1)
-        self._built = np.zeros(n_bins, dtype=np.bool_)
+        self._doff = self._doff_flat.reshape(n_bins, k_max + 1)
+        self._blocked_flat = blocked.ravel()
         self._all_built = False
         self._digest = ""
         self._n_within: dict[float, IntArray] = {}
@@ -183,28 +192,23 @@ class ScanTable:
         #: Each bin's direction in radians, wrapped to (-π, π].
         self.angles = np.where(wrapped > math.pi, wrapped - 2 * math.pi, wrapped)
 
-    def _build(self, bins: IntArray) -> None:
-        if self._all_built or self._built[bins].all():
-            return
-        rows, cols, pad = self.rows, self.cols, self._pad
-        for b in np.unique(bins[~self._built[bins]]).tolist():
-            tp = self.templates[b]
-            first = np.full((rows, cols), tp.t.size, dtype=self._first.dtype)  # no stop
-            # Descending k: the last write, the smallest k, wins.
-            for k in range(tp.t.size - 1, -1, -1):
-                r0, c0 = pad + int(tp.dr[k]), pad + int(tp.dc[k])
-                first[self._blocked[r0 : r0 + rows, c0 : c0 + cols]] = k
-            flat = first.ravel()
-            k_stop = flat.astype(np.intp)
-            stop = self._pflat_of_cell + self._doff_flat[b * (self.k_max + 1) + k_stop]
-            edge = ~self._occ_flat[stop] & (k_stop < tp.t.size)
-            self._first[:, b] = flat | np.where(edge, self._edge, 0).astype(flat.dtype)
-            self._built[b] = True
-        self._all_built = bool(self._built.all())
-
     def build_all(self) -> None:
-        """Build every bin now (benchmarks and servers that want no lazy cost later)."""
-        self._build(np.arange(self.n_bins, dtype=np.intp))
+        """Compute every entry now (to store the table, or for a server that wants no lazy
+        cost later)."""
+        if self._all_built:
+            return
+        build_first(
+            self._blocked_flat, self._occ_flat, self._pflat_of_cell, self._doff, self.length,
+            np.arange(self.n_bins, dtype=np.intp), self._edge, self._first,
+        )  # fmt: skip
+        self._all_built = True
+
+    def _codes(self, index: IntArray) -> npt.NDArray[Any]:
+        """The entries at ``index`` (``cell * n_bins + bin``), computing any not yet known."""
+        return first_stops(
+            self._first_flat, index, self.n_bins, self._blocked_flat, self._occ_flat,
+            self._pflat_of_cell, self._doff, self.length, self._edge, self._unset,
+        )  # fmt: skip
 
     def digest(self) -> str:
         """A hex digest of everything the table depends on (grid, cell size, bins, range
@@ -253,7 +257,6 @@ class ScanTable:
             return False
         self._first = first
         self._first_flat = first.reshape(-1)
-        self._built[:] = True
         self._all_built = True
         return True
 
@@ -285,8 +288,7 @@ class ScanTable:
         the first occupied cell, at the grid edge (no hit; the edge cell is not seen) or at
         their range.
         """
-        self._build(bins)
-        code = self._first_flat[index]
+        code = self._codes(index)
         k = code & (self._edge - 1)
         stopped = k < n_in
         hit = stopped & (code < self._edge)
@@ -320,8 +322,7 @@ class ScanTable:
     ) -> tuple[IntArray, FloatArray, BoolArray]:
         """:meth:`look` for rays of one range, with that range's :meth:`lut` (``row256``:
         ``bins * 256`` if the caller has it)."""
-        self._build(bins)
-        code = self._first_flat[index]
+        code = self._codes(index)
         tk = (bins * 256 if row256 is None else row256) + code
         return code, lut[0][tk], lut[1][tk]
 
@@ -344,10 +345,22 @@ class ScanTable:
         self, flat: IntArray, bins: IntArray, last: IntArray
     ) -> tuple[IntArray, IntArray, IntArray]:
         """Every cell rays saw: ``(ray, row, col)``, grouped by ray in ray order."""
-        n = np.maximum(last + 1, 0)
-        ray = np.repeat(np.arange(n.size), n)
-        start = np.cumsum(n) - n
-        # Index into the (bin, k) template tables: bin * (k_max + 1) + k, k = 0..last.
-        tk = np.arange(ray.size) + np.repeat(bins * (self.k_max + 1) - start, n)
-        f = np.repeat(flat, n)
-        return ray, f // self.cols + self.dr.ravel()[tk], f % self.cols + self.dc.ravel()[tk]
+        start, rows, cols = self.list_cells(flat, bins, last)
+        return np.repeat(np.arange(flat.size), np.diff(start)), rows, cols
+
+    def list_cells(
+        self,
+        flat: IntArray,
+        bins: IntArray,
+        last: IntArray,
+        seen: BoolArray | None = None,
+    ) -> tuple[IntArray, IntArray, IntArray]:
+        """Every cell rays saw as ``(start, row, col)``: ray ``i``'s are ``start[i]:start[i +
+        1]``; with ``seen`` (a ``rows x cols`` mask) they are also set there."""
+        mark = seen is not None
+        mask = seen if seen is not None else np.zeros((1, 1), dtype=np.bool_)
+        return ray_cells(mask, mark, flat, bins, last, self.cols, self.dr, self.dc)
+
+    def mark(self, seen: BoolArray, flat: IntArray, bins: IntArray, last: IntArray) -> None:
+        """Set ``seen[row, col]`` for every cell :meth:`cells` would list."""
+        mark_rays(seen, flat, bins, last, self.cols, self.dr, self.dc)
