@@ -1,4 +1,4 @@
-"""``fcoord world generate|info`` and ``fcoord bench world``.
+"""``fcoord world generate|info``, ``fcoord bench world`` and ``fcoord bench kernels``.
 
 ``fcoord world generate --obstacles 0.10 --bog 0.05 --seed 7 --out DIR [--size 38.4 --cell 0.1]``
 writes ``DIR/world.pgm``, ``DIR/world.bog.pgm``, ``DIR/world.yaml`` (ROS map_server) and
@@ -48,6 +48,17 @@ def register(sub: Any, bench_sub: Any) -> None:
     b.add_argument("--quick", action="store_true", help="short runs (for smoke tests)")
     b.add_argument("--seed", type=int, default=0, help="world seed")
     b.set_defaults(func=_run_bench)
+    k = bench_sub.add_parser(
+        "kernels",
+        help="the compiled kernels against an older checkout (CPU ms per call)",
+        description="Time the hot kernels (coverage goal, A*, occupancy update, scan table, "
+        "physics with and without seen cells) on this tree and, with --before, on an older "
+        "checkout, and print one JSON object: per kernel before, after and the speed-up.",
+    )
+    k.add_argument("--before", type=Path, metavar="DIR",
+                   help="a checkout of the older code (e.g. git worktree add --detach DIR main)")
+    k.add_argument("--json", action="store_true", help="print JSON (the default)")
+    k.set_defaults(func=_run_bench_kernels)
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,6 +153,22 @@ def load(path: Path, cell: float = 0.1) -> World:
 def _run_info(args: argparse.Namespace) -> int:
     p = args.path / "world.yaml" if args.path.is_dir() else args.path
     _print_info(world_info(load(args.path, args.cell), p), args.json)
+    return 0
+
+
+def _run_bench_kernels(args: argparse.Namespace) -> int:
+    from deploy import kernel_bench
+
+    here = Path(kernel_bench.__file__).resolve().parents[1]
+    if args.before is None:
+        print(json.dumps({"unit": "CPU ms per call, median", "after": kernel_bench.workloads()}))
+        return 0
+    if not (args.before / "agents" / "exploration" / "astar.py").is_file():
+        raise CliError(f"--before {args.before}: not a checkout of this project")
+    try:
+        print(json.dumps(kernel_bench.compare(args.before.resolve(), here)))
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from exc
     return 0
 
 

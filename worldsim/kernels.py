@@ -37,12 +37,29 @@ IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
 
-def _jit(**options: Any) -> Callable[[_F], _F]:
-    """``numba.njit(cache=True, **options)``, typed for mypy as keeping the signature."""
+def _jit(*signatures: Any, **options: Any) -> Callable[[_F], _F]:
+    """``numba.njit(*signatures, cache=True, **options)``, typed for mypy as keeping the
+    function's signature.  With ``signatures`` the kernel is compiled, or loaded from the
+    cache, when this module is imported (the world's set-up), never during a run."""
+    if signatures:
+        return cast(Callable[[_F], _F], numba.njit(list(signatures), cache=True, **options))
     return cast(Callable[[_F], _F], numba.njit(cache=True, **options))
 
 
-@_jit()
+_t = numba.types
+_b1 = _t.Array(_t.boolean, 1, "C")
+_b2 = _t.Array(_t.boolean, 2, "C")
+_i1 = _t.Array(_t.intp, 1, "C")
+_i2 = _t.Array(_t.intp, 2, "C")
+_u8_1, _u8_2 = _t.Array(_t.uint8, 1, "C"), _t.Array(_t.uint8, 2, "C")
+_u16_1, _u16_2 = _t.Array(_t.uint16, 1, "C"), _t.Array(_t.uint16, 2, "C")
+_int = _t.intp
+
+
+@_jit(
+    _t.void(_b1, _b1, _i1, _i2, _i1, _i1, _int, _u8_2),
+    _t.void(_b1, _b1, _i1, _i2, _i1, _i1, _int, _u16_2),
+)
 def build_first(
     blocked: BoolArray,
     occ: BoolArray,
@@ -75,7 +92,10 @@ def build_first(
             first[cell, b] = v
 
 
-@_jit()
+@_jit(
+    _u8_1(_u8_1, _i1, _int, _b1, _b1, _i1, _i2, _i1, _int, _int),
+    _u16_1(_u16_1, _i1, _int, _b1, _b1, _i1, _i2, _i1, _int, _int),
+)
 def first_stops(
     first: npt.NDArray[Any],
     index: IntArray,
@@ -111,7 +131,7 @@ def first_stops(
     return out
 
 
-@_jit()
+@_jit(_t.Tuple((_i1, _i1, _i1))(_b2, _t.boolean, _i1, _i1, _i1, _int, _i2, _i2))  # type: ignore[no-untyped-call]
 def ray_cells(
     seen: BoolArray,
     mark: bool,
@@ -154,7 +174,7 @@ def ray_cells(
     return start, rows, cs
 
 
-@_jit()
+@_jit(_t.void(_b2, _i1, _i1, _i1, _int, _i2, _i2))
 def mark_rays(
     seen: BoolArray,
     flat: IntArray,
@@ -174,14 +194,5 @@ def mark_rays(
 
 
 def warm() -> None:
-    """Compile (or load from the cache) every kernel for the world's argument types."""
-    i = np.zeros(1, dtype=np.intp)
-    d = np.zeros((1, 2), dtype=np.intp)
-    b = np.zeros(4, dtype=np.bool_)
-    for dtype in (np.uint8, np.uint16):
-        t = np.zeros((1, 1), dtype=dtype)
-        build_first(b, b, i, d, np.ones(1, np.intp), i, 128, t)
-        first_stops(t.reshape(-1), i, 1, b, b, i, d, np.ones(1, np.intp), 128, 255)
-    for mark in (True, False):
-        ray_cells(np.zeros((1, 1), np.bool_), mark, i, i, i, 1, d, d)
-    mark_rays(np.zeros((1, 1), np.bool_), i, i, i, 1, d, d)
+    """Nothing left to do: the kernels were compiled, or loaded from the cache, when this
+    module was imported (set-up calls it to say so)."""

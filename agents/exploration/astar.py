@@ -143,7 +143,9 @@ class GridPlanner:
     itself is the compiled :func:`agents.exploration.kernels.grid_search`.
     """
 
-    __slots__ = ("_closed", "_free", "_g", "_goal", "_h", "_parent", "_touched", "_w", "_wp")
+    __slots__ = (
+        "_closed", "_free", "_g", "_goal", "_h", "_parent", "_pos", "_touched", "_w", "_wp",
+    )  # fmt: skip
 
     def __init__(self, blocked: npt.ArrayLike) -> None:
         b = np.asarray(blocked, dtype=np.bool_)
@@ -162,6 +164,7 @@ class GridPlanner:
         self._parent = np.full(n, -1, dtype=np.int64)
         self._closed = np.zeros(n, dtype=np.uint8)
         self._touched = np.zeros(n, dtype=np.int64)
+        self._pos = np.full(n, -1, dtype=np.int64)
         self._goal = np.zeros(n, dtype=np.uint8)
 
     @property
@@ -274,7 +277,7 @@ class GridPlanner:
         eps = 1.0 / (4.0 * n_cells * (self._h + self._w + 4))
         cells, expanded, diag = grid_search(
             self._free, self._wp, s, target, aim[0] + 1, aim[1] + 1, eps, a_star,
-            self._g, self._parent, self._closed, self._touched,
+            self._g, self._parent, self._closed, self._touched, self._pos,
         )  # fmt: skip
         if cells.size == 0:
             return int(expanded)

@@ -46,9 +46,18 @@ from agents.exploration.grid import SQRT2
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
-def _jit(**options: Any) -> Callable[[_F], _F]:
-    """``numba.njit(cache=True, **options)``, typed for mypy as keeping the signature."""
+def _jit(*signatures: Any, **options: Any) -> Callable[[_F], _F]:
+    """``numba.njit(*signatures, cache=True, **options)``, typed for mypy as keeping the
+    function's signature.  With ``signatures`` the kernel is compiled, or loaded from the
+    cache, when this module is imported (an agent's set-up), never in its first step."""
+    if signatures:
+        return cast(Callable[[_F], _F], numba.njit(list(signatures), cache=True, **options))
     return cast(Callable[[_F], _F], numba.njit(cache=True, **options))
+
+
+_u8 = numba.types.Array(numba.types.uint8, 1, "C")
+_i64 = numba.types.Array(numba.types.int64, 1, "C")
+_f64 = numba.types.Array(numba.types.float64, 1, "C")
 
 
 _K = SQRT2 - 2.0  # octile: h = dr + dc + (sqrt2 - 2) * min(dr, dc)
@@ -63,29 +72,43 @@ def _less(hk: F64Array, hi: I64Array, a: int, b: int) -> bool:
     return bool(hk[a] < hk[b] or (hk[a] == hk[b] and hi[a] < hi[b]))
 
 
-@_jit()
-def _push(hk: F64Array, hi: I64Array, n: int, key: float, idx: int) -> int:
-    """Push ``(key, idx)`` onto the heap of ``n`` entries (room is the caller's); new size."""
-    j = n
+@_jit(inline="always")
+def _swap(hk: F64Array, hi: I64Array, pos: I64Array, a: int, b: int) -> None:
+    hk[a], hk[b] = hk[b], hk[a]
+    hi[a], hi[b] = hi[b], hi[a]
+    pos[hi[a]] = a
+    pos[hi[b]] = b
+
+
+@_jit(inline="always")
+def _offer(hk: F64Array, hi: I64Array, pos: I64Array, n: int, key: float, idx: int) -> int:
+    """Insert ``idx`` with ``key``, or lower its key if it is in the heap already (a cell's
+    key only ever falls); returns the heap's new size (room is the caller's)."""
+    j = pos[idx]
+    if j < 0:
+        j = n
+        n += 1
+        hi[j] = idx
+        pos[idx] = j
     hk[j] = key
-    hi[j] = idx
     while j > 0:
         p = (j - 1) >> 1
-        if _less(hk, hi, j, p):
-            hk[j], hk[p] = hk[p], hk[j]
-            hi[j], hi[p] = hi[p], hi[j]
-            j = p
-        else:
+        if not _less(hk, hi, j, p):
             break
-    return n + 1
+        _swap(hk, hi, pos, j, p)
+        j = p
+    return n
 
 
-@_jit()
-def _pop(hk: F64Array, hi: I64Array, n: int) -> int:
+@_jit(inline="always")
+def _pop(hk: F64Array, hi: I64Array, pos: I64Array, n: int) -> int:
     """Remove the root (read it first) of a heap of ``n >= 1`` entries; new size."""
+    pos[hi[0]] = -1
     n -= 1
-    hk[0] = hk[n]
-    hi[0] = hi[n]
+    if n > 0:
+        hk[0] = hk[n]
+        hi[0] = hi[n]
+        pos[hi[0]] = 0
     j = 0
     while True:
         a = 2 * j + 1
@@ -93,16 +116,19 @@ def _pop(hk: F64Array, hi: I64Array, n: int) -> int:
             break
         b = a + 1
         c = b if b < n and _less(hk, hi, b, a) else a
-        if _less(hk, hi, c, j):
-            hk[j], hk[c] = hk[c], hk[j]
-            hi[j], hi[c] = hi[c], hi[j]
-            j = c
-        else:
+        if not _less(hk, hi, c, j):
             break
+        _swap(hk, hi, pos, j, c)
+        j = c
     return n
 
 
-@_jit()
+@_jit(
+    numba.types.Tuple((_i64, numba.types.int64, numba.types.int64))(  # type: ignore[no-untyped-call]
+        _u8, numba.types.int64, numba.types.int64, _u8, numba.types.int64, numba.types.int64,
+        numba.types.float64, numba.types.boolean, _f64, _i64, _u8, _i64, _i64,
+    )
+)  # fmt: skip
 def grid_search(
     free: U8Array,
     wp: int,
@@ -116,15 +142,21 @@ def grid_search(
     parent: I64Array,
     closed: U8Array,
     touched: I64Array,
+    pos: I64Array,
 ) -> tuple[I64Array, int, int]:
     """A* (``astar``, octile heuristic toward padded cell ``(gr, gc)``) or Dijkstra from
     padded flat index ``s`` to the first cell popped where ``target`` is set.
 
     ``free`` is the padded grid (1 = free, a blocked one-cell border), ``wp`` its width.
-    ``g`` (all ``inf``), ``parent``, ``closed`` (all 0) and ``touched`` are scratch of the
-    grid's size, left as found.  Returns ``(path, expanded, diagonals)``: the padded indices
-    from ``s`` to the cell found (empty if none is reachable), the cells expanded, and how
-    many of the path's steps are diagonal.
+    ``g`` (all ``inf``), ``parent``, ``closed`` (all 0), ``touched`` and ``pos`` (all -1)
+    are scratch of the grid's size, left as found.  Returns ``(path, expanded,
+    diagonals)``: the padded indices from ``s`` to the cell found (empty if none is
+    reachable), the cells expanded, and how many of the path's steps are diagonal.
+
+    The open set is a binary heap of ``(key, cell)`` with each cell at most once (``pos``:
+    its slot), so a better path lowers the cell's key in place.  That pops the cells in the
+    order a heap of ``(key, cell)`` tuples with stale entries skipped does (the order of the
+    pure-Python search this replaced), with a heap as small as the open set.
     """
     off = np.array([-wp, wp, -1, 1, -wp - 1, -wp + 1, wp - 1, wp + 1], dtype=np.int64)
     orth_r = np.array([0, 0, 0, 0, -wp, -wp, wp, wp], dtype=np.int64)
@@ -155,7 +187,7 @@ def grid_search(
             gi = g[i]
             bn = -1
             bk = key
-            if n_heap + 8 > cap:  # room for this expansion's pushes
+            if n_heap + 8 > cap:  # room for this expansion's inserts
                 cap *= 2
                 hk2 = np.empty(cap, dtype=np.float64)
                 hi2 = np.empty(cap, dtype=np.int64)
@@ -175,6 +207,8 @@ def grid_search(
                         n_touched += 1
                     g[n] = ng
                     parent[n] = i
+                    if closed[n]:
+                        continue  # a float-rounding "improvement": re-opening it is moot
                     if astar:
                         # the bypass: the best child, if its key beats the current one, is
                         # the cell the heap would pop next; expand it without the heap
@@ -187,13 +221,13 @@ def grid_search(
                         nk = ng + (dr + dc + _K * (dr if dr < dc else dc)) * one_eps
                         if nk < bk:
                             if bn >= 0:
-                                n_heap = _push(hk, hi, n_heap, bk, bn)
+                                n_heap = _offer(hk, hi, pos, n_heap, bk, bn)
                             bk = nk
                             bn = n
                         else:
-                            n_heap = _push(hk, hi, n_heap, nk, n)
+                            n_heap = _offer(hk, hi, pos, n_heap, nk, n)
                     else:
-                        n_heap = _push(hk, hi, n_heap, ng, n)
+                        n_heap = _offer(hk, hi, pos, n_heap, ng, n)
             if bn >= 0:
                 key = bk
                 i = bn
@@ -202,7 +236,7 @@ def grid_search(
             break
         key = hk[0]
         i = hi[0]
-        n_heap = _pop(hk, hi, n_heap)
+        n_heap = _pop(hk, hi, pos, n_heap)
     length = 0
     diag = 0
     if found >= 0:
@@ -220,6 +254,8 @@ def grid_search(
             if d != 1 and d != -1 and d != wp and d != -wp:
                 diag += 1
         j = p
+    for m in range(n_heap):
+        pos[hi[m]] = -1
     for m in range(n_touched):
         t = touched[m]
         g[t] = inf
@@ -228,14 +264,5 @@ def grid_search(
 
 
 def warm() -> None:
-    """Compile (or load from the cache) every kernel for the planners' argument types."""
-    free = np.zeros((5, 6), dtype=np.uint8)
-    free[1:-1, 1:-1] = 1
-    n = free.size
-    flat = free.ravel()
-    target = np.zeros(n, dtype=np.uint8)
-    target[3 * 6 + 4] = 1
-    for a_star in (True, False):
-        grid_search(flat, 6, 6 + 1, target, 3, 4, 1e-6, a_star, np.full(n, np.inf),
-                    np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.uint8),
-                    np.zeros(n, dtype=np.int64))  # fmt: skip
+    """Nothing left to do: the kernels were compiled, or loaded from the cache, when this
+    module was imported (set-up calls it to say so)."""
