@@ -161,9 +161,11 @@ class GridPlanner:
         # short query on a big map costs what it explores, not the map's size.
         n = hp * wp
         self._g = np.full(n, np.inf)
-        self._parent = np.full(n, -1, dtype=np.int64)
+        # Parents are never reset: every cell on the path back from the cell found had its
+        # parent written by that search, and the chain ends at the start (parent -1).
+        self._parent = np.empty(n, dtype=np.int64)
         self._closed = np.zeros(n, dtype=np.uint8)
-        self._touched = np.zeros(n, dtype=np.int64)
+        self._touched = np.empty(n, dtype=np.int64)
         self._pos = np.full(n, -1, dtype=np.int64)
         self._goal = np.zeros(n, dtype=np.uint8)
 

@@ -67,62 +67,6 @@ I64Array = npt.NDArray[np.int64]
 F64Array = npt.NDArray[np.float64]
 
 
-@_jit(inline="always")
-def _less(hk: F64Array, hi: I64Array, a: int, b: int) -> bool:
-    return bool(hk[a] < hk[b] or (hk[a] == hk[b] and hi[a] < hi[b]))
-
-
-@_jit(inline="always")
-def _swap(hk: F64Array, hi: I64Array, pos: I64Array, a: int, b: int) -> None:
-    hk[a], hk[b] = hk[b], hk[a]
-    hi[a], hi[b] = hi[b], hi[a]
-    pos[hi[a]] = a
-    pos[hi[b]] = b
-
-
-@_jit(inline="always")
-def _offer(hk: F64Array, hi: I64Array, pos: I64Array, n: int, key: float, idx: int) -> int:
-    """Insert ``idx`` with ``key``, or lower its key if it is in the heap already (a cell's
-    key only ever falls); returns the heap's new size (room is the caller's)."""
-    j = pos[idx]
-    if j < 0:
-        j = n
-        n += 1
-        hi[j] = idx
-        pos[idx] = j
-    hk[j] = key
-    while j > 0:
-        p = (j - 1) >> 1
-        if not _less(hk, hi, j, p):
-            break
-        _swap(hk, hi, pos, j, p)
-        j = p
-    return n
-
-
-@_jit(inline="always")
-def _pop(hk: F64Array, hi: I64Array, pos: I64Array, n: int) -> int:
-    """Remove the root (read it first) of a heap of ``n >= 1`` entries; new size."""
-    pos[hi[0]] = -1
-    n -= 1
-    if n > 0:
-        hk[0] = hk[n]
-        hi[0] = hi[n]
-        pos[hi[0]] = 0
-    j = 0
-    while True:
-        a = 2 * j + 1
-        if a >= n:
-            break
-        b = a + 1
-        c = b if b < n and _less(hk, hi, b, a) else a
-        if not _less(hk, hi, c, j):
-            break
-        _swap(hk, hi, pos, j, c)
-        j = c
-    return n
-
-
 @_jit(
     numba.types.Tuple((_i64, numba.types.int64, numba.types.int64))(  # type: ignore[no-untyped-call]
         _u8, numba.types.int64, numba.types.int64, _u8, numba.types.int64, numba.types.int64,
@@ -149,22 +93,25 @@ def grid_search(
 
     ``free`` is the padded grid (1 = free, a blocked one-cell border), ``wp`` its width.
     ``g`` (all ``inf``), ``parent``, ``closed`` (all 0), ``touched`` and ``pos`` (all -1)
-    are scratch of the grid's size, left as found.  Returns ``(path, expanded,
+    are scratch of the grid's size, left as found (``parent`` and ``touched`` need no
+    initial values).  Returns ``(path, expanded,
     diagonals)``: the padded indices from ``s`` to the cell found (empty if none is
     reachable), the cells expanded, and how many of the path's steps are diagonal.
 
     The open set is a binary heap of ``(key, cell)`` with each cell at most once (``pos``:
     its slot), so a better path lowers the cell's key in place.  That pops the cells in the
     order a heap of ``(key, cell)`` tuples with stale entries skipped does (the order of the
-    pure-Python search this replaced), with a heap as small as the open set.
+    pure-Python search this replaced), with a heap as small as the open set.  The heap's
+    offer and pop are written out in the loop: as separate functions (even inlined by
+    numba) the search ran three times slower.
     """
     off = np.array([-wp, wp, -1, 1, -wp - 1, -wp + 1, wp - 1, wp + 1], dtype=np.int64)
     orth_r = np.array([0, 0, 0, 0, -wp, -wp, wp, wp], dtype=np.int64)
     orth_c = np.array([0, 0, 0, 0, -1, 1, -1, 1], dtype=np.int64)
     cost = np.array([1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2])
-    cap = 1024
-    hk = np.empty(cap, dtype=np.float64)
-    hi = np.empty(cap, dtype=np.int64)
+    # Each cell is in the heap at most once: room for all of them, allocated (not filled).
+    hk = np.empty(free.size, dtype=np.float64)
+    hi = np.empty(free.size, dtype=np.int64)
     n_heap = 0
     n_touched = 0
     one_eps = 1.0 + eps
@@ -187,13 +134,6 @@ def grid_search(
             gi = g[i]
             bn = -1
             bk = key
-            if n_heap + 8 > cap:  # room for this expansion's inserts
-                cap *= 2
-                hk2 = np.empty(cap, dtype=np.float64)
-                hi2 = np.empty(cap, dtype=np.int64)
-                hk2[:n_heap] = hk[:n_heap]
-                hi2[:n_heap] = hi[:n_heap]
-                hk, hi = hk2, hi2
             for k in range(8):
                 n = i + off[k]
                 if not free[n]:
@@ -209,6 +149,8 @@ def grid_search(
                     parent[n] = i
                     if closed[n]:
                         continue  # a float-rounding "improvement": re-opening it is moot
+                    pk = ng  # what goes into the heap: Dijkstra's key g
+                    pn = n
                     if astar:
                         # the bypass: the best child, if its key beats the current one, is
                         # the cell the heap would pop next; expand it without the heap
@@ -220,23 +162,66 @@ def grid_search(
                             dc = -dc
                         nk = ng + (dr + dc + _K * (dr if dr < dc else dc)) * one_eps
                         if nk < bk:
-                            if bn >= 0:
-                                n_heap = _offer(hk, hi, pos, n_heap, bk, bn)
+                            if bn < 0:
+                                bk = nk
+                                bn = n
+                                continue
+                            pk = bk  # the child it beats goes into the heap instead
+                            pn = bn
                             bk = nk
                             bn = n
                         else:
-                            n_heap = _offer(hk, hi, pos, n_heap, nk, n)
-                    else:
-                        n_heap = _offer(hk, hi, pos, n_heap, ng, n)
+                            pk = nk
+                    # Offer (pk, pn): insert it, or lower its key in place; then sift up.
+                    j = pos[pn]
+                    if j < 0:
+                        j = n_heap
+                        n_heap += 1
+                        hi[j] = pn
+                        pos[pn] = j
+                    hk[j] = pk
+                    while j > 0:
+                        q = (j - 1) >> 1
+                        if hk[j] < hk[q] or (hk[j] == hk[q] and hi[j] < hi[q]):
+                            hk[j], hk[q] = hk[q], hk[j]
+                            hi[j], hi[q] = hi[q], hi[j]
+                            pos[hi[j]] = j
+                            pos[hi[q]] = q
+                            j = q
+                        else:
+                            break
             if bn >= 0:
                 key = bk
                 i = bn
                 continue
         if n_heap == 0:
             break
+        # Pop the root (key, i); the last entry moves to the root and sifts down.
         key = hk[0]
         i = hi[0]
-        n_heap = _pop(hk, hi, pos, n_heap)
+        pos[i] = -1
+        n_heap -= 1
+        if n_heap > 0:
+            hk[0] = hk[n_heap]
+            hi[0] = hi[n_heap]
+            pos[hi[0]] = 0
+        j = 0
+        while True:
+            a = 2 * j + 1
+            if a >= n_heap:
+                break
+            b = a + 1
+            c = a
+            if b < n_heap and (hk[b] < hk[a] or (hk[b] == hk[a] and hi[b] < hi[a])):
+                c = b
+            if hk[c] < hk[j] or (hk[c] == hk[j] and hi[c] < hi[j]):
+                hk[j], hk[c] = hk[c], hk[j]
+                hi[j], hi[c] = hi[c], hi[j]
+                pos[hi[j]] = j
+                pos[hi[c]] = c
+                j = c
+            else:
+                break
     length = 0
     diag = 0
     if found >= 0:
