@@ -53,7 +53,7 @@ from protocol.runtime.session import Runtime
 from worldsim.pacing import Pacer, Speed
 from worldsim.placement import park
 from worldsim.robots import FollowPath as SimFollow
-from worldsim.robots import RobotSpec, Stop
+from worldsim.robots import RobotSpec, ScanBatch, Stop
 from worldsim.schedule import Scheduler, WatchMasks
 from worldsim.sim import Sim
 from worldsim.world import World
@@ -476,25 +476,7 @@ class SteppedWorld:
         res = self.sim.advance_until(
             t, until_event=until_event, scan_period=self.scan_period, scanners=scanners
         )
-        cols = self.world.cols
-        fired: set[str] = set()
-        for scan in res.scans:
-            buf = self._obs.get(scan.robot)
-            if buf is None:
-                continue
-            buf.scans += 1
-            sr, sc = scan.cells_seen
-            hr, hc = scan.cells_hit
-            seen = sr.astype(np.int64) * cols + sc
-            hit = hr.astype(np.int64) * cols + hc
-            if sr.size:
-                buf.free.append(seen)
-            if hr.size:
-                buf.hit.append(hit)
-            w = self._watch.get(scan.robot)
-            if w is not None and w.fires(scan.pose.x, scan.pose.y, seen, hit):
-                w.clear()
-                fired.add(scan.robot)
+        fired = self._take_scans(res.scans)
         for name in sorted(fired):
             self.watch_wakes += 1
             self.sched.body_event(name)
@@ -508,6 +490,58 @@ class SteppedWorld:
                 buf.blocked = True
             self.sched.body_event(ev.robot)
         return len(res.events) + len(fired)
+
+    def _take_scans(self, batch: ScanBatch) -> set[str]:
+        """File a batch's seen and hit cells under each scanning body (flat cells, one array
+        per body and batch, not per scan) and check the bodies' watches; the bodies whose
+        watch fired (each watch is cleared when it fires)."""
+        fired: set[str] = set()
+        n = len(batch)
+        if n == 0:
+            return fired
+        cols = self.world.cols
+        seen_start, seen_rows, seen_cols = batch.seen_start, batch.seen_rows, batch.seen_cols
+        hit_rows, hit_cols = batch.hit_rows, batch.hit_cols
+        seen_flat = seen_rows.astype(np.int64) * cols + seen_cols
+        hit_ray = np.flatnonzero(batch.hit)  # rays that ended on an obstacle
+        hit_flat = hit_rows[hit_ray].astype(np.int64) * cols + hit_cols[hit_ray]
+        scan_of_seen = np.repeat(np.arange(n), np.diff(seen_start))
+        scan_of_hit = np.searchsorted(batch.ray_start, hit_ray, side="right") - 1
+        robots = np.array(batch.robots)
+        for name in dict.fromkeys(batch.robots):  # first-seen order
+            buf = self._obs.get(name)
+            if buf is None:
+                continue
+            mine = robots == name
+            buf.scans += int(np.count_nonzero(mine))
+            seen = seen_flat[mine[scan_of_seen]]
+            hit = hit_flat[mine[scan_of_hit]]
+            if seen.size:
+                buf.free.append(seen)
+            if hit.size:
+                buf.hit.append(hit)
+            w = self._watch.get(name)
+            if w is not None and w.on and self._fires(w, batch, mine, seen, hit):
+                w.clear()
+                fired.add(name)
+        return fired
+
+    @staticmethod
+    def _fires(
+        w: WatchMasks,
+        batch: ScanBatch,
+        mine: npt.NDArray[np.bool_],
+        seen: npt.NDArray[np.int64],
+        hit: npt.NDArray[np.int64],
+    ) -> bool:
+        """Would any of this body's scans of ``batch`` fire ``w``: its cells (all the
+        scans' at once) or one of its poses (the watch's box)."""
+        none = np.zeros(0, np.int64)
+        xs, ys = batch.x[mine].tolist(), batch.y[mine].tolist()
+        for k, (x, y) in enumerate(zip(xs, ys, strict=True)):
+            if w.fires(x, y, seen if k == 0 else none, hit if k == 0 else none):
+                return True
+        return False
 
     def _refuse(self, robot: str, what: str, reason: str) -> None:
         """Count a refused command and tell its sender why."""
