@@ -1,6 +1,8 @@
-"""Compiled kernels for the robots' grid searches (numba, ``njit(cache=True)``).
+"""Compiled kernels for the robots' grid searches and map updates (numba).
 
-One implementation per kernel: :class:`~agents.exploration.astar.GridPlanner` calls
+:func:`apply_scan` is :meth:`OccupancyMap.update_scan
+<agents.exploration.occupancy.OccupancyMap.update_scan>`'s work.  For the searches, one
+implementation per kernel: :class:`~agents.exploration.astar.GridPlanner` calls
 :func:`grid_search` for A* (``plan``, ``plan_to_region``) and for Dijkstra (``nearest``, so
 also the explorer's coverage goal).  The search is the one the module
 :mod:`agents.exploration.astar` describes, step for step: the same moves in the same order
@@ -58,6 +60,9 @@ def _jit(*signatures: Any, **options: Any) -> Callable[[_F], _F]:
 _u8 = numba.types.Array(numba.types.uint8, 1, "C")
 _i64 = numba.types.Array(numba.types.int64, 1, "C")
 _f64 = numba.types.Array(numba.types.float64, 1, "C")
+_b1 = numba.types.Array(numba.types.boolean, 1, "C")
+_i16 = numba.types.Array(numba.types.int16, 1, "C")
+_i32 = numba.types.Array(numba.types.int32, 1, "C")
 
 
 _K = SQRT2 - 2.0  # octile: h = dr + dc + (sqrt2 - 2) * min(dr, dc)
@@ -246,6 +251,57 @@ def grid_search(
         g[t] = inf
         closed[t] = 0
     return path, expanded, diag
+
+
+@_jit(
+    numba.types.int64(
+        _i16, _b1, _i32, _b1, _u8, _i64, _i64, numba.types.int64, numba.types.int64,
+        numba.types.int64,
+    )
+)  # fmt: skip
+def apply_scan(
+    logodds: npt.NDArray[np.int16],
+    observed: npt.NDArray[np.bool_],
+    pending: npt.NDArray[np.int32],
+    pending_mask: npt.NDArray[np.bool_],
+    scratch: U8Array,
+    free: I64Array,
+    hit: I64Array,
+    free_step: int,
+    hit_step: int,
+    clamp: int,
+) -> int:
+    """One line scan into an occupancy map's flat arrays: every distinct ``hit`` cell gets
+    ``+hit_step``, every distinct ``free`` cell that is not also hit ``-free_step`` (log-odds
+    clamped to ``±clamp``; both marked observed and added to the pending patch).  Returns
+    the number of distinct cells updated.  ``scratch`` (all 0, the map's size) is left as
+    found: it marks the cells done, so duplicates cost one look-up and no sort."""
+    n = 0
+    for k in range(hit.size + free.size):
+        if k < hit.size:
+            c = hit[k]
+            d = hit_step
+        else:
+            c = free[k - hit.size]
+            d = -free_step
+        if scratch[c]:
+            continue
+        scratch[c] = 1
+        n += 1
+        v = logodds[c] + d
+        if v > clamp:
+            v = clamp
+        elif v < -clamp:
+            v = -clamp
+        logodds[c] = v
+        observed[c] = True
+        pending[c] += d
+        pending_mask[c] = True
+    for k in range(hit.size):
+        scratch[hit[k]] = 0
+    for k in range(free.size):
+        scratch[free[k]] = 0
+    return n
 
 
 def warm() -> None:

@@ -41,6 +41,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 from agents.exploration.grid import Cell
+from agents.exploration.kernels import apply_scan
 
 
 class CellState(IntEnum):
@@ -109,6 +110,7 @@ class OccupancyMap:
         "_pending",
         "_pending_mask",
         "_revision",
+        "_scratch",
         "_seq",
         "cell_size_m",
         "shape",
@@ -146,6 +148,7 @@ class OccupancyMap:
         self._pending = np.zeros(self.shape, dtype=np.int32)
         self._pending_mask = np.zeros(self.shape, dtype=np.bool_)
         self._has_pending = False  # an explorer takes a patch every step, most of them empty
+        self._scratch = np.zeros(rows * cols, dtype=np.uint8)  # apply_scan's, left all 0
         self._seq = 0
         self._revision = 0
         self._merged: dict[str, set[int]] = {}
@@ -171,22 +174,18 @@ class OccupancyMap:
         """
         free = self._flat(free_rows, free_cols, "free")
         hit = self._flat(hit_rows, hit_cols, "hit")
-        free = np.setdiff1d(free, hit, assume_unique=True)
-        delta = np.concatenate(
-            [
-                np.full(free.size, -self._free_step, dtype=np.int32),
-                np.full(hit.size, self._hit_step, dtype=np.int32),
-            ]
-        )
-        idx = np.concatenate([free, hit])
-        self._apply(idx, delta)
-        flat_pending = self._pending.reshape(-1)
-        flat_pending[idx] += delta
-        self._pending_mask.reshape(-1)[idx] = True
-        self._has_pending = self._has_pending or bool(idx.size)
-        return int(idx.size)
+        n = apply_scan(
+            self._logodds.reshape(-1), self._observed.reshape(-1), self._pending.reshape(-1),
+            self._pending_mask.reshape(-1), self._scratch, free, hit, self._free_step,
+            self._hit_step, self._clamp,
+        )  # fmt: skip
+        if n:
+            self._revision += 1
+            self._has_pending = True
+        return int(n)
 
     def _flat(self, rows: npt.ArrayLike, cols: npt.ArrayLike, name: str) -> npt.NDArray[np.int64]:
+        """Flat indices (duplicates kept) of cells given as rows and columns, checked."""
         r = np.asarray(rows, dtype=np.int64).reshape(-1)
         c = np.asarray(cols, dtype=np.int64).reshape(-1)
         if r.shape != c.shape:
@@ -194,7 +193,8 @@ class OccupancyMap:
         h, w = self.shape
         if r.size and (r.min() < 0 or r.max() >= h or c.min() < 0 or c.max() >= w):
             raise ValueError(f"{name} cells lie outside the {h}x{w} grid")
-        return np.unique(r * w + c)
+        out: npt.NDArray[np.int64] = r * w + c
+        return out
 
     def _apply(self, idx: npt.NDArray[np.int64], delta: npt.NDArray[np.int32]) -> None:
         flat = self._logodds.reshape(-1)
@@ -344,10 +344,11 @@ def connected_to(
     sd = np.asarray(seeds, dtype=np.bool_) & p
     if not sd.any():
         return np.zeros(p.shape, dtype=np.bool_)
-    labels, _ = ndimage.label(p, structure=_FOUR)
-    keep = np.unique(labels[sd])
-    keep = keep[keep > 0]
-    return np.asarray(np.isin(labels, keep) & p, dtype=np.bool_)
+    labels, n = ndimage.label(p, structure=_FOUR)
+    keep = np.zeros(n + 1, dtype=np.bool_)  # per label: does it hold a seed?
+    keep[labels[sd]] = True
+    keep[0] = False  # the background (not passable)
+    return np.asarray(keep[labels], dtype=np.bool_)
 
 
 _FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=np.bool_)
