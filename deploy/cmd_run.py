@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import shutil
 import sys
 import tempfile
@@ -293,6 +294,24 @@ def cmd_scenario_check(args: argparse.Namespace) -> int:
     return 0
 
 
+_STEPPED = re.compile(
+    r"(\S+): stepped (\d+) releases: ([0-9.]+) s wall in the brain, ([0-9.]+) s tick to done, "
+    r"([0-9.]+) s waiting for mail"
+)
+
+
+def _agent_walls(logs: Path) -> dict[str, tuple[int, float, float, float]]:
+    """Per agent, ``(releases, brain wall s, tick-to-done wall s, mail-wait wall s)`` from
+    the line each agent's stepper logs as it stops (agents hosted as processes log to
+    ``logs/``)."""
+    out: dict[str, tuple[int, float, float, float]] = {}
+    for path in sorted(logs.glob("*.log")) if logs.is_dir() else []:
+        for m in _STEPPED.finditer(path.read_text(encoding="utf-8", errors="replace")):
+            out[m.group(1)] = (int(m.group(2)), float(m.group(3)), float(m.group(4)),
+                               float(m.group(5)))  # fmt: skip
+    return out
+
+
 def cmd_bench_team(args: argparse.Namespace) -> int:
     _check_timeout(args.timeout)
     scenario = default_scenario().model_copy(update={"failures": ()})
@@ -306,6 +325,7 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     except RunError as exc:  # its message may name a log in the run directory: keep it
         raise CliError(f"{exc} (run directory kept: {tmp})") from exc
     truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
+    agents = _agent_walls(tmp / "logs")
     shutil.rmtree(tmp, ignore_errors=True)
     print(
         json.dumps(
@@ -323,6 +343,15 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 "watch_wakes": truth["watch_wakes"],
                 "wall_release_s": truth["wall_release_s"],
                 "wall_physics_s": truth["wall_physics_s"],
+                # the robots' own account (summed over agents, which step in parallel): wall
+                # seconds in their brains' steps, and from a release's tick to its Done
+                # published (the brain plus mail, thread hop, codec and publishing), and of
+                # that the wait for the mails the tick counts
+                "agents_brain_wall_s": round(sum(a[1] for a in agents.values()), 3),
+                "agents_release_wall_s": round(sum(a[2] for a in agents.values()), 3),
+                "agents_mail_wait_s": round(sum(a[3] for a in agents.values()), 3),
+                "agents": {n: {"releases": a[0], "brain_wall_s": a[1], "release_wall_s": a[2],
+                               "mail_wait_s": a[3]} for n, a in sorted(agents.items())},
                 "explored_fraction": r["explored_fraction"],
                 "timed_out": r["timed_out"],
                 "goal": 1000,

@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import random
+import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
@@ -70,6 +71,10 @@ class Stepper:
     recovered: int = 0  # mails that came by a resend request
     dropped: int = 0  # mails the drop hook lost
     duplicates: int = 0  # mails heard again (republished answers, replays): dropped
+    releases: int = 0  # releases stepped
+    brain_wall: float = 0.0  # wall seconds inside brain.step
+    release_wall: float = 0.0  # wall seconds from a release's tick to its Done published
+    mail_wall: float = 0.0  # ... of which waiting for the mails the tick counts
     book: StepBook | None = None
     _outbox: dict[str, dict[int, Mail]] = field(default_factory=dict)
     _rt: Runtime | None = None
@@ -97,14 +102,23 @@ class Stepper:
                     self._ticks.put_nowait(tick)
             except TimeoutError:
                 continue
-        while True:
-            tick = await self._ticks.get()
-            verdict = book.on_tick(tick)
-            if verdict is TickVerdict.REPEAT:
-                self._publish(rt)  # our answer was lost: the same mails and Done again
-                self.resent += 1
-            elif verdict is TickVerdict.RELEASE:
-                await self._release(rt, book, tick)
+        try:
+            while True:
+                tick = await self._ticks.get()
+                verdict = book.on_tick(tick)
+                if verdict is TickVerdict.REPEAT:
+                    self._publish(rt)  # our answer was lost: the same mails and Done again
+                    self.resent += 1
+                elif verdict is TickVerdict.RELEASE:
+                    await self._release(rt, book, tick)
+        finally:
+            # One line per agent, for benchmarks to split a release's wall time into the
+            # brain's step and the rest (mail, thread hop, codec, publishing).
+            log.info(
+                "%s: stepped %d releases: %.3f s wall in the brain, %.3f s tick to done, "
+                "%.3f s waiting for mail",
+                rt.name, self.releases, self.brain_wall, self.release_wall, self.mail_wall,
+            )  # fmt: skip
 
     def _on_tick(self, key: str, message: Message) -> None:
         if isinstance(message, Tick):
@@ -188,15 +202,17 @@ class Stepper:
             log.info("%s: step %d: asked %s again for %s", rt.name, book.step, sender, seqs)
 
     async def _release(self, rt: Runtime, book: StepBook, tick: Tick) -> None:
+        t_tick = time.perf_counter()
         rt.sim_time = tick.sim_time
         mails = await self._collect(rt, book, tick.expect)
+        self.mail_wall += time.perf_counter() - t_tick
         failed, readmitted = self.health() if self.health else (frozenset(), frozenset())
         inp = book.input(tick, mails, failed, readmitted)
         # Awaited either way (see in_thread), so the order of steps is unchanged.
         if self.in_thread:
-            out = await asyncio.to_thread(self.brain.step, inp)
+            out = await asyncio.to_thread(self._timed_step, inp)
         else:
-            out = self.brain.step(inp)
+            out = self._timed_step(inp)
         if self.on_output is not None:
             self.on_output(inp, out)
         if self.before_publish is not None and not await self.before_publish(inp, out):
@@ -204,6 +220,14 @@ class Stepper:
         book.term = self.term
         book.answer(tick, out)
         self._publish(rt)
+        self.releases += 1
+        self.release_wall += time.perf_counter() - t_tick
+
+    def _timed_step(self, inp: StepInput) -> StepOutput:
+        t0 = time.perf_counter()
+        out = self.brain.step(inp)
+        self.brain_wall += time.perf_counter() - t0
+        return out
 
     def _publish(self, rt: Runtime) -> None:
         """Publish the last answer's mails and Done (receivers drop duplicate mails)."""
