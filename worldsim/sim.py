@@ -471,11 +471,11 @@ class Sim:
             self._clear.warm(b.radius, self._ds)
 
     def prepare_scans(self, cache: Path | None = None) -> float:
-        """Build the grid model's table for every direction and the bodies' sensor ranges
-        now, rather than bin by bin during the first scans; returns the table's range in
-        metres (0 with the exact model, which needs no table).  With ``cache`` (a
-        directory), a table built before for the same world and range is loaded from
-        there, and one built now is stored there."""
+        """Make the grid model's table for the bodies' sensor ranges now (its entries are
+        computed on their first look-up, see :mod:`worldsim.scantable`); returns the
+        table's range in metres (0 with the exact model, which needs no table).  With
+        ``cache`` (a directory), a whole table built before for the same world and range is
+        loaded from there, or the whole table is built now and stored there."""
         return self._scanner.prepare(self._reach(), cache)
 
     def _reach(self) -> float:
