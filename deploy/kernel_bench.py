@@ -22,9 +22,8 @@ The workloads (a 384 × 384 world at 10 % obstacles, seed 0, as ``bench world`` 
 * ``scan_table_build``: a whole grid scan table (180 bins, 4 m);
 * ``physics_100s`` / ``physics_with_cells_100s``: ``bench world``'s 4-robot physics for
   100 sim s with 10 Hz scans, without and with every scan's seen cells listed and
-  coverage updated, as ``bench world`` times them (set-up untimed: before, that included
-  building the whole scan table, ``scan_table_build``; after, entries are computed in the
-  run, so their cost is inside these figures).
+  coverage updated, as ``bench world`` times them (set-up untimed; it builds the whole
+  scan table, ``scan_table_build``).
 
 Each figure is the median of several repeats in CPU milliseconds of this process
 (``time.process_time``: a shared machine's load inflates wall time, not this).

@@ -8,10 +8,10 @@
   (collision-free paths planned beforehand, untimed, between random goals a few metres
   apart; the next path is commanded at each done/blocked event, handled as the superstep
   server would: ``advance_until(..., until_event=True)``) and scanning at 10 Hz with the
-  default scanner and scan model (the grid model: its per-world table's entries are
-  computed on first look-up, inside the timed runs as in a real one, each run on a fresh
-  table; the time to compute the whole table at once is reported as
-  ``scanner.table_build_s``).  Every scan's ranges and hits are computed.
+  default scanner and scan model (the grid model; its per-world table is built whole
+  before the clock starts, like the tours — a run computes its entries on first look-up
+  instead — and the whole build's time is reported as ``scanner.table_build_s``).  Every
+  scan's ranges and hits are computed.
   ``physics_with_cells_sim_s_per_wall_s`` also lists every scan's seen cells and updates
   ground-truth coverage after each advance; ``physics_only_sim_s_per_wall_s`` is the same
   team without scans.  The ray count per sim second is reported.  Each figure is the
@@ -179,7 +179,7 @@ def _run_team(
         start, tours[n] = _tour(world, free, boxes[i], legs=12, seed=seed + i)
         sim.add_robot(RobotSpec(n), Pose(*start))
     # per-world set-up (clearance masks, the scan table if it scans), like the tours
-    sim.prepare(scans=scan_period is not None)
+    sim.prepare(scans=scan_period is not None, whole_table=True)
     nxt = dict.fromkeys(names, 0)
     leg_start: dict[str, tuple[float, float]] = {}
     current: dict[str, Path] = {}

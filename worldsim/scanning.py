@@ -154,9 +154,10 @@ class Scanner(ABC):
         """Cells seen by any scan since :meth:`reset` (the live mask, not a copy)."""
         return self._seen
 
-    def prepare(self, reach_m: float, cache: Path | None = None) -> float:
+    def prepare(self, reach_m: float, cache: Path | None = None, *, whole: bool = False) -> float:
         """Per-world set-up now rather than during the first scans, for sensor ranges up to
-        ``reach_m``; returns the range in metres it prepared for (0: nothing to prepare)."""
+        ``reach_m`` (``whole``: all of it now, none left for the first scans); returns the
+        range in metres it prepared for (0: nothing to prepare)."""
         return 0.0
 
     def offsets(self, spec: RobotSpec) -> FloatArray:
@@ -299,14 +300,17 @@ class GridScanner(Scanner):
         ] = {}
         self._batches = 0
 
-    def prepare(self, reach_m: float, cache: Path | None = None) -> float:
+    def prepare(self, reach_m: float, cache: Path | None = None, *, whole: bool = False) -> float:
         """Make the table for ranges up to ``reach_m`` (its entries are computed on their
-        first look-up); with ``cache`` (a directory), load a whole one built before for the
-        same world and range from there, or build the whole table and store it there.
-        Returns the table's range in metres."""
+        first look-up; ``whole``: all of them now); with ``cache`` (a directory), load a
+        whole one built before for the same world and range from there, or build the whole
+        table and store it there.  Returns the table's range in metres."""
         t = self.table(reach_m, reach_m)
-        if cache is not None and not t.load(cache):
-            t.save(cache)
+        if cache is not None:
+            if not t.load(cache):
+                t.save(cache)
+        elif whole:
+            t.build_all()
         return t.range_m
 
     def table(self, need_m: float, reach_m: float) -> ScanTable:

@@ -461,22 +461,25 @@ class Sim:
         batch = self._scanner.scan(shots, self.rng, self._reach())
         return batch[0]
 
-    def prepare(self, *, scans: bool = True, cache: Path | None = None) -> None:
+    def prepare(
+        self, *, scans: bool = True, cache: Path | None = None, whole_table: bool = False
+    ) -> None:
         """Per-world set-up now rather than during the first commands and scans: each
         body's clearance mask for path samples and (``scans``) the grid scan table
-        (:meth:`prepare_scans`, with its ``cache``)."""
+        (:meth:`prepare_scans`, with its ``cache`` and ``whole_table``)."""
         if scans:
-            self.prepare_scans(cache)
+            self.prepare_scans(cache, whole=whole_table)
         for b in self._bodies.values():
             self._clear.warm(b.radius, self._ds)
 
-    def prepare_scans(self, cache: Path | None = None) -> float:
+    def prepare_scans(self, cache: Path | None = None, *, whole: bool = False) -> float:
         """Make the grid model's table for the bodies' sensor ranges now (its entries are
         computed on their first look-up, see :mod:`worldsim.scantable`); returns the
         table's range in metres (0 with the exact model, which needs no table).  With
         ``cache`` (a directory), a whole table built before for the same world and range is
-        loaded from there, or the whole table is built now and stored there."""
-        return self._scanner.prepare(self._reach(), cache)
+        loaded from there, or the whole table is built now and stored there; ``whole``
+        builds the whole table now without a cache."""
+        return self._scanner.prepare(self._reach(), cache, whole=whole)
 
     def _reach(self) -> float:
         """The longest sensor range of any body (0 with none): what scans must reach."""
