@@ -33,6 +33,12 @@ from protocol.runtime.session import Runtime
 from protocol.superstep import StepBook, TickVerdict
 
 OUTBOX_LIMIT = 4096  # mails kept per recipient for resending (the oldest go first)
+#: What a stepper logs as it stops (name, releases, then wall seconds: in the brain, tick to
+#: done, waiting for mail), for benchmarks to split a release's time (``bench team``).
+STEP_SUMMARY = (
+    "%s: stepped %d releases: %.3f s wall in the brain, %.3f s tick to done, "
+    "%.3f s waiting for mail"
+)
 
 
 def mail_dropper(share: float, rng: random.Random) -> Callable[[Mail], bool] | None:
@@ -114,11 +120,8 @@ class Stepper:
         finally:
             # One line per agent, for benchmarks to split a release's wall time into the
             # brain's step and the rest (mail, thread hop, codec, publishing).
-            log.info(
-                "%s: stepped %d releases: %.3f s wall in the brain, %.3f s tick to done, "
-                "%.3f s waiting for mail",
-                rt.name, self.releases, self.brain_wall, self.release_wall, self.mail_wall,
-            )  # fmt: skip
+            log.info(STEP_SUMMARY, rt.name, self.releases, self.brain_wall, self.release_wall,
+                     self.mail_wall)  # fmt: skip
 
     def _on_tick(self, key: str, message: Message) -> None:
         if isinstance(message, Tick):

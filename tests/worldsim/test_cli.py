@@ -80,3 +80,18 @@ def test_a_timeout_that_is_not_positive_is_refused_before_anything_starts(
 ) -> None:
     assert main(args) == 2
     assert "--timeout must be > 0 sim seconds" in capsys.readouterr().err
+
+
+def test_bench_team_reads_the_steppers_summaries(tmp_path: Path) -> None:
+    from deploy.cmd_run import _agent_walls
+    from protocol.runtime.stepping import STEP_SUMMARY
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "d1.log").write_text(
+        "2026-12-15 INFO fcoord.stepping: " + STEP_SUMMARY % ("d1", 278, 1.3654, 2.6221, 0.01)
+        + "\nother line\n",
+        encoding="utf-8",
+    )
+    assert _agent_walls(logs) == {"d1": (278, 1.365, 2.622, 0.01)}
+    assert _agent_walls(tmp_path / "none") == {}
