@@ -1,0 +1,309 @@
+"""Compiled kernels for the robots' grid searches and map updates (numba).
+
+:func:`apply_scan` is :meth:`OccupancyMap.update_scan
+<agents.exploration.occupancy.OccupancyMap.update_scan>`'s work.  For the searches, one
+implementation per kernel: :class:`~agents.exploration.astar.GridPlanner` calls
+:func:`grid_search` for A* (``plan``, ``plan_to_region``) and for Dijkstra (``nearest``, so
+also the explorer's coverage goal).  The search is the one the module
+:mod:`agents.exploration.astar` describes, step for step: the same moves in the same order
+(:data:`~agents.exploration.grid.MOVES_8`, a diagonal only when both orthogonal cells are
+free), the same float sums for ``g``, the same heap key (``f + eps * h`` for A*, ``g`` for
+Dijkstra), ties on the key broken by the smaller padded cell index (what a heap of
+``(key, index)`` tuples does), and the same heap bypass in A*.  So it returns the very paths
+the pure-Python search returned; ``tests/exploration`` checks them against hand-worked cases,
+an independent Dijkstra and the MovingAI optima.
+
+The compile cache
+    numba compiles a kernel on its first call (about a second) and, with ``cache=True``,
+    stores the machine code for the next process.  The cache goes in
+    ``NUMBA_CACHE_DIR``; unless the environment names one, this module sets it (before
+    importing numba) to ``numba-cache/`` inside the Python environment running it
+    (``sys.prefix``: the project's ``.venv``), which set-up owns and can write, so every
+    agent process of a run loads the same compiled code instead of compiling its own.
+    ``scripts/setup-venv`` fills it once: :func:`warm` (and :func:`worldsim.kernels.warm`)
+    calls every kernel with the argument types the planners use (set-up prints how long
+    it took).  :mod:`worldsim.kernels` chooses the same directory the same way.
+
+Pure: numpy and numba only; no clock.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar, cast
+
+import numpy as np
+import numpy.typing as npt
+
+if "NUMBA_CACHE_DIR" not in os.environ and os.access(sys.prefix, os.W_OK):
+    os.environ["NUMBA_CACHE_DIR"] = str(Path(sys.prefix) / "numba-cache")
+
+import numba  # after the cache directory is chosen
+
+from agents.exploration.grid import SQRT2
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _jit(*signatures: Any, **options: Any) -> Callable[[_F], _F]:
+    """``numba.njit(*signatures, cache=True, **options)``, typed for mypy as keeping the
+    function's signature.  With ``signatures`` the kernel is compiled, or loaded from the
+    cache, when this module is imported (an agent's set-up), never in its first step."""
+    if signatures:
+        return cast(Callable[[_F], _F], numba.njit(list(signatures), cache=True, **options))
+    return cast(Callable[[_F], _F], numba.njit(cache=True, **options))
+
+
+_u8 = numba.types.Array(numba.types.uint8, 1, "C")
+_i64 = numba.types.Array(numba.types.int64, 1, "C")
+_f64 = numba.types.Array(numba.types.float64, 1, "C")
+_b1 = numba.types.Array(numba.types.boolean, 1, "C")
+_i16 = numba.types.Array(numba.types.int16, 1, "C")
+_i32 = numba.types.Array(numba.types.int32, 1, "C")
+
+
+_K = SQRT2 - 2.0  # octile: h = dr + dc + (sqrt2 - 2) * min(dr, dc)
+
+U8Array = npt.NDArray[np.uint8]
+I64Array = npt.NDArray[np.int64]
+F64Array = npt.NDArray[np.float64]
+
+
+@_jit(
+    numba.types.Tuple((_i64, numba.types.int64, numba.types.int64))(  # type: ignore[no-untyped-call]
+        _u8, numba.types.int64, numba.types.int64, _u8, numba.types.int64, numba.types.int64,
+        numba.types.float64, numba.types.boolean, _f64, _i64, _u8, _i64, _i64,
+    )
+)  # fmt: skip
+def grid_search(
+    free: U8Array,
+    wp: int,
+    s: int,
+    target: U8Array,
+    gr: int,
+    gc: int,
+    eps: float,
+    astar: bool,
+    g: F64Array,
+    parent: I64Array,
+    closed: U8Array,
+    touched: I64Array,
+    pos: I64Array,
+) -> tuple[I64Array, int, int]:
+    """A* (``astar``, octile heuristic toward padded cell ``(gr, gc)``) or Dijkstra from
+    padded flat index ``s`` to the first cell popped where ``target`` is set.
+
+    ``free`` is the padded grid (1 = free, a blocked one-cell border), ``wp`` its width.
+    ``g`` (all ``inf``), ``parent``, ``closed`` (all 0), ``touched`` and ``pos`` (all -1)
+    are scratch of the grid's size, left as found (``parent`` and ``touched`` need no
+    initial values).  Returns ``(path, expanded,
+    diagonals)``: the padded indices from ``s`` to the cell found (empty if none is
+    reachable), the cells expanded, and how many of the path's steps are diagonal.
+
+    The open set is a binary heap of ``(key, cell)`` with each cell at most once (``pos``:
+    its slot), so a better path lowers the cell's key in place.  That pops the cells in the
+    order a heap of ``(key, cell)`` tuples with stale entries skipped does (the order of the
+    pure-Python search this replaced), with a heap as small as the open set.  The heap's
+    offer and pop are written out in the loop: as separate functions (even inlined by
+    numba) the search ran three times slower.
+    """
+    off = np.array([-wp, wp, -1, 1, -wp - 1, -wp + 1, wp - 1, wp + 1], dtype=np.int64)
+    orth_r = np.array([0, 0, 0, 0, -wp, -wp, wp, wp], dtype=np.int64)
+    orth_c = np.array([0, 0, 0, 0, -1, 1, -1, 1], dtype=np.int64)
+    cost = np.array([1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2])
+    # Each cell is in the heap at most once: room for all of them, allocated (not filled).
+    hk = np.empty(free.size, dtype=np.float64)
+    hi = np.empty(free.size, dtype=np.int64)
+    n_heap = 0
+    n_touched = 0
+    one_eps = 1.0 + eps
+    inf = np.inf
+    g[s] = 0.0
+    parent[s] = -1
+    touched[n_touched] = s
+    n_touched += 1
+    expanded = 0
+    found = -1
+    i = s
+    key = 0.0
+    while True:
+        if not closed[i]:
+            if target[i]:
+                found = i
+                break
+            closed[i] = 1
+            expanded += 1
+            gi = g[i]
+            bn = -1
+            bk = key
+            for k in range(8):
+                n = i + off[k]
+                if not free[n]:
+                    continue
+                if k >= 4 and not (free[i + orth_r[k]] and free[i + orth_c[k]]):
+                    continue
+                ng = gi + cost[k]
+                if ng < g[n]:
+                    if g[n] == inf:
+                        touched[n_touched] = n
+                        n_touched += 1
+                    g[n] = ng
+                    parent[n] = i
+                    if closed[n]:
+                        continue  # a float-rounding "improvement": re-opening it is moot
+                    pk = ng  # what goes into the heap: Dijkstra's key g
+                    pn = n
+                    if astar:
+                        # the bypass: the best child, if its key beats the current one, is
+                        # the cell the heap would pop next; expand it without the heap
+                        dr = n // wp - gr
+                        if dr < 0:
+                            dr = -dr
+                        dc = n % wp - gc
+                        if dc < 0:
+                            dc = -dc
+                        nk = ng + (dr + dc + _K * (dr if dr < dc else dc)) * one_eps
+                        if nk < bk:
+                            if bn < 0:
+                                bk = nk
+                                bn = n
+                                continue
+                            pk = bk  # the child it beats goes into the heap instead
+                            pn = bn
+                            bk = nk
+                            bn = n
+                        else:
+                            pk = nk
+                    # Offer (pk, pn): insert it, or lower its key in place; then sift up.
+                    j = pos[pn]
+                    if j < 0:
+                        j = n_heap
+                        n_heap += 1
+                        hi[j] = pn
+                        pos[pn] = j
+                    hk[j] = pk
+                    while j > 0:
+                        q = (j - 1) >> 1
+                        if hk[j] < hk[q] or (hk[j] == hk[q] and hi[j] < hi[q]):
+                            hk[j], hk[q] = hk[q], hk[j]
+                            hi[j], hi[q] = hi[q], hi[j]
+                            pos[hi[j]] = j
+                            pos[hi[q]] = q
+                            j = q
+                        else:
+                            break
+            if bn >= 0:
+                key = bk
+                i = bn
+                continue
+        if n_heap == 0:
+            break
+        # Pop the root (key, i); the last entry moves to the root and sifts down.
+        key = hk[0]
+        i = hi[0]
+        pos[i] = -1
+        n_heap -= 1
+        if n_heap > 0:
+            hk[0] = hk[n_heap]
+            hi[0] = hi[n_heap]
+            pos[hi[0]] = 0
+        j = 0
+        while True:
+            a = 2 * j + 1
+            if a >= n_heap:
+                break
+            b = a + 1
+            c = a
+            if b < n_heap and (hk[b] < hk[a] or (hk[b] == hk[a] and hi[b] < hi[a])):
+                c = b
+            if hk[c] < hk[j] or (hk[c] == hk[j] and hi[c] < hi[j]):
+                hk[j], hk[c] = hk[c], hk[j]
+                hi[j], hi[c] = hi[c], hi[j]
+                pos[hi[j]] = j
+                pos[hi[c]] = c
+                j = c
+            else:
+                break
+    length = 0
+    diag = 0
+    if found >= 0:
+        j = found
+        while j >= 0:
+            length += 1
+            j = parent[j]
+    path = np.empty(length, dtype=np.int64)
+    j = found
+    for m in range(length - 1, -1, -1):
+        path[m] = j
+        p = parent[j]
+        if p >= 0:
+            d = j - p
+            if d != 1 and d != -1 and d != wp and d != -wp:
+                diag += 1
+        j = p
+    for m in range(n_heap):
+        pos[hi[m]] = -1
+    for m in range(n_touched):
+        t = touched[m]
+        g[t] = inf
+        closed[t] = 0
+    return path, expanded, diag
+
+
+@_jit(
+    numba.types.int64(
+        _i16, _b1, _i32, _b1, _u8, _i64, _i64, numba.types.int64, numba.types.int64,
+        numba.types.int64,
+    )
+)  # fmt: skip
+def apply_scan(
+    logodds: npt.NDArray[np.int16],
+    observed: npt.NDArray[np.bool_],
+    pending: npt.NDArray[np.int32],
+    pending_mask: npt.NDArray[np.bool_],
+    scratch: U8Array,
+    free: I64Array,
+    hit: I64Array,
+    free_step: int,
+    hit_step: int,
+    clamp: int,
+) -> int:
+    """One line scan into an occupancy map's flat arrays: every distinct ``hit`` cell gets
+    ``+hit_step``, every distinct ``free`` cell that is not also hit ``-free_step`` (log-odds
+    clamped to ``±clamp``; both marked observed and added to the pending patch).  Returns
+    the number of distinct cells updated.  ``scratch`` (all 0, the map's size) is left as
+    found: it marks the cells done, so duplicates cost one look-up and no sort."""
+    n = 0
+    for k in range(hit.size + free.size):
+        if k < hit.size:
+            c = hit[k]
+            d = hit_step
+        else:
+            c = free[k - hit.size]
+            d = -free_step
+        if scratch[c]:
+            continue
+        scratch[c] = 1
+        n += 1
+        v = logodds[c] + d
+        if v > clamp:
+            v = clamp
+        elif v < -clamp:
+            v = -clamp
+        logodds[c] = v
+        observed[c] = True
+        pending[c] += d
+        pending_mask[c] = True
+    for k in range(hit.size):
+        scratch[hit[k]] = 0
+    for k in range(free.size):
+        scratch[free[k]] = 0
+    return n
+
+
+def warm() -> None:
+    """Nothing left to do: the kernels were compiled, or loaded from the cache, when this
+    module was imported (set-up calls it to say so)."""
