@@ -58,6 +58,8 @@ class Status(_Message):
     rejected: Count = 0
     rejected_by: dict[Annotated[str, Field(max_length=32)], Count] = Field(
         default_factory=dict, max_length=32)  # by reason (protocol.errors.REJECT_CODES)
+    seq: Count = 0  # per sender, as a pulse's: (incarnation, seq) only grows
+    incarnation: Count = 0
 
 
 class Command(_Message):

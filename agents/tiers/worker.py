@@ -50,6 +50,7 @@ class Worker:
     _stepper: Stepper | None = None
     _patches: dict[int, bytes] = field(default_factory=dict)  # sent to a manager, unacked
     _accepted: int = 0
+    _report_seq: int = 0
     _fenced: int = 0
     _managers: frozenset[str] = frozenset()  # the grandmothers: who may acknowledge patches
 
@@ -121,8 +122,11 @@ class Worker:
                 sim_time=rt.sim_time,
                 rejected=rt.rejected_total,
                 rejected_by=dict(rt.rejected_by),
+                seq=self._report_seq,
+                incarnation=rt.incarnation,
             ),
         )
+        self._report_seq += 1
 
     def on_command(self, key: str, message: Message) -> None:
         if not isinstance(message, Command) or message.target != self._name_of(key):

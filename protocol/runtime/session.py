@@ -32,7 +32,7 @@ import zenoh
 from protocol.codec import decode, encode
 from protocol.errors import RemoteProtocolError
 from protocol.keys import Keys
-from protocol.messages import Clock, Command, Message, Pulse, Tier
+from protocol.messages import Clock, Command, Message, Pulse, Status, Tier
 from protocol.runtime.bridge import Inbox, Received
 from protocol.signing import Signing
 
@@ -151,6 +151,7 @@ class Runtime:
     incarnation: int = field(default_factory=time.time_ns)
     _pulse_seen: dict[str, tuple[int, int]] = field(default_factory=dict)
     _pulse_streams: dict[tuple[str, int], int] = field(default_factory=dict)  # last seq each
+    _report_seen: dict[str, tuple[int, int]] = field(default_factory=dict)
     doubled: Counter[str] = field(default_factory=Counter)  # pulses of a second live stream
     on_doubled: Callable[[str], None] | None = None  # ... called with the robot's name
     _command_seq: dict[str, int] = field(default_factory=dict)
@@ -383,6 +384,11 @@ class Runtime:
                     f"pulse {message.incarnation}/{message.seq} not newer than the last seen",
                     key=item.key, sender=message.sender, code="replayed"))  # fmt: skip
                 return
+            if isinstance(message, Status) and not self._fresh_report(message):
+                self.reject(RemoteProtocolError(
+                    f"report {message.incarnation}/{message.seq} not newer than the last seen",
+                    key=item.key, sender=message.sender, code="replayed"))  # fmt: skip
+                return
             try:
                 result = route.handler(item.key, message)
             except RemoteProtocolError as exc:
@@ -453,6 +459,15 @@ class Runtime:
                     self.on_doubled(pulse.sender)
             return False
         self._pulse_seen[pulse.sender] = mark
+        return True
+
+    def _fresh_report(self, report: Status) -> bool:
+        """A status report counts only if its (incarnation, seq) is past its sender's last."""
+        mark = (report.incarnation, report.seq)
+        last = self._report_seen.get(report.sender)
+        if last is not None and mark <= last:
+            return False
+        self._report_seen[report.sender] = mark
         return True
 
     def write_rejections(self) -> None:

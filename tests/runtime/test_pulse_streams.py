@@ -32,3 +32,18 @@ def test_an_older_stream_that_keeps_growing_is_a_second_live_process() -> None:
     assert rt._fresh_pulse(pulse(200, 1))
     assert not rt._fresh_pulse(pulse(100, 2))
     assert said == ["d2", "d2"] and rt.doubled["d2"] == 2
+
+
+def test_a_replayed_status_report_is_stale() -> None:
+    from protocol.messages import Status
+
+    rt = Runtime(AgentConfig(robot="gm", tier="grandmother"))
+
+    def report(inc: int, seq: int) -> Status:
+        return Status(sender="d1", tier="daughter", state="working", sim_time=0.0, seq=seq,
+                      incarnation=inc)
+
+    assert rt._fresh_report(report(5, 0)) and rt._fresh_report(report(5, 1))
+    assert not rt._fresh_report(report(5, 1))  # captured and sent again
+    assert not rt._fresh_report(report(4, 9))  # an older process's
+    assert rt._fresh_report(report(6, 0))  # restarted
