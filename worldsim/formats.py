@@ -421,10 +421,21 @@ def write_ros_map(
     stem = yp.with_suffix("")
     pgm = stem.with_name(stem.name + ".pgm")
     write_pgm(pgm, np.where(blocked, 0, 254).astype(np.uint8))
+    return _write_yaml(yp, pgm, resolution, bog, extra)
+
+
+def _write_yaml(
+    yp: Path, pgm: Path, resolution: float, bog: npt.NDArray[np.bool_] | None,
+    extra: dict[str, YamlValue] | None,
+) -> list[Path]:  # fmt: skip
+    """The map_server YAML beside ``pgm`` (trinary, origin 0, thresholds 0.65 / 0.196), and
+    ``<stem>.bog.pgm`` named by ``fcoord_bog_image`` when there is a bog layer; the paths
+    written, the YAML last."""
+    stem = yp.with_suffix("")
     written = [pgm]
     lines = [
         f"image: {pgm.name}",
-        f"resolution: {resolution!r}",
+        f"resolution: {float(resolution)!r}",
         "origin: [0.0, 0.0, 0.0]",
         "negate: 0",
         "occupied_thresh: 0.65",
@@ -500,29 +511,7 @@ def write_occupancy_map(
     image[grid == 0] = OCCUPANCY_PIXELS[0]
     image[grid == 100] = OCCUPANCY_PIXELS[100]
     write_pgm(pgm, image)
-    written = [pgm]
-    lines = [
-        f"image: {pgm.name}",
-        "mode: trinary",
-        f"resolution: {float(resolution)!r}",
-        "origin: [0.0, 0.0, 0.0]",
-        "negate: 0",
-        "occupied_thresh: 0.65",
-        "free_thresh: 0.196",
-    ]
-    if bog is not None:
-        bog_pgm = stem.with_name(stem.name + ".bog.pgm")
-        write_pgm(bog_pgm, np.where(bog, 255, 0).astype(np.uint8))
-        written.append(bog_pgm)
-        lines.append(f"fcoord_bog_image: {bog_pgm.name}")
-    for k, v in (extra or {}).items():
-        if isinstance(v, list):
-            lines.append(f"{k}: [{', '.join(repr(float(x)) for x in v)}]")
-        else:
-            lines.append(f"{k}: {v!r}" if not isinstance(v, str) else f"{k}: {v}")
-    yp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    written.append(yp)
-    return written
+    return _write_yaml(yp, pgm, resolution, bog, extra)
 
 
 def read_occupancy_map(path: Path | str) -> tuple[npt.NDArray[np.int8], RosMapMeta]:
