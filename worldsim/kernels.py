@@ -56,6 +56,19 @@ _u16_1, _u16_2 = _t.Array(_t.uint16, 1, "C"), _t.Array(_t.uint16, 2, "C")
 _int = _t.intp
 
 
+@_jit(inline="always")
+def _first_stop(p: int, b: int, blocked: BoolArray, occ: BoolArray, doff: IntArray,
+                length: IntArray, edge: int) -> int:
+    """The walk of template ``b`` from padded cell ``p``: the first ``k`` whose cell is
+    blocked (``| edge`` when it is off the grid), or ``length[b]`` when none is."""
+    n: int = length[b]
+    for k in range(n):
+        q = p + doff[b, k]
+        if blocked[q]:
+            return k if occ[q] else k | edge
+    return n
+
+
 @_jit(
     _t.void(_b1, _b1, _i1, _i2, _i1, _i1, _int, _u8_2),
     _t.void(_b1, _b1, _i1, _i2, _i1, _i1, _int, _u16_2),
@@ -82,14 +95,7 @@ def build_first(
         p = pflat_of_cell[cell]
         for j in range(bins.size):
             b = bins[j]
-            n = length[b]
-            v = n
-            for k in range(n):
-                q = p + doff[b, k]
-                if blocked[q]:
-                    v = k if occ[q] else k | edge
-                    break
-            first[cell, b] = v
+            first[cell, b] = _first_stop(p, b, blocked, occ, doff, length, edge)
 
 
 @_jit(
@@ -115,17 +121,9 @@ def first_stops(
         j = index[i]
         v = first[j]
         if v == unset:
-            cell = j // n_bins
             b = j % n_bins
-            p = pflat_of_cell[cell]
-            n = length[b]
-            w = n
-            for k in range(n):
-                q = p + doff[b, k]
-                if blocked[q]:
-                    w = k if occ[q] else k | edge
-                    break
-            first[j] = w
+            first[j] = _first_stop(pflat_of_cell[j // n_bins], b, blocked, occ, doff, length,
+                                   edge)
             v = first[j]
         out[i] = v
     return out
