@@ -130,6 +130,15 @@ class ShutdownRequested(Exception):
 
 
 PULSE_STREAMS_KEPT = 4096  # (sender, incarnation) streams remembered, the oldest forgotten
+def _advance(seen: dict[str, tuple[int, int]], sender: str, mark: tuple[int, int]) -> bool:
+    """Record ``mark`` (incarnation, seq) for ``sender`` if it is past the last seen one."""
+    last = seen.get(sender)
+    if last is not None and mark <= last:
+        return False
+    seen[sender] = mark
+    return True
+
+
 LOG_FIRST_REJECTS = 20  # per reason; after that every 1000th is logged, all are counted
 DISPATCH_SLICE = 32  # messages dispatched before the other tasks get a turn
 
@@ -444,12 +453,14 @@ class Runtime:
         (the same pulse heard twice, or a captured one replayed, does not)."""
         mark = (pulse.incarnation, pulse.seq)
         last = self._pulse_seen.get(pulse.sender)
+        fresh = _advance(self._pulse_seen, pulse.sender, mark)
         stream = (pulse.sender, pulse.incarnation)
         before = self._pulse_streams.pop(stream, None)
         self._pulse_streams[stream] = max(pulse.seq, before if before is not None else -1)
         while len(self._pulse_streams) > PULSE_STREAMS_KEPT:
             del self._pulse_streams[next(iter(self._pulse_streams))]
-        if last is not None and mark <= last:
+        if not fresh:
+            assert last is not None
             if pulse.incarnation != last[0] and before is not None and pulse.seq > before:
                 # Not a replay: an older incarnation that goes on pulsing beside the newer
                 # one.  Two live processes speak as this robot — its credentials are used
@@ -457,18 +468,11 @@ class Runtime:
                 self.doubled[pulse.sender] += 1
                 if self.on_doubled is not None:
                     self.on_doubled(pulse.sender)
-            return False
-        self._pulse_seen[pulse.sender] = mark
-        return True
+        return fresh
 
     def _fresh_report(self, report: Status) -> bool:
         """A status report counts only if its (incarnation, seq) is past its sender's last."""
-        mark = (report.incarnation, report.seq)
-        last = self._report_seen.get(report.sender)
-        if last is not None and mark <= last:
-            return False
-        self._report_seen[report.sender] = mark
-        return True
+        return _advance(self._report_seen, report.sender, (report.incarnation, report.seq))
 
     def write_rejections(self) -> None:
         """The counters, as JSON, to ``config.rejections_file`` (if set)."""
