@@ -8,13 +8,15 @@ and detaching never disturbs a run:
 * the world's status (sim time, running/finished, outcome, ground-truth coverage),
 * the manager's events (failures detected, reallocations, takeovers) and its map
   snapshots (``manager/map``, :class:`protocol.messages.MapSnapshot`),
+* each planner's local worlds and who explores which (``<planner>/worlds``,
+  :class:`protocol.messages.WorldPlan`),
 * the manager's health table (``manager/status``: tier, role, health, task, TES/OTES/TS),
   asked every ``health_period_s`` wall seconds,
 * liveliness tokens, to tell when the manager is gone.
 
 It keeps :attr:`Observer.view` (a :class:`TeamView`) up to date and calls each of
 :attr:`Observer.listeners` as ``fn(kind, view, message)`` on the event loop, ``kind`` one of
-``"obs"``, ``"map"``, ``"event"``, ``"health"``, ``"world"``, ``"liveliness"``.
+``"obs"``, ``"map"``, ``"event"``, ``"health"``, ``"world"``, ``"worlds"``, ``"liveliness"``.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from protocol.messages import (
     Message,
     RobotObs,
     Tick,
+    WorldPlan,
     WorldStatus,
 )
 from protocol.signing import Signing
@@ -49,6 +52,7 @@ log = logging.getLogger("fcoord.observe")
 TRAIL_POINTS = 2000  # poses kept per robot (older ones are thinned, not dropped: see _trail)
 EVENTS_KEPT = 500
 MANAGER_GONE_AFTER_S = 3.0  # wall seconds without a manager token and no takeover
+PLAN_STALE_S = 15.0  # sim seconds: a planner's plan older than the newest by this is dropped
 
 
 @dataclass(slots=True)
@@ -83,6 +87,7 @@ class TeamView:
     resolution: float = 0.0  # metres per cell
     map_sim_time: float = 0.0
     map_final: bool = False
+    plans: dict[str, WorldPlan] = field(default_factory=dict)  # planner → its last plan
     ended: str = ""  # the world's outcome once it says finished
     manager_gone: bool = False
     health_answered: bool = False
@@ -100,6 +105,14 @@ class TeamView:
         if self.grid is None:
             return None
         return float(self.grid.size) * self.resolution**2
+
+    def local_world_of(self, robot: str) -> int | None:
+        """The local world ``robot`` explores, by its planner's last plan."""
+        for plan in self.plans.values():
+            for tile in plan.tiles:
+                if tile.explorer == robot:
+                    return tile.world
+        return None
 
     def robot(self, name: str) -> RobotView:
         view = self.robots.get(name)
@@ -147,6 +160,7 @@ class Observer:
         self.op.rt.subscribe(f"{keys.prefix}/world/obs/*", self._on_tick, (Tick,))
         self.op.watch(keys.world_status, self._on_world)
         self.op.watch(keys.map, self._on_map)
+        self.op.rt.subscribe(keys.all_worlds, self._on_plan, (WorldPlan,))
         self._poll = asyncio.create_task(self._poll_health(), name="observer-health")
 
     async def close(self) -> None:
@@ -200,6 +214,22 @@ class Observer:
         view.grid, view.bog, view.resolution = grid, bog, message.resolution
         view.map_sim_time, view.map_final = message.sim_time, message.final
         self._emit("map", message)
+
+    def _on_plan(self, key: str, message: Message) -> None:
+        if not isinstance(message, WorldPlan):
+            return
+        plans = self.view.plans
+        last = plans.get(message.sender)
+        if last is not None and (last.sim_time, last.seq) > (message.sim_time, message.seq):
+            return  # an older copy
+        if message.tiles:
+            plans[message.sender] = message
+        else:
+            plans.pop(message.sender, None)  # it stopped planning
+        newest = max(p.sim_time for p in plans.values()) if plans else 0.0
+        for planner in [n for n, p in plans.items() if p.sim_time < newest - PLAN_STALE_S]:
+            del plans[planner]  # a planner that went silent (failed, or relieved)
+        self._emit("worlds", message)
 
     def _on_event(self, message: Event) -> None:
         view = self.view

@@ -138,11 +138,16 @@ def _pose(r: RobotView) -> str:
     return f"{r.x:5.1f}, {r.y:5.1f}{heading}"
 
 
+def _world(world: int | None) -> str:
+    return "—" if world is None else f"W{world}"
+
+
 def robots_table(view: TeamView) -> Table:
-    """One row per robot: map mark, name, tier, role, health (coloured), task, TES, OTES,
-    TS (eq 15's task score) and pose (metres, heading in degrees clockwise from +x)."""
+    """One row per robot: map mark, name, tier, role, health (coloured), task, the local
+    world it explores (by its planner's plan), TES, OTES, TS (eq 15's task score) and pose
+    (metres, heading in degrees clockwise from +x)."""
     table = Table(box=None, pad_edge=False, header_style="bold", expand=False)
-    for col in ("", "robot", "tier", "role", "health", "task"):
+    for col in ("", "robot", "tier", "role", "health", "task", "world"):
         table.add_column(col, no_wrap=True)
     for col in ("TES", "OTES", "TS"):
         table.add_column(col, justify="right", no_wrap=True)
@@ -157,6 +162,7 @@ def robots_table(view: TeamView) -> Table:
             r.role or "—",
             Text(r.health, style=style),
             r.task or "—",
+            _world(view.local_world_of(r.name)),
             _num(r.tes),
             _num(r.otes),
             _num(r.ts),

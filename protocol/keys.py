@@ -89,6 +89,10 @@ class Keys:
     def replica(self, standby: str) -> str:
         return f"{self.prefix}/{standby}/replica"
 
+    def worlds(self, planner: str) -> str:
+        """A planner's local worlds and assignments (:class:`protocol.messages.WorldPlan`)."""
+        return f"{self.prefix}/{planner}/worlds"
+
     def mail_to(self, recipient: str) -> str:
         return f"{self.prefix}/*/mail/{recipient}"
 
@@ -139,6 +143,10 @@ class Keys:
     @property
     def all_alive(self) -> str:
         return f"{self.prefix}/*/alive"
+
+    @property
+    def all_worlds(self) -> str:
+        return f"{self.prefix}/*/worlds"
 
     @property
     def all_reports(self) -> str:

@@ -382,6 +382,35 @@ class MapSnapshot(_Message):
     final: bool = False
 
 
+class WorldTile(BaseModel):
+    """One local world of a planner's plan: cells ``[row0, row1) × [col0, col1)``."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    world: Annotated[int, Field(ge=0, le=1_000_000)]
+    row0: Annotated[int, Field(ge=0, le=100_000)]
+    col0: Annotated[int, Field(ge=0, le=100_000)]
+    row1: Annotated[int, Field(ge=1, le=100_000)]
+    col1: Annotated[int, Field(ge=1, le=100_000)]
+    state: Literal["open", "done"]  # done: explored, reported done, or nothing reachable left
+    bog: bool = False  # more than the planner's bog share: for tracked explorers
+    explorer: Name | None = None  # who holds it now
+    unexplored_m2: Annotated[float, Field(ge=0.0, le=1e12, allow_inf_nan=False)] = 0.0
+
+
+class WorldPlan(_Message):
+    """A planner → anyone watching (``<planner>/worlds``): its local worlds and who explores
+    which, for views and recordings (``fcoord watch``, Foxglove, ``run.mcap``); no robot
+    decides on it.  Sent when the plan changes and every few sim seconds; an empty
+    ``tiles`` says the sender no longer plans."""
+
+    kind: Literal["world_plan"] = "world_plan"
+    sim_time: SimTime
+    seq: Count
+    resolution: Annotated[float, Field(gt=0.0, le=100.0)]
+    tiles: tuple[WorldTile, ...] = Field(default=(), max_length=4096)
+
+
 Message = Annotated[
     Pulse
     | Status
@@ -401,7 +430,8 @@ Message = Annotated[
     | MailBatch
     | Replicate
     | ReplicaAck
-    | MapSnapshot,
+    | MapSnapshot
+    | WorldPlan,
     Field(discriminator="kind"),
 ]
 MESSAGE_TYPES: tuple[type[_Message], ...] = (
@@ -424,5 +454,6 @@ MESSAGE_TYPES: tuple[type[_Message], ...] = (
     Replicate,
     ReplicaAck,
     MapSnapshot,
+    WorldPlan,
 )
 MESSAGE_ADAPTER: TypeAdapter[Message] = TypeAdapter(Message)

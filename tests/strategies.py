@@ -237,6 +237,13 @@ STRATEGIES.update(
                              seq=counts, rows=st.integers(1, 50), cols=st.integers(1, 50),
                              resolution=st.floats(0.01, 1.0), cells=st.binary(max_size=64),
                              bog=st.binary(max_size=16), final=st.booleans()),
+    m.WorldPlan: st.builds(m.WorldPlan, sender=names, sim_time=sim_times, seq=counts,
+                           resolution=st.floats(0.01, 1.0), tiles=st.lists(st.builds(
+                               m.WorldTile, world=st.integers(0, 99), row0=st.integers(0, 50),
+                               col0=st.integers(0, 50), row1=st.integers(1, 50),
+                               col1=st.integers(1, 50), state=st.sampled_from(["open", "done"]),
+                               bog=st.booleans(), explorer=st.none() | names,
+                               unexplored_m2=st.floats(0.0, 1e4)), max_size=3).map(tuple)),
     }
 )
 

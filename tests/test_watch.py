@@ -17,7 +17,7 @@ from deploy.cmd_watch import backfill
 from deploy.observe import RobotView, TeamView
 from deploy.progress import RunBar, eta_s, wanted
 from deploy.watch import feed_lines, map_chars, render
-from protocol.messages import Event, WorldStatus
+from protocol.messages import Event, WorldPlan, WorldStatus, WorldTile
 
 
 def _event(event: str, robot: str, sim_time: float, cause: str = "", detail: str = "") -> Event:
@@ -47,6 +47,10 @@ def _view() -> TeamView:
             name, tier, role, health, task, tes=tes, otes=tes, ts=1.0 if tes else None,
             x=1.0 + i, y=2.0 + i, heading=0.5, trail=[(1.0, 1.0), (1.0 + i, 2.0 + i)],
         )
+    view.plans["m1"] = WorldPlan(sender="m1", sim_time=120.0, seq=4, resolution=0.1, tiles=(
+        WorldTile(world=0, row0=0, col0=0, row1=48, col1=48, state="done"),
+        WorldTile(world=3, row0=48, col0=48, row1=96, col1=96, state="open", explorer="d1"),
+    ))  # fmt: skip
     view.events = [
         _event("alive", "d2", 0.0),
         _event("complete_failure", "d2", 100.2, cause="liveliness"),
@@ -68,6 +72,8 @@ def test_frame_shows_every_robot_the_failure_and_the_explored_share() -> None:
     for name in view.robots:
         assert name in text
     assert "failed" in text  # d2's health
+    d1 = next(line for line in text.splitlines() if " d1 " in line)
+    assert "W3" in d1  # the local world its planner says it explores
     assert "FAILURE" in text and "d2 CF: complete failure in explorer" in text
     assert "realloc" in text and "d3 (CF) joined: assigned explorer" in text
     # explored share: the manager map's known cells over the world's (half of 96 × 96)

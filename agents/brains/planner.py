@@ -89,6 +89,7 @@ from protocol.bodies import (
     TeamBody,
 )
 from protocol.brain import Record, StepInput, StepOutput
+from protocol.messages import WorldTile
 
 MIN_UNEXPLORED_FRACTION = 0.02
 """A local world with less reachable unknown area than this share of it counts as explored."""
@@ -325,6 +326,22 @@ class PlannerBrain:
                 e.idle_since = now
                 self.tally.requested += 1
                 self._progress_dirty = True
+
+    def plan(self) -> tuple[WorldTile, ...]:
+        """The local worlds as a watcher sees them: bounds, open or done, bog, who holds
+        each.  Reads the unexplored areas as last computed (it never searches the map for a
+        view), so a tile may read open for one step after it was explored."""
+        un = self._unexplored if len(self._unexplored) == len(self.worlds) else ()
+        holders = {e.world: n for n, e in sorted(self._info.items()) if e.world >= 0}
+        tiles = []
+        for w in self.worlds.worlds:
+            area = un[w.id] if un else 0.0
+            done = w.id in self._closed or (bool(un) and area <= self._min_m2(w.id))
+            tiles.append(WorldTile(world=w.id, row0=w.row0, col0=w.col0, row1=w.row1,
+                                   col1=w.col1, state="done" if done else "open",
+                                   bog=self._special[w.id], explorer=holders.get(w.id),
+                                   unexplored_m2=max(0.0, area)))
+        return tuple(tiles)
 
     def _holder(self, world: int) -> str | None:
         for n in sorted(self._info):

@@ -18,12 +18,14 @@ import numpy as np
 from agents.coordination.team import TeamConfig
 from protocol.bodies import Patch, PatchAck
 from protocol.brain import Brain, IdleBrain, StepInput, StepOutput
-from protocol.messages import Command, Mail, Message, Pulse, Status, Tier
+from protocol.messages import Command, Mail, Message, Pulse, Status, Tier, WorldPlan, WorldTile
 from protocol.runtime.history import History
 from protocol.runtime.session import Runtime
 from protocol.runtime.stepping import Stepper
 
 log = logging.getLogger("fcoord.worker")
+
+PLAN_PERIOD_S = 5.0  # sim seconds between a planner's unchanged WorldPlans (late watchers)
 
 
 def default_worker_brain(name: str, team: TeamConfig | None) -> Brain:
@@ -53,6 +55,9 @@ class Worker:
     _report_seq: int = 0
     _fenced: int = 0
     _managers: frozenset[str] = frozenset()  # the grandmothers: who may acknowledge patches
+    _plan: tuple[WorldTile, ...] = ()  # the last WorldPlan sent
+    _plan_due: float = 0.0  # sim time: resend an unchanged plan from then on
+    _plan_seq: int = 0
 
     async def run(self, rt: Runtime) -> None:
         self._rt = rt
@@ -106,6 +111,25 @@ class Worker:
         for to, body in out.mails:
             if isinstance(body, Patch) and to in managers:
                 self._patches[body.seq] = body.cells
+        self._publish_plan(inp.now)
+
+    def _publish_plan(self, now: float) -> None:
+        """As planner, publish its local worlds (``<robot>/worlds``) when they change and
+        every :data:`PLAN_PERIOD_S`; once empty when it stops planning.  For watchers only.
+        Runs between two steps, so the brain is not being stepped while it is read."""
+        rt, stepper = self._rt, self._stepper
+        planner = getattr(stepper.brain, "planner", None) if stepper is not None else None
+        tiles = planner.plan() if planner is not None else ()
+        if rt is None or (not tiles and not self._plan):
+            return
+        if tiles == self._plan and now < self._plan_due:
+            return
+        self._plan, self._plan_due = tiles, now + PLAN_PERIOD_S
+        self._plan_seq += 1
+        resolution = planner.task.cell_size if planner is not None else 1.0
+        rt.publish(rt.keys.worlds(rt.name), WorldPlan(
+            sender=rt.name, sim_time=now, seq=self._plan_seq, resolution=resolution,
+            tiles=tiles))  # fmt: skip
 
     async def _report_loop(self, rt: Runtime) -> None:
         while True:

@@ -3,8 +3,9 @@
 Open Foxglove (app.foxglove.dev or the desktop app) → *Open connection* → *Foxglove
 WebSocket* → ``ws://127.0.0.1:PORT``.  The server speaks subprotocol ``foxglove.sdk.v1``,
 advertises the channels of :mod:`deploy.viz.publish` as they appear and sends each client
-only what is logged after it subscribed — except the map: a client subscribing to ``/map``
-gets the last one at once (it changes only every few sim seconds).  Log times are sim time.
+only what is logged after it subscribed — except the map and the local worlds: a client
+subscribing to ``/map`` or ``/local_worlds`` gets the last one at once (they change only every
+few sim seconds).  Log times are sim time.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import foxglove
 from foxglove import Context
 from foxglove.websocket import ChannelView, Client, ServerListener
 
-from deploy.viz.publish import TOPIC_MAP, Publisher, TeamChannels
+from deploy.viz.publish import TOPIC_MAP, TOPIC_WORLDS, Publisher, TeamChannels
 
 
 class LiveError(ValueError):
@@ -27,6 +28,8 @@ class _Listener(ServerListener):
     def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         if channel.topic == TOPIC_MAP:  # (called on the SDK's thread; logging is thread-safe)
             self.live.publisher.resend_map(self.live.channels)
+        elif channel.topic == TOPIC_WORLDS:
+            self.live.publisher.resend_worlds(self.live.channels)
 
 
 class LiveServer:

@@ -14,6 +14,9 @@ and logs them on every sink with the sim time as log time.  Channels (topic → 
 ``/robots/<name>/hits``         ``foxglove.PointCloud``      the cells its line scans hit
 ``/robots``                     ``foxglove.SceneUpdate``     per robot a marker (each pose) and
                                                             its trail (every ``trail_period_s``)
+``/local_worlds``               ``foxglove.SceneUpdate``     per planner its local worlds: each
+                                                            tile's outline, number, explorer
+                                                            (each plan: on change, every 5 s)
 ``/events``                     ``foxglove.Log``             the manager's events
 ``/health``                     ``foxglove.Log``             changes of health, role or task
 ``/world``                      ``foxglove.Log``             the world's running/paused/finished
@@ -43,15 +46,24 @@ from foxglove.channels import (
     PoseInFrameChannel,
     SceneUpdateChannel,
 )
-from foxglove.messages import FrameTransforms, Grid, SceneEntity
+from foxglove.messages import FrameTransforms, Grid, SceneEntity, SceneUpdate
 
 from deploy.observe import RobotView, TeamView
 from deploy.viz import scene
-from protocol.messages import Event, HealthTable, MapSnapshot, RobotObs, Tick, WorldStatus
+from protocol.messages import (
+    Event,
+    HealthTable,
+    MapSnapshot,
+    RobotObs,
+    Tick,
+    WorldPlan,
+    WorldStatus,
+)
 
 TOPIC_MAP = "/map"
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/robots"
+TOPIC_WORLDS = "/local_worlds"
 TOPIC_EVENTS = "/events"
 TOPIC_HEALTH = "/health"
 TOPIC_WORLD = "/world"
@@ -127,6 +139,7 @@ class TeamChannels:
         self.map = GridChannel(TOPIC_MAP, context=context)
         self.tf = FrameTransformsChannel(TOPIC_TF, context=context)
         self.scene = SceneUpdateChannel(TOPIC_SCENE, context=context)
+        self.worlds = SceneUpdateChannel(TOPIC_WORLDS, context=context)
         self.events = LogChannel(TOPIC_EVENTS, context=context)
         self.health = LogChannel(TOPIC_HEALTH, context=context)
         self.world = LogChannel(TOPIC_WORLD, context=context)
@@ -148,7 +161,8 @@ class TeamChannels:
 
     def close(self) -> None:
         self.team.close()
-        for ch in (self.map, self.tf, self.scene, self.events, self.health, self.world):
+        for ch in (self.map, self.tf, self.scene, self.worlds, self.events, self.health,
+                   self.world):
             ch.close()
         for pose in self.poses.values():
             pose.close()
@@ -165,6 +179,7 @@ class _Seen:
     trail_at: float = -1e18
     world_state: str = ""
     order: dict[str, int] = field(default_factory=dict)  # robot → colour index
+    planners: set[str] = field(default_factory=set)  # whose local worlds are drawn
 
 
 class Publisher:
@@ -194,6 +209,7 @@ class Publisher:
         self.trail_period_s = trail_period_s
         self.trail_points = trail_points
         self.last_map: tuple[Grid, int] | None = None  # (message, log time): resent on subscribe
+        self.last_worlds: tuple[SceneUpdate, int] | None = None  # the same, local worlds
         self.final_map_seen = False
         self.counts: dict[str, int] = {}
         self._seen = _Seen()
@@ -210,6 +226,8 @@ class Publisher:
             self._health(view, message)
         elif kind == "world" and isinstance(message, WorldStatus):
             self._world(view, message)
+        elif kind == "worlds" and isinstance(message, WorldPlan):
+            self._plans(view, message)
 
     def _count(self, what: str) -> None:
         self.counts[what] = self.counts.get(what, 0) + 1
@@ -286,6 +304,28 @@ class Publisher:
             s.map.log(grid, log_time=ns)
         self._count("map")
 
+    def _plans(self, view: TeamView, plan: WorldPlan) -> None:
+        """Every planner's local worlds in one update (a planner gone from the view is
+        deleted), coloured by explorer as the robots' markers and trails are."""
+        g = self.geometry
+        if g is None:
+            return
+        t = plan.sim_time
+        entities = [
+            scene.tiles_entity(name, p.tiles, {r: self._colour(r) for r in
+                                               {x.explorer for x in p.tiles} if r is not None},
+                               p.resolution, g.height_m, t)
+            for name, p in sorted(view.plans.items())
+        ]  # fmt: skip
+        gone = sorted(self._seen.planners - set(view.plans))
+        self._seen.planners = set(view.plans)
+        update = scene.scene(entities, [f"worlds/{n}" for n in gone], t)
+        ns = scene.nanos(t)
+        self.last_worlds = (update, ns)
+        for s in self.sinks:
+            s.worlds.log(update, log_time=ns)
+        self._count("worlds")
+
     def _event(self, view: TeamView, e: Event) -> None:
         t = e.sim_time if e.sim_time >= 0 else view.sim_time
         if (e.event == "failure_detected" and e.cause == "CF") or e.event == "complete_failure":
@@ -338,6 +378,12 @@ class Publisher:
         if self.last_map is not None:
             grid, ns = self.last_map
             sink.map.log(grid, log_time=ns)
+
+    def resend_worlds(self, sink: TeamChannels) -> None:
+        """Log the last local worlds again on ``sink`` (they change every few sim seconds)."""
+        if self.last_worlds is not None:
+            update, ns = self.last_worlds
+            sink.worlds.log(update, log_time=ns)
 
 
 def team_status(view: TeamView) -> dict[str, Any]:

@@ -152,17 +152,34 @@ def map_rgb(m: RecordedMap | None, shape: tuple[int, int]) -> npt.NDArray[np.flo
     return rgb
 
 
+def ffmpeg_path() -> str | None:
+    """The ffmpeg to write MP4 with: the one on the PATH, else the static build that the
+    ``imageio-ffmpeg`` dependency ships (so ``--out run.mp4`` works with no system ffmpeg)."""
+    found = shutil.which("ffmpeg")
+    if found is not None:
+        return found
+    try:
+        import imageio_ffmpeg
+
+        return str(imageio_ffmpeg.get_ffmpeg_exe())
+    except (ImportError, RuntimeError):  # not installed, or its binary is missing
+        return None
+
+
 def writer_for(out: Path, fps: int) -> Any:
     """The matplotlib movie writer for ``out``'s suffix (ffmpeg for .mp4, Pillow for .gif)."""
+    import matplotlib
     from matplotlib import animation
 
     if out.suffix.lower() == ".mp4":
-        if shutil.which("ffmpeg") is None:
+        ffmpeg = ffmpeg_path()
+        if ffmpeg is None:
             raise ReplayError(
-                f"writing {out.name} needs ffmpeg, which is not installed here (no 'ffmpeg' "
-                f"on the PATH); install it, or write a GIF instead: --out "
-                f"{out.with_suffix('.gif')}"
+                f"writing {out.name} needs ffmpeg: there is none on the PATH and the "
+                f"imageio-ffmpeg package is not installed; install either, or write a GIF "
+                f"instead: --out {out.with_suffix('.gif')}"
             )
+        matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
         return animation.FFMpegWriter(fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"])
     return animation.PillowWriter(fps=fps)
 

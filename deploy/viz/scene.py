@@ -22,7 +22,7 @@ timestamp; the recorder and the live server also use it as the log time.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -43,12 +43,15 @@ from foxglove.messages import (
     PoseInFrame,
     Quaternion,
     SceneEntity,
+    SceneEntityDeletion,
     SceneUpdate,
     TextPrimitive,
     Timestamp,
     Vector2,
     Vector3,
 )
+
+from protocol.messages import WorldTile
 
 FRAME = "map"
 SHADE_BOG, SHADE_UNKNOWN, SHADE_OCCUPIED = 30, 55, 100  # the ``shade`` field (free: 0)
@@ -236,8 +239,53 @@ def marker_entity(
                        cubes=cubes, texts=[text])  # fmt: skip
 
 
-def scene(entities: list[SceneEntity]) -> SceneUpdate:
-    return SceneUpdate(entities=entities)
+def scene(entities: list[SceneEntity], deleted: Sequence[str] = (),
+          sim_time: float = 0.0) -> SceneUpdate:
+    """Entities to add or replace, and the ids in ``deleted`` to remove (those published
+    before ``sim_time``)."""
+    gone = [SceneEntityDeletion(timestamp=stamp(sim_time), id=i) for i in deleted]
+    return SceneUpdate(entities=entities, deletions=gone)
+
+
+TILE_INSET_M = 0.08  # a tile's outline is drawn this far inside it, so neighbours' stay apart
+TILE_OPEN = Color(r=0.75, g=0.75, b=0.75, a=0.7)
+TILE_BOG = Color(r=0.60, g=0.42, b=0.20, a=0.8)
+TILE_DONE = Color(r=0.35, g=0.35, b=0.35, a=0.35)
+
+
+def tiles_entity(
+    planner: str,
+    tiles: Sequence[WorldTile],
+    colours: Mapping[str, int],
+    resolution: float,
+    height_m: float,
+    sim_time: float,
+) -> SceneEntity:
+    """A planner's local worlds (entity ``worlds/<planner>``): each tile's outline — in its
+    explorer's colour and thick while held, grey while open, brown while an open bog world,
+    faint once done — and, at its centre, its number, its explorer and ``bog``."""
+    lines, texts = [], []
+    for t in tiles:
+        x0, x1 = t.col0 * resolution + TILE_INSET_M, t.col1 * resolution - TILE_INSET_M
+        y0 = height_m - t.row1 * resolution + TILE_INSET_M
+        y1 = height_m - t.row0 * resolution - TILE_INSET_M
+        if t.explorer is not None:
+            color, thick = colour(colours.get(t.explorer, 0), 0.95), 3.0
+        elif t.state == "done":
+            color, thick = TILE_DONE, 1.0
+        else:
+            color, thick = (TILE_BOG if t.bog else TILE_OPEN), 1.5
+        corners = [Point3(x=x, y=y, z=0.01) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+        lines.append(LinePrimitive(type=LinePrimitiveLineType.LineLoop, pose=IDENTITY,
+                                   thickness=thick, scale_invariant=True, points=corners,
+                                   color=color))  # fmt: skip
+        label = " ".join(x for x in (str(t.world), t.explorer or "", "bog" if t.bog else "") if x)
+        middle = Pose(position=Vector3(x=(x0 + x1) / 2, y=(y0 + y1) / 2, z=0.05),
+                      orientation=yaw_quaternion(0.0))  # fmt: skip
+        texts.append(TextPrimitive(pose=middle, billboard=True, font_size=11.0,
+                                   scale_invariant=True, color=color, text=label))  # fmt: skip
+    return SceneEntity(timestamp=stamp(sim_time), frame_id=FRAME, id=f"worlds/{planner}",
+                       lines=lines, texts=texts)  # fmt: skip
 
 
 LEVELS = {"debug": LogLevel.Debug, "info": LogLevel.Info, "warning": LogLevel.Warning,

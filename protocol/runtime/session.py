@@ -285,15 +285,22 @@ class Runtime:
     async def query(
         self, key: str, within: float, payload: Message | None = None
     ) -> list[Message]:
-        """Ask the queryables on ``key`` (with ``payload``, if any); the valid replies
-        (invalid ones are rejected and counted)."""
+        """Ask every queryable on ``key`` (with ``payload``, if any); the valid replies
+        (invalid ones are rejected and counted).
+
+        Every queryable, every reply: Zenoh's defaults (target ``BEST_MATCHING``, and
+        ``LATEST`` consolidation of replies on one key) hand a query to one of the
+        grandmothers answering ``manager/status`` and keep one reply, so a status query
+        often heard only the standby, which knows no health.  Who speaks is the caller's
+        choice (:func:`deploy.operator.speaking_table`)."""
         data = encode(payload, self.config.team_id) if payload is not None else None
+        every = {"target": zenoh.QueryTarget.ALL, "consolidation": zenoh.ConsolidationMode.NONE}
 
         def ask() -> list[bytes]:
             replies = (
-                self._session.get(key, timeout=within)
+                self._session.get(key, timeout=within, **every)
                 if data is None
-                else self._session.get(key, payload=data, timeout=within)
+                else self._session.get(key, payload=data, timeout=within, **every)
             )
             return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
 

@@ -198,6 +198,26 @@ def test_planner_reassigns_when_done_and_reports_progress() -> None:
     assert prog.unexplored_local_worlds == 3 and not prog.finished
 
 
+def test_planner_plan_shows_tiles_holders_and_done_worlds() -> None:
+    """What a watcher is shown (``WorldPlan``): the tiles cover the grid, each explorer
+    holds the world it was assigned, and a world reported done reads done and unheld."""
+    t = task(80)
+    p = planner(t, ("d1",))
+    out = p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    first = mails_to(out, AreaAssign)["d1"].local_world
+    tiles = p.plan()
+    assert [x.world for x in tiles] == list(range(len(p.worlds)))
+    assert sum((x.row1 - x.row0) * (x.col1 - x.col0) for x in tiles) == 80 * 80
+    assert {x.world: x.explorer for x in tiles if x.explorer} == {first: "d1"}
+    assert all(x.state == "open" and x.unexplored_m2 > 0 for x in tiles)
+    out = p.step(StepInput(1, 3.0, mails=(("d1", ExplorerState(local_world=first, done=True,
+                                                                x=4.0, y=4.0)),)))
+    second = mails_to(out, AreaAssign)["d1"].local_world
+    tiles = p.plan()
+    assert tiles[first].state == "done" and tiles[first].explorer is None
+    assert tiles[second].explorer == "d1" and tiles[second].state == "open"
+
+
 def test_planner_keeps_bog_worlds_for_tracked_explorers() -> None:
     bog = np.zeros((80, 80), dtype=np.bool_)
     bog[40:, 40:] = True  # local world 3 is all bog

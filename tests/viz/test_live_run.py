@@ -136,12 +136,14 @@ def test_live_server_advertises_the_channels_and_sends_map_and_poses(live_run: L
     topics = {ch["topic"]: ch for ch in seen.channels.values()}
     expected = {"/map": "foxglove.Grid", "/tf": "foxglove.FrameTransforms",
                 "/robots": "foxglove.SceneUpdate", "/events": "foxglove.Log",
-                "/health": "foxglove.Log", "/world": "foxglove.Log", "/team": "fcoord.Team"}
+                "/health": "foxglove.Log", "/world": "foxglove.Log", "/team": "fcoord.Team",
+                "/local_worlds": "foxglove.SceneUpdate"}
     for topic, schema in expected.items():
         assert topics[topic]["schemaName"] == schema, topic
     poses = [t for t in topics if t.startswith("/robots/") and t.endswith("/pose")]
     assert poses and all(topics[t]["schemaName"] == "foxglove.PoseInFrame" for t in poses)
     assert seen.counts.get("/map", 0) >= 1, seen.counts
+    assert seen.counts.get("/local_worlds", 0) >= 1, seen.counts
     assert sum(seen.counts.get(t, 0) for t in poses) >= 1, seen.counts
     # The map as a Foxglove panel would read it: decoded with the advertised schema.
     ch = topics["/map"]
@@ -161,8 +163,9 @@ def test_recording_reads_back_with_the_final_map_of_the_run(live_run: LiveRun) -
     assert s.complete
     for topic, schema in {"/map": "foxglove.Grid", "/tf": "foxglove.FrameTransforms",
                           "/robots": "foxglove.SceneUpdate", "/events": "foxglove.Log",
-                          "/health": "foxglove.Log", "/world": "foxglove.Log"}.items():
-        assert s.schemas[topic] == schema, topic
+                          "/health": "foxglove.Log", "/world": "foxglove.Log",
+                          "/local_worlds": "foxglove.SceneUpdate"}.items():
+        assert s.schemas.get(topic) == schema, (topic, s.counts, s.schemas)
     results = json.loads((out / "results.json").read_text())
     explorers = results["workers_employed_names"]["explorer"]
     for robot in explorers:
@@ -179,6 +182,33 @@ def test_recording_reads_back_with_the_final_map_of_the_run(live_run: LiveRun) -
     assert failures and failures[0].startswith("failure_detected CF")
 
 
+def test_recording_shows_the_local_worlds_and_who_explored_them(live_run: LiveRun) -> None:
+    """The planner's tiles cover the task area without overlap, and every explorer the run
+    employed is drawn holding a local world at some point."""
+    out = live_run.out
+    results = json.loads((out / "results.json").read_text())
+    explorers = set(results["workers_employed_names"]["explorer"])
+    held: set[str] = set()
+    updates = 0
+    for _, _, update in iter_messages(out / "run.mcap", ["/local_worlds"]):
+        updates += 1
+        for entity in update.entities:
+            assert entity.id.startswith("worlds/") and entity.frame_id == "map"
+            assert len(entity.lines) == len(entity.texts) > 0
+            area = 0.0
+            for line in entity.lines:
+                xs = [p.x for p in line.points]
+                ys = [p.y for p in line.points]
+                assert len(xs) == 4 and 0.0 <= min(xs) < max(xs) <= SIZE
+                assert 0.0 <= min(ys) < max(ys) <= SIZE
+                area += (max(xs) - min(xs) + 0.16) * (max(ys) - min(ys) + 0.16)  # inset back
+            assert area == pytest.approx(SIZE * SIZE, rel=1e-6)
+            for text in entity.texts:
+                held |= set(text.text.split()) & explorers
+    assert updates >= 2
+    assert held == explorers, (held, explorers)
+
+
 def test_replay_writes_a_gif_with_the_frames_asked_for(live_run: LiveRun) -> None:
     gif = live_run.out / "replay.gif"
     r = cli("replay", str(live_run.out), "--out", str(gif), "--frames", "6", "--fps", "3",
@@ -186,9 +216,10 @@ def test_replay_writes_a_gif_with_the_frames_asked_for(live_run: LiveRun) -> Non
     assert r.returncode == 0, r.stderr
     with Image.open(gif) as im:
         assert getattr(im, "n_frames", 1) == 6 and im.size == (240, 240)
-    mp4 = cli("replay", str(live_run.out), "--out", str(live_run.out / "run.mp4"))
-    if mp4.returncode != 0:  # no ffmpeg here: said so, with the way out
-        assert "ffmpeg" in mp4.stderr and ".gif" in mp4.stderr
+    mp4 = live_run.out / "run.mp4"
+    r = cli("replay", str(live_run.out), "--out", str(mp4), "--frames", "6", "--size", "240")
+    assert r.returncode == 0, r.stderr
+    assert mp4.stat().st_size > 1000
 
 
 def test_final_map_as_map_server_pair_and_recorded_map_as_world(live_run: LiveRun) -> None:

@@ -184,6 +184,21 @@ def test_replay_gif_has_the_frames_asked_for(
         assert im.info["duration"] == 250  # ms per frame at 4 fps
 
 
+def test_replay_mp4_has_the_frames_asked_for(
+    recording: tuple[Path, np.ndarray], tmp_path: Path
+) -> None:
+    """MP4 through ffmpeg (the PATH's, else imageio-ffmpeg's static build): the frame count
+    and duration ffmpeg reads back are the options'."""
+    import imageio_ffmpeg
+
+    path, _ = recording
+    out = tmp_path / "run.mp4"
+    n = replay(path, ReplayOptions(out=out, fps=5, frames=10, size_px=200))
+    assert n == 10 and out.stat().st_size > 1000
+    frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(out))
+    assert frames == 10 and seconds == pytest.approx(2.0, abs=0.05)
+
+
 def test_replay_options_and_failures_are_checked(tmp_path: Path) -> None:
     with pytest.raises(ReplayError, match=r"\.gif or \.mp4"):
         ReplayOptions(out=tmp_path / "x.avi")
