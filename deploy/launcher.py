@@ -36,7 +36,7 @@ from deploy.agent import AgentOptions, build
 from deploy.netns import Hosts
 from deploy.operator import Operator
 from deploy.router import router_config
-from deploy.secrets import OPERATOR, Secrets, credentials, load_signing, make_secrets
+from deploy.secrets import HOST, OPERATOR, Secrets, credentials, load_signing, make_secrets
 from protocol.keys import Keys
 from protocol.messages import Event, HealthTable, Message
 from protocol.runtime.session import serve, zenoh_config
@@ -153,6 +153,7 @@ class Deployment:
     link: Operator | None = None  # our own session, opened once every child is started
     _on_event: Callable[[Event], None] | None = None
     _router: Any = None
+    _host_session: Any = None  # the session of the agents hosted here as tasks
     _log_handler: logging.FileHandler | None = None
     _supervisor: asyncio.Task[None] | None = None
     secrets: Secrets | None = None
@@ -217,7 +218,8 @@ class Deployment:
         port = opts.port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         if opts.secure and opts.hosts is None:
-            self.secrets = make_secrets(self.team, opts.team_id, run / "secrets", self.endpoint)
+            self.secrets = make_secrets(self.team, opts.team_id, run / "secrets", self.endpoint,
+                                        host=opts.hosting == "tasks")
 
         if opts.hosting == "tasks":
             await self._start_router_here()
@@ -285,6 +287,8 @@ class Deployment:
                 )
             )
         plan.append(("base", "base", replace(common, robot="base", scenario=opts.scenario)))
+        if opts.hosting == "tasks":
+            await self._open_host_session(creds(HOST))
         for role, tier, agent in plan:
             if opts.hosting == "tasks":
                 self._start_task(tier, role, replace(
@@ -349,14 +353,22 @@ class Deployment:
             "router", "router", "router", task=asyncio.create_task(_forever(), name="router")
         )
 
+    async def _open_host_session(self, auth: tuple[tuple[str, str], ...]) -> None:
+        """The one session every agent hosted here shares (see ``Runtime.shared``): 500
+        agents with a session each made 500 links whose keep-alives, starved of the GIL
+        by the agents' callbacks, let the leases expire and the router drop them."""
+        conf = zenoh_config("client", connect=(self.endpoint,), lease_ms=self.options.lease_ms,
+                            extra=auth)  # fmt: skip
+        self._host_session = await asyncio.to_thread(zenoh.open, conf)
+
     def _start_task(self, tier: str, role: str, agent: AgentOptions) -> None:
         """Run one agent as a task here, composed by the same :func:`deploy.agent.build`."""
         # The agents here share one GIL: brains step inline (see Stepper.in_thread); they
         # end with this process, so they watch no parent.
         config, agent_role = build(replace(agent, brain_thread=False, exit_with_parent=None))
-        config = replace(config, open_attempts=6)  # hundreds open at once: see Runtime
         name = agent.robot
-        task = asyncio.create_task(serve(config, agent_role, handle_signals=False), name=name)
+        task = asyncio.create_task(
+            serve(config, agent_role, handle_signals=False, session=self._host_session), name=name)
         task.add_done_callback(_log_task_end)
         self.children[name] = Child(name, tier, role, task=task)
 
@@ -489,6 +501,10 @@ class Deployment:
             fl.propagate = True
             self._log_handler.close()
             self._log_handler = None
+        if any(c.name == "router" for c in group) and self._host_session is not None:
+            host, self._host_session = self._host_session, None
+            with contextlib.suppress(Exception):
+                host.close()
         if any(c.name == "router" for c in group) and self._router is not None:
             router, self._router = self._router, None
             with contextlib.suppress(Exception):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.runtime.session import zenoh_config
+from protocol.runtime.session import SHARED_MEMORY, zenoh_config
 
 
 def router_config(
@@ -25,6 +25,7 @@ def router_config(
     """A router config from ``path`` (users, access control), with ``listen`` replacing
     its endpoints when given."""
     conf = zenoh.Config.from_file(str(path))
+    conf.insert_json5("transport/shared_memory/enabled", SHARED_MEMORY)  # see there
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect:

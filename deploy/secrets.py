@@ -41,6 +41,10 @@ READ = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query
 DELIVER = ["put", "delete", "reply", "query", "declare_subscriber", "declare_queryable",
            "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip
 OPERATOR = "operator"
+HOST = "host"
+"""The one Zenoh identity of a process hosting agents as tasks (``--hosting tasks``): its
+agents share one session, so the router tells them apart only as one trust domain; it may
+publish anywhere under the team.  Each agent still signs with its own key."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,8 +59,8 @@ class Secrets:
         return self.root / "router" / "zenoh.json5"
 
 
-def agent_names(team: TeamConfig) -> list[str]:
-    return [r.name for r in team.robots] + ["world", "base", OPERATOR]
+def agent_names(team: TeamConfig, host: bool = False) -> list[str]:
+    return [r.name for r in team.robots] + ["world", "base", OPERATOR] + ([HOST] if host else [])
 
 
 def publish_prefixes(team: TeamConfig, team_id: str, name: str) -> list[str]:
@@ -67,11 +71,13 @@ def publish_prefixes(team: TeamConfig, team_id: str, name: str) -> list[str]:
         out.append(f"{p}/manager/**")
     if name == OPERATOR:
         out.append(f"{p}/world/control")
+    if name == HOST:
+        out = [f"{p}/**"]
     return out
 
 
-def access_control(team: TeamConfig, team_id: str) -> dict[str, Any]:
-    names = agent_names(team)
+def access_control(team: TeamConfig, team_id: str, host: bool = False) -> dict[str, Any]:
+    names = agent_names(team, host)
     p = f"fcoord/{team_id}"
     rules: list[dict[str, Any]] = [
         {"id": "read", "messages": READ, "flows": ["ingress"], "permission": "allow",
@@ -100,11 +106,12 @@ def client_config(endpoint: str, user: str, password: str) -> dict[str, Any]:
 
 def make_secrets(
     team: TeamConfig, team_id: str, out: Path, endpoint: str,
-    listen: Sequence[str] | None = None,
+    listen: Sequence[str] | None = None, host: bool = False,
 ) -> Secrets:  # fmt: skip
-    """Write a run's credentials and router config under ``out`` (``RUN/secrets``)."""
+    """Write a run's credentials and router config under ``out`` (``RUN/secrets``);
+    ``host``: also the :data:`HOST` identity, for agents hosted as tasks."""
     s = Secrets(out)
-    users = {n: secrets.token_urlsafe(18) for n in agent_names(team)}
+    users = {n: secrets.token_urlsafe(18) for n in agent_names(team, host)}
     (out / "router").mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     dictionary = out / "router" / "users.txt"
@@ -115,7 +122,7 @@ def make_secrets(
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"auth": {"usrpwd": {"user": "router", "password": secrets.token_urlsafe(18),
                                           "dictionary_file": str(dictionary)}}},
-        "access_control": access_control(team, team_id),
+        "access_control": access_control(team, team_id, host),
     }  # fmt: skip
     _private(s.router, json.dumps(router, indent=1) + "\n")
     for name, pw in users.items():

@@ -29,7 +29,8 @@ key                                payload                                    pu
 ``world/status``                   ``WorldStatus``: paused, finished          world-sim
 =================================  =========================================  ==========
 
-Reserved names (``manager``, ``operator``, ``base``, ``world``) cannot be robot names.
+Reserved names (``manager``, ``operator``, ``base``, ``world``, ``host``: the identity of a
+process hosting agents as tasks) cannot be robot names.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from __future__ import annotations
 import re
 
 ROOT = "fcoord"
-RESERVED_NAMES = frozenset({"manager", "operator", "base", "world"})
+RESERVED_NAMES = frozenset({"manager", "operator", "base", "world", "host"})
 _NAME_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 
 

@@ -53,3 +53,13 @@ def test_keys_command_writes_the_layout(tmp_path: Path, capsys: object) -> None:
     assert (tmp_path / "k" / "router" / "zenoh.json5").is_file()
     assert (tmp_path / "k" / "operator" / "zenoh.json5").is_file()
     assert "fcoord/beta/" in (tmp_path / "k" / "router" / "zenoh.json5").read_text()
+
+
+def test_a_host_of_tasks_is_one_identity_only_when_asked() -> None:
+    """``--hosting tasks`` shares one session per process: one ``host`` identity that may
+    publish under the team; without it (processes) there is no such credential."""
+    assert "own-host" not in {r["id"] for r in access_control(TEAM, "alpha")["rules"]}
+    acl = access_control(TEAM, "alpha", host=True)
+    own = {r["id"][4:]: r["key_exprs"] for r in acl["rules"] if r["id"].startswith("own-")}
+    assert own["host"] == ["fcoord/alpha/**"]
+    assert own["d1"] == ["fcoord/alpha/d1/**"]  # the robots' own rules are unchanged

@@ -120,6 +120,10 @@ NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Name = Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
 
 
+EARLY_PEERS_UPTO = 64
+"""Teams of up to this many robots declare every peer's mail key ahead (``early_peers_of``)."""
+
+
 class TeamConfigError(ValueError):
     """A team file is invalid; the message names the file, the field path and the fault."""
 
@@ -292,6 +296,17 @@ class TeamConfig(_Frozen):
     def peers_of(self, name: str) -> tuple[str, ...]:
         """Every other robot of the team: whom ``name`` may mail."""
         return tuple(r.name for r in self.robots if r.name != name)
+
+    def early_peers_of(self, name: str) -> tuple[str, ...]:
+        """Whom ``name`` declares its mail keys to before its first mail: every peer in a
+        team of up to :data:`EARLY_PEERS_UPTO` robots, else only the manager-capable ones
+        (its first mails go to the manager).  Declaring for everyone is n² publishers: 500
+        robots hosted in one process spent minutes declaring 250 000 before the first
+        step.  A mail to an undeclared peer may be dropped the first time; the superstep
+        asks the sender again for it."""
+        if len(self.robots) <= EARLY_PEERS_UPTO:
+            return self.peers_of(name)
+        return tuple(r for r in managing_robots(self) if r != name)
 
     def task(self, name: str) -> TaskConfig:
         """The task called ``name`` (KeyError if none)."""

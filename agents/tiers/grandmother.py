@@ -193,7 +193,7 @@ class Manager:
                         on_output=self._on_output,
                         before_publish=self._before_publish,
                         in_thread=self.brain_thread,
-                        peers=self.team.peers_of(rt.name),
+                        peers=self.team.early_peers_of(rt.name),
                         drop=self.drop,
                         term=rt.term,
                     )

@@ -63,7 +63,7 @@ class Worker:
         self._rt = rt
         rt.subscribe(rt.keys.cmd(rt.name), self.on_command, (Command,))
         rt.subscribe(rt.keys.operator_cmd(rt.name), self.on_command, (Command,))
-        peers = self.team.peers_of(rt.name) if self.team else ()
+        peers = self.team.early_peers_of(rt.name) if self.team else ()
         self._stepper = stepper = Stepper(
             self.brain_factory(rt.name, self.team),
             in_thread=self.brain_thread,
@@ -101,6 +101,9 @@ class Worker:
         if book.fenced > self._fenced:
             self.history.record("fenced", count=book.fenced - self._fenced, seen=book.term_seen)
             self._fenced = book.fenced
+        for rec in out.records:  # what the brain noted (tasks, planner_stalled, bad_patch…)
+            log.info("%s at %.1f s: %s %s%s", rec.robot, inp.now, rec.event, rec.cause,
+                     f": {rec.detail}" if rec.detail else "")  # fmt: skip
         managers = self._managers
         for sender, body in inp.mails:
             if isinstance(body, PatchAck) and sender in managers:

@@ -84,6 +84,13 @@ class AgentConfig:
         return zenoh_config(self.mode, self.connect, self.listen, self.lease_ms, self.zenoh_cfg)
 
 
+SHARED_MEMORY = "false"
+"""Zenoh's shared-memory transport, off everywhere.  Each SHM transport leases 8 counters of
+one per-process metadata segment (about 2 800), so one process held at most ~350 sessions:
+500 robots hosted as tasks failed to start at the 352nd (the router closed its OpenSyn).
+Nothing here sends buffers large enough for SHM to pay, and across machines it is unused."""
+
+
 def zenoh_config(
     mode: str,
     connect: tuple[str, ...] = (),
@@ -95,6 +102,7 @@ def zenoh_config(
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/shared_memory/enabled", SHARED_MEMORY)
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
         # Reconnect fast after a router restart or a partition (DESIGN.md, measured).
@@ -164,6 +172,11 @@ class Runtime:
     doubled: Counter[str] = field(default_factory=Counter)  # pulses of a second live stream
     on_doubled: Callable[[str], None] | None = None  # ... called with the robot's name
     _command_seq: dict[str, int] = field(default_factory=dict)
+    # A session shared by every agent hosted in this process (``--hosting tasks``): one
+    # link to the router instead of one per agent; never closed here.  Local delivery is
+    # synchronous in the publishing thread, so hundreds of agents in one process no longer
+    # contend with Zenoh's threads for the GIL (their starved keep-alives expired leases).
+    shared: Any = None
     _session: Any = None
     _token: Any = None
     _pulse_pub: Any = None
@@ -189,16 +202,15 @@ class Runtime:
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
         self._inbox = Inbox(loop)
-        self._session = await self._connect()
+        self._session = self.shared if self.shared is not None else await self._connect()
         if self.config.announce:
             self._token = self._session.liveliness().declare_token(self.keys.alive(self.name))
             self._pulse_pub = self._session.declare_publisher(self.keys.pulse(self.name))
         self.subscribe(self.keys.clock, self._on_clock, (Clock,))
 
     async def _connect(self) -> Any:
-        """``zenoh.open``, tried ``config.open_attempts`` times with a doubling pause: a
-        router accepts only so many pending sessions at once (500 agents hosted as tasks
-        in one process opened together, and about 100 were refused)."""
+        """``zenoh.open``, tried ``config.open_attempts`` times with a doubling pause (a
+        router that is still starting, or restarting, refuses for a moment)."""
         pause = 0.25
         for attempt in range(1, self.config.open_attempts + 1):
             try:
@@ -222,8 +234,17 @@ class Runtime:
             with contextlib.suppress(Exception):
                 self._token.undeclare()
             self._token = None
+        publishers = [*self._publishers.values(), self._pulse_pub]
+        self._publishers.clear()
+        self._pulse_pub = None
         if self._session is not None:
             session, self._session = self._session, None
+            if session is self.shared:  # others still use it: withdraw only what is ours
+                for pub in publishers:
+                    if pub is not None:
+                        with contextlib.suppress(Exception):
+                            pub.undeclare()
+                return
             with contextlib.suppress(Exception):
                 session.close()
 
@@ -517,14 +538,16 @@ class Runtime:
         raise ShutdownRequested
 
 
-async def serve(config: AgentConfig, role: Role, *, handle_signals: bool = True) -> None:
+async def serve(config: AgentConfig, role: Role, *, handle_signals: bool = True,
+                session: Any = None) -> None:  # fmt: skip
     """Run ``role`` until SIGTERM/SIGINT, the role returns, or ``request_stop``.
 
     One root task group holds the pulse, the inbox dispatcher, the role and the stop
-    watcher.  On the way out the token is withdrawn and the session closed.
+    watcher.  On the way out the token is withdrawn and the session closed (``session``:
+    a Zenoh session shared with other agents of this process, used and left open).
     """
     loop = asyncio.get_running_loop()
-    rt = Runtime(config)
+    rt = Runtime(config, shared=session)
     installed: list[signal.Signals] = []
     if handle_signals:
         for sig in (signal.SIGTERM, signal.SIGINT):

@@ -64,7 +64,7 @@ class Stepper:
     # thread only competes with the event loop for it (measured 25-30 % slower); they step
     # inline, and a step (milliseconds) delays the pulses by far less than the miss grace.
     in_thread: bool = True
-    peers: tuple[str, ...] = ()  # who this agent may mail (their keys are declared early)
+    peers: tuple[str, ...] = ()  # whose mail keys are declared early (see Runtime.declare)
     # Awaited after the brain stepped and before anything is published (the manager waits
     # here until its standby holds the release: primary-backup); False: publish nothing
     # (a manager fenced by a newer epoch).

@@ -137,3 +137,19 @@ capabilities.proc = {{ benchmark = {b} }}
     assert select_manager(parse_team(team(("g", "grandmother", 5), ("m", "mother", 12)))) == "m"
     with pytest.raises(TeamConfigError, match=r"no robot can be the manager.*proc.benchmark ≥ 10"):
         select_manager(parse_team(team(("g", "grandmother", 5))))
+
+
+def test_mail_keys_are_declared_ahead_for_everyone_only_in_small_teams() -> None:
+    """n² publishers do not scale (500 robots declared 250 000): past EARLY_PEERS_UPTO a
+    robot declares ahead only its mail to the manager-capable robots."""
+    from agents.coordination.team import EARLY_PEERS_UPTO
+    from deploy.cmd_runtime import _bench_team
+
+    small = load_default_team()
+    assert small.early_peers_of("d1") == small.peers_of("d1")
+    big = parse_team(_bench_team(EARLY_PEERS_UPTO + 1))
+    assert len(big.robots) > EARLY_PEERS_UPTO
+    worker = big.workers[0].name
+    managers = tuple(r.name for r in big.robots if r.tier == "grandmother")
+    assert big.early_peers_of(worker) == managers
+    assert big.early_peers_of(managers[0]) == ()
