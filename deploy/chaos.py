@@ -119,9 +119,11 @@ def judge(
                  if f.get("kind") == "heal" and f.get("rejoin_ms") is not None]  # fmt: skip
     unhealed = [f["robot"] for f in results.get("failures_injected", [])
                 if f.get("kind") == "heal" and f.get("rejoin_ms") is None]  # fmt: skip
-    # A hung grandmother is gone too (and once fenced, never appointed again), so a plan
-    # that kills, hangs or cuts off every one of them leaves the team without a manager.
-    # (a cut one steps down when its link heals and, like a hung one, stands by no more)
+    # A plan that kills every grandmother leaves the team without a manager: the run must
+    # say so.  One that also hangs or cuts some off leaves them away for a while only (a
+    # fenced or readmitted grandmother may stand by again), so the team may come through
+    # it or end without a manager — either is right, as long as it says which.
+    all_killed = bool(managers) and set(managers) <= set(plan.killed)
     no_capable_left = bool(managers) and set(managers) <= (
         set(plan.killed) | set(plan.hung) | set(plan.cut))
     outcome = results.get("outcome", "complete" if not results.get("timed_out") else "timeout")
@@ -129,8 +131,8 @@ def judge(
     if outcome == "no_manager" and not no_capable_left:
         why.append("ended without a manager although one was left: "
                    + results.get("ended_because", ""))  # fmt: skip
-    if outcome != "no_manager" and no_capable_left:
-        why.append("every manager-capable robot was killed or hung, yet the run did not say so")
+    if outcome != "no_manager" and all_killed:
+        why.append("every manager-capable robot was killed, yet the run did not say so")
     if outcome == "timeout":
         why.append("timed out")
     if outcome == "stalled":

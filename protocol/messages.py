@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 8
+SCHEMA_VERSION = 9
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -176,7 +176,9 @@ class RobotObs(BaseModel):
 
 
 class Tick(_Message):
-    """World → agent: superstep ``step`` at ``sim_time``; wait for ``expect`` mails first."""
+    """World → agent: superstep ``step`` at ``sim_time``.  ``expect``: per sender, the seq
+    after the last mail it had numbered for this agent when the release was made — take
+    every mail of that sender up to it first (:class:`protocol.superstep.StepBook`)."""
 
     kind: Literal["tick"] = "tick"
     step: Count
@@ -240,6 +242,7 @@ class Done(_Message):
     step: Annotated[int, Field(ge=-1, le=2**62)]
     sent: dict[Name, Count] = Field(default_factory=dict)
     lazy: dict[Name, Count] = Field(default_factory=dict)
+    upto: dict[Name, Count] = Field(default_factory=dict)  # per peer mailed: its next seq
     commands: tuple[WorldCommand, ...] = ()
     wake_at: Annotated[float, Field(ge=0.0, le=1e9, allow_inf_nan=False)] | None = None
     watch: Watch | None = None

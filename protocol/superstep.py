@@ -5,13 +5,15 @@ No I/O, no clock, no event loop: the shell (:class:`protocol.runtime.stepping.St
 feeds it what arrived — :meth:`StepBook.on_mail`, :meth:`StepBook.on_tick` — and asks it
 what to hand the brain and what to publish.  The rules it keeps:
 
-* A release ``Tick(step=k, expect={sender: n})`` is new when ``k`` is past the last step
+* A release ``Tick(step=k, expect={sender: m})`` is new when ``k`` is past the last step
   answered; the same ``k`` again means our answer was lost (answer again, unchanged); an
   older one is ignored.
 * Mails are kept per sender, duplicates (a ``seq`` already held or taken) dropped; they
   may arrive out of order (a recovered mail comes after later ones).  A release takes
-  exactly the ``n`` oldest mails of each sender the world counted, in (sender, seq)
-  order; mails that arrived early (sent in the same superstep) wait for the next one.
+  every mail of each sender below its mark ``m`` (the seq after the last one the sender
+  had numbered for us when the world released us) not yet taken, in (sender, seq) order;
+  mails that arrived early (sent in the same superstep) wait for the next one.  Marks,
+  not counts: a release we never answered (cut off, stopped) is made up at the next.
   So what a brain sees depends only on the world's step order, never on network timing.
 * The answer stamps each outgoing mail with the step and a per-recipient ``seq``, and
   counts per recipient the mails sent and those that need not wake it
@@ -92,9 +94,13 @@ class StepBook:
         return TickVerdict.RELEASE
 
     def wanted(self, expect: dict[str, int]) -> dict[str, range]:
-        """Per sender, the seqs of this release: the ``n`` after the last ones taken."""
-        return {s: range(self._floor.get(s, 0), self._floor.get(s, 0) + n)
-                for s, n in expect.items()}  # fmt: skip
+        """Per sender, the seqs of this release: from the last taken up to its mark."""
+        out = {}
+        for s, mark in expect.items():
+            floor = self._floor.get(s, 0)
+            if mark > floor:
+                out[s] = range(floor, mark)
+        return out
 
     def missing_seqs(self, expect: dict[str, int]) -> dict[str, list[int]]:
         """Per sender, the seqs the world counted that have not arrived (none: absent)."""
@@ -111,9 +117,9 @@ class StepBook:
         return {s: len(q) for s, q in self.missing_seqs(expect).items()}
 
     def take(self, expect: dict[str, int]) -> list[Mail]:
-        """The mails of this release: those of the ``expect[s]`` seqs after the last taken,
-        of each sender ``s``, in (sender, seq) order (fewer where some never came: those are
-        lost for good, and mails a sender sent later wait for their own release)."""
+        """The mails of this release: of each sender ``s``, those from the last taken up to
+        its mark ``expect[s]``, in (sender, seq) order (fewer where some never came: those
+        are lost for good, and mails a sender sent later wait for their own release)."""
         out: list[Mail] = []
         for sender, want in sorted(self.wanted(expect).items()):
             box = self._mail[sender]
@@ -160,6 +166,7 @@ class StepBook:
             step=tick.step,
             sent=dict(sent),
             lazy=dict(lazy),
+            upto={to: self._seq[to] for to in sent},
             commands=out.commands,
             wake_at=out.wake_at,
             watch=out.watch,

@@ -38,7 +38,11 @@ class Scheduler:
     agents: tuple[str, ...]
     quantum: float = 0.1  # sim seconds a mail takes
     slots: dict[str, Slot] = field(default_factory=dict)
-    pending: dict[str, dict[str, int]] = field(default_factory=lambda: defaultdict(dict))
+    # Per receiver, per sender: the seq after the last mail the sender numbered for it (its
+    # high-water mark).  A release hands the receiver these marks, not the mails counted
+    # since its last release, so a receiver that missed a release (cut off, stopped while
+    # released) takes up the mails it missed instead of lagging behind the sender for ever.
+    marks: dict[str, dict[str, int]] = field(default_factory=lambda: defaultdict(dict))
     urgent: dict[str, int] = field(default_factory=lambda: defaultdict(int))  # mails that wake
     waiting: set[str] = field(default_factory=set)  # released, Done not yet received
 
@@ -54,13 +58,19 @@ class Scheduler:
             slot.ready = True
 
     def vanish(self, name: str) -> None:
-        """The agent's token went: it is never released or waited for again."""
+        """The agent's token went: it is not released or waited for until it is readmitted.
+
+        Mail sent to it meanwhile still raises its senders' marks (see :meth:`done`), and
+        the agent, once back, takes every mail up to them (recovered from the senders'
+        outboxes, or lost for good).  Counting mail per release instead put a returning
+        robot behind its manager's sequence, for ever, by the mails sent while it was away
+        or handed to it in a release it never answered: each release then gave it the
+        *previous* mails, and the Assign that made it an explorer or a planner again waited
+        unread while it slept as a spare (2 of 5 chaos runs stalled)."""
         slot = self.slots.get(name)
         if slot is not None:
             slot.live = False
         self.waiting.discard(name)
-        self.pending.pop(name, None)
-        self.urgent.pop(name, None)
 
     def readmit(self, name: str) -> None:
         """A participant dropped from the barrier is back (a takeover named it): release it
@@ -80,9 +90,11 @@ class Scheduler:
         sent: dict[str, int],
         wake_at: float | None,
         lazy: dict[str, int] | None = None,
+        upto: dict[str, int] | None = None,
     ) -> None:
         """``name`` finished its release: it sent ``sent[to]`` mails to each peer, of which
-        ``lazy[to]`` need not wake the peer."""
+        ``lazy[to]`` need not wake the peer, numbered up to ``upto[to]`` (exclusive; when
+        not given, the mark moves on by the count)."""
         slot = self.slots.get(name)
         if slot is None or name not in self.waiting:
             return
@@ -90,10 +102,11 @@ class Scheduler:
         slot.wake_at = math.inf if wake_at is None else wake_at
         for to, n in sent.items():
             target = self.slots.get(to)
-            if target is None or not target.live or n <= 0:
+            if target is None or n <= 0:  # (absent or not: counted for its return)
                 continue
-            box = self.pending[to]
-            box[name] = box.get(name, 0) + n
+            box = self.marks[to]
+            mark = (upto or {}).get(to, box.get(name, 0) + n)
+            box[name] = max(box.get(name, 0), mark)
             waking = max(n - (lazy or {}).get(to, 0), 0)
             if waking:
                 self.urgent[to] += waking
@@ -111,12 +124,13 @@ class Scheduler:
         return out
 
     def release(self, name: str) -> dict[str, int]:
-        """Mark ``name`` released; return the mail counts it must wait for."""
+        """Mark ``name`` released; return, per sender that has mailed it, the mark up to
+        which it must have taken that sender's mails (``Tick.expect``)."""
         s = self.slots[name]
         s.event = False
         self.waiting.add(name)
         self.urgent.pop(name, None)
-        return dict(sorted(self.pending.pop(name, {}).items()))
+        return dict(sorted(self.marks.get(name, {}).items()))
 
     def next_time(self, now: float) -> float:
         """When the next superstep happens (``inf``: nothing will ever be due)."""

@@ -189,7 +189,7 @@ class SteppedWorld:
             self.sched.ready(name)
         elif message.step == self.step and name in self.sched.waiting:
             self._dones[name] = message
-            self.sched.done(name, message.sent, message.wake_at, message.lazy)
+            self.sched.done(name, message.sent, message.wake_at, message.lazy, message.upto)
         self._changed.set()
 
     def on_token(self, key: str, present: bool) -> None:

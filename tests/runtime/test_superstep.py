@@ -26,7 +26,7 @@ def test_release_repeat_and_stale_ticks() -> None:
     assert book.on_tick(tick(3)) is TickVerdict.RELEASE and book.step == 3
 
 
-def test_mails_are_taken_as_counted_in_sender_seq_order_and_duplicates_dropped() -> None:
+def test_mails_are_taken_up_to_the_marks_in_sender_seq_order_and_duplicates_dropped() -> None:
     book = StepBook("me")
     for m in (mail("b", 1), mail("a", 0), mail("b", 0), mail("b", 2)):
         assert book.on_mail(m)
@@ -35,7 +35,17 @@ def test_mails_are_taken_as_counted_in_sender_seq_order_and_duplicates_dropped()
     taken = book.take({"a": 1, "b": 2})
     assert [(m.sender, m.seq) for m in taken] == [("a", 0), ("b", 0), ("b", 1)]
     # b's third mail came early (sent in the same superstep): it waits for the next release
-    assert [(m.sender, m.seq) for m in book.take({"b": 1})] == [("b", 2)]
+    assert [(m.sender, m.seq) for m in book.take({"a": 1, "b": 3})] == [("b", 2)]
+
+
+def test_a_release_never_answered_is_made_up_at_the_next() -> None:
+    """Marks, not counts: the world released us with a's mails 0-1 while we were stopped
+    (that release is gone); the next release's mark, 3, hands us all three."""
+    book = StepBook("me")
+    for q in (0, 1, 2):
+        book.on_mail(mail("a", q))
+    assert [m.seq for m in book.take({"a": 3})] == [0, 1, 2]
+    assert book.take({"a": 3}) == []  # a mark already reached takes nothing
 
 
 def test_a_lost_mail_is_named_by_seq_and_never_replaced_by_a_later_one() -> None:
@@ -43,7 +53,7 @@ def test_a_lost_mail_is_named_by_seq_and_never_replaced_by_a_later_one() -> None
     book.on_mail(mail("a", 1))  # seq 0 was lost; seq 1 belongs to the next release
     assert book.missing_seqs({"a": 1}) == {"a": [0]}
     assert book.take({"a": 1}) == []  # given up (the shell waited): not a's later mail
-    assert [m.seq for m in book.take({"a": 1})] == [1]
+    assert [m.seq for m in book.take({"a": 2})] == [1]
     assert not book.on_mail(mail("a", 0))  # too late: its release is past
 
 
@@ -58,6 +68,7 @@ def test_the_answer_stamps_seqs_per_recipient_and_counts_lazy_mail() -> None:
     assert [(m.to, m.seq, m.step) for m in mails] == [("x", 0, 4), ("x", 1, 4), ("y", 0, 4)]
     assert done.sent == {"x": 2, "y": 1}
     assert done.lazy == {"x": 2, "y": 1}  # acknowledgements and progress never wake
+    assert done.upto == {"x": 2, "y": 1}  # the seq after each recipient's last mail
     assert done.wake_at == 12.5 and done.step == 4
     mails2, _ = book.answer(tick(5), StepOutput(mails=(("x", progress),)))
     assert mails2[0].seq == 2
@@ -75,7 +86,7 @@ def test_manager_mail_of_an_older_epoch_is_fenced_and_the_acceptances_recorded()
     book.see_term(2)  # gm2's pulse says it took over
     book.on_mail(manager_mail("gm", 1, term=1))  # the old manager, resumed
     book.on_mail(manager_mail("gm2", 0, term=2))
-    taken = book.take({"gm": 1, "gm2": 1})
+    taken = book.take({"gm": 2, "gm2": 1})
     assert [(m.sender, m.term) for m in taken] == [("gm2", 2)]
     assert book.fenced == 1
     assert book.accepted == [(1, "gm"), (2, "gm2")]

@@ -77,11 +77,20 @@ def test_a_lazy_count_above_the_sent_count_cannot_hide_waking_mail() -> None:
     assert s.due(1.0) == ["b"]
 
 
-def test_a_vanished_agent_keeps_no_mail() -> None:
+def test_mail_to_an_absent_agent_is_counted_for_its_return() -> None:
+    """b is out of the barrier (cut off) while a mails it: b is not released meanwhile,
+    and once readmitted it is released with every mail a numbered for it — so its
+    per-sender floor stays in step with a's sequence (chaos: a robot back from a cut link
+    was otherwise 3 mails behind its manager for the rest of the run)."""
     s = started("a", "b")
     answer(s, "a", {"b": 1})
     s.vanish("b")
-    assert s.due(1.0) == [] and "b" not in s.pending and "b" not in s.urgent
+    assert s.due(1.0) == []  # b's waking mail does not release it while it is away
+    answer(s, "a", {"b": 2}, lazy={"b": 1})
+    assert "b" not in s.due(2.0)
+    s.readmit("b")
+    assert "b" in s.due(2.0)
+    assert s.release("b") == {"a": 3}
 
 
 def test_which_mails_wake() -> None:
