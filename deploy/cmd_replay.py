@@ -19,7 +19,7 @@ def register(sub: Any, bench_sub: Any) -> None:
         "position, and a red cross for every failure the manager detected, at the robot's "
         "place and from the moment it was detected.  FRAMES frames evenly spaced in sim time "
         "from the recording's first to its last message.  .gif is written with Pillow; .mp4 "
-        "needs ffmpeg on the PATH.",
+        "with ffmpeg (the one on the PATH, else the static build of imageio-ffmpeg).",
     )
     p.add_argument("run", type=Path, metavar="RUN", help="a run directory or a .mcap file")
     p.add_argument("--out", type=Path, metavar="FILE",
