@@ -150,8 +150,8 @@ def judge(
         **row,
         "outcome": outcome,
         "ok": not why,
-        "why": "; ".join(why) or ("no manager-capable robot left: said so" if no_capable_left
-                                  else "completed"),
+        "why": "; ".join(why) or ("no manager-capable robot left: said so"
+                                  if outcome == "no_manager" else "completed"),
         "exploration_time_s": results.get("exploration_time_s"),
         "explored_fraction": results.get("explored_fraction"),
         "acked_cells": h.get("acked_cells"),

@@ -397,8 +397,11 @@ class PlannerBrain:
                        for x in self._info.values()):
                     return False
                 continue
-            if not self._silent(e, now) and now - e.moved_at < window - 1e-9:
-                return False  # its holder is on the move
+            if not self._silent(e, now) and now - max(e.moved_at, e.assigned_at) < window - 1e-9:
+                # Its holder is on the move, or was given the world within the window (it
+                # reports its way there only every T_m: chaos once declared a stall 10 s
+                # after sending the last explorer on a 28-waypoint route).
+                return False
         # Everyone else idle: no explorer is between worlds or finishing an explored one
         # (one not heard from for a while is doing neither).
         return all(e.world < 0 or e.world in opened or self._silent(e, now)

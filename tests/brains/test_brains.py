@@ -218,6 +218,23 @@ def test_planner_plan_shows_tiles_holders_and_done_worlds() -> None:
     assert tiles[second].explorer == "d1" and tiles[second].state == "open"
 
 
+def test_a_world_just_given_out_is_not_a_stall() -> None:
+    """The last explorer, still for a while, is sent on a long route: it reports its way
+    there only every T_m, so for a stall window it counts as on the move (chaos declared a
+    stall 10 s after such an assignment)."""
+    t = task(80)
+    p = planner(t, ("d1",))
+    p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    e = p._info["d1"]
+    now = 100.0
+    e.world, e.last_heard, e.moved_at, p._grew_at = 0, now, 0.0, 0.0
+    window = 3 * t.period_s  # STALL_PERIODS · T_m
+    e.assigned_at = now - 10.0
+    assert not p._stalled([0], now)
+    e.assigned_at = now - window - 1.0
+    assert p._stalled([0], now)
+
+
 def test_planner_keeps_bog_worlds_for_tracked_explorers() -> None:
     bog = np.zeros((80, 80), dtype=np.bool_)
     bog[40:, 40:] = True  # local world 3 is all bog
