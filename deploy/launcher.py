@@ -354,9 +354,11 @@ class Deployment:
         )
 
     async def _open_host_session(self, auth: tuple[tuple[str, str], ...]) -> None:
-        """The one session every agent hosted here shares (see ``Runtime.shared``): 500
-        agents with a session each made 500 links whose keep-alives, starved of the GIL
-        by the agents' callbacks, let the leases expire and the router drop them."""
+        """The one session every agent hosted here shares (see ``Runtime.shared``): with a
+        session each, 500 agents made 500 links to the router in this one process, and
+        during start-up their liveliness tokens vanished by the hundred (leases lapsing
+        while the process was busy; this was seen together with the n² publisher
+        declarations, so which of the two starved them was not told apart)."""
         conf = zenoh_config("client", connect=(self.endpoint,), lease_ms=self.options.lease_ms,
                             extra=auth)  # fmt: skip
         self._host_session = await asyncio.to_thread(zenoh.open, conf)

@@ -174,8 +174,8 @@ class Runtime:
     _command_seq: dict[str, int] = field(default_factory=dict)
     # A session shared by every agent hosted in this process (``--hosting tasks``): one
     # link to the router instead of one per agent; never closed here.  Local delivery is
-    # synchronous in the publishing thread, so hundreds of agents in one process no longer
-    # contend with Zenoh's threads for the GIL (their starved keep-alives expired leases).
+    # synchronous in the publishing thread.  With a session each, 500 agents in one
+    # process lost their tokens by the hundred during start-up (see the launcher).
     shared: Any = None
     _session: Any = None
     _token: Any = None
