@@ -497,20 +497,24 @@ class Deployment:
                 with contextlib.suppress(ProcessLookupError):
                     c.proc.kill()
                 await asyncio.to_thread(c.proc.wait)
-        if any(c.name == "router" for c in group) and self._log_handler is not None:
+        if any(c.name == "router" for c in group):
+            self._close_here()
+
+    def _close_here(self) -> None:
+        """What hosting tasks opened in this process: the agents' log, their shared
+        session and the router."""
+        if self._log_handler is not None:
             fl = logging.getLogger("fcoord")
             fl.removeHandler(self._log_handler)
             fl.propagate = True
             self._log_handler.close()
             self._log_handler = None
-        if any(c.name == "router" for c in group) and self._host_session is not None:
-            host, self._host_session = self._host_session, None
-            with contextlib.suppress(Exception):
-                host.close()
-        if any(c.name == "router" for c in group) and self._router is not None:
-            router, self._router = self._router, None
-            with contextlib.suppress(Exception):
-                router.close()
+        for attr in ("_host_session", "_router"):
+            session = getattr(self, attr)
+            setattr(self, attr, None)
+            if session is not None:
+                with contextlib.suppress(Exception):
+                    session.close()
 
     # --- supervision (an OTP-style one-for-one supervisor of the infrastructure) ------------
     def _supervised(self) -> list[str]:

@@ -45,6 +45,11 @@ class Scheduler:
     marks: dict[str, dict[str, int]] = field(default_factory=lambda: defaultdict(dict))
     urgent: dict[str, int] = field(default_factory=lambda: defaultdict(int))  # mails that wake
     waiting: set[str] = field(default_factory=set)  # released, Done not yet received
+    # Per receiver, the marks it has taken up to: those of its last release it answered.
+    # A release names only the senders past them (a receiver that never answered is handed
+    # the same marks again at its next release).
+    taken: dict[str, dict[str, int]] = field(default_factory=dict)
+    _handed: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.quantum <= 0:
@@ -71,6 +76,7 @@ class Scheduler:
         if slot is not None:
             slot.live = False
         self.waiting.discard(name)
+        self._handed.pop(name, None)  # not answered: its next release hands them again
 
     def readmit(self, name: str) -> None:
         """A participant dropped from the barrier is back (a takeover named it): release it
@@ -99,6 +105,7 @@ class Scheduler:
         if slot is None or name not in self.waiting:
             return
         self.waiting.discard(name)
+        self.taken[name] = self._handed.pop(name, self.taken.get(name, {}))
         slot.wake_at = math.inf if wake_at is None else wake_at
         for to, n in sent.items():
             target = self.slots.get(to)
@@ -124,13 +131,17 @@ class Scheduler:
         return out
 
     def release(self, name: str) -> dict[str, int]:
-        """Mark ``name`` released; return, per sender that has mailed it, the mark up to
-        which it must have taken that sender's mails (``Tick.expect``)."""
+        """Mark ``name`` released; return, per sender whose mark moved past what ``name``
+        took at its last answered release, the mark up to which it must take that sender's
+        mails (``Tick.expect``)."""
         s = self.slots[name]
         s.event = False
         self.waiting.add(name)
         self.urgent.pop(name, None)
-        return dict(sorted(self.marks.get(name, {}).items()))
+        marks = self.marks.get(name, {})
+        self._handed[name] = dict(marks)
+        base = self.taken.get(name, {})
+        return {s: m for s, m in sorted(marks.items()) if m > base.get(s, 0)}
 
     def next_time(self, now: float) -> float:
         """When the next superstep happens (``inf``: nothing will ever be due)."""

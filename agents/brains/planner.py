@@ -155,6 +155,7 @@ class PlannerBrain:
     _awaiting: dict[str, float] = field(default_factory=dict)  # explorer → AreaAssign sent at
     _known_m2: float = 0.0  # the map's explored area at the last boundary
     _grew_at: float = 0.0  # sim seconds: the last boundary at which it had grown
+    _plan: tuple[object, tuple[WorldTile, ...]] | None = None  # plan() for its inputs
 
     def __post_init__(self) -> None:
         shape = (self.task.rows, self.task.cols)
@@ -333,6 +334,9 @@ class PlannerBrain:
         view), so a tile may read open for one step after it was explored."""
         un = self._unexplored if len(self._unexplored) == len(self.worlds) else ()
         holders = {e.world: n for n, e in sorted(self._info.items()) if e.world >= 0}
+        key = (un, frozenset(self._closed), tuple(sorted(holders.items())))
+        if self._plan is not None and self._plan[0] == key:
+            return self._plan[1]  # unchanged: no tiles rebuilt (the shell asks every step)
         tiles = []
         for w in self.worlds.worlds:
             area = un[w.id] if un else 0.0
@@ -341,7 +345,8 @@ class PlannerBrain:
                                    col1=w.col1, state="done" if done else "open",
                                    bog=self._special[w.id], explorer=holders.get(w.id),
                                    unexplored_m2=max(0.0, area)))
-        return tuple(tiles)
+        self._plan = (key, tuple(tiles))
+        return self._plan[1]
 
     def _holder(self, world: int) -> str | None:
         for n in sorted(self._info):

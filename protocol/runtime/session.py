@@ -67,14 +67,10 @@ class AgentConfig:
     # Our signing key and the signers' public keys (protocol.signing); None: nothing is
     # signed or checked (an insecure run).
     signing: Signing | None = None
-    # zenoh.open attempts before giving up (1: fail at once, as operator tools do).
-    open_attempts: int = 1
 
     def __post_init__(self) -> None:
         if self.pulse_period <= 0:
             raise ValueError(f"pulse_period must be > 0 s, got {self.pulse_period}")
-        if self.open_attempts < 1:
-            raise ValueError(f"open_attempts must be >= 1, got {self.open_attempts}")
         if self.lease_ms is not None and self.lease_ms < 100:
             raise ValueError(f"lease_ms must be >= 100, got {self.lease_ms}")
         if self.mode not in ("client", "peer", "router"):
@@ -202,27 +198,12 @@ class Runtime:
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
         self._inbox = Inbox(loop)
-        self._session = self.shared if self.shared is not None else await self._connect()
+        self._session = self.shared if self.shared is not None else await asyncio.to_thread(
+            zenoh.open, self.config.zenoh_config())
         if self.config.announce:
             self._token = self._session.liveliness().declare_token(self.keys.alive(self.name))
             self._pulse_pub = self._session.declare_publisher(self.keys.pulse(self.name))
         self.subscribe(self.keys.clock, self._on_clock, (Clock,))
-
-    async def _connect(self) -> Any:
-        """``zenoh.open``, tried ``config.open_attempts`` times with a doubling pause (a
-        router that is still starting, or restarting, refuses for a moment)."""
-        pause = 0.25
-        for attempt in range(1, self.config.open_attempts + 1):
-            try:
-                return await asyncio.to_thread(zenoh.open, self.config.zenoh_config())
-            except zenoh.ZError:
-                if attempt == self.config.open_attempts:
-                    raise
-                log.info("%s: no session yet (attempt %d); again in %.2f s", self.name,
-                         attempt, pause)  # fmt: skip
-                await asyncio.sleep(pause)
-                pause = min(pause * 2, 4.0)
-        raise AssertionError("unreachable")
 
     async def close(self) -> None:
         for route in self._routes:
@@ -318,11 +299,7 @@ class Runtime:
         every = {"target": zenoh.QueryTarget.ALL, "consolidation": zenoh.ConsolidationMode.NONE}
 
         def ask() -> list[bytes]:
-            replies = (
-                self._session.get(key, timeout=within, **every)
-                if data is None
-                else self._session.get(key, payload=data, timeout=within, **every)
-            )
+            replies = self._session.get(key, payload=data, timeout=within, **every)
             return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
 
         out: list[Message] = []

@@ -147,3 +147,16 @@ def test_a_watch_fires_on_its_box_its_seen_cells_and_its_hit_cells_only() -> Non
     # Cells off the grid are ignored, not an error.
     w.set(raw(-1, 10_000, 5), b"", None)
     assert w.fires(0.0, 0.0, cells(5), none)
+
+
+def test_a_release_names_only_senders_past_what_was_taken_and_repeats_unanswered_ones() -> None:
+    s = started("a", "b", "c")
+    answer(s, "a", {"c": 2})
+    answer(s, "b", {"c": 1})
+    assert s.release("c") == {"a": 2, "b": 1}
+    s.done("c", {}, wake_at=None)
+    answer(s, "a", {"c": 1})
+    assert s.release("c") == {"a": 3}  # b sent nothing new
+    s.vanish("c")  # ... and c never answered that release
+    s.readmit("c")
+    assert s.release("c") == {"a": 3}  # handed again
