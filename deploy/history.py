@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from protocol.runtime.history import unpack_cells
+
 UNKNOWN = -1  # OccupancyGrid state of a cell nobody mapped
 
 
@@ -61,7 +63,7 @@ def read_records(history_dir: Path) -> dict[str, list[dict[str, Any]]]:
 
 
 def check(records: dict[str, list[dict[str, Any]]], final_map: np.ndarray | None) -> Verdict:
-    acked: set[int] = set()
+    chunks: list[np.ndarray] = []
     epochs: dict[int, set[str]] = {}
     stale = 0
     fenced = 0
@@ -69,7 +71,10 @@ def check(records: dict[str, list[dict[str, Any]]], final_map: np.ndarray | None
         newest = 0
         for r in rows:
             if r.get("kind") == "ack":
-                acked.update(int(c) for c in r.get("cells", ()))
+                if "cells_z" in r:
+                    chunks.append(np.frombuffer(unpack_cells(r["cells_z"]), dtype="<i4"))
+                else:  # histories written before the cells were packed
+                    chunks.append(np.asarray(r.get("cells", ()), dtype=np.int64))
             elif r.get("kind") == "accepted":
                 term = int(r["term"])
                 epochs.setdefault(term, set()).add(str(r["manager"]))
@@ -78,17 +83,17 @@ def check(records: dict[str, list[dict[str, Any]]], final_map: np.ndarray | None
                 newest = max(newest, term)
             elif r.get("kind") == "fenced":
                 fenced += int(r.get("count", 0))
+    acked = np.unique(np.concatenate(chunks).astype(np.int64)) if chunks else np.zeros(0, np.int64)
     lost: list[int] = []
-    if final_map is not None and acked:
+    if final_map is not None and acked.size:
         flat = final_map.reshape(-1)
-        cells = np.fromiter(acked, dtype=np.int64)
-        cells = cells[(cells >= 0) & (cells < flat.size)]
-        lost = sorted(int(c) for c in cells[flat[cells] == UNKNOWN])
-    elif acked:
-        lost = sorted(acked)  # no final map at all: nothing acknowledged survived
+        cells = acked[(acked >= 0) & (acked < flat.size)]
+        lost = [int(c) for c in cells[flat[cells] == UNKNOWN]]
+    elif acked.size:
+        lost = acked.tolist()  # no final map at all: nothing acknowledged survived
     split = stale + sum(1 for managers in epochs.values() if len(managers) > 1)
     return Verdict(
-        acked_cells=len(acked),
+        acked_cells=int(acked.size),
         acked_cells_lost=len(lost),
         split_brain=split,
         fenced=fenced,

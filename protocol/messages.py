@@ -171,7 +171,7 @@ class RobotObs(BaseModel):
     blocked: bool = False
     distance: Annotated[float, Field(ge=0.0)] = 0.0  # metres travelled since last release
     free_cells: Cells = b""  # cells the line scanner saw free
-    hit_cells: Cells = b""  # cells where a ray ended on an obstacle
+    hit_cells: Cells = b""  # cells where a ray ended on an obstacle (never also in free_cells)
     scans: Count = 0
 
 

@@ -58,8 +58,8 @@ def pack_bog(mask: npt.ArrayLike) -> bytes:
 
 def patch_body(patch: MapPatch, states: npt.NDArray[np.int8]) -> Patch:
     """A :class:`MapPatch` (own log-odds increments) as a wire :class:`Patch`."""
-    idx = np.asarray(patch.indices, dtype=np.int64)
-    deltas = np.clip(np.asarray(patch.deltas, dtype=np.int64), -127, 127).astype(np.int8)
+    idx = patch.indices
+    deltas = np.clip(patch.deltas, -127, 127).astype(np.int8)
     return Patch(
         seq=patch.seq,
         cells=encode_cells(idx),
@@ -89,8 +89,7 @@ def map_patch(sender: str, body: Patch, shape: tuple[int, int]) -> MapPatch:
     if d.size != idx.size:
         raise ValueError(f"patch {body.seq} from {sender!r}: {idx.size} cells, {d.size} deltas")
     idx, first = np.unique(idx, return_index=True)
-    d = d[first]
-    return MapPatch(sender, body.seq, shape, tuple(idx.tolist()), tuple(d.tolist()))
+    return MapPatch(sender, body.seq, shape, idx, d[first])
 
 
 def seed_unknown(
@@ -107,8 +106,7 @@ def seed_unknown(
         return 0
     d = np.where(states[ok] == CellState.OCCUPIED, _SEED_HIT, _SEED_FREE)
     idx, first = np.unique(idx, return_index=True)
-    grid.merge(MapPatch(source, seq, grid.shape, tuple(idx.tolist()),
-                        tuple(d[first].tolist())))
+    grid.merge(MapPatch(source, seq, grid.shape, idx, d[first]))
     return int(idx.size)
 
 

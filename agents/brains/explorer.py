@@ -330,8 +330,8 @@ class ExplorerBrain:
         hit = decode_cells(obs.hit_cells)
         if free.size or hit.size:
             self._blind_scans = 0
-            seen = np.union1d(free, hit)
-            before = int(np.count_nonzero(self.map.unknown_mask().reshape(-1)[seen]))
+            unknown = self.map.unknown_mask().reshape(-1)  # free, hit: disjoint (RobotObs)
+            before = int(np.count_nonzero(unknown[free])) + int(np.count_nonzero(unknown[hit]))
             cols = self.task.cols
             self.map.update_scan(free // cols, free % cols, hit // cols, hit % cols)
             if not self._bogged:

@@ -17,7 +17,7 @@ Update rule (integer log-odds, per cell)
 Patches (what the live system sends over the network)
     A robot's map accumulates its *own* raw increments since the last patch;
     :meth:`OccupancyMap.take_patch` hands them out as a :class:`MapPatch` (flat row-major
-    cell indices and integer log-odds deltas, plain ints) and starts a new one.  The manager
+    cell indices and integer log-odds deltas, read-only arrays) and starts a new one.  The manager
     :meth:`OccupancyMap.merge` s patches from all robots by adding the deltas (log-odds
     fusion of independent evidence) and clamping.  Each patch carries ``(source, seq)``; a
     map merges a given ``(source, seq)`` only once, so at-least-once delivery is safe.
@@ -52,44 +52,59 @@ class CellState(IntEnum):
     OCCUPIED = 100
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class MapPatch:
-    """A compact, serialisable set of cell updates from one robot (plain ints only).
+    """A compact set of cell updates from one robot (read-only numpy arrays).
 
-    ``indices`` are flat row-major indices into a grid of ``shape`` (``row * cols + col``);
-    ``deltas`` the integer log-odds change of each (see the module docstring; a delta of 0
-    still marks the cell observed).  ``(source, seq)`` identifies the patch for duplicate
-    suppression; ``seq`` counts from 1 per source.
+    ``indices`` are flat row-major indices into a grid of ``shape`` (``row * cols + col``,
+    ``int64``), unique; ``deltas`` the integer log-odds change of each (``int32``; see the
+    module docstring; a delta of 0 still marks the cell observed).  Any integer sequence is
+    taken and copied into read-only arrays.  ``(source, seq)`` identifies the patch for
+    duplicate suppression; ``seq`` counts from 1 per source.
+
+    Arrays, not tuples of ints: a patch is made from arrays and merged as arrays, and the
+    round trip through Python ints (with a ``set`` for the uniqueness check) was a tenth
+    of an explorer's step.
     """
 
     source: str
     seq: int
     shape: tuple[int, int]
-    indices: tuple[int, ...]
-    deltas: tuple[int, ...]
+    indices: npt.NDArray[np.int64]
+    deltas: npt.NDArray[np.int32]
 
     def __post_init__(self) -> None:
-        if len(self.indices) != len(self.deltas):
-            raise ValueError(
-                f"indices and deltas differ in length: {len(self.indices)} != {len(self.deltas)}"
-            )
+        idx = np.array(self.indices, dtype=np.int64).reshape(-1)
+        delta = np.array(self.deltas, dtype=np.int32).reshape(-1)
+        if idx.size != delta.size:
+            raise ValueError(f"indices and deltas differ in length: {idx.size} != {delta.size}")
         if self.seq < 0:
             raise ValueError(f"seq must be >= 0, got {self.seq}")
         rows, cols = self.shape
         if rows <= 0 or cols <= 0:
             raise ValueError(f"shape must be positive, got {self.shape}")
         n = rows * cols
-        if self.indices and (min(self.indices) < 0 or max(self.indices) >= n):
+        if idx.size and (int(idx.min()) < 0 or int(idx.max()) >= n):
             raise ValueError(f"indices must lie in [0, {n}) for shape {self.shape}")
-        if len(set(self.indices)) != len(self.indices):
-            raise ValueError("indices must be unique")
+        if idx.size > 1:
+            ordered = idx if bool(np.all(idx[1:] > idx[:-1])) else np.sort(idx)
+            if not bool(np.all(ordered[1:] != ordered[:-1])):
+                raise ValueError("indices must be unique")
+        idx.flags.writeable = False
+        delta.flags.writeable = False
+        object.__setattr__(self, "indices", idx)
+        object.__setattr__(self, "deltas", delta)
 
     def __len__(self) -> int:
-        return len(self.indices)
+        return int(self.indices.size)
 
     @property
     def is_empty(self) -> bool:
-        return not self.indices
+        return self.indices.size == 0
+
+
+_NO_CELLS = np.zeros(0, np.int64)
+_NO_DELTAS = np.zeros(0, np.int32)
 
 
 class OccupancyMap:
@@ -215,7 +230,7 @@ class OccupancyMap:
         self._seq += 1
         if not self._has_pending:
             return MapPatch(source=self.source, seq=self._seq, shape=self.shape,
-                            indices=(), deltas=())
+                            indices=_NO_CELLS, deltas=_NO_DELTAS)  # fmt: skip
         idx = np.flatnonzero(self._pending_mask)
         flat = self._pending.reshape(-1)
         deltas = flat[idx]
@@ -223,8 +238,8 @@ class OccupancyMap:
             source=self.source,
             seq=self._seq,
             shape=self.shape,
-            indices=tuple(idx.tolist()),
-            deltas=tuple(deltas.tolist()),
+            indices=idx,
+            deltas=deltas,
         )
         flat[idx] = 0  # only what was written: cheaper than clearing the grid
         self._pending_mask.reshape(-1)[idx] = False
@@ -240,10 +255,8 @@ class OccupancyMap:
         if patch.seq in seen:
             return False
         seen.add(patch.seq)
-        if patch.indices:
-            idx = np.asarray(patch.indices, dtype=np.int64)
-            delta = np.asarray(patch.deltas, dtype=np.int32)
-            self._apply(idx, delta)
+        if patch.indices.size:
+            self._apply(patch.indices, patch.deltas)
         return True
 
     # -- reading ------------------------------------------------------------------------

@@ -147,6 +147,7 @@ class Manager:
     _rt: Runtime | None = None
     _brain: Brain | None = None  # the manager brain (active) or its replica (standby)
     _replica_of: str = ""  # whose brain our replica copies
+    _unapplied: int = 0  # entries of ``log`` held but not yet stepped through the replica
     _stepper: Stepper | None = None
     _held: dict[str, list[str]] = field(default_factory=dict)
     _replicating: asyncio.Lock = field(default_factory=asyncio.Lock)
@@ -279,6 +280,7 @@ class Manager:
 
     def _take_over(self, rt: Runtime, act: TakeOver) -> None:
         assert self.tracker is not None
+        self.apply_held()
         rt.term = act.term
         self.progress = ReplicaProgress()
         last = self.tracker.last_pulse(act.failed)
@@ -439,9 +441,21 @@ class Manager:
         for entry in msg.entries:
             if entry.index == len(self.log):
                 self.log.append(entry)
-                self._apply_entry(entry)
+                if self._unapplied == 0:
+                    asyncio.get_running_loop().call_soon(self.apply_held)
+                self._unapplied += 1
         fo.caught(len(self.log) >= msg.log_length)
+        # Holding the entries is what the ack promises (primary-backup); stepping them
+        # through the replica comes right after the reply, so the manager's release no
+        # longer waits for a second brain step (it did: the standby hold was about half of
+        # the manager's release).  Whoever reads the replica applies what is held first.
         return ReplicaAck(sender=rt.name, term=msg.term, upto=len(self.log))
+
+    def apply_held(self) -> None:
+        """Step the replica through the entries held but not yet applied, in log order."""
+        n, self._unapplied = self._unapplied, 0
+        for entry in self.log[len(self.log) - n :] if n else ():
+            self._apply_entry(entry)
 
     def _reset_replica(self, msg: Replicate) -> None:
         assert self.team is not None
@@ -449,6 +463,7 @@ class Manager:
         self.log = []
         self.acked = {}
         self._held = {}
+        self._unapplied = 0
         self._replica_of = msg.manager
         self._brain = (
             self.brain_factory(msg.manager, self.team, task) if task is not None else None
@@ -663,6 +678,7 @@ class Manager:
     def on_status_query(self, key: str, payload: bytes) -> HealthTable:
         rt = self._rt
         assert rt is not None
+        self.apply_held()
         entries: list[HealthEntry] = []
         now = self.clock()
         figures = self._figures()

@@ -13,13 +13,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from agents.coordination.team import TeamConfig
 from protocol.bodies import Patch, PatchAck
 from protocol.brain import Brain, IdleBrain, StepInput, StepOutput
 from protocol.messages import Command, Mail, Message, Pulse, Status, Tier, WorldPlan, WorldTile
-from protocol.runtime.history import History
+from protocol.runtime.history import History, pack_cells
 from protocol.runtime.session import Runtime
 from protocol.runtime.stepping import Stepper
 
@@ -109,8 +107,8 @@ class Worker:
             if isinstance(body, PatchAck) and sender in managers:
                 cells = self._patches.pop(body.seq, None)
                 if cells is not None:
-                    ints = np.frombuffer(cells, dtype="<i4").tolist()
-                    self.history.record("ack", seq=body.seq, manager=sender, cells=ints)
+                    self.history.record("ack", seq=body.seq, manager=sender,
+                                        cells_z=pack_cells(cells))  # fmt: skip
         for to, body in out.mails:
             if isinstance(body, Patch) and to in managers:
                 self._patches[body.seq] = body.cells

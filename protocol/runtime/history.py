@@ -7,10 +7,24 @@ two managers accepted in one epoch"; agents never judge themselves on the fly.
 
 from __future__ import annotations
 
+import base64
 import json
 import time
+import zlib
 from pathlib import Path
 from typing import IO, Any
+
+
+def pack_cells(raw: bytes) -> str:
+    """Flat cells as ``<i4`` bytes, deflated and base64'd for a history line: a patch's
+    cells as JSON ints made each worker's history ~6 MB per run and its ``json.dumps`` and
+    write a tenth of an explorer's release (zlib level 1: ~0.1 ms for 10 000 cells)."""
+    return base64.b64encode(zlib.compress(raw, 1)).decode("ascii")
+
+
+def unpack_cells(text: str) -> bytes:
+    """The ``<i4`` bytes :func:`pack_cells` packed."""
+    return zlib.decompress(base64.b64decode(text))
 
 
 class History:

@@ -88,7 +88,8 @@ def test_patch_round_trip_and_merge_is_idempotent() -> None:
     patch = robot.take_patch()
     assert patch.source == "daughter-1" and patch.seq == 1
     assert dict(zip(patch.indices, patch.deltas, strict=True)) == {3: -1, 4: -2, 5: 2}
-    assert all(isinstance(v, int) for v in (*patch.indices, *patch.deltas))
+    assert (patch.indices.dtype, patch.deltas.dtype) == (np.int64, np.int32)
+    assert not patch.indices.flags.writeable and not patch.deltas.flags.writeable
     assert robot.take_patch().is_empty  # nothing new since
     manager = OccupancyMap((3, 3), 0.1, source="manager")
     assert manager.merge(patch) is True
@@ -118,6 +119,9 @@ def test_patch_validation() -> None:
         MapPatch("a", 1, (2, 2), (4,), (1,))
     with pytest.raises(ValueError, match="unique"):
         MapPatch("a", 1, (2, 2), (1, 1), (1, 1))
+    with pytest.raises(ValueError, match="unique"):
+        MapPatch("a", 1, (2, 2), (3, 0, 3), (1, 1, 1))  # unsorted
+    assert len(MapPatch("a", 1, (2, 2), (3, 0, 2), (1, 1, 1))) == 3  # unsorted, unique
 
 
 def test_blocked_mask_policy() -> None:

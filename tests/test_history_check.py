@@ -1,0 +1,48 @@
+"""The run-history checker (deploy.history) on hand-made histories: packed and plain ack
+cells, lost cells, split brain."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from deploy.history import check, read_records
+from protocol.runtime.history import History, pack_cells, unpack_cells
+
+
+def _cells(*flat: int) -> bytes:
+    return np.asarray(flat, dtype="<i4").tobytes()
+
+
+def test_packed_cells_round_trip() -> None:
+    raw = _cells(*range(0, 30_000, 3))
+    assert unpack_cells(pack_cells(raw)) == raw
+    assert len(pack_cells(raw)) < len(str(list(range(0, 30_000, 3))))
+
+
+def test_acked_cells_missing_from_the_final_map_are_lost(tmp_path: Path) -> None:
+    d = tmp_path / "history"
+    h = History(d / "d1.jsonl")
+    h.record("accepted", term=1, manager="gm")
+    h.record("ack", seq=1, manager="gm", cells_z=pack_cells(_cells(0, 1, 2)))
+    h.record("ack", seq=2, manager="gm", cells_z=pack_cells(_cells(2, 7)))
+    h.close()
+    old = History(d / "d2.jsonl")  # a history written before cells were packed
+    old.record("ack", seq=1, manager="gm", cells=[3, 8])
+    old.close()
+    final = np.zeros((3, 3), np.int8)
+    final.reshape(-1)[[7, 8]] = -1  # unknown in the final map
+    v = check(read_records(d), final)
+    assert (v.acked_cells, v.acked_cells_lost, v.lost_examples) == (6, 2, (7, 8))
+    assert v.split_brain == 0
+    assert check(read_records(d), None).acked_cells_lost == 6  # no map: nothing survived
+
+
+def test_two_managers_in_one_epoch_is_split_brain(tmp_path: Path) -> None:
+    d = tmp_path / "history"
+    for robot, manager in (("d1", "gm"), ("d2", "gm2")):
+        h = History(d / f"{robot}.jsonl")
+        h.record("accepted", term=2, manager=manager)
+        h.close()
+    assert check(read_records(d), np.zeros((2, 2), np.int8)).split_brain == 1
