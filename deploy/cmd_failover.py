@@ -66,8 +66,9 @@ def bench_team(grandmothers: int) -> str:
     return to_toml(doc, header=f"fcoord bench failover: {grandmothers} grandmothers")
 
 
-def step_down_of(manager: str) -> Callable[[Event], bool]:
-    return lambda e: e.event == "step_down" and e.robot == manager
+def step_down_of(manager: str, epoch: int) -> Callable[[Event], bool]:
+    """``manager`` stepped down from ``epoch`` (or a later one), not from an earlier turn."""
+    return lambda e: e.event == "step_down" and e.robot == manager and e.term >= epoch
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -80,11 +81,13 @@ async def _faults(d: Deployment, n: int, quiet: float, out: dict[str, Any]) -> N
     await asyncio.sleep(quiet)
     out["false_takeovers"] = sum(1 for e in d.events if e.event == "takeover")
     for kind in ["kill"] * n + ["hang"] * n:
-        manager = d.manager
+        manager, epoch = d.manager, d.term
         t0 = time.time()
         d.signal(manager, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
         try:
-            ev: Event = await d.wait_event(takeover_from(manager), within=10.0)
+            # A hung manager resumes, steps down and may stand by and manage again: only a
+            # takeover of a newer epoch answers this fault (an older one gave -4.8 s).
+            ev: Event = await d.wait_event(takeover_from(manager, epoch), within=10.0)
         except TimeoutError:
             out["missed"].append(f"{kind} {manager}: no takeover in 10 s")
             return
@@ -93,7 +96,7 @@ async def _faults(d: Deployment, n: int, quiet: float, out: dict[str, Any]) -> N
         if kind == "hang":
             d.signal(manager, signal.SIGCONT)
             try:
-                await d.wait_event(step_down_of(manager), within=5.0)
+                await d.wait_event(step_down_of(manager, epoch), within=5.0)
                 out["step_downs"] += 1
             except TimeoutError:
                 out["missed"].append(f"hang {manager}: no step_down after SIGCONT")

@@ -145,7 +145,7 @@ class _Driver:
             if f.kind in ("complete_failure", "hang", "cut"):
                 sig = signal.SIGKILL if f.kind == "complete_failure" else signal.SIGSTOP
                 t0 = time.time()
-                manager = self.d.manager
+                manager, epoch = self.d.manager, self.d.term
                 try:
                     if f.kind == "cut":
                         self._hosts().cut(self._host_of(f.robot))
@@ -154,7 +154,7 @@ class _Driver:
                 except (DeployError, NetnsError) as exc:
                     raise RunError(f"failures: {f.kind} of {f.robot}: {exc}") from None
                 if f.robot == manager:
-                    seen = await self._takeover_after(f.robot)
+                    seen = await self._takeover_after(f.robot, epoch)
                 else:
                     try:
                         await self.d.wait_event(complete_failure_of(f.robot), within=15.0)
@@ -212,11 +212,11 @@ class _Driver:
         self.d.publish(self.d.keys.world_control, resume)
 
 
-    async def _takeover_after(self, manager: str, within: float = 5.0) -> bool:
-        """Wait for a standby to take over from ``manager`` (False: none did in time —
-        the world then ends the run if no manager-capable robot is left)."""
+    async def _takeover_after(self, manager: str, epoch: int, within: float = 5.0) -> bool:
+        """Wait for a standby to take over from ``manager`` past ``epoch`` (False: none did
+        in time — the world then ends the run if no manager-capable robot is left)."""
         try:
-            await self.d.wait_event(takeover_from(manager), within=within)
+            await self.d.wait_event(takeover_from(manager, epoch), within=within)
         except TimeoutError:
             return False
         return True

@@ -189,6 +189,11 @@ class Deployment:
         return self.link.manager if self.link is not None else ""
 
     @property
+    def term(self) -> int:
+        """The active manager's epoch, as the events say."""
+        return self.link.term if self.link is not None else 0
+
+    @property
     def events(self) -> list[Event]:
         """Every manager event seen so far."""
         return self.link.events if self.link is not None else []

@@ -33,11 +33,13 @@ def complete_failure_of(robot: str) -> Callable[[Event], bool]:
     return lambda e: e.event == "complete_failure" and e.robot == robot
 
 
-def takeover_from(manager: str) -> Callable[[Event], bool]:
-    """An event predicate: a standby took over from ``manager``."""
+def takeover_from(manager: str, after: int = 0) -> Callable[[Event], bool]:
+    """An event predicate: a standby took over from ``manager`` with an epoch past
+    ``after`` (the epoch in force when the fault was made: a robot that stood by again and
+    managed once more must not match its earlier takeover)."""
 
     def pred(e: Event) -> bool:
-        if e.event != "takeover":
+        if e.event != "takeover" or e.term <= after:
             return False
         try:
             return bool(json.loads(e.detail or "{}").get("from") == manager)

@@ -17,3 +17,22 @@ def test_the_active_manager_of_the_newest_epoch_speaks() -> None:
     assert speaking_table([stale, standby, new]) is new
     assert speaking_table([standby, table("gm4", 0, "candidate")]) is standby  # none active
     assert speaking_table([]) is None
+
+
+def test_takeover_from_matches_only_a_takeover_past_the_epoch_given() -> None:
+    from deploy.cmd_failover import step_down_of
+    from deploy.operator import takeover_from
+    from protocol.messages import Event
+
+    def ev(event: str, robot: str, term: int, detail: str = "") -> Event:
+        return Event(sender=robot, event=event, robot=robot, wall_time=1.0, sim_time=0.0,
+                     detail=detail, term=term)  # fmt: skip
+
+    first = ev("takeover", "gm7", 3, '{"epoch": 3, "from": "gm6"}')
+    # gm6 was hung at epoch 2, stepped down, stood by, managed again from epoch 5, is hung
+    assert takeover_from("gm6")(first) and takeover_from("gm6", 2)(first)
+    assert not takeover_from("gm6", 5)(first)
+    assert takeover_from("gm6", 5)(ev("takeover", "gm8", 6, '{"epoch": 6, "from": "gm6"}'))
+    assert not takeover_from("gm6", 5)(ev("takeover", "gm8", 6, '{"epoch": 6, "from": "gm"}'))
+    assert step_down_of("gm6", 5)(ev("step_down", "gm6", 5))
+    assert not step_down_of("gm6", 5)(ev("step_down", "gm6", 2))
