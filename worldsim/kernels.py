@@ -5,7 +5,10 @@
   template cell that is occupied or off the grid), computing those not yet known, and
   :func:`build_first` fills the whole table;
 * :func:`ray_cells` lists every cell rays saw (a prefix of each ray's template);
-* :func:`mark_rays` marks the same cells in a seen mask without listing them.
+* :func:`mark_rays` marks the same cells in a seen mask without listing them;
+* :func:`collect_rays` files the cells rays saw and hit under each scan's owner as distinct
+  cells (per-owner masks and the cells newly set), never listing the duplicates, and
+  :func:`collect_listed` does the same from cells already listed.
 
 The compile cache is placed as :mod:`agents.exploration.kernels` places it (the two
 packages never import each other): ``NUMBA_CACHE_DIR``, unless the environment names one,
@@ -170,6 +173,142 @@ def ray_cells(
                 seen[r, c] = True
             m += 1
     return start, rows, cs
+
+
+@_jit(inline="always")
+def _take(cell: int, o: int, mask: BoolArray, out: IntArray, out_owner: IntArray,
+          m: int) -> int:
+    """Set ``mask[o, cell]`` and list it in ``out[m]`` (owner ``o``) if it was not set;
+    the next free slot of ``out``."""
+    if mask[o, cell]:
+        return m
+    mask[o, cell] = True
+    out[m] = cell
+    out_owner[m] = o
+    return m + 1
+
+
+_COLLECTED = _t.Tuple((_i1, _i1, _i1, _i1))  # type: ignore[no-untyped-call]
+_COLLECT_RAYS_ARGS = (_b2, _t.boolean, _b2, _b2, _i1, _i1, _i1, _i1, _b1, _i1, _int, _int,
+                      _i2, _i2)  # fmt: skip
+
+
+@_jit(
+    _COLLECTED(*_COLLECT_RAYS_ARGS[:5], _u8_1, *_COLLECT_RAYS_ARGS[5:]),
+    _COLLECTED(*_COLLECT_RAYS_ARGS[:5], _u16_1, *_COLLECT_RAYS_ARGS[5:]),
+)
+def collect_rays(
+    cover: BoolArray,
+    mark: bool,
+    seen: BoolArray,
+    hits: BoolArray,
+    owner: IntArray,
+    code: npt.NDArray[Any],
+    ray_start: IntArray,
+    flat_scan: IntArray,
+    bins: IntArray,
+    hit: BoolArray,
+    n_in: IntArray,
+    edge: int,
+    cols: int,
+    dr: IntArray,
+    dc: IntArray,
+) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+    """The cells grid-model rays saw and hit, filed under their scan's owner as distinct
+    cells, without listing the duplicates.
+
+    Scan ``k`` (rays ``ray_start[k]:ray_start[k + 1]``) was taken from grid cell
+    ``flat_scan[k]`` (``row * cols + col``) for owner ``owner[k]`` (a row of ``seen`` and
+    ``hits``; ``-1``: nobody's).  Ray ``i`` has bin ``bins[i]``, table entry ``code[i]``
+    (the first stop ``k``, ``| edge`` at the grid edge), ``n_in[i]`` template cells in range
+    and ``hit[i]``; it saw its template cells ``0..last`` (``last`` as
+    :meth:`~worldsim.scantable.ScanTable.seen` computes it) and, if it hit, stopped in cell
+    ``last``.  ``dr[b, k]``, ``dc[b, k]``: template offsets.
+
+    Each seen cell not yet set in ``seen[owner]`` is set there and listed, each hit cell not
+    yet set in ``hits[owner]`` likewise; with ``mark`` every seen cell (any owner's) is also
+    set in ``cover[row, col]``.  Returns ``(seen_cells, seen_owner, hit_cells, hit_owner)``:
+    the newly set flat cells and their owners, in ray order.
+    """
+    n_scans = flat_scan.size
+    low = edge - 1
+    last = np.empty(bins.size, dtype=np.intp)
+    total = 0
+    n_hit = 0
+    for s in range(n_scans):
+        for i in range(ray_start[s], ray_start[s + 1]):
+            k = code[i] & low
+            n = n_in[i]
+            li = k - 1 + (1 if hit[i] else 0) if k < n else n - 1
+            last[i] = li
+            if owner[s] >= 0:
+                if li >= 0:
+                    total += li + 1
+                if hit[i]:
+                    n_hit += 1
+    out = np.empty(total, dtype=np.intp)
+    out_owner = np.empty(total, dtype=np.intp)
+    out_hit = np.empty(n_hit, dtype=np.intp)
+    out_hit_owner = np.empty(n_hit, dtype=np.intp)
+    m = 0
+    h = 0
+    for s in range(n_scans):
+        o = owner[s]
+        if o < 0 and not mark:
+            continue
+        r0 = flat_scan[s] // cols
+        c0 = flat_scan[s] % cols
+        for i in range(ray_start[s], ray_start[s + 1]):
+            b = bins[i]
+            li = last[i]
+            for k in range(li + 1):
+                r = r0 + dr[b, k]
+                c = c0 + dc[b, k]
+                if mark:
+                    cover[r, c] = True
+                if o >= 0:
+                    m = _take(r * cols + c, o, seen, out, out_owner, m)
+            if o >= 0 and hit[i]:
+                cell = (r0 + dr[b, li]) * cols + c0 + dc[b, li]
+                h = _take(cell, o, hits, out_hit, out_hit_owner, h)
+    return out[:m], out_owner[:m], out_hit[:h], out_hit_owner[:h]
+
+
+@_jit(_COLLECTED(_b2, _b2, _i1, _i1, _i1, _i1, _i1, _b1, _i1, _i1, _int))
+def collect_listed(
+    seen: BoolArray,
+    hits: BoolArray,
+    owner: IntArray,
+    seen_start: IntArray,
+    seen_rows: IntArray,
+    seen_cols: IntArray,
+    ray_start: IntArray,
+    hit: BoolArray,
+    hit_rows: IntArray,
+    hit_cols: IntArray,
+    cols: int,
+) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+    """:func:`collect_rays` for cells already listed (a batch's cell lists: scan ``k``'s
+    seen cells ``seen_start[k]:seen_start[k + 1]``, ray ``i``'s hit cell ``hit_rows[i],
+    hit_cols[i]`` where ``hit[i]``); marks no coverage."""
+    n_scans = owner.size
+    out = np.empty(seen_rows.size, dtype=np.intp)
+    out_owner = np.empty(seen_rows.size, dtype=np.intp)
+    out_hit = np.empty(hit.size, dtype=np.intp)
+    out_hit_owner = np.empty(hit.size, dtype=np.intp)
+    m = 0
+    h = 0
+    for s in range(n_scans):
+        o = owner[s]
+        if o < 0:
+            continue
+        for j in range(seen_start[s], seen_start[s + 1]):
+            m = _take(seen_rows[j] * cols + seen_cols[j], o, seen, out, out_owner, m)
+        for i in range(ray_start[s], ray_start[s + 1]):
+            if hit[i]:
+                cell = hit_rows[i] * cols + hit_cols[i]
+                h = _take(cell, o, hits, out_hit, out_hit_owner, h)
+    return out[:m], out_owner[:m], out_hit[:h], out_hit_owner[:h]
 
 
 @_jit(_t.void(_b2, _i1, _i1, _i1, _int, _i2, _i2))

@@ -199,6 +199,12 @@ def empty_scan(robot: str, time: float, pose: Pose, max_range_m: float) -> ScanR
 CellLists = tuple[IntArray, IntArray, IntArray, IntArray, IntArray]
 """``(hit_rows, hit_cols, seen_start, seen_rows, seen_cols)`` of a :class:`ScanBatch`."""
 
+Collected = tuple[IntArray, IntArray, IntArray, IntArray]
+"""``(seen_cells, seen_owner, hit_cells, hit_owner)``: see :meth:`ScanBatch.collect`."""
+
+#: What :meth:`ScanBatch.collect` calls: ``(owner, seen, hits)`` to :data:`Collected`.
+Collector = Callable[[IntArray, BoolArray, BoolArray], Collected]
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class ScanBatch:
@@ -212,6 +218,8 @@ class ScanBatch:
     The cell lists (hit cells, seen cells) come from ``cell_lists``, called at most once and
     only when one of them is read: listing every seen cell costs more than the ranges, and
     many consumers (a benchmark, a robot that only needs ranges) never read them.
+    ``collector`` files the same cells under owners as distinct cells (:meth:`collect`)
+    without listing them.
     """
 
     robots: tuple[str, ...]
@@ -226,6 +234,7 @@ class ScanBatch:
     ranges: FloatArray
     hit: BoolArray
     cell_lists: Callable[[], CellLists]
+    collector: Collector
     _memo: list[CellLists] = field(default_factory=list, repr=False)
 
     def _cells(self) -> CellLists:
@@ -255,6 +264,16 @@ class ScanBatch:
     @property
     def seen_cols(self) -> IntArray:
         return self._cells()[4]
+
+    def collect(self, owner: IntArray, seen: BoolArray, hits: BoolArray) -> Collected:
+        """File the cells the scans saw and hit under their owners, distinct: scan ``k``
+        belongs to row ``owner[k]`` of the ``owners x cells`` masks ``seen`` and ``hits``
+        (``-1``: to nobody).  A seen cell (flat, ``row * cols + col``; hit cells are seen
+        too) not yet set in its owner's row of ``seen`` is set there, a hit cell likewise in
+        ``hits``; returns ``(seen_cells, seen_owner, hit_cells, hit_owner)``, the cells newly
+        set and their owners.  Records coverage as reading the cell lists does; the lists
+        stay readable after."""
+        return self.collector(owner, seen, hits)
 
     def __len__(self) -> int:
         return len(self.robots)
@@ -303,7 +322,11 @@ def empty_batch() -> ScanBatch:
     i = np.zeros(0, dtype=np.intp)
     z = np.zeros(1, dtype=np.intp)
     b = np.zeros(0, dtype=np.bool_)
-    return ScanBatch((), f, f, f, f, f, b, z, f, f, b, lambda: (i, i, z, i, i))
+
+    def nothing(owner: IntArray, seen: BoolArray, hits: BoolArray) -> Collected:
+        return i, i, i, i
+
+    return ScanBatch((), f, f, f, f, f, b, z, f, f, b, lambda: (i, i, z, i, i), nothing)
 
 
 @dataclass(frozen=True, slots=True)

@@ -33,10 +33,13 @@ from typing import Protocol
 
 import numpy as np
 
+from worldsim.kernels import collect_listed, collect_rays
 from worldsim.raycast import RayCaster
 from worldsim.robots import (
     BoolArray,
     CellLists,
+    Collected,
+    Collector,
     FloatArray,
     IntArray,
     RobotSpec,
@@ -178,7 +181,7 @@ class Scanner(ABC):
         if n_shots == 0:
             return empty_batch()
         rays = self._lay_out(shots)
-        angles, ranges, hit, cell_lists = self._cast(rays, reach_m)
+        angles, ranges, hit, cell_lists, collector = self._cast(rays, reach_m)
         if self._noise_std_m > 0 and ranges.size:
             noise = rng.normal(0.0, self._noise_std_m, size=ranges.size)
             ranges = np.clip(ranges + noise, 0.0, rays.mr_ray)
@@ -196,6 +199,7 @@ class Scanner(ABC):
             ranges=ranges,
             hit=hit,
             cell_lists=cell_lists,
+            collector=collector,
         )
 
     def _lay_out(self, shots: Shots) -> _Rays:
@@ -239,9 +243,9 @@ class Scanner(ABC):
     @abstractmethod
     def _cast(
         self, rays: _Rays, reach_m: float
-    ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists]]:
-        """``(angles, ranges, hit, cell_lists)`` of ``rays`` (before noise), coverage
-        recorded."""
+    ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists], Collector]:
+        """``(angles, ranges, hit, cell_lists, collector)`` of ``rays`` (before noise),
+        coverage recorded (see :class:`~worldsim.robots.ScanBatch`)."""
 
 
 class ExactScanner(Scanner):
@@ -253,7 +257,7 @@ class ExactScanner(Scanner):
 
     def _cast(
         self, rays: _Rays, reach_m: float
-    ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists]]:
+    ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists], Collector]:
         shots = rays.shots
         n_shots = shots.times.size
         angles = (rays.raw_angles() + math.pi) % (2 * math.pi) - math.pi
@@ -272,7 +276,13 @@ class ExactScanner(Scanner):
         def exact_cells() -> CellLists:
             return lists
 
-        return angles, ranges, hit, exact_cells
+        cols = self.world.cols
+
+        def exact_collect(owner: IntArray, seen_m: BoolArray, hit_m: BoolArray) -> Collected:
+            return collect_listed(seen_m, hit_m, owner, seen_start, *lists[3:],
+                                  rays.ray_start, hit, *lists[:2], cols)  # fmt: skip
+
+        return angles, ranges, hit, exact_cells, exact_collect
 
 
 class GridScanner(Scanner):
@@ -357,7 +367,7 @@ class GridScanner(Scanner):
 
     def _cast(
         self, rays: _Rays, reach_m: float
-    ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists]]:
+    ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists], Collector]:
         shots = rays.shots
         mr, per_scan, body_of_ray = rays.mr, rays.per_scan, rays.body_of_ray
         cs = self.world.cell_size
@@ -419,4 +429,16 @@ class GridScanner(Scanner):
                 seen_cols,
             )
 
-        return angles, ranges, hit, grid_cells
+        n_cols = self.world.cols
+        no_cover = np.zeros((1, 1), dtype=np.bool_)
+
+        def grid_collect(owner: IntArray, seen_m: BoolArray, hit_m: BoolArray) -> Collected:
+            # Marks coverage on the way, as grid_cells does, unless it was marked already.
+            mark = self._cov_pending.pop(serial, None) is not None
+            return collect_rays(
+                self._seen if mark else no_cover, mark, seen_m, hit_m, owner, code,
+                rays.ray_start, flat_scan, bins, hit, _n_in_of(table, n_in, bins),
+                table.edge, n_cols, table.dr, table.dc,
+            )  # fmt: skip
+
+        return angles, ranges, hit, grid_cells, grid_collect

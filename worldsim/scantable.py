@@ -192,6 +192,11 @@ class ScanTable:
         #: Each bin's direction in radians, wrapped to (-π, π].
         self.angles = np.where(wrapped > math.pi, wrapped - 2 * math.pi, wrapped)
 
+    @property
+    def edge(self) -> int:
+        """The flag bit of a table entry whose stop is the grid edge (see :meth:`look`)."""
+        return self._edge
+
     def build_all(self) -> None:
         """Compute every entry now (to store the table, or for a server that wants no lazy
         cost later)."""

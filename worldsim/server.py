@@ -96,8 +96,10 @@ class ClockWorld:
 class _ObsBuffer:
     """What a body sensed since its agent's last release."""
 
-    free: list[npt.NDArray[np.int64]] = field(default_factory=list)  # flat cells seen
-    hit: list[npt.NDArray[np.int64]] = field(default_factory=list)  # flat cells hit
+    # Flat cells seen (hit cells included) and hit, each listed once: the cells newly set in
+    # the body's row of SteppedWorld._seen / _hits, one array per batch.
+    free: list[npt.NDArray[np.intp]] = field(default_factory=list)
+    hit: list[npt.NDArray[np.intp]] = field(default_factory=list)
     scans: int = 0
     trail_from: int = 0  # index into the body's trail chunks at the last release
     path_done: bool = False
@@ -149,7 +151,11 @@ class SteppedWorld:
     _losses: TokenLosses = field(init=False)
     _obs: dict[str, _ObsBuffer] = field(default_factory=dict)
     _watch: dict[str, WatchMasks] = field(default_factory=dict)
-    _scratch: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, np.bool_))
+    # Per body (row ``_row[name]``), the cells in its _ObsBuffer: seen (hit ones included),
+    # hit.  Set as scans are filed, cleared as the buffer is sent.
+    _row: dict[str, int] = field(default_factory=dict)
+    _seen: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0), np.bool_))
+    _hits: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0), np.bool_))
     _dones: dict[str, Done] = field(default_factory=dict)
     _changed: asyncio.Event = field(default_factory=asyncio.Event)
     _controls: list[WorldControl] = field(default_factory=list)
@@ -168,6 +174,10 @@ class SteppedWorld:
         self.sim.prepare(cache=self.scan_cache)  # before the first release, not in it
         for spec in self.bodies:
             self._obs[spec.name] = _ObsBuffer()
+        self._row = {name: i for i, name in enumerate(self._obs)}
+        shape = (len(self._row), self.world.rows * self.world.cols)
+        self._seen = np.zeros(shape, np.bool_)
+        self._hits = np.zeros(shape, np.bool_)
         self.sched = Scheduler(tuple(sorted(self.participants)), quantum=self.quantum)
         self._losses = TokenLosses(len(self.sched.slots), hold=self.delete_hold)
         self._bp = sorted(b for b in self.breakpoints if b >= 0)
@@ -521,30 +531,33 @@ class SteppedWorld:
         return len(res.events) + len(fired)
 
     def _take_scans(self, batch: ScanBatch) -> set[str]:
-        """File a batch's seen and hit cells under each scanning body (flat cells, one array
-        per body and batch, not per scan) and check the bodies' watches; the bodies whose
-        watch fired (each watch is cleared when it fires)."""
+        """File a batch's seen and hit cells under each scanning body (flat cells new to its
+        buffer, one array per body and batch, not per scan) and check the bodies' watches;
+        the bodies whose watch fired (each watch is cleared when it fires).
+
+        A watch is checked against the cells new to the buffer only: it is set at a release
+        (after the buffer was sent and emptied) and cleared when it fires or at the next
+        release, so every cell already in the buffer was checked against it, in the batch
+        that first saw it, and did not fire it."""
         fired: set[str] = set()
         n = len(batch)
         if n == 0:
             return fired
-        cols = self.world.cols
-        seen_start, seen_rows, seen_cols = batch.seen_start, batch.seen_rows, batch.seen_cols
-        hit_rows, hit_cols = batch.hit_rows, batch.hit_cols
-        seen_flat = seen_rows.astype(np.int64) * cols + seen_cols
-        hit_ray = np.flatnonzero(batch.hit)  # rays that ended on an obstacle
-        hit_flat = hit_rows[hit_ray].astype(np.int64) * cols + hit_cols[hit_ray]
-        scan_of_seen = np.repeat(np.arange(n), np.diff(seen_start))
-        scan_of_hit = np.searchsorted(batch.ray_start, hit_ray, side="right") - 1
+        row = self._row
+        owner = np.array([row.get(r, -1) for r in batch.robots], dtype=np.intp)
+        seen_cells, seen_owner, hit_cells, hit_owner = batch.collect(
+            owner, self._seen, self._hits
+        )
         robots = np.array(batch.robots)
         for name in dict.fromkeys(batch.robots):  # first-seen order
             buf = self._obs.get(name)
             if buf is None:
                 continue
+            o = row[name]
             mine = robots == name
             buf.scans += int(np.count_nonzero(mine))
-            seen = seen_flat[mine[scan_of_seen]]
-            hit = hit_flat[mine[scan_of_hit]]
+            seen = seen_cells[seen_owner == o]
+            hit = hit_cells[hit_owner == o]
             if seen.size:
                 buf.free.append(seen)
             if hit.size:
@@ -560,12 +573,12 @@ class SteppedWorld:
         w: WatchMasks,
         batch: ScanBatch,
         mine: npt.NDArray[np.bool_],
-        seen: npt.NDArray[np.int64],
-        hit: npt.NDArray[np.int64],
+        seen: npt.NDArray[np.intp],
+        hit: npt.NDArray[np.intp],
     ) -> bool:
         """Would any of this body's scans of ``batch`` fire ``w``: its cells (all the
         scans' at once) or one of its poses (the watch's box)."""
-        none = np.zeros(0, np.int64)
+        none = np.zeros(0, np.intp)
         xs, ys = batch.x[mine].tolist(), batch.y[mine].tolist()
         for k, (x, y) in enumerate(zip(xs, ys, strict=True)):
             if w.fires(x, y, seen if k == 0 else none, hit if k == 0 else none):
@@ -591,20 +604,15 @@ class SteppedWorld:
         if buf is None:
             return None
         st = self.sim.state(name)
-        # Distinct, sorted cells through a scratch mask: O(cells), where np.unique sorts or
-        # hashes (the lists repeat most cells many times over).
-        mask = self._scratch
-        if mask.size == 0:
-            mask = self._scratch = np.zeros(self.world.rows * self.world.cols, np.bool_)
-        hits = np.concatenate(buf.hit) if buf.hit else np.zeros(0, np.int64)
-        if buf.free:
-            mask[np.concatenate(buf.free)] = True
-        mask[hits] = False
-        free = np.flatnonzero(mask)
-        mask[free] = False
-        mask[hits] = True
-        hit = np.flatnonzero(mask)
-        mask[hit] = False
+        # The buffer lists each cell once (see _take_scans): sort, drop hit cells from the
+        # free ones, and clear the body's masks for the next buffer.
+        o = self._row[name]
+        seen = np.concatenate(buf.free) if buf.free else np.zeros(0, np.intp)
+        hit = np.sort(np.concatenate(buf.hit)) if buf.hit else np.zeros(0, np.intp)
+        hits = self._hits[o]
+        free = np.sort(seen[~hits[seen]])
+        self._seen[o, seen] = False
+        hits[hit] = False
         pts = self.sim.trail_since(name, buf.trail_from)[:, 1:3]
         dist = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
         obs = RobotObs(

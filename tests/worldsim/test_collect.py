@@ -1,0 +1,82 @@
+"""``ScanBatch.collect`` files the same cells as the batch's cell lists, each once."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from worldsim.generate import generate_world
+from worldsim.robots import FollowPath, Pose, RobotSpec, ScanBatch
+from worldsim.sim import Sim, SimConfig
+
+Cells = npt.NDArray[np.intp]
+
+
+def _listed(batch: ScanBatch, k: int, cols: int) -> tuple[Cells, Cells]:
+    """Scan ``k``'s seen and hit cells from the cell lists (flat, with repeats)."""
+    a, b = int(batch.seen_start[k]), int(batch.seen_start[k + 1])
+    seen = batch.seen_rows[a:b] * cols + batch.seen_cols[a:b]
+    r0, r1 = int(batch.ray_start[k]), int(batch.ray_start[k + 1])
+    h = batch.hit[r0:r1]
+    hit = batch.hit_rows[r0:r1][h] * cols + batch.hit_cols[r0:r1][h]
+    return seen, hit
+
+
+def _sims(model: str, mixed: bool) -> tuple[Sim, Sim]:
+    world = generate_world(12.8, seed=3, start=(6.4, 6.4), start_radius_m=2.0)
+    out = []
+    for _ in range(2):
+        sim = Sim(world, SimConfig(scan_model=model, range_noise_std_m=0.01), seed=5)  # type: ignore[arg-type]
+        for i, (x, y) in enumerate([(6.0, 6.0), (6.8, 6.0), (6.4, 6.8)]):
+            sim.add_robot(RobotSpec(f"r{i}", sensor_range_m=3.0 + i * mixed), Pose(x, y))
+        sim.prepare()
+        out.append(sim)
+    return out[0], out[1]
+
+
+@pytest.mark.parametrize("mixed", [False, True])
+@pytest.mark.parametrize("model", ["grid", "exact"])
+def test_collect_matches_the_cell_lists(model: str, mixed: bool) -> None:
+    """With one sensor range for all (the grid model's look-up table path) or several."""
+    listing, collecting = _sims(model, mixed)
+    world = listing.world
+    cols, n = world.cols, world.rows * world.cols
+    goals = [(2.0, 2.0), (10.5, 3.0), (3.0, 10.5)]
+    for sim in (listing, collecting):
+        for i, g in enumerate(goals):
+            sim.command(f"r{i}", FollowPath((g,)))
+    # r0 and r2 are owned (rows 1 and 0), r1 is nobody's
+    row = {"r0": 1, "r2": 0}
+    seen_m = np.zeros((2, n), np.bool_)
+    hit_m = np.zeros((2, n), np.bool_)
+    ref_seen = np.zeros((2, n), np.bool_)
+    ref_hit = np.zeros((2, n), np.bool_)
+    t = 0.0
+    for step in range(12):
+        t += 0.7
+        a = listing.advance_until(t, scan_period=0.25).scans
+        b = collecting.advance_until(t, scan_period=0.25).scans
+        assert a.robots == b.robots and len(b) > 0
+        owner = np.array([row.get(r, -1) for r in b.robots], dtype=np.intp)
+        sc, so, hc, ho = b.collect(owner, seen_m, hit_m)
+        for o in (0, 1):
+            new_seen = sc[so == o]
+            new_hit = hc[ho == o]
+            listed = [_listed(a, k, cols) for k in range(len(a)) if owner[k] == o]
+            seen = np.concatenate([s for s, _ in listed] or [np.zeros(0, np.intp)])
+            hit = np.concatenate([h for _, h in listed] or [np.zeros(0, np.intp)])
+            want_seen = np.setdiff1d(seen, np.flatnonzero(ref_seen[o]))
+            want_hit = np.setdiff1d(hit, np.flatnonzero(ref_hit[o]))
+            assert np.array_equal(np.sort(new_seen), want_seen)  # each new cell once
+            assert np.array_equal(np.sort(new_hit), want_hit)
+            ref_seen[o, seen] = True
+            ref_hit[o, hit] = True
+        assert np.array_equal(seen_m, ref_seen) and np.array_equal(hit_m, ref_hit)
+        if step % 3 == 0:  # coverage read between batches, or only at the end
+            assert np.array_equal(listing.seen_mask(), collecting.seen_mask())
+        if step == 5:  # the lists stay readable after a collect, and agree
+            assert np.array_equal(b.seen_rows, a.seen_rows)
+            assert np.array_equal(b.hit_cols, a.hit_cols)
+    assert np.array_equal(listing.seen_mask(), collecting.seen_mask())
+    assert ref_hit.any() and ref_seen.sum() > 1000
