@@ -12,7 +12,9 @@
   before the clock starts, like the tours — a run computes its entries on first look-up
   instead — and the whole build's time is reported as ``scanner.table_build_s``).  Every
   scan's ranges and hits are computed.
-  ``physics_with_cells_sim_s_per_wall_s`` also lists every scan's seen cells and updates
+  ``physics_with_cells_sim_s_per_wall_s`` also files every scan's seen and hit cells as
+  the world server does (:meth:`~worldsim.robots.ScanBatch.collect`: distinct cells per
+  body, handed out sorted and cleared after each advance, as at a release) and updates
   ground-truth coverage after each advance; ``physics_only_sim_s_per_wall_s`` is the same
   team without scans.  The ray count per sim second is reported.  Each figure is the
   best of 5 runs (``timeit``'s rule: the fastest run is the one the OS disturbed least).
@@ -163,8 +165,9 @@ def _run_team(
 ) -> tuple[float, float, int, int]:
     """4 robots, one per quadrant, follow planned tours for ``sim_seconds``; a blocked robot
     waits 1 s and resumes its path.  Every scan's ranges and hits are computed; with
-    ``read_cells`` every scan's seen cells are also listed and ground-truth coverage is
-    brought up to date after each advance (what the world server does for its robots).
+    ``read_cells`` every scan's seen and hit cells are also filed per robot and handed out
+    after each advance, and ground-truth coverage is brought up to date (what the world
+    server does for its robots: ``SteppedWorld._take_scans`` and ``_observe``).
 
     Returns (wall seconds, fraction of robot-time spent moving, rays cast, events).
     """
@@ -192,8 +195,11 @@ def _run_team(
         leg_start[name], current[name] = (p.x, p.y), leg
         sim.command(name, FollowPath(leg))
 
+    index = {n: i for i, n in enumerate(names)}
+    seen = np.zeros((len(names), world.rows * world.cols), np.bool_)
+    hit = np.zeros_like(seen)
     moving_time = 0.0
-    rays = rays_seen = 0
+    rays = cells_out = 0
     covered = 0.0
     n_events = 0
     t0 = time.perf_counter()
@@ -208,7 +214,14 @@ def _run_team(
         moving_time += moving * (sim.now - t_start)
         rays += res.scans.n_rays
         if read_cells:
-            rays_seen += res.scans.seen_rows.size
+            owner = np.array([index[r] for r in res.scans.robots], dtype=np.intp)
+            cells, owners, hits, hit_owners = res.scans.collect(owner, seen, hit)
+            for i in range(len(names)):  # each robot's release: its distinct cells, sorted
+                mine, mine_hit = cells[owners == i], np.sort(hits[hit_owners == i])
+                free = np.sort(mine[~hit[i, mine]])
+                seen[i, mine] = False
+                hit[i, mine_hit] = False
+                cells_out += free.size + mine_hit.size
             covered = sim.coverage().seen_m2
         n_events += len(res.events)
         for ev in res.events:
@@ -222,7 +235,7 @@ def _run_team(
                 p = sim.pose(n)
                 sim.command(n, FollowPath(_resume(leg_start[n], current[n], p.x, p.y)))
     wall = time.perf_counter() - t0
-    if read_cells and not (rays_seen >= rays and covered > 0):
+    if read_cells and not (cells_out > 0 and covered > 0):
         raise RuntimeError("the benchmark's scans saw no cells")
     return wall, moving_time / (4 * sim_seconds), rays, n_events
 

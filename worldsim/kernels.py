@@ -188,6 +188,20 @@ def _take(cell: int, o: int, mask: BoolArray, out: IntArray, out_owner: IntArray
     return m + 1
 
 
+@_jit(inline="always")
+def _same_rays(q: int, s: int, ray_start: IntArray, bins: IntArray, last: IntArray,
+               hit: BoolArray) -> bool:
+    """Do scans ``q`` and ``s`` have the same rays (bins, last seen cells, hits)?"""
+    n = ray_start[s + 1] - ray_start[s]
+    if ray_start[q + 1] - ray_start[q] != n:
+        return False
+    a, b = ray_start[q], ray_start[s]
+    for j in range(n):
+        if bins[a + j] != bins[b + j] or last[a + j] != last[b + j] or hit[a + j] != hit[b + j]:
+            return False
+    return True
+
+
 _COLLECTED = _t.Tuple((_i1, _i1, _i1, _i1))  # type: ignore[no-untyped-call]
 _COLLECT_RAYS_ARGS = (_b2, _t.boolean, _b2, _b2, _i1, _i1, _i1, _i1, _b1, _i1, _int, _int,
                       _i2, _i2)  # fmt: skip
@@ -252,10 +266,20 @@ def collect_rays(
     out_hit_owner = np.empty(n_hit, dtype=np.intp)
     m = 0
     h = 0
+    # A scan from the same cell with the same rays as its owner's previous scan in this
+    # batch sees exactly the cells that one saw (same table entries, same range), all set
+    # already — coverage too: skipped.  A robot at 10 Hz takes several scans per cell.
+    prev = np.full(seen.shape[0], -1, dtype=np.intp)
     for s in range(n_scans):
         o = owner[s]
         if o < 0 and not mark:
             continue
+        if o >= 0:
+            q = prev[o]
+            prev[o] = s
+            if q >= 0 and flat_scan[q] == flat_scan[s] and _same_rays(q, s, ray_start, bins,
+                                                                      last, hit):
+                continue
         r0 = flat_scan[s] // cols
         c0 = flat_scan[s] % cols
         for i in range(ray_start[s], ray_start[s + 1]):

@@ -80,3 +80,27 @@ def test_collect_matches_the_cell_lists(model: str, mixed: bool) -> None:
             assert np.array_equal(b.hit_cols, a.hit_cols)
     assert np.array_equal(listing.seen_mask(), collecting.seen_mask())
     assert ref_hit.any() and ref_seen.sum() > 1000
+
+
+def test_collect_skips_repeated_scans_of_a_standing_robot_exactly() -> None:
+    """A robot standing still takes the same scan again and again (collect_rays skips a
+    scan with its owner's previous one's cell and rays): still the listed cells, once."""
+    listing, collecting = _sims("grid", False)
+    world = listing.world
+    cols, n = world.cols, world.rows * world.cols
+    for sim in (listing, collecting):
+        sim.command("r1", FollowPath(((10.5, 3.0),)))  # r0 and r2 stand still
+    a = listing.advance_until(2.0, scan_period=0.1).scans
+    b = collecting.advance_until(2.0, scan_period=0.1).scans
+    assert sum(1 for r in b.robots if r == "r0") >= 15
+    owner = np.array([{"r0": 0, "r1": 1, "r2": 2}[r] for r in b.robots], dtype=np.intp)
+    seen_m = np.zeros((3, n), np.bool_)
+    hit_m = np.zeros((3, n), np.bool_)
+    sc, so, hc, ho = b.collect(owner, seen_m, hit_m)
+    for o in range(3):
+        listed = [_listed(a, k, cols) for k in range(len(a)) if owner[k] == o]
+        seen = np.unique(np.concatenate([s for s, _ in listed]))
+        hit = np.unique(np.concatenate([h for _, h in listed]))
+        assert np.array_equal(np.sort(sc[so == o]), seen)
+        assert np.array_equal(np.sort(hc[ho == o]), hit)
+    assert np.array_equal(listing.seen_mask(), collecting.seen_mask())
