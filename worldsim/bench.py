@@ -33,7 +33,7 @@ import numpy.typing as npt
 from worldsim.generate import generate_world
 from worldsim.geometry import Clearance
 from worldsim.raycast import RayCaster
-from worldsim.robots import EventKind, FollowPath, Pose, RobotSpec
+from worldsim.robots import EventKind, FollowPath, Pose, RobotSpec, hand_out
 from worldsim.scantable import ScanTable
 from worldsim.sim import Sim
 from worldsim.world import World
@@ -217,11 +217,9 @@ def _run_team(
             owner = np.array([index[r] for r in res.scans.robots], dtype=np.intp)
             cells, owners, hits, hit_owners = res.scans.collect(owner, seen, hit)
             for i in range(len(names)):  # each robot's release: its distinct cells, sorted
-                mine, mine_hit = cells[owners == i], np.sort(hits[hit_owners == i])
-                free = np.sort(mine[~hit[i, mine]])
-                seen[i, mine] = False
-                hit[i, mine_hit] = False
-                cells_out += free.size + mine_hit.size
+                free_out, hit_out = hand_out(seen[i], hit[i], cells[owners == i],
+                                             hits[hit_owners == i])  # fmt: skip
+                cells_out += free_out.size + hit_out.size
             covered = sim.coverage().seen_m2
         n_events += len(res.events)
         for ev in res.events:

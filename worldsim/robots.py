@@ -206,6 +206,20 @@ Collected = tuple[IntArray, IntArray, IntArray, IntArray]
 Collector = Callable[[IntArray, BoolArray, BoolArray], Collected]
 
 
+def hand_out(
+    seen: BoolArray, hits: BoolArray, seen_cells: IntArray, hit_cells: IntArray
+) -> tuple[IntArray, IntArray]:
+    """A body's cells since its last release, from what :meth:`ScanBatch.collect` filed
+    under it (``seen``, ``hits``: its rows of the masks; ``seen_cells``, ``hit_cells``: the
+    cells set there, each once): ``(free, hit)``, sorted, hit cells not among the free
+    ones; its rows are cleared for the next release."""
+    hit = np.sort(hit_cells)
+    free = np.sort(seen_cells[~hits[seen_cells]])
+    seen[seen_cells] = False
+    hits[hit] = False
+    return free, hit
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class ScanBatch:
     """Many scans held as flat arrays; :class:`ScanResult` objects are built on demand.

@@ -53,7 +53,7 @@ from protocol.runtime.session import Runtime
 from worldsim.pacing import Pacer, Speed
 from worldsim.placement import park
 from worldsim.robots import FollowPath as SimFollow
-from worldsim.robots import RobotSpec, ScanBatch, Stop
+from worldsim.robots import RobotSpec, ScanBatch, Stop, hand_out
 from worldsim.schedule import Scheduler, WatchMasks
 from worldsim.sim import Sim
 from worldsim.world import World
@@ -604,15 +604,14 @@ class SteppedWorld:
         if buf is None:
             return None
         st = self.sim.state(name)
-        # The buffer lists each cell once (see _take_scans): sort, drop hit cells from the
-        # free ones, and clear the body's masks for the next buffer.
+        # The buffer lists each cell once (see _take_scans).
         o = self._row[name]
-        seen = np.concatenate(buf.free) if buf.free else np.zeros(0, np.intp)
-        hit = np.sort(np.concatenate(buf.hit)) if buf.hit else np.zeros(0, np.intp)
-        hits = self._hits[o]
-        free = np.sort(seen[~hits[seen]])
-        self._seen[o, seen] = False
-        hits[hit] = False
+        free, hit = hand_out(
+            self._seen[o],
+            self._hits[o],
+            np.concatenate(buf.free) if buf.free else np.zeros(0, np.intp),
+            np.concatenate(buf.hit) if buf.hit else np.zeros(0, np.intp),
+        )
         pts = self.sim.trail_since(name, buf.trail_from)[:, 1:3]
         dist = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
         obs = RobotObs(
