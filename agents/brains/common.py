@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -56,6 +57,18 @@ def pack_bog(mask: npt.ArrayLike) -> bytes:
     return np.packbits(np.asarray(mask, dtype=np.bool_).reshape(-1)).tobytes()
 
 
+def _first_of_each(
+    idx: IntArray, values: npt.NDArray[Any]
+) -> tuple[IntArray, npt.NDArray[Any]]:
+    """``idx`` sorted and distinct, each with the value of its first occurrence.  Patches
+    arrive sorted and distinct (a map's own ``take_patch``): then as they are, without the
+    sort ``np.unique`` makes (the largest single item in a profile of the team)."""
+    if idx.size < 2 or bool(np.all(idx[1:] > idx[:-1])):
+        return idx, values
+    idx, first = np.unique(idx, return_index=True)
+    return idx, values[first]
+
+
 def patch_body(patch: MapPatch, states: npt.NDArray[np.int8]) -> Patch:
     """A :class:`MapPatch` (own log-odds increments) as a wire :class:`Patch`."""
     idx = patch.indices
@@ -88,8 +101,8 @@ def map_patch(sender: str, body: Patch, shape: tuple[int, int]) -> MapPatch:
         d = np.where(st[keep] == CellState.OCCUPIED, _SEED_HIT, _SEED_FREE).astype(np.int32)
     if d.size != idx.size:
         raise ValueError(f"patch {body.seq} from {sender!r}: {idx.size} cells, {d.size} deltas")
-    idx, first = np.unique(idx, return_index=True)
-    return MapPatch(sender, body.seq, shape, idx, d[first])
+    idx, d = _first_of_each(idx, d)
+    return MapPatch(sender, body.seq, shape, idx, d)
 
 
 def seed_unknown(
@@ -105,8 +118,8 @@ def seed_unknown(
     if idx.size == 0:
         return 0
     d = np.where(states[ok] == CellState.OCCUPIED, _SEED_HIT, _SEED_FREE)
-    idx, first = np.unique(idx, return_index=True)
-    grid.merge(MapPatch(source, seq, grid.shape, idx, d[first]))
+    idx, d = _first_of_each(idx, d)
+    grid.merge(MapPatch(source, seq, grid.shape, idx, d))
     return int(idx.size)
 
 

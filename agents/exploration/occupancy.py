@@ -86,8 +86,8 @@ class MapPatch:
         n = rows * cols
         if idx.size and (int(idx.min()) < 0 or int(idx.max()) >= n):
             raise ValueError(f"indices must lie in [0, {n}) for shape {self.shape}")
-        if idx.size > 1:
-            ordered = idx if bool(np.all(idx[1:] > idx[:-1])) else np.sort(idx)
+        if idx.size > 1 and not bool(np.all(idx[1:] > idx[:-1])):  # sorted: distinct
+            ordered = np.sort(idx)
             if not bool(np.all(ordered[1:] != ordered[:-1])):
                 raise ValueError("indices must be unique")
         idx.flags.writeable = False

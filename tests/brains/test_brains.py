@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from agents.brains.common import decode_cells, encode_cells, pack_bog, patch_body
+from agents.brains.common import decode_cells, encode_cells, map_patch, pack_bog, patch_body
 from agents.brains.explorer import RESEND_PERIODS, ExplorerBrain
 from agents.brains.manager import ManagerBrain
 from agents.brains.planner import PlannerBrain
@@ -595,3 +595,13 @@ def test_bog_world_promotes_the_tracked_robot() -> None:
     assert promoted
     assert "d6" in mgr.workers_employed["explorer"]
     assert finished(h)
+
+
+def test_map_patch_keeps_each_cell_once_with_its_first_delta() -> None:
+    deltas = np.array([-1, 2, -1, 2], dtype=np.int8).tobytes()
+    mixed = Patch(seq=1, cells=encode_cells([7, 3, 7, 5]), states=b"", deltas=deltas)
+    p = map_patch("d1", mixed, (3, 3))
+    assert p.indices.tolist() == [3, 5, 7] and p.deltas.tolist() == [2, 2, -1]
+    ordered = Patch(seq=2, cells=encode_cells([1, 4, 8]), states=b"", deltas=deltas[:3])
+    q = map_patch("d1", ordered, (3, 3))
+    assert q.indices.tolist() == [1, 4, 8] and q.deltas.tolist() == [-1, 2, -1]
