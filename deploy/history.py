@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.runtime.history import unpack_cells
+from protocol.runtime.history import distinct_cells, unpack_cells
 
 UNKNOWN = -1  # OccupancyGrid state of a cell nobody mapped
 
@@ -83,7 +83,8 @@ def check(records: dict[str, list[dict[str, Any]]], final_map: np.ndarray | None
                 newest = max(newest, term)
             elif r.get("kind") == "fenced":
                 fenced += int(r.get("count", 0))
-    acked = np.unique(np.concatenate(chunks).astype(np.int64)) if chunks else np.zeros(0, np.int64)
+    size = 0 if final_map is None else int(final_map.size)
+    acked = distinct_cells(np.concatenate(chunks), size) if chunks else np.zeros(0, np.int64)
     lost: list[int] = []
     if final_map is not None and acked.size:
         flat = final_map.reshape(-1)

@@ -249,7 +249,9 @@ def map_chars(
     r0, c0 = _blocks(h, nr), _blocks(w, nc)
     known = np.add.reduceat(np.add.reduceat((grid >= 0).astype(np.int32), r0, 0), c0, 1)
     occ = np.add.reduceat(np.add.reduceat((grid == 100).astype(np.int32), r0, 0), c0, 1)
-    cells = np.diff(np.append(r0, h))[:, None] * np.diff(np.append(c0, w))[None, :]
+    ends_r = np.concatenate([r0, np.asarray([h], np.intp)])
+    ends_c = np.concatenate([c0, np.asarray([w], np.intp)])
+    cells = np.diff(ends_r)[:, None] * np.diff(ends_c)[None, :]
     out: list[list[tuple[str, str]]] = []
     for i in range(len(r0)):
         line = []

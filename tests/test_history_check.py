@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.history import check, read_records
-from protocol.runtime.history import History, pack_cells, unpack_cells
+from protocol.runtime.history import History, distinct_cells, pack_cells, unpack_cells
 
 
 def _cells(*flat: int) -> bytes:
@@ -19,6 +19,16 @@ def test_packed_cells_round_trip() -> None:
     raw = _cells(*range(0, 30_000, 3))
     assert unpack_cells(pack_cells(raw)) == raw
     assert len(pack_cells(raw)) < len(str(list(range(0, 30_000, 3))))
+
+
+def test_distinct_cells_is_np_unique() -> None:
+    rng = np.random.default_rng(3)
+    cells = rng.integers(0, 500, size=5_000)
+    assert np.array_equal(distinct_cells(cells, 500), np.unique(cells))
+    odd = np.concatenate([cells, [-4, 900, 500, -4]])  # outside the grid: kept, in order
+    assert np.array_equal(distinct_cells(odd, 500), np.unique(odd))
+    assert distinct_cells(np.zeros(0, np.int32), 10).size == 0
+    assert np.array_equal(distinct_cells(np.asarray([5, 2]), 0), [2, 5])
 
 
 def test_acked_cells_missing_from_the_final_map_are_lost(tmp_path: Path) -> None:

@@ -103,8 +103,9 @@ class Shots:
             return Shots(bodies, z, np.zeros(0, np.intp), z, z, z)
         if len(parts) == 1:
             return Shots(bodies, *parts[0])
-        cols = [np.concatenate([p[k] for p in parts]) for k in range(5)]
-        return Shots(bodies, cols[0], cols[1].astype(np.intp), cols[2], cols[3], cols[4])
+        cat = [np.concatenate([p[k] for p in parts]) for k in range(5)]
+        f = [np.asarray(c, np.float64) for c in cat]  # (no copy: they are float64)
+        return Shots(bodies, f[0], cat[1].astype(np.intp), f[2], f[3], f[4])
 
 
 @dataclass(frozen=True, slots=True)

@@ -79,7 +79,7 @@ from protocol.messages import (
     Status,
     WorldStatus,
 )
-from protocol.runtime.history import History
+from protocol.runtime.history import History, distinct_cells
 from protocol.runtime.session import Runtime
 from protocol.runtime.stepping import Stepper
 
@@ -563,8 +563,10 @@ class Manager:
             return
         np.save(run_dir / "global_map.npy", np.asarray(brain_map.states(), dtype=np.int8))
         (run_dir / "acked").mkdir(exist_ok=True)
+        size = int(np.prod(brain_map.shape))
         for robot, chunks in self.acked.items():
-            cells = np.unique(np.concatenate(chunks)) if chunks else np.zeros(0, np.int32)
+            cells = (distinct_cells(np.concatenate(chunks), size)
+                     .astype(np.int32) if chunks else np.zeros(0, np.int32))
             np.save(run_dir / "acked" / f"{robot}.npy", cells)
 
     # --- handlers ----------------------------------------------------------------------

@@ -14,6 +14,9 @@ import zlib
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+import numpy.typing as npt
+
 
 def pack_cells(raw: bytes) -> str:
     """Flat cells as ``<i4`` bytes, deflated and base64'd for a history line: a patch's
@@ -25,6 +28,23 @@ def pack_cells(raw: bytes) -> str:
 def unpack_cells(text: str) -> bytes:
     """The ``<i4`` bytes :func:`pack_cells` packed."""
     return zlib.decompress(base64.b64decode(text))
+
+
+def distinct_cells(cells: npt.NDArray[np.integer[Any]], size: int) -> npt.NDArray[np.int64]:
+    """The distinct values of ``cells``, sorted, as ``np.unique`` gives them, for flat cells
+    of a grid of ``size`` cells: one boolean mask instead of a hash or a sort (a run's
+    acknowledged cells are millions of entries with repeats; ``np.unique`` on them was
+    0.6 s of each Table 1 run's 8).  Values outside ``[0, size)`` (none, unless a message
+    lied) are kept too."""
+    flat = np.asarray(cells).reshape(-1).astype(np.int64, copy=False)
+    inside = (flat >= 0) & (flat < size)
+    mask = np.zeros(max(size, 0), dtype=np.bool_)
+    mask[flat[inside]] = True
+    out = np.flatnonzero(mask).astype(np.int64)
+    if not inside.all():
+        outside = np.unique(flat[~inside])
+        out = np.concatenate([outside[outside < 0], out, outside[outside >= size]])
+    return out
 
 
 class History:
