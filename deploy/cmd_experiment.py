@@ -18,7 +18,7 @@ from deploy.experiments.configs import (
     WorldSettings,
     baseline_configs,
 )
-from deploy.experiments.execute import SubprocessRunner
+from deploy.experiments.execute import ForkRunner
 from deploy.experiments.experiment import ExperimentError, ExperimentOutcome, run_experiment
 from deploy.experiments.plan import Plan, baselines_plan, table1_plan
 from deploy.experiments.sensitivity import SETTINGS as SENSITIVITY_SETTINGS
@@ -149,7 +149,7 @@ def _settings(args: argparse.Namespace) -> tuple[WorldSettings, list[int]]:
 def _run(plan: Plan, args: argparse.Namespace) -> int:
     # Every configuration of a seed and density runs on the same world: its line-scan
     # table is built once and kept in OUT/scan-cache (about 26 MB per world).
-    runner = SubprocessRunner(
+    runner = ForkRunner(
         hosting=args.hosting,
         wall_limit_s=args.run_wall_limit,
         scan_cache=args.out / "scan-cache",

@@ -201,7 +201,7 @@ def _experiment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, *extra: str) ->
     import deploy.cmd_experiment as cmd
     from tests.experiments.fakes import FakeRunner
 
-    monkeypatch.setattr(cmd, "SubprocessRunner", lambda **_kw: FakeRunner())
+    monkeypatch.setattr(cmd, "ForkRunner", lambda **_kw: FakeRunner())
     argv = ["experiment", "table1", "--seeds", "1", "--out", str(tmp_path / "exp"),
             "--configs", "1,5", "--densities", "0.05", "--world-size", "8",
             "--timeout-scale", "0.02", "--no-relative-ts", *extra]  # fmt: skip

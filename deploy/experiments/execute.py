@@ -10,6 +10,7 @@ can be killed together) and reads ``OUT/results.json``; tests pass a fake.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import shutil
 import signal
@@ -70,7 +71,7 @@ class SubprocessRunner:
         self.hosting = hosting
         self.wall_limit_s = wall_limit_s
         self.scan_cache = scan_cache
-        self._live: dict[int, subprocess.Popen[bytes]] = {}
+        self._live: dict[int, Callable[[], None]] = {}  # pid: how to kill its group
         self._lock = threading.Lock()
 
     def command(self, toml: Path, seed: int, out_dir: Path) -> list[str]:
@@ -92,27 +93,12 @@ class SubprocessRunner:
         if not toml.is_file():
             toml.write_text(scenario_to_toml(scenario), encoding="utf-8")
         log_path = out_dir / RUN_LOG
-        with log_path.open("wb") as log:
-            proc = subprocess.Popen(
-                self.command(toml, seed, out_dir),
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
+        rc = self._launch(self.command(toml, seed, out_dir), log_path)
+        if rc is None:
+            raise RunFailed(
+                f"no result within {self.wall_limit_s:.0f} wall seconds (killed); "
+                f"see {log_path}"
             )
-            with self._lock:
-                self._live[proc.pid] = proc
-            try:
-                rc = proc.wait(timeout=self.wall_limit_s)
-            except subprocess.TimeoutExpired:
-                self._kill(proc)
-                raise RunFailed(
-                    f"no result within {self.wall_limit_s:.0f} wall seconds (killed); "
-                    f"see {log_path}"
-                ) from None
-            finally:
-                with self._lock:
-                    self._live.pop(proc.pid, None)
         if rc != 0:
             # paths in the message relative to the experiment directory (it is committed)
             last = _last_line(log_path).replace(f"{out_dir.parent.parent}/", "")
@@ -125,20 +111,91 @@ class SubprocessRunner:
             raise RunFailed(f"{results} is not a JSON object")
         return data
 
-    @staticmethod
-    def _kill(proc: subprocess.Popen[bytes]) -> None:
+    def _launch(self, argv: list[str], log_path: Path) -> int | None:
+        """Run ``argv`` with its output in ``log_path``, in its own process group; its exit
+        code, or None when it was killed at the wall limit."""
+        with log_path.open("wb") as log:
+            proc = subprocess.Popen(
+                argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )  # fmt: skip
+
+        def kill() -> None:
+            _kill_group(proc.pid, proc.kill, proc.wait)
+
+        with self._lock:
+            self._live[proc.pid] = kill
         try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            proc.kill()
-        proc.wait()
+            return proc.wait(timeout=self.wall_limit_s)
+        except subprocess.TimeoutExpired:
+            kill()
+            return None
+        finally:
+            with self._lock:
+                self._live.pop(proc.pid, None)
 
     def terminate_all(self) -> None:
         """Kill every run still going (and its robots: each run has its own process group)."""
         with self._lock:
             live = list(self._live.values())
-        for proc in live:
-            self._kill(proc)
+        for kill in live:
+            kill()
+
+
+class ForkRunner(SubprocessRunner):
+    """:class:`SubprocessRunner` whose runs are forked from one server process that has
+    imported everything a run needs, instead of each starting Python afresh.
+
+    Each run of ``fcoord run`` spent 1–1.5 s of its 5–8 importing numpy, scipy, numba's
+    kernels, zenoh, pydantic's models and the agents (a sixth to a quarter of a Table 1
+    run).  A run is still its own process and process group, with its own log, exit code
+    and wall limit — only born with its imports done: ``multiprocessing``'s forkserver
+    imports :data:`PRELOAD` once (before any Zenoh session or thread of ours exists) and
+    forks it per run.  ``entry`` (``module:function``, called with the command's arguments
+    after ``-m deploy.cli``, returning the exit code) is what a child runs."""
+
+    PRELOAD = "deploy.experiments.child"
+
+    def __init__(self, hosting: str = "processes", wall_limit_s: float = 3600.0,
+                 scan_cache: Path | None = None, entry: str = "deploy.cli:main") -> None:
+        super().__init__(hosting, wall_limit_s, scan_cache)
+        self.entry = entry
+        self._ctx = multiprocessing.get_context("forkserver")
+        self._ctx.set_forkserver_preload([self.PRELOAD])
+
+    def _launch(self, argv: list[str], log_path: Path) -> int | None:
+        from deploy.experiments.child import run_child
+
+        if argv[1:3] == ["-m", "deploy.cli"]:
+            argv = argv[3:]
+        proc = self._ctx.Process(target=run_child, args=(self.entry, argv, str(log_path)),
+                                 daemon=False)  # fmt: skip
+        proc.start()
+        pid = proc.pid
+        assert pid is not None
+
+        def kill() -> None:
+            _kill_group(pid, proc.kill, proc.join)
+
+        with self._lock:
+            self._live[pid] = kill
+        try:
+            proc.join(self.wall_limit_s)
+            if proc.exitcode is None:
+                kill()
+                return None
+            return proc.exitcode
+        finally:
+            with self._lock:
+                self._live.pop(pid, None)
+
+
+def _kill_group(pid: int, kill: Callable[[], None], reap: Callable[[], object]) -> None:
+    try:
+        os.killpg(pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        kill()
+    reap()
 
 
 def _last_line(path: Path) -> str:

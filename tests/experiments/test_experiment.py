@@ -5,7 +5,9 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -20,7 +22,7 @@ from deploy.experiments.compare import (
     size_verdict,
 )
 from deploy.experiments.configs import WorldSettings, baseline_configs
-from deploy.experiments.execute import SubprocessRunner, execute
+from deploy.experiments.execute import ForkRunner, SubprocessRunner, execute
 from deploy.experiments.experiment import ExperimentError, run_experiment
 from deploy.experiments.plan import Plan, baselines_plan, table1_plan
 from deploy.experiments.stats import PairedEstimate, holm, paired_bootstrap
@@ -265,6 +267,56 @@ def test_subprocess_runner_kills_a_stuck_run(tmp_path: Path) -> None:
     assert recs[0].wall_s < 10
 
 
+# --- runs forked from a server that has imported the run's code -----------------------------
+def fake_cli(argv: list[str]) -> int:
+    """Stands in for ``deploy.cli.main`` in forked runs (``ForkRunner(entry=...)``)."""
+    import json as _json
+    import subprocess as _sp
+    import time as _time
+
+    out = Path(argv[argv.index("--out") + 1])
+    seed = int(argv[argv.index("--seed") + 1])
+    print(f"forked run of {argv[0]} seed {seed}", flush=True)
+    if seed == 2:  # crash
+        raise RuntimeError("kaboom")
+    if seed == 3:  # hang, with a "robot" of its own that must die with it
+        child = _sp.Popen(["sleep", "60"])
+        (out / "robot.pid").write_text(str(child.pid))
+        _time.sleep(60)
+    (out / "results.json").write_text(_json.dumps({"exploration_time_s": 1.0, "seed": seed}))
+    return 0
+
+
+def test_fork_runner_runs_records_crashes_and_kills_a_stuck_run_with_its_robots(
+    tmp_path: Path,
+) -> None:
+    plan = _plan(seeds=[1, 2, 3], rows=[1])
+    runner = ForkRunner("tasks", wall_limit_s=3.0,
+                        entry="tests.experiments.test_experiment:fake_cli")  # fmt: skip
+    recs = {r.spec.seed: r for r in execute(plan.runs[:3], tmp_path, runner, jobs=3)}
+    assert recs[1].status == "ok" and recs[1].results == {"exploration_time_s": 1.0, "seed": 1}
+    assert "forked run of run seed 1" in (tmp_path / recs[1].log).read_text()
+    assert recs[2].status == "failed" and "exited with code 1" in recs[2].error
+    assert "kaboom" in (tmp_path / recs[2].log).read_text()
+    assert recs[3].status == "failed" and "killed" in recs[3].error
+    robot = int((tmp_path / "runs" / recs[3].spec.run_id / "robot.pid").read_text())
+    assert _dead(robot)  # killed with its run's process group
+
+
+def _dead(pid: int, within_s: float = 5.0) -> bool:
+    """Gone, or a zombie waiting for its new parent to reap it."""
+    end = time.monotonic() + within_s
+    while time.monotonic() < end:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (FileNotFoundError, ProcessLookupError):
+            return True
+        if state == "Z":
+            return True
+        time.sleep(0.05)
+    return False
+
+
 # --- the command line ------------------------------------------------------------------------
 def test_cli_table1_with_a_fake_runner(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
@@ -272,7 +324,7 @@ def test_cli_table1_with_a_fake_runner(
     import deploy.cmd_experiment as cmd
 
     fake = FakeRunner()
-    monkeypatch.setattr(cmd, "SubprocessRunner", lambda **_kw: fake)
+    monkeypatch.setattr(cmd, "ForkRunner", lambda **_kw: fake)
     out = tmp_path / "exp"
     argv = ["experiment", "table1", "--seeds", "2", "--jobs", "2", "--out", str(out),
             "--configs", "1,5,7-8", "--world-size", "8", "--timeout-scale", "0.02"]  # fmt: skip
