@@ -33,6 +33,7 @@ import zenoh
 
 from agents.coordination.team import TeamConfig, default_team_path, load_team
 from deploy.agent import AgentOptions, build
+from deploy.forking import Forked, start_server
 from deploy.netns import Hosts
 from deploy.operator import Operator
 from deploy.router import router_config
@@ -72,6 +73,10 @@ class DeployOptions:
     # Per-run credentials and router access control (deploy.secrets).  Hosts in network
     # namespaces run without (their routers would need credentials of their own).
     secure: bool = True
+    # Robot processes on this host are forked from a server that has imported the agents
+    # (deploy.forking): a dozen of them started in 8–11 s of set-up, importing at once on
+    # two cores.  False: each starts as `python -m deploy.agent`.
+    fork: bool = True
 
     def __post_init__(self) -> None:
         if self.hosting not in ("processes", "tasks"):
@@ -120,7 +125,7 @@ class Child:
     name: str
     tier: str
     role: str
-    proc: subprocess.Popen[bytes] | None = None
+    proc: subprocess.Popen[bytes] | Forked | None = None
     task: asyncio.Task[None] | None = None
     cmd: tuple[str, ...] = ()  # how it was started (a supervised child is started again so)
     restarts: int = 0
@@ -229,7 +234,10 @@ class Deployment:
         if opts.hosting == "tasks":
             await self._start_router_here()
         else:
-            cmd = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint]
+            if opts.fork:
+                start_server()  # it imports the agents while the router comes up
+            cmd = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint,
+                   "--exit-with-parent", str(os.getpid())]  # fmt: skip
             if self.secrets is not None:
                 cmd += ["--config", str(self.secrets.router)]
             if opts.hosts is not None:  # reachable from every other host, links leased
@@ -383,17 +391,21 @@ class Deployment:
         return self.run_dir / "logs" / f"{name}.log"
 
     def _spawn(self, name: str, tier: str, role: str, cmd: list[str]) -> None:
-        log = self._log(name).open("wb")
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        proc = subprocess.Popen(
-            cmd,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            close_fds=True,
-        )
-        log.close()
+        proc: subprocess.Popen[bytes] | Forked
+        if self.options.fork and cmd[:3] == [sys.executable, "-m", "deploy.agent"]:
+            proc = Forked("deploy.agent:main", cmd[3:], self._log(name))
+        else:
+            log = self._log(name).open("wb")
+            env = dict(os.environ, PYTHONUNBUFFERED="1")
+            proc = subprocess.Popen(
+                cmd,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=env,
+                close_fds=True,
+            )
+            log.close()
         old = self.children.get(name)
         self.children[name] = Child(name, tier, role, proc, cmd=tuple(cmd),
                                     restarts=old.restarts if old is not None else 0)

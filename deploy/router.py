@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         help="lease of this router's links (Zenoh's default 10 s if not given): a router "
         "linked to another notices a cut link after about this long",
     )
+    parser.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if not args.listen and args.config is None:
         parser.error("give --listen ENDPOINT (or --config FILE)")
@@ -64,7 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     session = zenoh.open(conf)
     try:
         print(f"router listening on {', '.join(args.listen) or args.config}", flush=True)
-        stop.wait()
+        # A launcher killed outright (SIGKILL) cannot stop its router: with
+        # --exit-with-parent the router notices its parent has gone and stops itself.
+        while not stop.wait(0.5):
+            if args.exit_with_parent is not None and os.getppid() != args.exit_with_parent:
+                print(f"parent {args.exit_with_parent} is gone; stopping", flush=True)
+                break
     finally:
         session.close()  # type: ignore[no-untyped-call]
     return 0

@@ -10,7 +10,6 @@ can be killed together) and reads ``OUT/results.json``; tests pass a fake.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import shutil
 import signal
@@ -25,6 +24,7 @@ from pathlib import Path
 from typing import Any, Literal, TextIO
 
 from deploy.experiments.plan import RunSpec, scenario_to_toml
+from deploy.forking import Forked
 from deploy.progress import eta_s, hms
 from deploy.scenario import Scenario, ScenarioError, load_scenario
 
@@ -143,51 +143,36 @@ class SubprocessRunner:
 
 
 class ForkRunner(SubprocessRunner):
-    """:class:`SubprocessRunner` whose runs are forked from one server process that has
-    imported everything a run needs, instead of each starting Python afresh.
-
-    Each run of ``fcoord run`` spent 1–1.5 s of its 5–8 importing numpy, scipy, numba's
-    kernels, zenoh, pydantic's models and the agents (a sixth to a quarter of a Table 1
-    run).  A run is still its own process and process group, with its own log, exit code
-    and wall limit — only born with its imports done: ``multiprocessing``'s forkserver
-    imports :data:`PRELOAD` once (before any Zenoh session or thread of ours exists) and
-    forks it per run.  ``entry`` (``module:function``, called with the command's arguments
-    after ``-m deploy.cli``, returning the exit code) is what a child runs."""
-
-    PRELOAD = "deploy.experiments.child"
+    """:class:`SubprocessRunner` whose runs are forked (:mod:`deploy.forking`) from a server
+    that has imported everything a run needs, instead of each starting Python afresh (the
+    imports were 1–1.5 s of each Table 1 run's 5–8).  A run is still its own process and
+    process group, with its own log, exit code and wall limit.  ``entry``
+    (``module:function``, called with the command's arguments after ``-m deploy.cli``,
+    returning the exit code) is what a child runs."""
 
     def __init__(self, hosting: str = "processes", wall_limit_s: float = 3600.0,
                  scan_cache: Path | None = None, entry: str = "deploy.cli:main") -> None:
         super().__init__(hosting, wall_limit_s, scan_cache)
         self.entry = entry
-        self._ctx = multiprocessing.get_context("forkserver")
-        self._ctx.set_forkserver_preload([self.PRELOAD])
 
     def _launch(self, argv: list[str], log_path: Path) -> int | None:
-        from deploy.experiments.child import run_child
-
         if argv[1:3] == ["-m", "deploy.cli"]:
             argv = argv[3:]
-        proc = self._ctx.Process(target=run_child, args=(self.entry, argv, str(log_path)),
-                                 daemon=False)  # fmt: skip
-        proc.start()
-        pid = proc.pid
-        assert pid is not None
+        proc = Forked(self.entry, argv, log_path, new_session=True)
 
         def kill() -> None:
-            _kill_group(pid, proc.kill, proc.join)
+            _kill_group(proc.pid, proc.kill, proc.wait)
 
         with self._lock:
-            self._live[pid] = kill
+            self._live[proc.pid] = kill
         try:
-            proc.join(self.wall_limit_s)
-            if proc.exitcode is None:
+            rc = proc.wait(self.wall_limit_s)
+            if rc is None:
                 kill()
-                return None
-            return proc.exitcode
+            return rc
         finally:
             with self._lock:
-                self._live.pop(pid, None)
+                self._live.pop(proc.pid, None)
 
 
 def _kill_group(pid: int, kill: Callable[[], None], reap: Callable[[], object]) -> None:

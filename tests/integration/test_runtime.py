@@ -181,6 +181,45 @@ def test_sigterm_to_deploy_leaves_no_process(tmp_path: Path, small_team: Path) -
     assert [p for p in pids if pid_alive(p)] == []
 
 
+def _ppid(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def test_robots_are_forked_and_go_when_their_launcher_is_killed(
+    tmp_path: Path, small_team: Path
+) -> None:
+    """Robot processes are forked from one server that imported the agents
+    (deploy.forking): their parent is that server, not the launcher; a SIGKILLed launcher
+    takes the server with it, and every robot and the router notice and stop."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "deploy.cli", "deploy", str(small_team), "--run-dir", str(run)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 60
+        for line in proc.stdout:
+            if line.startswith("deployed"):
+                break
+            assert time.monotonic() < deadline, "deploy did not get ready"
+        agents = json.loads((run / "agents.json").read_text())["agents"]
+        pids = [a["pid"] for a in agents.values() if pid_alive(a["pid"])]  # (base has left)
+        robots = [a["pid"] for a in agents.values() if a["tier"] not in ("router", "base")]
+        assert len(robots) >= 3
+        parents = {_ppid(p) for p in robots}
+        assert len(parents) == 1 and proc.pid not in parents  # one fork server
+        assert _ppid(parents.pop()) == proc.pid  # …the launcher's child
+        proc.kill()
+        proc.wait(timeout=10)
+    finally:
+        reap(proc)
+    deadline = time.monotonic() + 15
+    while [p for p in pids if pid_alive(p)] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert [p for p in pids if pid_alive(p)] == []
+
+
 def test_inject_unknown_robot_or_dead_run_dir_exits_2(tmp_path: Path) -> None:
     proc = cli("inject", "kill", "nobody", "--run-dir", str(tmp_path))
     assert proc.returncode == 2

@@ -1,0 +1,39 @@
+"""What the fork server (:mod:`deploy.forking`) imports once before it forks runs and
+robots: the command line, the driver, the world server, every brain and process shell,
+and the compiled kernels loaded from their cache.
+
+Nothing here opens a Zenoh session, starts an event loop or a thread of ours: a Zenoh
+session does not survive ``fork``, so the server holds only imported modules.
+"""
+
+from __future__ import annotations
+
+import agents.brains.explorer
+import agents.brains.manager
+import agents.brains.planner
+import agents.brains.worker
+import agents.exploration.kernels
+import agents.tiers.base_station
+import agents.tiers.grandmother
+import agents.tiers.worker
+import deploy.agent
+import deploy.cli
+import deploy.cmd_run
+import deploy.driver
+import deploy.forking
+import deploy.history
+import deploy.launcher
+import deploy.router
+import deploy.viz.session
+import worldsim.kernels
+import worldsim.server
+
+agents.exploration.kernels.warm()
+worldsim.kernels.warm()
+
+LOADED = (agents.brains.explorer, agents.brains.manager, agents.brains.planner,
+          agents.brains.worker, agents.tiers.base_station, agents.tiers.grandmother,
+          agents.tiers.worker, deploy.agent, deploy.cli, deploy.cmd_run, deploy.driver,
+          deploy.forking, deploy.history, deploy.launcher, deploy.router,
+          deploy.viz.session, worldsim.server)  # fmt: skip
+"""The modules a forked child finds imported."""
