@@ -16,7 +16,7 @@ from pathlib import Path
 
 import zenoh
 
-from protocol.runtime.session import SHARED_MEMORY, zenoh_config
+from protocol.runtime.session import SHARED_MEMORY, no_scouting_wait, zenoh_config
 
 
 def router_config(
@@ -31,6 +31,8 @@ def router_config(
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    else:
+        no_scouting_wait(conf)
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     return conf

@@ -105,6 +105,8 @@ def zenoh_config(
         conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 500}')
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if mode == "router" and not connect:
+        no_scouting_wait(conf)
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     for key, value in extra:
@@ -113,6 +115,17 @@ def zenoh_config(
         except Exception as exc:
             raise ValueError(f"zenoh config {key}={value!r}: {exc}") from exc
     return conf
+
+
+def no_scouting_wait(conf: zenoh.Config) -> None:
+    """A router with nobody to connect to returns from ``zenoh.open`` at once.
+
+    Zenoh 1.x spends ``scouting/delay`` (500 ms by default: "the period dedicated to
+    scouting remote peers before attempting other operations") inside a router's
+    ``open``; with multicast off and no endpoint to connect to there is nothing to find,
+    so that was half a second of every run's set-up (measured: 0.50 s → 0.001 s).  A router
+    that connects to another keeps the delay, which covers its first link."""
+    conf.insert_json5("scouting/delay", "0")
 
 
 class Role(Protocol):
