@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from agents.exploration import CellState, MapPatch, OccupancyMap
 from agents.exploration.grid import Cell
+from agents.exploration.kernels import dilate
 from protocol.bodies import GroupTask, Patch, Point
 from protocol.messages import FollowPath, Waypoint
 
@@ -141,16 +142,13 @@ def clearance_cells(
 
 def inflate(occupied: BoolArray, offsets: Sequence[Cell], *, edge: bool = True) -> BoolArray:
     """Cells where a disc (given by its :func:`clearance_cells` offsets) would touch an
-    occupied cell (or, with ``edge``, the grid border, which the world treats as a wall)."""
-    h, w = occupied.shape
-    k = max((max(abs(a), abs(b)) for a, b in offsets), default=0)
-    pad = np.zeros((h + 2 * k, w + 2 * k), dtype=np.bool_)
-    if edge:
-        pad[:] = True
-    pad[k : k + h, k : k + w] = occupied
-    out = np.zeros((h, w), dtype=np.bool_)
-    for dr, dc in offsets:
-        out |= pad[k + dr : k + dr + h, k + dc : k + dc + w]
+    occupied cell (or, with ``edge``, the grid border, which the world treats as a wall):
+    :func:`~agents.exploration.kernels.dilate`."""
+    occ = np.ascontiguousarray(occupied, dtype=np.bool_)
+    h, w = occ.shape
+    off = np.asarray(offsets, dtype=np.int64).reshape(-1, 2)
+    dr, dc = np.ascontiguousarray(off[:, 0]), np.ascontiguousarray(off[:, 1])
+    out: BoolArray = dilate(occ.reshape(-1), h, w, dr, dc, edge).reshape(h, w)
     return out
 
 

@@ -304,6 +304,93 @@ def apply_scan(
     return n
 
 
+@_jit(_b1(_b1, _b1, numba.types.int64, numba.types.int64))
+def flood4(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_], rows: int,
+           cols: int) -> npt.NDArray[np.bool_]:  # fmt: skip
+    """The cells of a ``rows`` × ``cols`` grid (flat, C order) 4-connected through
+    ``passable`` cells to a passable ``seeds`` cell: a breadth-first fill from the seeds.
+    It touches only the cells it reaches, where labelling every component of the window
+    (``scipy.ndimage.label``) touched all of them, twice, and allocated their labels."""
+    n = rows * cols
+    out = np.zeros(n, np.bool_)
+    queue = np.empty(n, np.int64)
+    tail = 0
+    for i in range(n):
+        if seeds[i] and passable[i]:
+            out[i] = True
+            queue[tail] = i
+            tail += 1
+    head = 0
+    while head < tail:
+        i = queue[head]
+        head += 1
+        r = i // cols
+        c = i - r * cols
+        for k in range(4):
+            if k == 0:
+                if r == 0:
+                    continue
+                j = i - cols
+            elif k == 1:
+                if r == rows - 1:
+                    continue
+                j = i + cols
+            elif k == 2:
+                if c == 0:
+                    continue
+                j = i - 1
+            else:
+                if c == cols - 1:
+                    continue
+                j = i + 1
+            if passable[j] and not out[j]:
+                out[j] = True
+                queue[tail] = j
+                tail += 1
+    return out
+
+
+@_jit(_b1(_b1, numba.types.int64, numba.types.int64, _i64, _i64, numba.types.boolean))
+def dilate(occupied: npt.NDArray[np.bool_], rows: int, cols: int, dr: I64Array, dc: I64Array,
+           edge: bool) -> npt.NDArray[np.bool_]:  # fmt: skip
+    """Cells ``(r, c)`` of a ``rows`` × ``cols`` grid (flat, C order) with some offset ``k``
+    putting ``(r + dr[k], c + dc[k])`` on an ``occupied`` cell — or, with ``edge``, off the
+    grid.  Stamped from the occupied cells (a few per cent of a map) instead of one
+    whole-grid OR per offset."""
+    n = rows * cols
+    out = np.zeros(n, np.bool_)
+    m = dr.size
+    for i in range(n):
+        if not occupied[i]:
+            continue
+        r = i // cols
+        c = i - r * cols
+        for k in range(m):
+            rr = r - dr[k]
+            cc = c - dc[k]
+            if 0 <= rr < rows and 0 <= cc < cols:
+                out[rr * cols + cc] = True
+    if edge and m:
+        reach = 0
+        for k in range(m):
+            reach = max(reach, abs(dr[k]), abs(dc[k]))
+        for r in range(rows):
+            near_r = r < reach or r >= rows - reach
+            for c in range(cols):
+                if not near_r and reach <= c < cols - reach:
+                    continue
+                i = r * cols + c
+                if out[i]:
+                    continue
+                for k in range(m):
+                    rr = r + dr[k]
+                    cc = c + dc[k]
+                    if rr < 0 or rr >= rows or cc < 0 or cc >= cols:
+                        out[i] = True
+                        break
+    return out
+
+
 def warm() -> None:
     """Nothing left to do: the kernels were compiled, or loaded from the cache, when this
     module was imported (set-up calls it to say so)."""

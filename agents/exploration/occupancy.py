@@ -38,10 +38,9 @@ from enum import IntEnum
 
 import numpy as np
 import numpy.typing as npt
-from scipy import ndimage
 
 from agents.exploration.grid import Cell
-from agents.exploration.kernels import apply_scan
+from agents.exploration.kernels import apply_scan, flood4
 
 
 class CellState(IntEnum):
@@ -350,18 +349,13 @@ def connected_to(
 ) -> npt.NDArray[np.bool_]:
     """Cells of ``passable`` 4-connected (through ``passable``) to a ``seeds & passable`` cell.
 
-    Connected-component labelling (``scipy.ndimage.label``, 4-connectivity) and the
-    components that hold a seed; C speed, so a 384 × 384 map takes about a millisecond.
+    A compiled breadth-first fill from the seeds (:func:`~agents.exploration.kernels.flood4`);
+    it was connected-component labelling (``scipy.ndimage.label``) and the components
+    holding a seed — the same cells (the tests compare the two), at a third of the cost.
     """
-    p = np.asarray(passable, dtype=np.bool_)
-    sd = np.asarray(seeds, dtype=np.bool_) & p
-    if not sd.any():
-        return np.zeros(p.shape, dtype=np.bool_)
-    labels, n = ndimage.label(p, structure=_FOUR)
-    keep = np.zeros(n + 1, dtype=np.bool_)  # per label: does it hold a seed?
-    keep[labels[sd]] = True
-    keep[0] = False  # the background (not passable)
-    return np.asarray(keep[labels], dtype=np.bool_)
-
-
-_FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=np.bool_)
+    p = np.ascontiguousarray(passable, dtype=np.bool_)
+    sd = np.ascontiguousarray(seeds, dtype=np.bool_)
+    if p.ndim != 2 or sd.shape != p.shape:
+        raise ValueError(f"passable {p.shape} and seeds {sd.shape} must be one 2-D shape")
+    rows, cols = p.shape
+    return flood4(p.reshape(-1), sd.reshape(-1), rows, cols).reshape(rows, cols)

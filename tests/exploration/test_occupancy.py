@@ -170,6 +170,22 @@ def test_connected_to_matches_bfs(h: int, w: int, density: float, seed: int) -> 
     assert (connected_to(passable, seeds) == ref).all()
 
 
+def test_connected_to_gives_the_components_scipy_labels() -> None:
+    """The fill keeps what labelling the components (what it replaced) kept."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(5)
+    passable = rng.random((384, 384)) >= 0.35
+    seeds = rng.random((384, 384)) < 0.0005
+    labels, n = ndimage.label(passable, structure=[[0, 1, 0], [1, 1, 1], [0, 1, 0]])
+    keep = np.zeros(n + 1, dtype=bool)
+    keep[labels[seeds & passable]] = True
+    keep[0] = False
+    assert (connected_to(passable, seeds) == keep[labels]).all()
+    with pytest.raises(ValueError, match="one 2-D shape"):
+        connected_to(passable, seeds[:3])
+
+
 scan_cells = st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7)), max_size=20)
 
 
