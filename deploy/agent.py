@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import importlib
 import logging
 import random
 import sys
@@ -65,6 +66,18 @@ def _signing(options: AgentOptions) -> Signing | None:
     from deploy.secrets import load_signing
 
     return load_signing(options.credentials, options.robot)
+
+
+def load_shells() -> None:
+    """Import every process shell :func:`build` can make, and what they build with, now.
+
+    :func:`build` imports a shell only when it makes one; the fork server
+    (:mod:`deploy.preload`) calls this once so that a forked robot starts with its shell
+    imported.  Only this module builds shells (the layering rule), so only it names them."""
+    for name in ("agents.brains.manager", "agents.brains.worker", "agents.tiers.base_station",
+                 "agents.tiers.grandmother", "agents.tiers.worker", "deploy.scenario",
+                 "worldsim.files", "worldsim.server"):  # fmt: skip
+        importlib.import_module(name)
 
 
 def configure_logging(name: str, level: str) -> None:

@@ -13,9 +13,6 @@ import agents.brains.manager
 import agents.brains.planner
 import agents.brains.worker
 import agents.exploration.kernels
-import agents.tiers.base_station
-import agents.tiers.grandmother
-import agents.tiers.worker
 import deploy.agent
 import deploy.cli
 import deploy.cmd_run
@@ -26,14 +23,13 @@ import deploy.launcher
 import deploy.router
 import deploy.viz.session
 import worldsim.kernels
-import worldsim.server
 
+deploy.agent.load_shells()  # the tiers and the world server (only deploy.agent names them)
 agents.exploration.kernels.warm()
 worldsim.kernels.warm()
 
 LOADED = (agents.brains.explorer, agents.brains.manager, agents.brains.planner,
-          agents.brains.worker, agents.tiers.base_station, agents.tiers.grandmother,
-          agents.tiers.worker, deploy.agent, deploy.cli, deploy.cmd_run, deploy.driver,
+          agents.brains.worker, deploy.agent, deploy.cli, deploy.cmd_run, deploy.driver,
           deploy.forking, deploy.history, deploy.launcher, deploy.router,
-          deploy.viz.session, worldsim.server)  # fmt: skip
+          deploy.viz.session)  # fmt: skip
 """The modules a forked child finds imported."""
