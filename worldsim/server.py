@@ -219,8 +219,8 @@ class SteppedWorld:
             return
         self._tokens.discard(name)
         slot = self.sched.slots.get(name)
-        if slot is None or not slot.live:
-            return
+        if slot is None or not slot.live or self.finished:
+            return  # (after the run the team is being stopped: its tokens go, all at once)
         self._losses.lost(name, time.monotonic())
         asyncio.get_running_loop().call_later(self.delete_hold, self._judge_losses)
 

@@ -92,5 +92,7 @@ def test_faults_and_refusals_on_a_running_world(tmp_path: Path) -> None:
     assert "fault degrade (factor 0.50) on d1" in log
     assert "fault sensor (factor 1.00) on d3" in log
     assert "fault for unknown robot ghost refused" in log
+    # the team stopped after the world finished: its tokens going then is no link failure
+    assert "vanished" not in log, log
     results = json.loads((out / "results.json").read_text())
     assert results["explored_fraction"] > 0.5  # the world went on stepping
