@@ -188,23 +188,8 @@ def _take(cell: int, o: int, mask: BoolArray, out: IntArray, out_owner: IntArray
     return m + 1
 
 
-@_jit(inline="always")
-def _same_rays(q: int, s: int, ray_start: IntArray, bins: IntArray, last: IntArray,
-               hit: BoolArray) -> bool:
-    """Do scans ``q`` and ``s`` have the same rays (bins, last seen cells, hits)?"""
-    n = ray_start[s + 1] - ray_start[s]
-    if ray_start[q + 1] - ray_start[q] != n:
-        return False
-    a, b = ray_start[q], ray_start[s]
-    for j in range(n):
-        if bins[a + j] != bins[b + j] or last[a + j] != last[b + j] or hit[a + j] != hit[b + j]:
-            return False
-    return True
-
-
 _COLLECTED = _t.Tuple((_i1, _i1, _i1, _i1))  # type: ignore[no-untyped-call]
-_COLLECT_RAYS_ARGS = (_b2, _t.boolean, _b2, _b2, _i1, _i1, _i1, _i1, _b1, _i1, _int, _int,
-                      _i2, _i2)  # fmt: skip
+_COLLECT_RAYS_ARGS = (_b1, _t.boolean, _b2, _b2, _i1, _i1, _i1, _i1, _b1, _i1, _int, _i2)
 
 
 @_jit(
@@ -224,9 +209,7 @@ def collect_rays(
     hit: BoolArray,
     n_in: IntArray,
     edge: int,
-    cols: int,
-    dr: IntArray,
-    dc: IntArray,
+    dflat: IntArray,
 ) -> tuple[IntArray, IntArray, IntArray, IntArray]:
     """The cells grid-model rays saw and hit, filed under their scan's owner as distinct
     cells, without listing the duplicates.
@@ -237,11 +220,12 @@ def collect_rays(
     (the first stop ``k``, ``| edge`` at the grid edge), ``n_in[i]`` template cells in range
     and ``hit[i]``; it saw its template cells ``0..last`` (``last`` as
     :meth:`~worldsim.scantable.ScanTable.seen` computes it) and, if it hit, stopped in cell
-    ``last``.  ``dr[b, k]``, ``dc[b, k]``: template offsets.
+    ``last``.  ``dflat[b, k]``: template cell ``k`` of bin ``b`` as a flat offset
+    (``dr * cols + dc``: a seen cell is on the grid, so the sum never wraps a row).
 
     Each seen cell not yet set in ``seen[owner]`` is set there and listed, each hit cell not
     yet set in ``hits[owner]`` likewise; with ``mark`` every seen cell (any owner's) is also
-    set in ``cover[row, col]``.  Returns ``(seen_cells, seen_owner, hit_cells, hit_owner)``:
+    set in ``cover`` (flat).  Returns ``(seen_cells, seen_owner, hit_cells, hit_owner)``:
     the newly set flat cells and their owners, in ray order.
     """
     n_scans = flat_scan.size
@@ -266,35 +250,39 @@ def collect_rays(
     out_hit_owner = np.empty(n_hit, dtype=np.intp)
     m = 0
     h = 0
-    # A scan from the same cell with the same rays as its owner's previous scan in this
-    # batch sees exactly the cells that one saw (same table entries, same range), all set
-    # already — coverage too: skipped.  A robot at 10 Hz takes several scans per cell.
-    prev = np.full(seen.shape[0], -1, dtype=np.intp)
+    # A ray from the cell and in the bin of one its owner already filed in this batch, no
+    # longer than that one, sees only cells set already (coverage too): its walk is
+    # skipped.  A robot at 10 Hz takes several scans per cell (standing, or turning: a
+    # turn shifts the bins, most of which the last scans had).
+    n_bins = dflat.shape[0]
+    from_cell = np.full((seen.shape[0], n_bins), -1, dtype=np.intp)
+    reach = np.empty((seen.shape[0], n_bins), dtype=np.intp)
     for s in range(n_scans):
         o = owner[s]
         if o < 0 and not mark:
             continue
-        if o >= 0:
-            q = prev[o]
-            prev[o] = s
-            if q >= 0 and flat_scan[q] == flat_scan[s] and _same_rays(q, s, ray_start, bins,
-                                                                      last, hit):
-                continue
-        r0 = flat_scan[s] // cols
-        c0 = flat_scan[s] % cols
+        p = flat_scan[s]
         for i in range(ray_start[s], ray_start[s + 1]):
             b = bins[i]
             li = last[i]
-            for k in range(li + 1):
-                r = r0 + dr[b, k]
-                c = c0 + dc[b, k]
-                if mark:
-                    cover[r, c] = True
-                if o >= 0:
-                    m = _take(r * cols + c, o, seen, out, out_owner, m)
+            if o >= 0:
+                if from_cell[o, b] == p and reach[o, b] >= li:
+                    walk = False
+                else:
+                    walk = True
+                    from_cell[o, b] = p
+                    reach[o, b] = li
+            else:
+                walk = True
+            if walk:
+                for k in range(li + 1):
+                    cell = p + dflat[b, k]
+                    if mark:
+                        cover[cell] = True
+                    if o >= 0:
+                        m = _take(cell, o, seen, out, out_owner, m)
             if o >= 0 and hit[i]:
-                cell = (r0 + dr[b, li]) * cols + c0 + dc[b, li]
-                h = _take(cell, o, hits, out_hit, out_hit_owner, h)
+                h = _take(p + dflat[b, li], o, hits, out_hit, out_hit_owner, h)
     return out[:m], out_owner[:m], out_hit[:h], out_hit_owner[:h]
 
 

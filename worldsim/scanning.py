@@ -430,16 +430,15 @@ class GridScanner(Scanner):
                 seen_cols,
             )
 
-        n_cols = self.world.cols
-        no_cover = np.zeros((1, 1), dtype=np.bool_)
+        no_cover = np.zeros(1, dtype=np.bool_)
 
         def grid_collect(owner: IntArray, seen_m: BoolArray, hit_m: BoolArray) -> Collected:
             # Marks coverage on the way, as grid_cells does, unless it was marked already.
             mark = self._cov_pending.pop(serial, None) is not None
             return collect_rays(
-                self._seen if mark else no_cover, mark, seen_m, hit_m, owner, code,
+                self._seen.reshape(-1) if mark else no_cover, mark, seen_m, hit_m, owner, code,
                 rays.ray_start, flat_scan, bins, hit, _n_in_of(table, n_in, bins),
-                table.edge, n_cols, table.dr, table.dc,
+                table.edge, table.dflat,
             )  # fmt: skip
 
         return angles, ranges, hit, grid_cells, grid_collect

@@ -156,6 +156,8 @@ class ScanTable:
             n = tp.t.size
             self.dr[b, :n], self.dc[b, :n], self.t[b, :n] = tp.dr, tp.dc, tp.t
             self.dr[b, n:], self.dc[b, n:], self.t[b, n:] = tp.dr[-1], tp.dc[-1], tp.t[-1]
+        #: ``dr * cols + dc``: a template cell as a flat offset (for cells on the grid).
+        self.dflat = self.dr * self.cols + self.dc
         pad = int(max(np.abs(self.dr).max(initial=0), np.abs(self.dc).max(initial=0))) + 1
         self._pad = pad
         wp = self.cols + 2 * pad
