@@ -121,8 +121,11 @@ def register(sub: Any, bench_sub: Any) -> None:
         help="sim seconds per wall second of a live team",
         description="Run the default scenario without its scripted failures (1 planner, 3 "
         "explorers and spares, 38.4 m world) at full speed to completion and print one JSON "
-        "object: sim_seconds_per_wall_second (the goal is 1000), supersteps, releases, and "
-        "the wall seconds spent waiting for released robots and in physics.",
+        "object: sim_seconds_per_wall_second (the goal is 1000), supersteps, releases, "
+        "set-up wall seconds (the kernels are loaded from numba's cache there), the wall "
+        "seconds spent waiting for released robots and in physics, the robots' own split "
+        "(brains, mail, messaging), and the floor: Zenoh's round trip through a router, "
+        "measured after the run, times the supersteps.",
     )
     _add_hosting(b)
     b.add_argument(
@@ -374,6 +377,16 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
     agents = _agent_walls(tmp / "logs")
     shutil.rmtree(tmp, ignore_errors=True)
+    from deploy.roundtrip import RoundTripError, measure
+
+    try:  # the floor: one release is at least one round trip through the router
+        rtt: dict[str, Any] | None = measure(500)
+    except RoundTripError as exc:
+        print(f"warning: Zenoh round trip not measured: {exc}", file=sys.stderr)
+        rtt = None
+    brain = sum(a[1] for a in agents.values())
+    release = sum(a[2] for a in agents.values())
+    mail = sum(a[3] for a in agents.values())
     print(
         json.dumps(
             {
@@ -394,9 +407,17 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 # seconds in their brains' steps, and from a release's tick to its Done
                 # published (the brain plus mail, thread hop, codec and publishing), and of
                 # that the wait for the mails the tick counts
-                "agents_brain_wall_s": round(sum(a[1] for a in agents.values()), 3),
-                "agents_release_wall_s": round(sum(a[2] for a in agents.values()), 3),
-                "agents_mail_wait_s": round(sum(a[3] for a in agents.values()), 3),
+                "agents_brain_wall_s": round(brain, 3),
+                "agents_release_wall_s": round(release, 3),
+                "agents_mail_wait_s": round(mail, 3),
+                # the rest of the robots' side of a release: the hop to the brain's thread,
+                # encoding, signing and publishing (and, for the manager, the standby hold)
+                "agents_messaging_wall_s": round(release - brain - mail, 3),
+                # Zenoh's round trip through a router here (this process → router process
+                # → an echo process → back, 64 bytes), and that times the supersteps
+                "zenoh_round_trip_ms": rtt["median_ms"] if rtt else None,
+                "zenoh_round_trip_p90_ms": rtt["p90_ms"] if rtt else None,
+                "zenoh_floor_s": round(r["steps"] * rtt["median_ms"] / 1e3, 3) if rtt else None,
                 "agents": {n: {"releases": a[0], "brain_wall_s": a[1], "release_wall_s": a[2],
                                "mail_wait_s": a[3]} for n, a in sorted(agents.items())},
                 "explored_fraction": r["explored_fraction"],
