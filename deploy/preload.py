@@ -8,6 +8,10 @@ session does not survive ``fork``, so the server holds only imported modules.
 
 from __future__ import annotations
 
+import concurrent.futures.thread  # (the event loop's default executor, on first use)
+
+import cryptography.hazmat.primitives.serialization  # (key loading; ~10 ms per run else)
+
 import agents.brains.explorer
 import agents.brains.manager
 import agents.brains.planner
@@ -28,7 +32,8 @@ deploy.agent.load_shells()  # the tiers and the world server (only deploy.agent 
 agents.exploration.kernels.warm()
 worldsim.kernels.warm()
 
-LOADED = (agents.brains.explorer, agents.brains.manager, agents.brains.planner,
+LOADED = (concurrent.futures.thread, cryptography.hazmat.primitives.serialization,
+          agents.brains.explorer, agents.brains.manager, agents.brains.planner,
           agents.brains.worker, deploy.agent, deploy.cli, deploy.cmd_run, deploy.driver,
           deploy.forking, deploy.history, deploy.launcher, deploy.router,
           deploy.viz.session)  # fmt: skip
