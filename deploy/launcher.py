@@ -299,10 +299,11 @@ class Deployment:
                     replace(robot, robot=r.name, events=events if manager else None),
                 )
             )
-        plan.append(("base", "base", replace(common, robot="base", scenario=opts.scenario)))
+        base = ("base", "base", replace(common, robot="base", scenario=opts.scenario))
         if opts.hosting == "tasks":
             await self._open_host_session(creds(HOST))
-        for role, tier, agent in plan:
+
+        def start(role: str, tier: str, agent: AgentOptions) -> None:
             if opts.hosting == "tasks":
                 self._start_task(tier, role, replace(
                     agent, zenoh_cfg=creds(agent.robot),
@@ -314,14 +315,21 @@ class Deployment:
                 agent = replace(agent, connect=(endpoints[host],))
                 prefix = opts.hosts[host].prefix() if opts.hosts is not None else []
                 self._spawn(agent.robot, tier, role, [*prefix, *agent_command(agent)])
-        self.write_agents_json()
 
-        # Only now, with every child started, open our own session.
+        for role, tier, agent in plan:
+            start(role, tier, agent)
+        # Only now, with the world and the robots started, open our own session — and
+        # before the base station, whose handover makes the first manager say so: an event
+        # published before our subscriber existed was never seen, and a run whose driver
+        # did not know the manager waited in vain for it to report its own death (seen
+        # once in a suite run with robots as tasks, which start within milliseconds).
         self.link = Operator(self.endpoint, opts.team_id, creds(OPERATOR),
                              load_signing(self.secrets.client(OPERATOR), OPERATOR)
                              if self.secrets else None)  # fmt: skip
         self.link.on_event = self._on_event
         await self.link.open()
+        start(*base)
+        self.write_agents_json()
         await self.wait_ready()
 
     async def _start_host_routers(self, hosts: Hosts, port_a: int) -> dict[str, str]:

@@ -4,6 +4,7 @@ managers accepted in one epoch."""
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import json
 from pathlib import Path
@@ -127,6 +128,28 @@ def test_a_new_standby_is_appointed_after_the_first_dies(tmp_path: Path) -> None
     assert r["history"]["acked_cells_lost"] == 0 and r["history"]["split_brain"] == 0
     log = (out / "logs" / "agents.log").read_text()
     assert "gm3 appointed standby" in log
+
+
+def test_the_driver_knows_the_manager_when_its_own_link_is_slow_to_open(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first manager says so once, when the base station hands over; the driver's link
+    opens before the base starts, so it hears that even when opening takes a second (with
+    the base started first, it missed it, and waited in vain for the killed manager to
+    report its own failure: 'the manager never saw gm fail')."""
+    from deploy.operator import Operator
+
+    opened = Operator.open
+
+    async def slow_open(self: Operator) -> None:
+        await asyncio.sleep(1.0)
+        await opened(self)
+
+    monkeypatch.setattr(Operator, "open", slow_open)
+    r, _ = run(tmp_path, small_scenario(failure("complete_failure", "gm", 30), timeout=600),
+               "tasks")  # fmt: skip
+    assert r["outcome"] == "complete"
+    assert [(t["manager"], t["from"]) for t in r["takeovers"]] == [("gm2", "gm")]
 
 
 def test_with_no_manager_capable_robot_left_the_run_ends_saying_so(tmp_path: Path) -> None:
