@@ -103,11 +103,17 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("echo", help="answer every ping with a pong (until stdin closes)")
     e.add_argument("--connect", required=True)
     m = sub.add_parser("measure", help="print the round trip as JSON")
-    m.add_argument("-n", type=int, default=500)
+    m.add_argument("-n", type=int, default=500, help="round trips timed (default 500)")
     args = parser.parse_args(argv)
     if args.cmd == "echo":
         return _echo(args.connect)
-    print(json.dumps(measure(args.n)))
+    if args.n < 1:
+        parser.error(f"-n must be >= 1, got {args.n}")
+    try:
+        print(json.dumps(measure(args.n)))
+    except RoundTripError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 
