@@ -9,6 +9,7 @@ session does not survive ``fork``, so the server holds only imported modules.
 from __future__ import annotations
 
 import concurrent.futures.thread  # (the event loop's default executor, on first use)
+import gc
 
 import cryptography.hazmat.primitives.serialization  # (key loading; ~10 ms per run else)
 
@@ -31,6 +32,10 @@ import worldsim.kernels
 deploy.agent.load_shells()  # the tiers and the world server (only deploy.agent names them)
 agents.exploration.kernels.warm()
 worldsim.kernels.warm()
+# What the server imported lives as long as its children: moved out of the collector's
+# sight, a child's full collections no longer walk ~150 000 module objects (measured on a
+# forked Table 1 run: 0.14–0.21 s of collection → 0.05 s), and its pages stay shared.
+gc.freeze()
 
 LOADED = (concurrent.futures.thread, cryptography.hazmat.primitives.serialization,
           agents.brains.explorer, agents.brains.manager, agents.brains.planner,
