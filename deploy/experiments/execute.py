@@ -111,25 +111,36 @@ class SubprocessRunner:
             raise RunFailed(f"{results} is not a JSON object")
         return data
 
-    def _launch(self, argv: list[str], log_path: Path) -> int | None:
-        """Run ``argv`` with its output in ``log_path``, in its own process group; its exit
-        code, or None when it was killed at the wall limit."""
+    def _start(self, argv: list[str], log_path: Path) -> subprocess.Popen[bytes] | Forked:
+        """Start ``argv`` with its output in ``log_path``, in its own process group."""
         with log_path.open("wb") as log:
-            proc = subprocess.Popen(
+            return subprocess.Popen(
                 argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 start_new_session=True,
             )  # fmt: skip
 
+    def _launch(self, argv: list[str], log_path: Path) -> int | None:
+        """Run ``argv`` (:meth:`_start`); its exit code, or None when it was killed, with
+        its process group, at the wall limit."""
+        proc = self._start(argv, log_path)
+
         def kill() -> None:
-            _kill_group(proc.pid, proc.kill, proc.wait)
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                proc.kill()
+            proc.wait()
 
         with self._lock:
             self._live[proc.pid] = kill
         try:
-            return proc.wait(timeout=self.wall_limit_s)
-        except subprocess.TimeoutExpired:
-            kill()
-            return None
+            try:
+                rc = proc.wait(timeout=self.wall_limit_s)
+            except subprocess.TimeoutExpired:  # (Popen; a Forked child returns None)
+                rc = None
+            if rc is None:
+                kill()
+            return rc
         finally:
             with self._lock:
                 self._live.pop(proc.pid, None)
@@ -155,32 +166,10 @@ class ForkRunner(SubprocessRunner):
         super().__init__(hosting, wall_limit_s, scan_cache)
         self.entry = entry
 
-    def _launch(self, argv: list[str], log_path: Path) -> int | None:
+    def _start(self, argv: list[str], log_path: Path) -> subprocess.Popen[bytes] | Forked:
         if argv[1:3] == ["-m", "deploy.cli"]:
             argv = argv[3:]
-        proc = Forked(self.entry, argv, log_path, new_session=True)
-
-        def kill() -> None:
-            _kill_group(proc.pid, proc.kill, proc.wait)
-
-        with self._lock:
-            self._live[proc.pid] = kill
-        try:
-            rc = proc.wait(self.wall_limit_s)
-            if rc is None:
-                kill()
-            return rc
-        finally:
-            with self._lock:
-                self._live.pop(proc.pid, None)
-
-
-def _kill_group(pid: int, kill: Callable[[], None], reap: Callable[[], object]) -> None:
-    try:
-        os.killpg(pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        kill()
-    reap()
+        return Forked(self.entry, argv, log_path, new_session=True)
 
 
 def _last_line(path: Path) -> str:
