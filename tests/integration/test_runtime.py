@@ -154,21 +154,29 @@ async def test_malformed_and_foreign_messages_are_counted_and_dropped(
     assert all(c.proc.poll() is None for n, c in d.children.items() if n != "base")
 
 
-def test_sigterm_to_deploy_leaves_no_process(tmp_path: Path, small_team: Path) -> None:
-    run = tmp_path / "run"
+def _deployed(team: Path, run: Path) -> subprocess.Popen[str]:
+    """``fcoord deploy TEAM`` started, once it has said it is deployed."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "deploy", str(small_team), "--run-dir", str(run)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+        [sys.executable, "-m", "deploy.cli", "deploy", str(team), "--run-dir", str(run)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
     try:
         assert proc.stdout is not None
         deadline = time.monotonic() + 60
         for line in proc.stdout:
             if line.startswith("deployed"):
-                break
+                return proc
             assert time.monotonic() < deadline, "deploy did not get ready"
+        raise AssertionError("deploy exited before it was deployed")
+    except BaseException:
+        reap(proc)
+        raise
+
+
+def test_sigterm_to_deploy_leaves_no_process(tmp_path: Path, small_team: Path) -> None:
+    run = tmp_path / "run"
+    proc = _deployed(small_team, run)
+    try:
         pids = [a["pid"] for a in json.loads((run / "agents.json").read_text())["agents"].values()]
         # One worker hung: shutdown must still get rid of it.
         hung = json.loads((run / "agents.json").read_text())["agents"]["d1"]["pid"]
@@ -192,17 +200,8 @@ def test_robots_are_forked_and_go_when_their_launcher_is_killed(
     (deploy.forking): their parent is that server, not the launcher; a SIGKILLed launcher
     takes the server with it, and every robot and the router notice and stop."""
     run = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "deploy", str(small_team), "--run-dir", str(run)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+    proc = _deployed(small_team, run)
     try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 60
-        for line in proc.stdout:
-            if line.startswith("deployed"):
-                break
-            assert time.monotonic() < deadline, "deploy did not get ready"
         agents = json.loads((run / "agents.json").read_text())["agents"]
         pids = [a["pid"] for a in agents.values() if pid_alive(a["pid"])]  # (base has left)
         robots = [a["pid"] for a in agents.values() if a["tier"] not in ("router", "base")]
