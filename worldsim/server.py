@@ -505,13 +505,10 @@ class SteppedWorld:
                 return
 
     def _watching(self) -> bool:
-        return any(
-            w.on and n in self.sim.agents and self.sim.state(n).moving
-            for n, w in self._watch.items()
-        )
+        return any(w.on and self.sim.moving(n) for n, w in self._watch.items())
 
     def _advance_to(self, t: float, *, until_event: bool) -> int:
-        scanners = [n for n in self._obs if n in self.sim.agents and self.sim.state(n).moving]
+        scanners = [n for n in self._obs if self.sim.moving(n)]
         res = self.sim.advance_until(
             t, until_event=until_event, scan_period=self.scan_period, scanners=scanners
         )

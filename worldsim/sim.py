@@ -269,6 +269,13 @@ class Sim:
         """The robot's current pose (ground truth)."""
         return self._body(name).pose()
 
+    def moving(self, name: str) -> bool:
+        """Whether the robot is alive and following a timed plan (``state(name).moving`` of
+        a live robot, without building its state: the world server asks this of every
+        watched or scanning body in every physics chunk)."""
+        b = self._bodies.get(name)
+        return b is not None and b.alive and b.plan is not None and b.plan.t is not None
+
     def state(self, name: str) -> RobotState:
         """The robot's current state (ground truth)."""
         b = self._body(name)

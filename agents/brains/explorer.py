@@ -462,10 +462,11 @@ class ExplorerBrain:
             if not self._bog[tile.row0:tile.row1, tile.col0:tile.col1].any():
                 extra |= self._bog
         # The robot stands here: never block its own footprint.
-        here = cell_of(*self._pose, self.task.cell_size, self.shape)
+        rows, cols = self.shape
+        here = cell_of(*self._pose, self.task.cell_size, (rows, cols))
         for dr, dc in self._offsets:
             r, c = here[0] + dr, here[1] + dc
-            if 0 <= r < self.shape[0] and 0 <= c < self.shape[1]:
+            if 0 <= r < rows and 0 <= c < cols:
                 extra[r, c] = False
         return extra
 

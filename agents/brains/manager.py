@@ -40,7 +40,7 @@ import numpy as np
 
 from agents.brains.common import encode_cells, map_patch
 from agents.coordination import Allocation, Monitor, MonitorState, Report, devolve, reallocate
-from agents.coordination.monitoring import Assessment, Verdict
+from agents.coordination.monitoring import Assessment, TaskBatch, Verdict
 from agents.coordination.team import MonitoringConfig, TeamConfig
 from agents.exploration import CellState, OccupancyMap
 from protocol.bodies import (
@@ -99,7 +99,9 @@ class ManagerBrain:
     complete: bool = False
     assessments: list[Assessment] = field(default_factory=list)
     otes_window: int | None = OTES_WINDOW
-    _recent: list[list[Report]] = field(default_factory=list)
+    # The last intervals' reports, each in array form (``Monitor.batch``) once: the OTES
+    # window re-records them every interval (a Table 1 run re-batched each ~3 times).
+    _recent: list[list[TaskBatch]] = field(default_factory=list)
     _last_otes: dict[tuple[str, str], float] = field(default_factory=dict)
     _initial: Allocation | None = None
     _links: dict[str, _Link] = field(default_factory=dict)
@@ -317,7 +319,7 @@ class ManagerBrain:
                   records: list[Record]) -> None:
         a = self.allocation
         assert a is not None
-        reports = self._reports_for(self._interval, a)
+        reports = self.monitor.batch(self._reports_for(self._interval, a))
         self.state = self.monitor.record_interval(self.state, reports)
         assessment = self._assess(reports, a, failed)
         self.assessments.append(assessment)
@@ -372,7 +374,7 @@ class ManagerBrain:
             records.append(Record("reallocation", ch.robot, cause=cause, detail=detail[:4000]))
         self._send_links(result.allocation, "reallocation", mails, only=why)
 
-    def _assess(self, reports: list[Report], a: Allocation,
+    def _assess(self, reports: list[TaskBatch], a: Allocation,
                 failed: frozenset[str]) -> Assessment:
         """eq 11–15 over the window (see the module docstring)."""
         if self.otes_window is None:

@@ -150,6 +150,7 @@ class Manager:
     _unapplied: int = 0  # entries of ``log`` held but not yet stepped through the replica
     _stepper: Stepper | None = None
     _held: dict[str, list[str]] = field(default_factory=dict)
+    _standbys: frozenset[str] = frozenset()  # standby_candidates(team), fixed with the team
     _replicating: asyncio.Lock = field(default_factory=asyncio.Lock)
     _losses: TokenLosses | None = None
     _catch_up: asyncio.Event = field(default_factory=asyncio.Event)
@@ -510,7 +511,7 @@ class Manager:
         allocation = getattr(self._brain, "allocation", None)
         if allocation is None or self.team is None:
             return None
-        managers = set(standby_candidates(self.team)) | {self._named}
+        managers = self._standbys | {self._named}
         held = {
             r.name: list(allocation.tasks_of(r.name))
             for r in self.team.robots
@@ -585,6 +586,7 @@ class Manager:
         self.task = task
         self._named = named
         self._team_toml = team_toml
+        self._standbys = frozenset(standby_candidates(self.team))
         others = tuple(r.name for r in self.team.robots if r.name != rt.name)
         self.tracker = HealthTracker(others, self.pulse_period, self.miss_limit)
         self._losses = TokenLosses(len(others), hold=self.delete_hold)

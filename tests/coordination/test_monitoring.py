@@ -181,6 +181,15 @@ def test_bad_reports_raise_value_errors_naming_the_input() -> None:
     with pytest.raises(ValueError, match="shape"):
         m.record_interval(m.start(), [TaskBatch("explore", ("a",), np.zeros((1, 2)),
                                                 np.zeros((1, 2)))])
+    for bad in (-1.0, math.nan, math.inf, -math.inf):
+        values = np.array([[1.0, bad, 0.0]])
+        with pytest.raises(ValueError, match="finite and ≥ 0"):
+            m.record_interval(m.start(), [TaskBatch("explore", ("a",), values, np.ones((1, 3)))])
+        with pytest.raises(ValueError, match="finite and ≥ 0"):
+            m.record_interval(m.start(), [TaskBatch("explore", ("a",), np.ones((1, 3)), values)])
+    empty = m.record_interval(m.start(), [TaskBatch("explore", (), np.zeros((0, 3)),
+                                                    np.zeros((0, 3)))])  # fmt: skip
+    assert empty.interval == 1 and empty.pair_robot == ()
 
 
 def ect(t_e: float, a_c: float, a_n: float, a_0: float, e_0: float, t_m: float) -> float:

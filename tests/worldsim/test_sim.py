@@ -28,8 +28,11 @@ from worldsim.sim import Sim, SimConfig
 def test_follow_path_takes_distance_over_speed() -> None:
     sim = Sim(open_world(100))
     sim.add_robot(RobotSpec("a", speed_mps=0.5), Pose(2.0, 2.0))
+    assert not sim.moving("a")
     sim.command("a", FollowPath(((5.0, 2.0), (5.0, 6.0))))
+    assert sim.moving("a") == sim.state("a").moving is True
     res = sim.advance_until(100.0, until_event=True)
+    assert not sim.moving("a")
     assert [e.kind for e in res.events] == [EventKind.PATH_DONE]
     assert res.events[0].time == pytest.approx(7.0 / 0.5)
     assert sim.now == res.events[0].time
@@ -104,6 +107,7 @@ def test_killed_robot_never_moves_and_blocks_others() -> None:
     ev = sim.advance_until(50.0).events
     assert [(e.robot, e.kind, e.reason) for e in ev] == [("live", EventKind.PATH_BLOCKED, "robot")]
     assert sim.pose("dead") == Pose(5.0, 2.0)
+    assert not sim.moving("dead") and not sim.moving("nobody")
     assert math.dist((sim.pose("live").x, 2.0), (5.0, 2.0)) >= 0.4
     assert len(sim.trail_array("dead")) == 1
     for cmd in (Stop(), Scan(), FollowPath(((1.0, 1.0),)), SetVelocity(1.0, 0.0)):
