@@ -377,8 +377,10 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
     agents = _agent_walls(tmp / "logs")
     shutil.rmtree(tmp, ignore_errors=True)
+    from deploy.machine import python_loop_s
     from deploy.roundtrip import RoundTripError, measure
 
+    loop_s = python_loop_s()  # after the run, as the round trip
     try:  # the floor: one release is at least one round trip through the router
         rtt: dict[str, Any] | None = measure(500)
     except RoundTripError as exc:
@@ -422,6 +424,9 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                                "mail_wait_s": a[3]} for n, a in sorted(agents.items())},
                 "explored_fraction": r["explored_fraction"],
                 "timed_out": r["timed_out"],
+                # this machine's speed at a fixed piece of Python (deploy.machine), to tell a
+                # slower day from a slower change when comparing runs
+                "machine_python_loop_s": loop_s,
                 "goal": 1000,
             }
         )

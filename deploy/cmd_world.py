@@ -241,7 +241,10 @@ def _run_bench_kernels(args: argparse.Namespace) -> int:
 
 
 def _run_bench(args: argparse.Namespace) -> int:
+    from deploy.machine import python_loop_s
     from worldsim.bench import run
 
-    print(json.dumps(run(quick=args.quick, seed=args.seed), sort_keys=True))
+    out = run(quick=args.quick, seed=args.seed)
+    out["machine_python_loop_s"] = python_loop_s()  # to compare with other days' figures
+    print(json.dumps(out, sort_keys=True))
     return 0

@@ -22,6 +22,7 @@ from deploy.experiments.figures import write_figures
 from deploy.experiments.plan import Plan
 from deploy.experiments.report import write_runs_csv, write_summary
 from deploy.experiments.sensitivity import assess_sensitivity, sensitivity_report
+from deploy.machine import python_loop_s
 
 
 class ExperimentError(ValueError):
@@ -59,6 +60,7 @@ def run_experiment(
         )
     out.mkdir(parents=True, exist_ok=True)
     sessions = _sessions(out / "experiment.json") if resume else []
+    loop_s = python_loop_s()  # this machine's speed today, beside the wall time
     t0 = time.monotonic()
     try:
         records = execute(
@@ -75,7 +77,8 @@ def run_experiment(
         raise ExperimentError(str(exc)) from exc
     wall = time.monotonic() - t0
     sessions.append(
-        {"wall_time_s": round(wall, 3), "ran": sum(not r.resumed for r in records), "jobs": jobs}
+        {"wall_time_s": round(wall, 3), "ran": sum(not r.resumed for r in records), "jobs": jobs,
+         "machine_python_loop_s": loop_s}
     )
     (out / "experiment.json").write_text(
         json.dumps(

@@ -135,6 +135,7 @@ def test_bench_team_reports_its_rate_and_where_the_wall_time_went() -> None:
     assert r["wall_release_s"] + r["wall_physics_s"] <= r["setup_wall_s"] + r["run_wall_s"]
     # the floor: a real round trip through a router process, times the supersteps
     assert 0 < r["zenoh_round_trip_ms"] <= r["zenoh_round_trip_p90_ms"] < 1000
+    assert 0 < r["machine_python_loop_s"] < 60
     assert r["zenoh_floor_s"] == pytest.approx(r["steps"] * r["zenoh_round_trip_ms"] / 1e3,
                                                abs=1e-3)
     assert r["agents_messaging_wall_s"] == pytest.approx(

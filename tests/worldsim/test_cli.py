@@ -64,6 +64,7 @@ def test_bench_world_quick(capsys: pytest.CaptureFixture[str]) -> None:
     out = json.loads(capsys.readouterr().out)
     assert out["rays_per_s"] > 0 and out["physics_sim_s_per_wall_s"] > 0
     assert out["physics_only_sim_s_per_wall_s"] > 0
+    assert 0 < out["machine_python_loop_s"] < 60
 
 
 @pytest.mark.parametrize(
