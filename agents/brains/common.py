@@ -152,6 +152,55 @@ def inflate(occupied: BoolArray, offsets: Sequence[Cell], *, edge: bool = True) 
     return out
 
 
+class Inflater:
+    """:func:`inflate` (``edge=True``) of a whole grid that changes a little from call to
+    call — an explorer's obstacles between two releases: only the cells within reach of
+    the cells that changed are dilated again; the result is the same array of cells.
+
+    The explorer inflated its whole map at every release it planned in (0.6–0.8 ms for
+    384², a twentieth of a Table 1 run's CPU); a release changes the cells of a few scans,
+    so what it dilates now is a window around them (comparing the grid with the last one
+    costs ~0.04 ms)."""
+
+    __slots__ = ("_edge", "_occ", "_out", "offsets", "reach")
+
+    def __init__(self, offsets: Sequence[Cell]) -> None:
+        self.offsets = tuple(offsets)
+        self.reach = max((max(abs(dr), abs(dc)) for dr, dc in self.offsets), default=0)
+        self._occ: BoolArray | None = None
+        self._out: BoolArray | None = None
+        self._edge: BoolArray | None = None
+
+    def __call__(self, occupied: BoolArray) -> BoolArray:
+        """``inflate(occupied, offsets)``; read-only (it is kept for the next call)."""
+        occ = np.ascontiguousarray(occupied, dtype=np.bool_)
+        if self._occ is None or self._out is None or self._edge is None \
+                or self._occ.shape != occ.shape:
+            out = inflate(occ, self.offsets)
+            self._edge = inflate(np.zeros(occ.shape, np.bool_), self.offsets)
+        else:
+            changed = occ != self._occ
+            rows = np.flatnonzero(changed.any(axis=1))
+            if rows.size == 0:
+                return self._out
+            cols = np.flatnonzero(changed.any(axis=0))
+            h, w, k = occ.shape[0], occ.shape[1], self.reach
+            # Cells whose result may change: within reach of the changed box; what they
+            # depend on: within reach of those (off the grid is the edge band's part).
+            r0, r1 = max(int(rows[0]) - k, 0), min(int(rows[-1]) + k + 1, h)
+            c0, c1 = max(int(cols[0]) - k, 0), min(int(cols[-1]) + k + 1, w)
+            a0, a1 = max(r0 - k, 0), min(r1 + k, h)
+            b0, b1 = max(c0 - k, 0), min(c1 + k, w)
+            part = inflate(occ[a0:a1, b0:b1], self.offsets, edge=False)
+            out = self._out.copy()
+            out[r0:r1, c0:c1] = part[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0] \
+                | self._edge[r0:r1, c0:c1]
+        out.flags.writeable = False
+        self._occ = occ.copy()
+        self._out = out
+        return out
+
+
 def thin(cells: Sequence[Cell]) -> list[Cell]:
     """The cells of an 8-connected path where its direction changes (plus the last): the
     polyline through them is the path itself."""

@@ -48,6 +48,7 @@ import numpy as np
 from agents.brains.achievement import ExplorerTally
 from agents.brains.common import (
     BoolArray,
+    Inflater,
     bog_mask,
     cell_of,
     clearance_cells,
@@ -177,6 +178,7 @@ class ExplorerBrain:
     _state_dirty: bool = True
     _seeds: int = 0
     _states_at: tuple[int, np.ndarray] | None = None  # (map revision, its states)
+    _inflater: Inflater | None = None  # the whole map's grown obstacles, kept up to date
     _decided: tuple[object, CoverageStep | GridPath | NoPath] | None = None  # see _cover
     _unchanged: bool = False  # the last _cover found nothing changed since its decision
 
@@ -454,7 +456,9 @@ class ExplorerBrain:
 
     def _blocked_for_planning(self, states: np.ndarray) -> BoolArray:
         occupied = states == CellState.OCCUPIED
-        extra: BoolArray = inflate(occupied, self._offsets) & ~occupied
+        if self._inflater is None:
+            self._inflater = Inflater(self._offsets)
+        extra: BoolArray = self._inflater(occupied) & ~occupied
         for a in self._avoid:  # the expired ones were dropped by _cover
             extra |= a.cells
         if self.robot.drive != "tracked" and self._worlds is not None:

@@ -63,6 +63,7 @@ _f64 = numba.types.Array(numba.types.float64, 1, "C")
 _b1 = numba.types.Array(numba.types.boolean, 1, "C")
 _i16 = numba.types.Array(numba.types.int16, 1, "C")
 _i32 = numba.types.Array(numba.types.int32, 1, "C")
+_i8 = numba.types.Array(numba.types.int8, 1, "C")
 
 
 _K = SQRT2 - 2.0  # octile: h = dr + dc + (sqrt2 - 2) * min(dr, dc)
@@ -388,6 +389,25 @@ def dilate(occupied: npt.NDArray[np.bool_], rows: int, cols: int, dr: I64Array, 
                     if rr < 0 or rr >= rows or cc < 0 or cc >= cols:
                         out[i] = True
                         break
+    return out
+
+
+@_jit(_i8(_b1, _i16))
+def cell_states(observed: npt.NDArray[np.bool_], logodds: npt.NDArray[np.int16]
+                ) -> npt.NDArray[np.int8]:  # fmt: skip
+    """Per cell (flat): 100 (occupied) where the log-odds are positive, else 0 (free) where
+    observed, else -1 (unknown) — :meth:`OccupancyMap.states
+    <agents.exploration.occupancy.OccupancyMap.states>` in one pass instead of a fill and two
+    masked writes over the whole grid (every brain reads it at each new map revision)."""
+    n = observed.size
+    out = np.empty(n, np.int8)
+    for i in range(n):
+        if logodds[i] > 0:
+            out[i] = 100
+        elif observed[i]:
+            out[i] = 0
+        else:
+            out[i] = -1
     return out
 
 

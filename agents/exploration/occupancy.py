@@ -40,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.exploration.grid import Cell
-from agents.exploration.kernels import apply_scan, flood4
+from agents.exploration.kernels import apply_scan, cell_states, flood4
 
 
 class CellState(IntEnum):
@@ -262,9 +262,8 @@ class OccupancyMap:
 
     def states(self) -> npt.NDArray[np.int8]:
         """A copy of the cell states as ``int8`` :class:`CellState` values (-1 / 0 / 100)."""
-        out = np.full(self.shape, CellState.UNKNOWN, dtype=np.int8)
-        out[self._observed] = CellState.FREE
-        out[self._logodds > 0] = CellState.OCCUPIED
+        out: npt.NDArray[np.int8] = cell_states(
+            self._observed.reshape(-1), self._logodds.reshape(-1)).reshape(self.shape)
         return out
 
     def state(self, cell: Cell) -> CellState:
@@ -334,14 +333,27 @@ def reachable_unknown(states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()) -> np
     """
     s = np.asarray(states)
     unknown: npt.NDArray[np.bool_] = np.asarray(s == CellState.UNKNOWN, dtype=np.bool_)
-    passable: npt.NDArray[np.bool_] = np.asarray(s != CellState.OCCUPIED, dtype=np.bool_)
-    reach: npt.NDArray[np.bool_] = np.asarray(s == CellState.FREE, dtype=np.bool_)
+    free: npt.NDArray[np.bool_] = np.asarray(s == CellState.FREE, dtype=np.bool_)
+    # The fill runs through unknown cells only, from those next to a free cell and the
+    # unknown seeds: the same cells as a fill through every non-occupied cell from the
+    # free ones and the seeds (a path from an unknown cell to a free one or a seed first
+    # leaves the unknown cells onto a free one, or reaches an unknown seed), but it visits
+    # the unknown cells left, not the whole explored map (the planner's fill was a
+    # twentieth of a Table 1 run's CPU).
+    start = np.zeros_like(unknown)
+    start[1:] |= free[:-1]
+    start[:-1] |= free[1:]
+    start[:, 1:] |= free[:, :-1]
+    start[:, :-1] |= free[:, 1:]
+    start &= unknown
+    known_start = bool(free.any())
     for r, c in seeds:
-        if 0 <= r < s.shape[0] and 0 <= c < s.shape[1] and passable[r, c]:
-            reach[r, c] = True
-    if not reach.any():
+        if 0 <= r < s.shape[0] and 0 <= c < s.shape[1] and s[r, c] != CellState.OCCUPIED:
+            known_start = True
+            start[r, c] |= unknown[r, c]
+    if not known_start:
         return unknown.copy()
-    return connected_to(passable, reach) & unknown
+    return connected_to(unknown, start)
 
 
 def connected_to(

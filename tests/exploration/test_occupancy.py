@@ -205,3 +205,42 @@ def test_never_occupied_unless_a_ray_ended_there(scans: list[tuple[list, list]])
     manager.merge(m.take_patch())
     occ2 = {(int(r), int(c)) for r, c in zip(*np.nonzero(manager.occupied_mask()), strict=True)}
     assert occ2 <= ended
+
+
+def test_cell_states_are_occupied_free_or_unknown_cell_by_cell() -> None:
+    from agents.exploration.kernels import cell_states
+
+    rng = np.random.default_rng(3)
+    observed = rng.random(5000) < 0.6
+    logodds = rng.integers(-4, 5, 5000).astype(np.int16)
+    want = np.where(logodds > 0, 100, np.where(observed, 0, -1)).astype(np.int8)
+    assert (cell_states(observed, logodds) == want).all()
+    m = OccupancyMap((40, 50), 0.1)
+    m.update_scan([20, 20, 20], [30, 31, 32], [20], [40])
+    s = m.states()
+    assert s.shape == (40, 50) and s.dtype == np.int8
+    assert s[20, 40] == OCC and s[20, 30] == F and s[0, 0] == U
+    assert [m.state((r, c)) for r, c in ((20, 40), (20, 31), (0, 0))] == [OCC, F, U]
+
+
+def _reachable_through_passable(s: np.ndarray, seeds: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """The definition: unknown cells joined through non-occupied cells to a free cell or a
+    seed (the fill reachable_unknown used before it filled through unknown cells only)."""
+    unknown, passable, reach = s == U, s != OCC, s == F
+    for r, c in seeds:
+        if 0 <= r < s.shape[0] and 0 <= c < s.shape[1] and passable[r, c]:
+            reach[r, c] = True
+    if not reach.any():
+        return unknown.copy()
+    out: np.ndarray = connected_to(passable, reach) & unknown
+    return out
+
+
+def test_reachable_unknown_is_the_fill_through_every_passable_cell() -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(1500):
+        h, w = (int(x) for x in rng.integers(1, 25, 2))
+        s = rng.choice(np.array([U, F, OCC], np.int8), (h, w), p=rng.dirichlet([1, 1, 1]))
+        seeds = tuple((int(rng.integers(-2, h + 2)), int(rng.integers(-2, w + 2)))
+                      for _ in range(int(rng.integers(0, 3))))  # fmt: skip
+        assert (reachable_unknown(s, seeds) == _reachable_through_passable(s, seeds)).all()
