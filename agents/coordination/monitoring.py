@@ -184,6 +184,10 @@ class TaskBatch:
     expected: FloatArray  # (n, S)
     load: FloatArray | None = None
     expected_load: FloatArray | None = None
+    #: Set by :meth:`Monitor.batch`, which built the arrays from reports checked value by
+    #: value and shaped by the schema: :meth:`Monitor.record_interval` checks the arrays of
+    #: every other batch (an OTES window records each interval's batches several times).
+    checked: bool = field(default=False, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -400,6 +404,7 @@ class Monitor:
                     _rows(s, reps, "expected"),
                     _rows(sl, reps, "load"),
                     _rows(sl, reps, "expected_load"),
+                    checked=True,
                 )
             )
         return out
@@ -442,11 +447,18 @@ class Monitor:
             n = len(b.robots)
             w, wl = len(self.schemas[b.task].keys), len(self.load_schemas[b.task].keys)
             rows = np.fromiter((index[(b.task, r)] for r in b.robots), np.intp, n)
-            ra[rows, :w] = _checked(b.achieved, (n, w), f"task {b.task!r} achieved")
-            ra_exp[rows, :w] = _checked(b.expected, (n, w), f"task {b.task!r} expected")
-            ru[rows, :wl] = _checked(b.load, (n, wl), f"task {b.task!r} load")
-            ru_exp[rows, :wl] = _checked(b.expected_load, (n, wl),
-                                         f"task {b.task!r} expected_load")
+            if b.checked:
+                ra[rows, :w], ra_exp[rows, :w] = b.achieved, b.expected
+                if b.load is not None:
+                    ru[rows, :wl] = b.load
+                if b.expected_load is not None:
+                    ru_exp[rows, :wl] = b.expected_load
+            else:
+                ra[rows, :w] = _checked(b.achieved, (n, w), f"task {b.task!r} achieved")
+                ra_exp[rows, :w] = _checked(b.expected, (n, w), f"task {b.task!r} expected")
+                ru[rows, :wl] = _checked(b.load, (n, wl), f"task {b.task!r} load")
+                ru_exp[rows, :wl] = _checked(b.expected_load, (n, wl),
+                                             f"task {b.task!r} expected_load")
             reported[rows] = True
         old = len(state.pair_robot)
 

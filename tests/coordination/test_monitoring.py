@@ -165,6 +165,11 @@ def test_array_batches_equal_reports() -> None:
     x1 = m.assess(m.record_interval(m.start(), reps), ASSIGN)
     x2 = m.assess(m.record_interval(m.start(), [batch]), ASSIGN)
     assert x1.pairs() == x2.pairs()
+    # the monitor's own batches (checked report by report) record as the reports do
+    (own,) = m.batch(reps)
+    assert own.checked and not batch.checked
+    x3 = m.assess(m.record_interval(m.start(), [own]), ASSIGN)
+    assert x3.pairs() == x1.pairs()
 
 
 def test_bad_reports_raise_value_errors_naming_the_input() -> None:
