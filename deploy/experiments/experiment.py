@@ -78,7 +78,8 @@ def run_experiment(
     wall = time.monotonic() - t0
     sessions.append(
         {"wall_time_s": round(wall, 3), "ran": sum(not r.resumed for r in records), "jobs": jobs,
-         "machine_python_loop_s": loop_s}
+         # at the start and at the end: the machine's speed moves within one session too
+         "machine_python_loop_s": loop_s, "machine_python_loop_end_s": python_loop_s()}
     )
     (out / "experiment.json").write_text(
         json.dumps(

@@ -147,7 +147,8 @@ def test_resume_skips_finished_runs(tmp_path: Path) -> None:
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert len(summary["sessions"]) == 2 and summary["sessions"][1]["ran"] == 1
     # each session says how fast the machine ran a fixed piece of Python that day
-    assert all(0 < x["machine_python_loop_s"] < 60 for x in summary["sessions"])
+    assert all(0 < x["machine_python_loop_s"] < 60 and 0 < x["machine_python_loop_end_s"] < 60
+               for x in summary["sessions"])
     assert summary["wall_time_s"] == pytest.approx(
         sum(x["wall_time_s"] for x in summary["sessions"]), abs=1e-3
     )
