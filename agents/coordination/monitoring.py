@@ -580,7 +580,7 @@ def _checked(x: FloatArray | None, shape: tuple[int, int], what: str) -> FloatAr
     if a.shape != shape:
         raise ValueError(f"{what}: expected shape {shape}, got {a.shape}")
     # min ≥ 0 fails on NaN and -inf, a finite max rules out +inf: two reductions instead
-    # of two temporaries and np.all/np.any's Python wrappers (called ~15 000 times a run).
+    # of two temporaries and np.all/np.any's Python wrappers.
     if a.size and not (a.min() >= 0.0 and math.isfinite(a.max())):
         raise ValueError(f"{what}: values must be finite and ≥ 0")
     return a
