@@ -77,7 +77,7 @@ from agents.exploration import (
     next_goal,
 )
 from agents.exploration.grid import Cell
-from agents.exploration.occupancy import connected_to
+from agents.exploration.occupancy import connected_to, reaches_more_than
 from protocol.bodies import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck, TeamBody
 from protocol.brain import Record, StepInput, StepOutput
 from protocol.messages import Halt, RobotObs, Watch, WorldCommand
@@ -240,8 +240,36 @@ class ExplorerBrain:
         """Unknown area (m²) of the current local world the explorer could still drive to
         and see: unknown cells outside its grown obstacles, connected to where it stands
         (the cells its coverage can target; slits its footprint never enters drop out)."""
-        if self._worlds is None or self.local_world < 0:
+        window = self._available_window()
+        if window is None:
             return 0.0
+        passable, seed, target = window
+        return float(np.count_nonzero(connected_to(passable, seed) & target)) \
+            * self.task.cell_size**2
+
+    def _available_over(self, limit_m2: float) -> bool:
+        """``available_m2() > limit_m2``, with a fill that stops once it has found enough
+        (the explorer asks only this, at each coverage decision; the whole fill was a fiftieth
+        of a Table 1 run)."""
+        window = self._available_window()
+        if window is None:
+            return 0.0 > limit_m2
+        # The most cells whose area is still <= limit_m2, in the float product
+        # available_m2 forms (monotone in the count).
+        a = self.task.cell_size**2
+        most = max(int(limit_m2 / a), -1) if limit_m2 >= 0 else -1
+        while float(most + 1) * a <= limit_m2:
+            most += 1
+        while most >= 0 and float(most) * a > limit_m2:
+            most -= 1
+        return reaches_more_than(*window, most)
+
+    def _available_window(self) -> tuple[BoolArray, BoolArray, BoolArray] | None:
+        """``(passable, seed, target)`` of :meth:`available_m2` on the local world and a
+        margin around it: cells outside grown obstacles, the robot's spot, the world's
+        unknown cells."""
+        if self._worlds is None or self.local_world < 0:
+            return None
         tile = self._worlds.worlds[self.local_world]
         m = self._worlds.side_cells
         r0, c0 = max(tile.row0 - m, 0), max(tile.col0 - m, 0)
@@ -253,9 +281,10 @@ class ExplorerBrain:
         hr, hc = min(max(here[0] - r0, 0), r1 - r0 - 1), min(max(here[1] - c0, 0), c1 - c0 - 1)
         seed[max(hr - 3, 0):hr + 4, max(hc - 3, 0):hc + 4] = True
         passable |= seed
-        reach = connected_to(passable, seed) & (states == CellState.UNKNOWN)
-        inside = reach[tile.row0 - r0 : tile.row1 - r0, tile.col0 - c0 : tile.col1 - c0]
-        return float(np.count_nonzero(inside)) * self.task.cell_size**2
+        target = np.zeros(states.shape, dtype=np.bool_)
+        inside = (slice(tile.row0 - r0, tile.row1 - r0), slice(tile.col0 - c0, tile.col1 - c0))
+        target[inside] = states[inside] == CellState.UNKNOWN
+        return passable, seed, target
 
     def step(self, inp: StepInput) -> StepOutput:
         now = inp.now
@@ -587,7 +616,7 @@ class ExplorerBrain:
             step = got
         else:
             tile_m2 = self._worlds.worlds[self.local_world].area_m2(self.task.cell_size)
-            if self.available_m2() <= MIN_UNEXPLORED_FRACTION * tile_m2:
+            if not self._available_over(MIN_UNEXPLORED_FRACTION * tile_m2):
                 step = CoverageDone(world=self.local_world, unreachable=0)
             else:
                 step = next_goal(states, self._worlds, self.local_world, here,

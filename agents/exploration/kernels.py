@@ -305,22 +305,28 @@ def apply_scan(
     return n
 
 
-@_jit(_b1(_b1, _b1, numba.types.int64, numba.types.int64))
-def flood4(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_], rows: int,
-           cols: int) -> npt.NDArray[np.bool_]:  # fmt: skip
-    """The cells of a ``rows`` × ``cols`` grid (flat, C order) 4-connected through
-    ``passable`` cells to a passable ``seeds`` cell: a breadth-first fill from the seeds.
-    It touches only the cells it reaches, where labelling every component of the window
-    (``scipy.ndimage.label``) touched all of them, twice, and allocated their labels."""
+@_jit(numba.types.int64(_b1, _b1, _b1, numba.types.int64, numba.types.int64,
+                        numba.types.int64, _b1))  # fmt: skip
+def fill4(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_],
+          target: npt.NDArray[np.bool_], rows: int, cols: int, limit: int,
+          out: npt.NDArray[np.bool_]) -> int:  # fmt: skip
+    """Breadth-first fill of a ``rows`` × ``cols`` grid (flat, C order) from the passable
+    ``seeds`` cells through ``passable`` cells, marking ``out`` (all False on entry); returns
+    how many ``target`` cells it reached.  With ``limit`` >= 0 it stops as soon as that count
+    exceeds ``limit`` (``out`` is then partial): enough for "more than ``limit``?"."""
     n = rows * cols
-    out = np.zeros(n, np.bool_)
     queue = np.empty(n, np.int64)
     tail = 0
+    count = 0
     for i in range(n):
         if seeds[i] and passable[i]:
             out[i] = True
             queue[tail] = i
             tail += 1
+            if target[i]:
+                count += 1
+    if 0 <= limit < count:
+        return count
     head = 0
     while head < tail:
         i = queue[head]
@@ -348,6 +354,22 @@ def flood4(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_], rows: 
                 out[j] = True
                 queue[tail] = j
                 tail += 1
+                if target[j]:
+                    count += 1
+                    if 0 <= limit < count:
+                        return count
+    return count
+
+
+@_jit(_b1(_b1, _b1, numba.types.int64, numba.types.int64))
+def flood4(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_], rows: int,
+           cols: int) -> npt.NDArray[np.bool_]:  # fmt: skip
+    """The cells of a ``rows`` × ``cols`` grid (flat, C order) 4-connected through
+    ``passable`` cells to a passable ``seeds`` cell: :func:`fill4` to the end.  It touches
+    only the cells it reaches, where labelling every component of the window
+    (``scipy.ndimage.label``) touched all of them, twice, and allocated their labels."""
+    out = np.zeros(rows * cols, np.bool_)
+    fill4(passable, seeds, seeds, rows, cols, -1, out)
     return out
 
 

@@ -40,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.exploration.grid import Cell
-from agents.exploration.kernels import apply_scan, cell_states, flood4
+from agents.exploration.kernels import apply_scan, cell_states, fill4, flood4
 
 
 class CellState(IntEnum):
@@ -354,6 +354,26 @@ def reachable_unknown(states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()) -> np
     if not known_start:
         return unknown.copy()
     return connected_to(unknown, start)
+
+
+def reaches_more_than(
+    passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_],
+    target: npt.NDArray[np.bool_], limit: int,
+) -> bool:  # fmt: skip
+    """Whether more than ``limit`` cells of ``target`` are in ``connected_to(passable,
+    seeds)`` — found by the same fill, stopped as soon as the answer is yes."""
+    p = np.ascontiguousarray(passable, dtype=np.bool_)
+    sd = np.ascontiguousarray(seeds, dtype=np.bool_)
+    tg = np.ascontiguousarray(target, dtype=np.bool_)
+    if p.ndim != 2 or sd.shape != p.shape or tg.shape != p.shape:
+        raise ValueError(f"passable {p.shape}, seeds {sd.shape} and target {tg.shape} must be "
+                         "one 2-D shape")  # fmt: skip
+    if limit < 0:
+        return True  # no cells at all are already more
+    rows, cols = p.shape
+    out = np.zeros(rows * cols, np.bool_)
+    found = fill4(p.reshape(-1), sd.reshape(-1), tg.reshape(-1), rows, cols, int(limit), out)
+    return bool(found > limit)
 
 
 def connected_to(

@@ -76,3 +76,32 @@ def test_same_inputs_same_outputs() -> None:
         return recs, mgr.map.states().tobytes(), h.now
 
     assert run() == run()
+
+
+def test_the_explorers_early_stopping_fill_answers_as_the_whole_fill(
+        monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    """At every coverage decision of a team run, and at thresholds around the answer, the
+    fill that stops once it has found enough (``_available_over``) says what comparing the
+    whole fill's area (``available_m2``) says."""
+    from agents.brains.explorer import ExplorerBrain
+
+    real = ExplorerBrain._available_over
+    asked: list[tuple[float, float]] = []
+
+    def checked(self: ExplorerBrain, limit_m2: float) -> bool:
+        got = real(self, limit_m2)
+        area = self.available_m2()
+        assert got == (area > limit_m2), (limit_m2, area)
+        a = self.task.cell_size**2
+        for near in (area, area - a, area + a, area / 2, 0.0, -1.0):
+            assert real(self, near) == (area > near), (near, area)
+        asked.append((limit_m2, area))
+        return got
+
+    monkeypatch.setattr(ExplorerBrain, "_available_over", checked)
+    h, _ = team_harness(TEAM, size_m=8.0, obstacles=0.05, seed=2)
+    h.run(600.0, stop=finished)
+    assert finished(h)
+    assert len(asked) > 20  # the decisions were many, and some found too little
+    assert any(area <= limit for limit, area in asked) and any(area > limit
+                                                                for limit, area in asked)

@@ -244,3 +244,19 @@ def test_reachable_unknown_is_the_fill_through_every_passable_cell() -> None:
         seeds = tuple((int(rng.integers(-2, h + 2)), int(rng.integers(-2, w + 2)))
                       for _ in range(int(rng.integers(0, 3))))  # fmt: skip
         assert (reachable_unknown(s, seeds) == _reachable_through_passable(s, seeds)).all()
+
+
+def test_reaches_more_than_is_the_count_of_the_whole_fill() -> None:
+    from agents.exploration.occupancy import reaches_more_than
+
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        h, w = (int(x) for x in rng.integers(1, 30, 2))
+        passable = rng.random((h, w)) < rng.uniform(0.3, 1.0)
+        seeds = rng.random((h, w)) < 0.02
+        target = rng.random((h, w)) < rng.uniform(0.0, 0.8)
+        n = int(np.count_nonzero(connected_to(passable, seeds) & target))
+        for limit in (-3, -1, 0, n - 1, n, n + 1, n // 2):
+            assert reaches_more_than(passable, seeds, target, limit) == (n > limit)
+    with pytest.raises(ValueError, match="one 2-D shape"):
+        reaches_more_than(np.ones((3, 3), bool), np.ones((3, 4), bool), np.ones((3, 3), bool), 1)
