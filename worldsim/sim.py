@@ -168,6 +168,11 @@ class _Body:
     def pose(self) -> Pose:
         return Pose(self.x, self.y, self.theta)
 
+    @property
+    def moving(self) -> bool:
+        """Following a timed plan."""
+        return self.plan is not None and self.plan.t is not None
+
 
 class Sim:
     """The simulated world with robots in it (see module docstring)."""
@@ -274,7 +279,7 @@ class Sim:
         a live robot, without building its state: the world server asks this of every
         watched or scanning body in every physics chunk)."""
         b = self._bodies.get(name)
-        return b is not None and b.alive and b.plan is not None and b.plan.t is not None
+        return b is not None and b.alive and b.moving
 
     def state(self, name: str) -> RobotState:
         """The robot's current state (ground truth)."""
@@ -282,7 +287,7 @@ class Sim:
         return RobotState(
             spec=b.spec,
             pose=b.pose(),
-            moving=b.plan is not None and b.plan.t is not None,
+            moving=b.moving,
             alive=b.alive,
             sensor_ok=b.sensor_ok,
             drive_ok=b.drive_ok,

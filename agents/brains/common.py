@@ -162,27 +162,26 @@ class Inflater:
     so what it dilates now is a window around them (comparing the grid with the last one
     costs ~0.04 ms)."""
 
-    __slots__ = ("_edge", "_occ", "_out", "offsets", "reach")
+    __slots__ = ("_kept", "offsets", "reach")
 
     def __init__(self, offsets: Sequence[Cell]) -> None:
         self.offsets = tuple(offsets)
         self.reach = max((max(abs(dr), abs(dc)) for dr, dc in self.offsets), default=0)
-        self._occ: BoolArray | None = None
-        self._out: BoolArray | None = None
-        self._edge: BoolArray | None = None
+        # (the last grid, its inflation, the inflation of the border alone)
+        self._kept: tuple[BoolArray, BoolArray, BoolArray] | None = None
 
     def __call__(self, occupied: BoolArray) -> BoolArray:
         """``inflate(occupied, offsets)``; read-only (it is kept for the next call)."""
         occ = np.ascontiguousarray(occupied, dtype=np.bool_)
-        if self._occ is None or self._out is None or self._edge is None \
-                or self._occ.shape != occ.shape:
+        if self._kept is None or self._kept[0].shape != occ.shape:
             out = inflate(occ, self.offsets)
-            self._edge = inflate(np.zeros(occ.shape, np.bool_), self.offsets)
+            edge = inflate(np.zeros(occ.shape, np.bool_), self.offsets)
         else:
-            changed = occ != self._occ
+            last, before, edge = self._kept
+            changed = occ != last
             rows = np.flatnonzero(changed.any(axis=1))
             if rows.size == 0:
-                return self._out
+                return before
             cols = np.flatnonzero(changed.any(axis=0))
             h, w, k = occ.shape[0], occ.shape[1], self.reach
             # Cells whose result may change: within reach of the changed box; what they
@@ -192,12 +191,10 @@ class Inflater:
             a0, a1 = max(r0 - k, 0), min(r1 + k, h)
             b0, b1 = max(c0 - k, 0), min(c1 + k, w)
             part = inflate(occ[a0:a1, b0:b1], self.offsets, edge=False)
-            out = self._out.copy()
-            out[r0:r1, c0:c1] = part[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0] \
-                | self._edge[r0:r1, c0:c1]
+            out = before.copy()
+            out[r0:r1, c0:c1] = part[r0 - a0 : r1 - a0, c0 - b0 : c1 - b0] | edge[r0:r1, c0:c1]
         out.flags.writeable = False
-        self._occ = occ.copy()
-        self._out = out
+        self._kept = (occ.copy(), out, edge)
         return out
 
 

@@ -178,7 +178,7 @@ class ExplorerBrain:
     _state_dirty: bool = True
     _seeds: int = 0
     _states_at: tuple[int, np.ndarray] | None = None  # (map revision, its states)
-    _inflater: Inflater | None = None  # the whole map's grown obstacles, kept up to date
+    _inflater: Inflater = field(init=False)  # the whole map's grown obstacles, kept current
     _decided: tuple[object, CoverageStep | GridPath | NoPath] | None = None  # see _cover
     _unchanged: bool = False  # the last _cover found nothing changed since its decision
 
@@ -195,6 +195,7 @@ class ExplorerBrain:
         self._bog = bog_mask(self.task)
         self._offsets = clearance_cells(self.robot.capabilities.act.base_size or 0.2,
                                         self.task.cell_size)
+        self._inflater = Inflater(self._offsets)
         self._pose = (self.task.start_x, self.task.start_y)
         self._last_patch_seq = self.first_patch_seq
         for seq, body in self.carried.items():  # re-sent at the first step
@@ -485,8 +486,6 @@ class ExplorerBrain:
 
     def _blocked_for_planning(self, states: np.ndarray) -> BoolArray:
         occupied = states == CellState.OCCUPIED
-        if self._inflater is None:
-            self._inflater = Inflater(self._offsets)
         extra: BoolArray = self._inflater(occupied) & ~occupied
         for a in self._avoid:  # the expired ones were dropped by _cover
             extra |= a.cells

@@ -362,18 +362,23 @@ def reaches_more_than(
 ) -> bool:  # fmt: skip
     """Whether more than ``limit`` cells of ``target`` are in ``connected_to(passable,
     seeds)`` — found by the same fill, stopped as soon as the answer is yes."""
-    p = np.ascontiguousarray(passable, dtype=np.bool_)
-    sd = np.ascontiguousarray(seeds, dtype=np.bool_)
-    tg = np.ascontiguousarray(target, dtype=np.bool_)
-    if p.ndim != 2 or sd.shape != p.shape or tg.shape != p.shape:
-        raise ValueError(f"passable {p.shape}, seeds {sd.shape} and target {tg.shape} must be "
-                         "one 2-D shape")  # fmt: skip
+    (p, sd, tg), rows, cols = _flat_grids(passable=passable, seeds=seeds, target=target)
     if limit < 0:
         return True  # no cells at all are already more
-    rows, cols = p.shape
     out = np.zeros(rows * cols, np.bool_)
-    found = fill4(p.reshape(-1), sd.reshape(-1), tg.reshape(-1), rows, cols, int(limit), out)
-    return bool(found > limit)
+    return bool(fill4(p, sd, tg, rows, cols, int(limit), out) > limit)
+
+
+def _flat_grids(**grids: npt.ArrayLike) -> tuple[list[npt.NDArray[np.bool_]], int, int]:
+    """The boolean grids flattened (C order) for a fill kernel, with their rows and
+    columns; a ValueError naming each shape unless all are one 2-D shape."""
+    arrays = {k: np.ascontiguousarray(v, dtype=np.bool_) for k, v in grids.items()}
+    first = next(iter(arrays.values()))
+    if first.ndim != 2 or any(a.shape != first.shape for a in arrays.values()):
+        named = [f"{k} {a.shape}" for k, a in arrays.items()]
+        raise ValueError(f"{', '.join(named[:-1])} and {named[-1]} must be one 2-D shape")
+    rows, cols = first.shape
+    return [a.reshape(-1) for a in arrays.values()], rows, cols
 
 
 def connected_to(
@@ -385,9 +390,5 @@ def connected_to(
     it was connected-component labelling (``scipy.ndimage.label``) and the components
     holding a seed — the same cells (the tests compare the two), at a third of the cost.
     """
-    p = np.ascontiguousarray(passable, dtype=np.bool_)
-    sd = np.ascontiguousarray(seeds, dtype=np.bool_)
-    if p.ndim != 2 or sd.shape != p.shape:
-        raise ValueError(f"passable {p.shape} and seeds {sd.shape} must be one 2-D shape")
-    rows, cols = p.shape
-    return flood4(p.reshape(-1), sd.reshape(-1), rows, cols).reshape(rows, cols)
+    (p, sd), rows, cols = _flat_grids(passable=passable, seeds=seeds)
+    return flood4(p, sd, rows, cols).reshape(rows, cols)
