@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from deploy.cmd_runtime import status_rows
 from deploy.launcher import Deployment, DeployOptions
@@ -31,7 +32,10 @@ def test_killed_router_is_restarted_and_every_robot_rejoins(tmp_path: Path) -> N
             health: dict[str, str] = {}
             while time.monotonic() - t0 < 20:
                 await asyncio.sleep(0.5)
-                rows, table = await asyncio.to_thread(status_rows, run, 1.0)
+                try:
+                    rows, table = await asyncio.to_thread(status_rows, run, 1.0)
+                except zenoh.ZError:  # the new router is started but not listening yet
+                    continue
                 health = {r["robot"]: r["health"] for r in rows}
                 if table is not None and all(h in ("alive", "n/a") for h in health.values()):
                     break
@@ -41,6 +45,7 @@ def test_killed_router_is_restarted_and_every_robot_rejoins(tmp_path: Path) -> N
 
     took, events, health = asyncio.run(scenario())
     assert "router_restarted" in events
+    assert health, "the restarted router never answered"
     assert all(h in ("alive", "n/a") for h in health.values()), health
     assert took < 20
     # agents.json names the new router process
