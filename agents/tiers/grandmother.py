@@ -545,6 +545,8 @@ class Manager:
         mark = (int(brain_map.revision), term)
         if mark == self._map_sent and not final:
             return
+        if not rt.listened(rt.keys.map):
+            return  # nobody watching: built once someone is (the mark stays unsent)
         self._map_sent = mark
         self._map_seq += 1
         rows, cols = brain_map.shape

@@ -120,8 +120,12 @@ class Worker:
         Runs between two steps, so the brain is not being stepped while it is read."""
         rt, stepper = self._rt, self._stepper
         planner = getattr(stepper.brain, "planner", None) if stepper is not None else None
+        if rt is None or (planner is None and not self._plan):
+            return
+        if not rt.listened(rt.keys.worlds(rt.name)):
+            return  # nobody watching: what a watcher arriving later is sent is the plan then
         tiles = planner.plan() if planner is not None else ()
-        if rt is None or (not tiles and not self._plan):
+        if not tiles and not self._plan:
             return
         if tiles == self._plan and now < self._plan_due:
             return

@@ -287,6 +287,17 @@ class Runtime:
         self.declare(key).put(encode(message, self.config.team_id))
         self.sent += 1
 
+    def listened(self, key: str) -> bool:
+        """Whether a subscriber (in this session, or elsewhere through the router) matches
+        ``key`` now.  For messages only watchers read (the map, the local worlds): nobody
+        watching, they need not be built — on a Table 1 run the manager's map snapshot
+        alone was 3 % of the run.  Zenoh keeps the answer current as subscribers come and
+        go; one that has just come may miss a message, as it would have missed the ones
+        before it came."""
+        # (zenoh's stub types the property as bool; it is a MatchingStatus, as in Rust)
+        status: Any = self.declare(key).matching_status
+        return bool(status.matching)
+
     def declare(self, key: str) -> zenoh.Publisher:
         """The publisher for ``key``, declared now if it is not yet.  Declaring ahead of the
         first put matters: a put on a freshly declared publisher can be dropped before

@@ -9,6 +9,7 @@ import io
 import signal
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from rich.console import Console
@@ -86,3 +87,42 @@ async def test_a_killed_worker_appears_failed_in_the_view(deployment: Deployment
     assert gone == ["d2"]
     assert not [e for e in d.events if e.event == "complete_failure" and e.robot != "d2"
                 and e.cause == "liveliness"]  # fmt: skip
+
+
+
+async def test_a_watcher_attached_late_is_sent_the_map_and_the_local_worlds(
+    tmp_path: Path,
+) -> None:
+    """The manager builds its map snapshots, and a planner its local worlds, only while
+    someone watches (``Runtime.listened``): a view attached to a run (the default scenario,
+    unrecorded, paced at 20× real time) that has gone on with nobody watching is still sent
+    both, and sees the map grow."""
+    out = tmp_path / "run"
+    run = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "deploy.cli", "run", "--speed", "20", "--no-record", "--no-map",
+        "--quiet", "--hosting", "tasks", "--out", str(out),
+        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60.0
+        while not (out / "agents.json").exists():
+            if run.returncode is not None:
+                raise AssertionError((await run.communicate())[1].decode())
+            assert time.monotonic() < deadline, "the run wrote no agents.json"
+            await asyncio.sleep(0.2)
+        await asyncio.sleep(6.0)  # the team explores with nobody subscribed to the map
+        async with Observer.for_run(out) as obs:
+            await _until(obs, lambda v: v.grid is not None, 20.0, "map snapshot")
+            await _until(obs, lambda v: bool(v.plans), 20.0, "planner's local worlds")
+            assert obs.view.map_sim_time > 60.0  # (the run had been going for a while)
+            first_t, first = obs.view.map_sim_time, int((obs.view.grid != -1).sum())
+            await _until(obs, lambda v: v.map_sim_time > first_t, 20.0, "newer map snapshot")
+            assert int((obs.view.grid != -1).sum()) > first > 0
+            assert all(p.tiles for p in obs.view.plans.values())
+    finally:
+        if run.returncode is None:
+            run.terminate()
+        try:
+            await asyncio.wait_for(run.communicate(), 30.0)
+        except TimeoutError:
+            run.kill()
+            await run.communicate()
