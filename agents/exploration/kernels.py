@@ -256,13 +256,14 @@ def grid_search(
 
 @_jit(
     numba.types.int64(
-        _i16, _b1, _i32, _b1, _u8, _i64, _i64, numba.types.int64, numba.types.int64,
+        _i16, _b1, _i8, _i32, _b1, _u8, _i64, _i64, numba.types.int64, numba.types.int64,
         numba.types.int64,
     )
 )  # fmt: skip
 def apply_scan(
     logodds: npt.NDArray[np.int16],
     observed: npt.NDArray[np.bool_],
+    states: npt.NDArray[np.int8],
     pending: npt.NDArray[np.int32],
     pending_mask: npt.NDArray[np.bool_],
     scratch: U8Array,
@@ -274,7 +275,8 @@ def apply_scan(
 ) -> int:
     """One line scan into an occupancy map's flat arrays: every distinct ``hit`` cell gets
     ``+hit_step``, every distinct ``free`` cell that is not also hit ``-free_step`` (log-odds
-    clamped to ``±clamp``; both marked observed and added to the pending patch).  Returns
+    clamped to ``±clamp``; both marked observed, their ``states`` set — 100 occupied where
+    the log-odds are positive, else 0 free — and added to the pending patch).  Returns
     the number of distinct cells updated.  ``scratch`` (all 0, the map's size) is left as
     found: it marks the cells done, so duplicates cost one look-up and no sort."""
     n = 0
@@ -296,6 +298,7 @@ def apply_scan(
             v = -clamp
         logodds[c] = v
         observed[c] = True
+        states[c] = 100 if v > 0 else 0
         pending[c] += d
         pending_mask[c] = True
     for k in range(hit.size):
@@ -303,6 +306,39 @@ def apply_scan(
     for k in range(free.size):
         scratch[free[k]] = 0
     return n
+
+
+# A patch's arrays are read-only (numba types those apart from writable ones).
+_ro_i64 = numba.types.Array(numba.types.int64, 1, "C", readonly=True)
+_ro_i32 = numba.types.Array(numba.types.int32, 1, "C", readonly=True)
+
+
+@_jit(
+    numba.types.void(_i16, _b1, _i8, _i64, _i32, numba.types.int64),
+    numba.types.void(_i16, _b1, _i8, _ro_i64, _ro_i32, numba.types.int64),
+)  # fmt: skip
+def merge_cells(
+    logodds: npt.NDArray[np.int16],
+    observed: npt.NDArray[np.bool_],
+    states: npt.NDArray[np.int8],
+    cells: I64Array,
+    deltas: npt.NDArray[np.int32],
+    clamp: int,
+) -> None:
+    """A patch into an occupancy map's flat arrays: each cell (distinct) gets its delta
+    (log-odds clamped to ``±clamp``), is marked observed and its state set (100 occupied
+    where the log-odds are positive, else 0 free) — :meth:`OccupancyMap.merge
+    <agents.exploration.occupancy.OccupancyMap.merge>`'s work, in one pass."""
+    for k in range(cells.size):
+        c = cells[k]
+        v = np.int32(logodds[c]) + deltas[k]
+        if v > clamp:
+            v = clamp
+        elif v < -clamp:
+            v = -clamp
+        logodds[c] = v
+        observed[c] = True
+        states[c] = 100 if v > 0 else 0
 
 
 @_jit(numba.types.int64(_b1, _b1, _b1, numba.types.int64, numba.types.int64,
@@ -411,25 +447,6 @@ def dilate(occupied: npt.NDArray[np.bool_], rows: int, cols: int, dr: I64Array, 
                     if rr < 0 or rr >= rows or cc < 0 or cc >= cols:
                         out[i] = True
                         break
-    return out
-
-
-@_jit(_i8(_b1, _i16))
-def cell_states(observed: npt.NDArray[np.bool_], logodds: npt.NDArray[np.int16]
-                ) -> npt.NDArray[np.int8]:  # fmt: skip
-    """Per cell (flat): 100 (occupied) where the log-odds are positive, else 0 (free) where
-    observed, else -1 (unknown) — :meth:`OccupancyMap.states
-    <agents.exploration.occupancy.OccupancyMap.states>` in one pass instead of a fill and two
-    masked writes over the whole grid (every brain reads it at each new map revision)."""
-    n = observed.size
-    out = np.empty(n, np.int8)
-    for i in range(n):
-        if logodds[i] > 0:
-            out[i] = 100
-        elif observed[i]:
-            out[i] = 0
-        else:
-            out[i] = -1
     return out
 
 

@@ -40,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.exploration.grid import Cell
-from agents.exploration.kernels import apply_scan, cell_states, fill4, flood4
+from agents.exploration.kernels import apply_scan, fill4, flood4, merge_cells
 
 
 class CellState(IntEnum):
@@ -126,6 +126,7 @@ class OccupancyMap:
         "_revision",
         "_scratch",
         "_seq",
+        "_states",
         "cell_size_m",
         "shape",
         "source",
@@ -159,6 +160,11 @@ class OccupancyMap:
         self._clamp = clamp
         self._logodds = np.zeros(self.shape, dtype=np.int16)
         self._observed = np.zeros(self.shape, dtype=np.bool_)
+        # The cell states, kept up to date cell by cell as scans and patches touch cells:
+        # every brain reads them whole at each new revision, and deriving them from the
+        # log-odds each time was a pass over the grid (0.17 ms on a Table 1 map, 2.6 % of
+        # a run); the tests compare them with that derivation after every change.
+        self._states = np.full(self.shape, CellState.UNKNOWN, dtype=np.int8)
         self._pending = np.zeros(self.shape, dtype=np.int32)
         self._pending_mask = np.zeros(self.shape, dtype=np.bool_)
         self._has_pending = False  # an explorer takes a patch every step, most of them empty
@@ -189,7 +195,8 @@ class OccupancyMap:
         free = self._flat(free_rows, free_cols, "free")
         hit = self._flat(hit_rows, hit_cols, "hit")
         n = apply_scan(
-            self._logodds.reshape(-1), self._observed.reshape(-1), self._pending.reshape(-1),
+            self._logodds.reshape(-1), self._observed.reshape(-1), self._states.reshape(-1),
+            self._pending.reshape(-1),
             self._pending_mask.reshape(-1), self._scratch, free, hit, self._free_step,
             self._hit_step, self._clamp,
         )  # fmt: skip
@@ -211,10 +218,8 @@ class OccupancyMap:
         return out
 
     def _apply(self, idx: npt.NDArray[np.int64], delta: npt.NDArray[np.int32]) -> None:
-        flat = self._logodds.reshape(-1)
-        new = flat[idx].astype(np.int32) + delta
-        flat[idx] = np.clip(new, -self._clamp, self._clamp).astype(np.int16)
-        self._observed.reshape(-1)[idx] = True
+        merge_cells(self._logodds.reshape(-1), self._observed.reshape(-1),
+                    self._states.reshape(-1), idx, delta, self._clamp)  # fmt: skip
         if idx.size:
             self._revision += 1
 
@@ -262,9 +267,7 @@ class OccupancyMap:
 
     def states(self) -> npt.NDArray[np.int8]:
         """A copy of the cell states as ``int8`` :class:`CellState` values (-1 / 0 / 100)."""
-        out: npt.NDArray[np.int8] = cell_states(
-            self._observed.reshape(-1), self._logodds.reshape(-1)).reshape(self.shape)
-        return out
+        return self._states.copy()
 
     def state(self, cell: Cell) -> CellState:
         r, c = cell

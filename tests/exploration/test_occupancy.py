@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -207,14 +208,40 @@ def test_never_occupied_unless_a_ray_ended_there(scans: list[tuple[list, list]])
     assert occ2 <= ended
 
 
-def test_cell_states_are_occupied_free_or_unknown_cell_by_cell() -> None:
-    from agents.exploration.kernels import cell_states
-
+def test_cell_states_follow_every_scan_and_patch_cell_by_cell() -> None:
+    """The states the map keeps up to date as cells change are, after every scan and every
+    merged patch, what the log-odds say: occupied where positive, else free where observed,
+    else unknown (random scans with repeated and shared cells, on a robot's map and on a
+    manager's merging two robots' patches with opposite evidence)."""
     rng = np.random.default_rng(3)
-    observed = rng.random(5000) < 0.6
-    logodds = rng.integers(-4, 5, 5000).astype(np.int16)
-    want = np.where(logodds > 0, 100, np.where(observed, 0, -1)).astype(np.int8)
-    assert (cell_states(observed, logodds) == want).all()
+    shape = (30, 40)
+
+    def derived(m: OccupancyMap) -> npt.NDArray[np.int8]:
+        lo = m.logodds()
+        return np.where(lo > 0, 100, np.where(m.unknown_mask(), -1, 0)).astype(np.int8)
+
+    robots = [OccupancyMap(shape, 0.1, source=f"r{i}") for i in range(2)]
+    manager = OccupancyMap(shape, 0.1, clamp=8)
+    for _ in range(60):
+        for m in robots:
+            n_free, n_hit = int(rng.integers(0, 80)), int(rng.integers(0, 12))
+            fr, fc = rng.integers(0, shape[0], n_free), rng.integers(0, shape[1], n_free)
+            hr, hc = rng.integers(0, shape[0], n_hit), rng.integers(0, shape[1], n_hit)
+            m.update_scan(fr, fc, hr, hc)
+            assert (m.states() == derived(m)).all()
+            if rng.random() < 0.3:
+                patch = m.take_patch()
+                want = manager.logodds().reshape(-1)
+                want[patch.indices] = np.clip(want[patch.indices] + patch.deltas, -8, 8)
+                manager.merge(patch)
+                assert (manager.logodds().reshape(-1) == want).all()  # deltas, clamped
+                assert (manager.states() == derived(manager)).all()
+    assert {-1, 0, 100} <= set(np.unique(manager.states()).tolist())
+    s = manager.states()
+    s[:] = 100  # a copy: the map's own states are not changed through it
+    assert (manager.states() == derived(manager)).all()
+
+def test_states_of_a_scan_by_hand() -> None:
     m = OccupancyMap((40, 50), 0.1)
     m.update_scan([20, 20, 20], [30, 31, 32], [20], [40])
     s = m.states()
