@@ -71,8 +71,11 @@ def check(records: dict[str, list[dict[str, Any]]], final_map: np.ndarray | None
         newest = 0
         for r in rows:
             if r.get("kind") == "ack":
-                if "cells_z" in r:
-                    chunks.append(np.frombuffer(unpack_cells(r["cells_z"]), dtype="<i4"))
+                if "cells_dz" in r:
+                    chunks.append(np.frombuffer(unpack_cells(r["cells_dz"]), dtype="<i4"))
+                elif "cells_z" in r:  # histories written before the differences were packed
+                    raw = unpack_cells(r["cells_z"], differences=False)
+                    chunks.append(np.frombuffer(raw, dtype="<i4"))
                 else:  # histories written before the cells were packed
                     chunks.append(np.asarray(r.get("cells", ()), dtype=np.int64))
             elif r.get("kind") == "accepted":

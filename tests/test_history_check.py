@@ -3,6 +3,8 @@ cells, lost cells, split brain."""
 
 from __future__ import annotations
 
+import base64
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +20,13 @@ def _cells(*flat: int) -> bytes:
 def test_packed_cells_round_trip() -> None:
     raw = _cells(*range(0, 30_000, 3))
     assert unpack_cells(pack_cells(raw)) == raw
-    assert len(pack_cells(raw)) < len(str(list(range(0, 30_000, 3))))
+    assert len(pack_cells(raw)) < len(str(list(range(0, 30_000, 3)))) / 100
+    # any int32 sequence: unsorted, repeated, negative, differences that overflow int32
+    rng = np.random.default_rng(5)
+    wild = rng.integers(-(2**31), 2**31, size=2_000, dtype=np.int64).astype("<i4")
+    edge = np.asarray([2**31 - 1, -(2**31), 0, 0, -5, 2**31 - 1], dtype="<i4")
+    for cells in (wild, edge, np.zeros(0, "<i4"), np.asarray([7], "<i4")):
+        assert unpack_cells(pack_cells(cells.tobytes())) == cells.tobytes()
 
 
 def test_distinct_cells_is_np_unique() -> None:
@@ -35,18 +43,22 @@ def test_acked_cells_missing_from_the_final_map_are_lost(tmp_path: Path) -> None
     d = tmp_path / "history"
     h = History(d / "d1.jsonl")
     h.record("accepted", term=1, manager="gm")
-    h.record("ack", seq=1, manager="gm", cells_z=pack_cells(_cells(0, 1, 2)))
-    h.record("ack", seq=2, manager="gm", cells_z=pack_cells(_cells(2, 7)))
+    h.record("ack", seq=1, manager="gm", cells_dz=pack_cells(_cells(0, 1, 2)))
+    h.record("ack", seq=2, manager="gm", cells_dz=pack_cells(_cells(2, 7)))
     h.close()
     old = History(d / "d2.jsonl")  # a history written before cells were packed
     old.record("ack", seq=1, manager="gm", cells=[3, 8])
     old.close()
+    deflated = History(d / "d3.jsonl")  # … and one from before their differences were
+    deflated.record("ack", seq=1, manager="gm", cells_z=base64.b64encode(
+        zlib.compress(_cells(4, 8), 1)).decode("ascii"))  # fmt: skip
+    deflated.close()
     final = np.zeros((3, 3), np.int8)
     final.reshape(-1)[[7, 8]] = -1  # unknown in the final map
     v = check(read_records(d), final)
-    assert (v.acked_cells, v.acked_cells_lost, v.lost_examples) == (6, 2, (7, 8))
+    assert (v.acked_cells, v.acked_cells_lost, v.lost_examples) == (7, 2, (7, 8))
     assert v.split_brain == 0
-    assert check(read_records(d), None).acked_cells_lost == 6  # no map: nothing survived
+    assert check(read_records(d), None).acked_cells_lost == 7  # no map: nothing survived
 
 
 def test_two_managers_in_one_epoch_is_split_brain(tmp_path: Path) -> None:

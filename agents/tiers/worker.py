@@ -108,7 +108,7 @@ class Worker:
                 cells = self._patches.pop(body.seq, None)
                 if cells is not None:
                     self.history.record("ack", seq=body.seq, manager=sender,
-                                        cells_z=pack_cells(cells))  # fmt: skip
+                                        cells_dz=pack_cells(cells))  # fmt: skip
         for to, body in out.mails:
             if isinstance(body, Patch) and to in managers:
                 self._patches[body.seq] = body.cells

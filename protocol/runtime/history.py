@@ -19,15 +19,25 @@ import numpy.typing as npt
 
 
 def pack_cells(raw: bytes) -> str:
-    """Flat cells as ``<i4`` bytes, deflated and base64'd for a history line: a patch's
-    cells as JSON ints made each worker's history ~6 MB per run and its ``json.dumps`` and
-    write a tenth of an explorer's release (zlib level 1: ~0.1 ms for 10 000 cells)."""
-    return base64.b64encode(zlib.compress(raw, 1)).decode("ascii")
+    """Flat cells as ``<i4`` bytes, for a history line (field ``cells_dz``): their first
+    differences (the first cell as it is), deflated and base64'd.  A patch's cells are
+    sorted, so the differences are small and repeat: deflating them took a quarter of the
+    time deflating the cells did, and the line is a sixth of the size (a Table 1 run's 682
+    acks: 184 → 45 ms, 4.6 → 0.8 MB; as JSON ints the cells made each worker's history
+    ~6 MB per run).  Any ``int32`` sequence packs: differences wrap, the sums unwrap."""
+    cells = np.frombuffer(raw, dtype="<i4")
+    diff = cells.copy()
+    diff[1:] -= cells[:-1]
+    return base64.b64encode(zlib.compress(diff.tobytes(), 1)).decode("ascii")
 
 
-def unpack_cells(text: str) -> bytes:
-    """The ``<i4`` bytes :func:`pack_cells` packed."""
-    return zlib.decompress(base64.b64decode(text))
+def unpack_cells(text: str, *, differences: bool = True) -> bytes:
+    """The ``<i4`` bytes :func:`pack_cells` packed; ``differences=False`` reads the older
+    ``cells_z`` field (the cells themselves deflated)."""
+    raw = zlib.decompress(base64.b64decode(text))
+    if not differences:
+        return raw
+    return np.cumsum(np.frombuffer(raw, dtype="<i4"), dtype="<i4").tobytes()
 
 
 def distinct_cells(cells: npt.NDArray[np.integer[Any]], size: int) -> npt.NDArray[np.int64]:
