@@ -8,7 +8,8 @@
 * :func:`mark_rays` marks the same cells in a seen mask without listing them;
 * :func:`collect_rays` files the cells rays saw and hit under each scan's owner as distinct
   cells (per-owner masks and the cells newly set), never listing the duplicates, and
-  :func:`collect_listed` does the same from cells already listed.
+  :func:`collect_listed` does the same from cells already listed;
+* :func:`may_meet` bounds whether bodies can touch during a physics chunk.
 
 The compile cache is placed as :mod:`agents.exploration.kernels` places it (the two
 packages never import each other): ``NUMBA_CACHE_DIR``, unless the environment names one,
@@ -340,6 +341,45 @@ def mark_rays(
         b = bins[i]
         for k in range(last[i] + 1):
             seen[r0 + dr[b, k], c0 + dc[b, k]] = True
+
+
+_f1 = _t.Array(_t.float64, 1, "C")
+_f2 = _t.Array(_t.float64, 2, "C")
+
+
+@_jit(_t.boolean(_f2, _f2, _f1))
+def may_meet(px: npt.NDArray[np.float64], py: npt.NDArray[np.float64],
+             reach: npt.NDArray[np.float64]) -> bool:  # fmt: skip
+    """Whether the boxes around bodies' positions (column ``i`` of ``px``, ``py``: body
+    ``i`` at each time of a chunk) come closer, for some pair, than the sum of the two
+    bodies' ``reach`` (:meth:`Sim._may_meet <worldsim.sim.Sim._may_meet>`'s bound): the
+    per-body minima and maxima, then each pair, in the same float operations as the
+    Python loop it replaces (a third of the world's chunk bookkeeping)."""
+    k, n = px.shape
+    x0 = px[0].copy()
+    x1 = px[0].copy()
+    y0 = py[0].copy()
+    y1 = py[0].copy()
+    for r in range(1, k):
+        for i in range(n):
+            x = px[r, i]
+            y = py[r, i]
+            if x < x0[i]:
+                x0[i] = x
+            if x > x1[i]:
+                x1[i] = x
+            if y < y0[i]:
+                y0[i] = y
+            if y > y1[i]:
+                y1[i] = y
+    for i in range(n):
+        for j in range(i + 1, n):
+            sx = max(x0[j] - x1[i], x0[i] - x1[j], 0.0)
+            sy = max(y0[j] - y1[i], y0[i] - y1[j], 0.0)
+            d = reach[i] + reach[j]
+            if sx * sx + sy * sy < d * d:
+                return True
+    return False
 
 
 def warm() -> None:

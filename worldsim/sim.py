@@ -62,6 +62,7 @@ import numpy as np
 import numpy.typing as npt
 
 from worldsim.geometry import Clearance, effective_radius
+from worldsim.kernels import may_meet
 from worldsim.motion import Plan, check_speed, check_waypoints, densify, distance_to_edge
 from worldsim.robots import (
     BoolArray,
@@ -641,19 +642,9 @@ class Sim:
         positions is a lower bound on their distance, and contact needs less than the sum
         of radii plus half of both bodies' largest step (the check's motion margin; a step
         spans at most ``physics_dt``, the time grid's spacing)."""
-        x0, x1 = px.min(axis=0).tolist(), px.max(axis=0).tolist()
-        y0, y1 = py.min(axis=0).tolist(), py.max(axis=0).tolist()
         half_dt = self.config.physics_dt / 2.0
-        reach = [b.radius + b.spec.speed_mps * half_dt + 1e-9 for b in bodies]
-        n = len(bodies)
-        for i in range(n):
-            for j in range(i + 1, n):
-                sx = max(x0[j] - x1[i], x0[i] - x1[j], 0.0)
-                sy = max(y0[j] - y1[i], y0[i] - y1[j], 0.0)
-                r = reach[i] + reach[j]
-                if sx * sx + sy * sy < r * r:
-                    return True
-        return False
+        reach = np.array([b.radius + b.spec.speed_mps * half_dt + 1e-9 for b in bodies])
+        return bool(may_meet(px, py, reach))
 
     def _run(
         self,

@@ -329,3 +329,38 @@ def test_a_killed_robot_never_moves_again(cmds: list[object], when: float) -> No
     assert sim.pose("a") == dead
     assert sim.trail_array("a").shape[0] == n_trail
     assert "a" not in sim.agents and "a" in sim.robots
+
+
+def test_may_meet_is_the_box_bound_pair_by_pair() -> None:
+    """The compiled bound of the physics chunk against the plain formula: two bodies may
+    meet when the boxes around their positions are closer than the sum of their reaches
+    (random chunks of 1–8 bodies, with boxes near the threshold, and exact touching)."""
+    from worldsim.kernels import may_meet
+
+    def plain(px: np.ndarray, py: np.ndarray, reach: np.ndarray) -> bool:
+        x0, x1, y0, y1 = px.min(0), px.max(0), py.min(0), py.max(0)
+        for i in range(px.shape[1]):
+            for j in range(i + 1, px.shape[1]):
+                sx = max(x0[j] - x1[i], x0[i] - x1[j], 0.0)
+                sy = max(y0[j] - y1[i], y0[i] - y1[j], 0.0)
+                if sx * sx + sy * sy < (reach[i] + reach[j]) ** 2:
+                    return True
+        return False
+
+    rng = np.random.default_rng(11)
+    answers = set()
+    for _ in range(3000):
+        n, k = int(rng.integers(1, 9)), int(rng.integers(1, 30))
+        start = rng.uniform(0, 6, size=(1, n))
+        px = np.ascontiguousarray(start + np.cumsum(rng.normal(0, 0.02, (k, n)), axis=0))
+        py = np.ascontiguousarray(rng.uniform(0, 6, size=(1, n))
+                                  + np.cumsum(rng.normal(0, 0.02, (k, n)), axis=0))
+        reach = rng.uniform(0.1, 0.6, n)
+        want = plain(px, py, reach)
+        assert may_meet(px, py, reach) is want
+        answers.add(want)
+    assert answers == {True, False}
+    # exactly touching boxes are not closer than the reach: the strict "<" of the bound
+    px = np.array([[0.0, 1.0]])
+    assert not may_meet(px, np.zeros((1, 2)), np.array([0.5, 0.5]))
+    assert may_meet(px, np.zeros((1, 2)), np.array([0.5, 0.5 + 1e-12]))
