@@ -9,7 +9,8 @@
 * :func:`collect_rays` files the cells rays saw and hit under each scan's owner as distinct
   cells (per-owner masks and the cells newly set), never listing the duplicates, and
   :func:`collect_listed` does the same from cells already listed;
-* :func:`may_meet` bounds whether bodies can touch during a physics chunk.
+* :func:`may_meet` bounds whether bodies can touch during a physics chunk, and
+  :func:`time_grid` lays out a chunk's time grid.
 
 The compile cache is placed as :mod:`agents.exploration.kernels` places it (the two
 packages never import each other): ``NUMBA_CACHE_DIR``, unless the environment names one,
@@ -380,6 +381,56 @@ def may_meet(px: npt.NDArray[np.float64], py: npt.NDArray[np.float64],
             if sx * sx + sy * sy < d * d:
                 return True
     return False
+
+
+_TIME_GRID = _t.Tuple((_f1, _b1))  # type: ignore[no-untyped-call]
+
+
+@_jit(_TIME_GRID(_t.float64, _t.float64, _t.float64, _int, _int, _int, _t.float64, _f1))
+def time_grid(now: float, t_end: float, dt: float, k0: int, k1: int, max_chunk: int,
+              eps: float, scan_times: npt.NDArray[np.float64]
+              ) -> tuple[npt.NDArray[np.float64], BoolArray]:  # fmt: skip
+    """A physics chunk's time grid after ``now`` (:meth:`Sim._grid
+    <worldsim.sim.Sim._grid>`): the ticks ``k * dt`` for ``k`` in ``k0..k1`` strictly
+    inside ``(now, t_end)`` (``eps`` apart), the scan times in ``(now, limit]`` (clipped to
+    ``limit``) and ``limit`` — the last tick when ``max_chunk`` ticks fill the chunk, else
+    ``t_end`` — merged in time order, equal times once; and which grid points are scan
+    times.  The same values as the numpy expression it replaces, in one pass instead of a
+    dozen small array operations."""
+    ticks = np.empty(max(k1 - k0 + 1, 0))
+    n_t = 0
+    for k in range(k0, k1 + 1):
+        t = float(k) * dt
+        if t > now + eps and t < t_end - eps:
+            ticks[n_t] = t
+            n_t += 1
+    limit = ticks[n_t - 1] if n_t == max_chunk else t_end
+    sc = np.empty(scan_times.size)
+    n_s = 0
+    for i in range(scan_times.size):
+        s = scan_times[i]
+        if s > now + eps and s <= limit + eps:
+            sc[n_s] = s if s < limit else limit
+            n_s += 1
+    n = n_t + n_s + 1
+    times = np.empty(n)
+    scan = np.zeros(n, np.bool_)
+    times[:n_t] = ticks[:n_t]
+    times[n_t : n_t + n_s] = sc[:n_s]
+    scan[n_t : n_t + n_s] = True
+    times[n - 1] = limit
+    order = np.argsort(times, kind="mergesort")
+    grid = np.empty(n)
+    is_scan = np.zeros(n, np.bool_)
+    m = 0
+    for i in range(n):
+        t = times[order[i]]
+        if m == 0 or t != grid[m - 1]:
+            grid[m] = t
+            m += 1
+        if scan[order[i]]:
+            is_scan[m - 1] = True
+    return grid[:m].copy(), is_scan[:m].copy()
 
 
 def warm() -> None:

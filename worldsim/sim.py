@@ -62,7 +62,7 @@ import numpy as np
 import numpy.typing as npt
 
 from worldsim.geometry import Clearance, effective_radius
-from worldsim.kernels import may_meet
+from worldsim.kernels import may_meet, time_grid
 from worldsim.motion import Plan, check_speed, check_waypoints, densify, distance_to_edge
 from worldsim.robots import (
     BoolArray,
@@ -605,36 +605,16 @@ class Sim:
 
     def _grid(self, t_end: float, scan_times: FloatArray) -> tuple[FloatArray, BoolArray]:
         """The next chunk's time grid after ``now``: physics ticks (multiples of
-        ``physics_dt``), scan times and the chunk's end (``t_end`` unless the chunk is full)."""
+        ``physics_dt``), scan times and the chunk's end (``t_end`` unless the chunk is full);
+        equal times collapse to one grid point, a scan point if any of its copies is a scan
+        time (:func:`worldsim.kernels.time_grid`)."""
         dt = self.config.physics_dt
         k0 = math.floor(self.now / dt + 1e-9) + 1
         k1 = min(k0 + self.config.max_chunk - 1, math.ceil(t_end / dt))
-        ticks = np.arange(k0, k1 + 1, dtype=np.float64) * dt
-        ticks = ticks[(ticks > self.now + _EPS_T) & (ticks < t_end - _EPS_T)]
-        full = ticks.size == self.config.max_chunk
-        limit = float(ticks[-1]) if full else t_end
-        if scan_times.size:
-            sc = scan_times[(scan_times > self.now + _EPS_T) & (scan_times <= limit + _EPS_T)]
-            sc = np.minimum(sc, limit)
-        else:
-            sc = scan_times
-        if sc.size == 0:
-            grid = ticks if full else np.append(ticks, limit)
-            return grid, np.zeros(grid.size, dtype=np.bool_)
-        # Merge the sorted ticks, scan times and the end with one stable sort; equal times
-        # collapse to one grid point, a scan point if any of its copies is a scan time.
-        times = np.concatenate([ticks, sc, [limit]])
-        scan = np.concatenate(
-            [np.zeros(ticks.size, np.bool_), np.ones(sc.size, np.bool_), np.zeros(1, np.bool_)]
-        )
-        order = np.argsort(times, kind="stable")
-        times, scan = times[order], scan[order]
-        new = np.ones(times.size, dtype=np.bool_)
-        new[1:] = times[1:] != times[:-1]
-        group = np.cumsum(new) - 1
-        is_scan = np.zeros(int(group[-1]) + 1, dtype=np.bool_)
-        is_scan[group[scan]] = True
-        return times[new], is_scan
+        times = np.ascontiguousarray(scan_times, dtype=np.float64)
+        grid, is_scan = time_grid(self.now, t_end, dt, k0, k1, self.config.max_chunk, _EPS_T,
+                                  times)  # fmt: skip
+        return grid, is_scan
 
     def _may_meet(self, bodies: list[_Body], px: FloatArray, py: FloatArray) -> bool:
         """Can any two bodies come within contact during this chunk?  A cheap bound before

@@ -364,3 +364,54 @@ def test_may_meet_is_the_box_bound_pair_by_pair() -> None:
     px = np.array([[0.0, 1.0]])
     assert not may_meet(px, np.zeros((1, 2)), np.array([0.5, 0.5]))
     assert may_meet(px, np.zeros((1, 2)), np.array([0.5, 0.5 + 1e-12]))
+
+
+def test_time_grid_is_the_merged_ticks_scans_and_end() -> None:
+    """The compiled chunk time grid against the numpy expression it replaced: ticks inside
+    (now, t_end), scan times up to the chunk's limit (clipped), the limit; equal times once,
+    a scan point if any copy is a scan (random nows, ends and scan times, some on ticks,
+    some past the end, full and partial chunks)."""
+    from worldsim.kernels import time_grid
+
+    eps = 1e-12
+
+    def plain(now: float, t_end: float, dt: float, k0: int, k1: int, max_chunk: int,
+              scan_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        ticks = np.arange(k0, k1 + 1, dtype=np.float64) * dt
+        ticks = ticks[(ticks > now + eps) & (ticks < t_end - eps)]
+        full = ticks.size == max_chunk
+        limit = float(ticks[-1]) if full else t_end
+        sc = scan_times[(scan_times > now + eps) & (scan_times <= limit + eps)]
+        sc = np.minimum(sc, limit)
+        if sc.size == 0:
+            grid = ticks if full else np.append(ticks, limit)
+            return grid, np.zeros(grid.size, dtype=np.bool_)
+        times = np.concatenate([ticks, sc, [limit]])
+        scan = np.concatenate([np.zeros(ticks.size, np.bool_), np.ones(sc.size, np.bool_),
+                               np.zeros(1, np.bool_)])  # fmt: skip
+        order = np.argsort(times, kind="stable")
+        times, scan = times[order], scan[order]
+        new = np.ones(times.size, dtype=np.bool_)
+        new[1:] = times[1:] != times[:-1]
+        group = np.cumsum(new) - 1
+        is_scan = np.zeros(int(group[-1]) + 1, dtype=np.bool_)
+        is_scan[group[scan]] = True
+        return times[new], is_scan
+
+    rng = np.random.default_rng(17)
+    kinds = set()
+    for _ in range(3000):
+        dt = float(rng.choice([0.01, 0.02, 0.05]))
+        now = float(rng.integers(0, 5000)) * dt * float(rng.choice([1.0, 1.0, 0.37]))
+        t_end = now + float(rng.uniform(0.0, 6.0))
+        max_chunk = int(rng.integers(2, 300))
+        k0 = math.floor(now / dt + 1e-9) + 1
+        k1 = min(k0 + max_chunk - 1, math.ceil(t_end / dt))
+        period = float(rng.choice([0.1, 0.05, 0.3]))
+        first = math.floor(now / period) * period
+        scans = first + period * np.arange(int(rng.integers(0, 80)), dtype=np.float64)
+        grid, is_scan = time_grid(now, t_end, dt, k0, k1, max_chunk, eps, scans)
+        want_grid, want_scan = plain(now, t_end, dt, k0, k1, max_chunk, scans)
+        assert np.array_equal(grid, want_grid) and np.array_equal(is_scan, want_scan)
+        kinds.add((grid.size == max_chunk, bool(is_scan.any())))
+    assert kinds == {(True, True), (True, False), (False, True), (False, False)}
