@@ -16,6 +16,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from worldsim.kernels import segments_exact_clear
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
@@ -114,53 +116,15 @@ class Clearance:
         return clear
 
     def _exact(self, a: FloatArray, b: FloatArray, radius_m: float) -> BoolArray:
-        n = a.shape[0]
-        cs = self.cell_size
+        """The exact test (module docstring) of each segment against the occupied squares
+        in its window of cells (:func:`worldsim.kernels.segments_exact_clear`)."""
         lo = np.minimum(a, b) - radius_m
         hi = np.maximum(a, b) + radius_m
-        span = float(np.max(hi - lo)) / cs
-        k = math.ceil(span) + 2
+        k = math.ceil(float(np.max(hi - lo)) / self.cell_size) + 2
         self._ensure_pad(k + 2)
-        pad = self._pad
-        # window origin cell (row, col) for each segment, clamped into the padded grid
-        c_lo = np.floor(lo[:, 0] / cs).astype(np.intp)
-        r_lo = np.floor(lo[:, 1] / cs).astype(np.intp)
-        c_lo = np.clip(c_lo, -pad, self.cols + pad - k)
-        r_lo = np.clip(r_lo, -pad, self.rows + pad - k)
-        off = np.arange(k, dtype=np.intp)
-        rr = r_lo[:, None, None] + off[None, :, None]
-        cc = c_lo[:, None, None] + off[None, None, :]
-        occ = self._grid[rr + pad, cc + pad]
-        seg, wi, wj = np.nonzero(occ)
-        clear = np.ones(n, dtype=np.bool_)
-        if seg.size == 0:
-            return clear
-        h = cs / 2.0
-        sq_x = (c_lo[seg] + wj + 0.5) * cs  # square centres
-        sq_y = (r_lo[seg] + wi + 0.5) * cs
-        ax, ay = a[seg, 0], a[seg, 1]
-        bx, by = b[seg, 0], b[seg, 1]
-
-        def point_square(px: FloatArray, py: FloatArray) -> FloatArray:
-            ex = np.maximum(np.abs(px - sq_x) - h, 0.0)
-            ey = np.maximum(np.abs(py - sq_y) - h, 0.0)
-            d2: FloatArray = ex * ex + ey * ey
-            return d2
-
-        best = np.minimum(point_square(ax, ay), point_square(bx, by))
-        vx, vy = bx - ax, by - ay
-        vv = vx * vx + vy * vy
-        safe_vv = np.where(vv > 0, vv, 1.0)
-        for sx in (-h, h):
-            for sy in (-h, h):
-                qx, qy = sq_x + sx, sq_y + sy
-                t = np.clip(((qx - ax) * vx + (qy - ay) * vy) / safe_vv, 0.0, 1.0)
-                t = np.where(vv > 0, t, 0.0)
-                dx, dy = ax + t * vx - qx, ay + t * vy - qy
-                best = np.minimum(best, dx * dx + dy * dy)
-        too_close = best < radius_m * radius_m
-        clear[seg[too_close]] = False
-        return clear
+        return segments_exact_clear(self._grid, self._pad, self.rows, self.cols, k,
+                                    self.cell_size, np.ascontiguousarray(a),
+                                    np.ascontiguousarray(b), float(radius_m))  # fmt: skip
 
     def point_clear(self, x: float, y: float, radius_m: float) -> bool:
         """Is a disc of ``radius_m`` metres at ``(x, y)`` clear of obstacles and the grid edge?"""

@@ -10,7 +10,8 @@
   cells (per-owner masks and the cells newly set), never listing the duplicates, and
   :func:`collect_listed` does the same from cells already listed;
 * :func:`may_meet` bounds whether bodies can touch during a physics chunk, and
-  :func:`time_grid` lays out a chunk's time grid.
+  :func:`time_grid` lays out a chunk's time grid;
+* :func:`segments_exact_clear` is the exact clearance test of short segments.
 
 The compile cache is placed as :mod:`agents.exploration.kernels` places it (the two
 packages never import each other): ``NUMBA_CACHE_DIR``, unless the environment names one,
@@ -431,6 +432,57 @@ def time_grid(now: float, t_end: float, dt: float, k0: int, k1: int, max_chunk: 
         if scan[order[i]]:
             is_scan[m - 1] = True
     return grid[:m].copy(), is_scan[:m].copy()
+
+
+@_jit(_b1(_b2, _int, _int, _int, _int, _t.float64, _f2, _f2, _t.float64))
+def segments_exact_clear(grid: BoolArray, pad: int, rows: int, cols: int, k: int, cs: float,
+                         a: npt.NDArray[np.float64], b: npt.NDArray[np.float64],
+                         radius: float) -> BoolArray:  # fmt: skip
+    """For segments ``a[i] → b[i]`` (metres): is each clear of every blocked square of
+    ``grid`` (the occupancy padded by ``pad`` cells of blocked border) within its ``k × k``
+    window of cells, for a disc of ``radius``?  A square is too close when the least of
+    both endpoints' distances to it and its four corners' distances to the segment is
+    below ``radius`` (:class:`~worldsim.geometry.Clearance`'s exact test), in the same float
+    operations as the numpy version it replaces, stopping at a segment's first square too
+    close."""
+    n = a.shape[0]
+    out = np.ones(n, np.bool_)
+    h = cs / 2.0
+    r2 = radius * radius
+    for s in range(n):
+        ax, ay, bx, by = a[s, 0], a[s, 1], b[s, 0], b[s, 1]
+        c_lo = int(np.floor((min(ax, bx) - radius) / cs))
+        r_lo = int(np.floor((min(ay, by) - radius) / cs))
+        c_lo = min(max(c_lo, -pad), cols + pad - k)
+        r_lo = min(max(r_lo, -pad), rows + pad - k)
+        vx, vy = bx - ax, by - ay
+        vv = vx * vx + vy * vy
+        safe_vv = vv if vv > 0 else 1.0
+        for wi in range(k):
+            for wj in range(k):
+                if not grid[r_lo + wi + pad, c_lo + wj + pad]:
+                    continue
+                sq_x = (c_lo + wj + 0.5) * cs
+                sq_y = (r_lo + wi + 0.5) * cs
+                ex = max(abs(ax - sq_x) - h, 0.0)
+                ey = max(abs(ay - sq_y) - h, 0.0)
+                best = ex * ex + ey * ey
+                ex = max(abs(bx - sq_x) - h, 0.0)
+                ey = max(abs(by - sq_y) - h, 0.0)
+                best = min(best, ex * ex + ey * ey)
+                for sx in (-h, h):
+                    for sy in (-h, h):
+                        qx, qy = sq_x + sx, sq_y + sy
+                        t = ((qx - ax) * vx + (qy - ay) * vy) / safe_vv
+                        t = min(max(t, 0.0), 1.0) if vv > 0 else 0.0
+                        dx, dy = ax + t * vx - qx, ay + t * vy - qy
+                        best = min(best, dx * dx + dy * dy)
+                if best < r2:
+                    out[s] = False
+                    break
+            if not out[s]:
+                break
+    return out
 
 
 def warm() -> None:
