@@ -257,7 +257,12 @@ class ScanTable:
         (and nothing changed) if it does not or the file is unreadable or of another shape."""
         path = self._cache_file(cache)
         try:
-            first = np.load(path, allow_pickle=False)
+            # Mapped copy-on-write, not read: a run looks up the entries of the cells its
+            # robots stand on, so only those pages are ever read (from the page cache the
+            # other runs of the world share), and reading the whole 26.5 MB was ~1 % of a
+            # Table 1 run.  Writable as a private copy, as the compiled look-ups expect; the
+            # file is only ever replaced whole (``save``), never changed in place.
+            first = np.asarray(np.load(path, allow_pickle=False, mmap_mode="c"))
         except (OSError, ValueError):
             return False
         if first.shape != self._first.shape or first.dtype != self._first.dtype:

@@ -153,6 +153,14 @@ def test_a_cached_table_is_the_table_and_other_worlds_miss(tmp_path: Path) -> No
     again = ScanTable(w.occupied, w.cell_size, 36, 1.5)
     assert again.load(cache)
     assert np.array_equal(again._first, built._first)
+    again._first_flat[:10] ^= 1  # mapped copy-on-write: a private copy, the file unchanged
+    assert np.array_equal(np.load(path), built._first)
+    # Cut short after its header: a miss.
+    data = path.read_bytes()
+    short = cache / "short"
+    short.mkdir()
+    (short / path.name).write_bytes(data[: len(data) // 2])
+    assert not ScanTable(w.occupied, w.cell_size, 36, 1.5).load(short)
     # Another grid, range or bin count is another table.
     other = w.occupied.copy()
     other[0, 0] = not other[0, 0]
