@@ -65,7 +65,8 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument(
         "--no-map",
         action="store_true",
-        help="do not draw OUT/map.png (experiments: drawing costs a matplotlib import)",
+        help="do not draw OUT/map.png nor the world's picture OUT/world/world.png "
+        "(experiments: drawing costs a matplotlib import and ~30 ms)",
     )
     p.add_argument(
         "--drop-mail",

@@ -74,7 +74,7 @@ class RunOptions:
     wall_limit_s: float = 3600.0
     progress: Callable[[dict[str, Any]], None] | None = None
     scan_cache: Path | None = None  # the world keeps built scan tables here
-    draw_map: bool = True  # write OUT/map.png
+    draw_map: bool = True  # write OUT/map.png and OUT/world/world.png
     drop_mail: float = 0.0  # test hook: every robot loses this share of its mail at sending
     # Run beside the driver once the team is up (benches and chaos inject faults of their
     # own); when it returns, the run is finished.
@@ -233,7 +233,7 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         failures = draw_failures(sc, team, opts.seed)
     except (ScenarioError, ValueError, OSError) as exc:
         raise RunError(str(exc)) from exc
-    saved = save_world(world, out / "world" / "world")
+    saved = save_world(world, out / "world" / "world", png=opts.draw_map)
     speed = opts.speed if opts.speed is not None else sc.run.speed
     resolved = Resolved(
         world_file=str(saved.yaml),

@@ -52,7 +52,7 @@ class SavedWorld:
     yaml: Path
     pgm: Path
     bog_pgm: Path
-    png: Path
+    png: Path | None  # None: written without the picture
 
 
 def load_world(path: Path | str, *, cell_size: float = 0.1) -> World:
@@ -114,8 +114,11 @@ def world_rgb(world: World, scale: int = 1) -> npt.NDArray[np.uint8]:
     return rgb
 
 
-def save_world(world: World, dir_or_stem: Path | str, *, png_scale: int = 2) -> SavedWorld:
-    """Write ``world`` as PGM + bog PGM + YAML + PNG (see module docstring)."""
+def save_world(
+    world: World, dir_or_stem: Path | str, *, png_scale: int = 2, png: bool = True
+) -> SavedWorld:
+    """Write ``world`` as PGM + bog PGM + YAML + PNG (see module docstring); ``png=False``
+    leaves out the picture (``SavedWorld.png`` is then ``None``)."""
     p = Path(dir_or_stem)
     if p.is_dir():
         stem = p / "world"
@@ -135,9 +138,10 @@ def save_world(world: World, dir_or_stem: Path | str, *, png_scale: int = 2) -> 
             "fcoord_start_radius": world.start_radius_m,
         },
     )
-    png = stem.with_name(stem.name + ".png")
-    write_png(png, world_rgb(world, png_scale))
-    return SavedWorld(yaml=yaml_path, pgm=written[0], bog_pgm=written[1], png=png)
+    picture = stem.with_name(stem.name + ".png") if png else None
+    if picture is not None:
+        write_png(picture, world_rgb(world, png_scale))
+    return SavedWorld(yaml=yaml_path, pgm=written[0], bog_pgm=written[1], png=picture)
 
 
 @dataclass(frozen=True, slots=True)

@@ -149,7 +149,7 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
     saved = save_world(w, tmp_path)
     assert saved.yaml == tmp_path / "world.yaml"
     for p in (saved.yaml, saved.pgm, saved.bog_pgm, saved.png):
-        assert p.exists()
+        assert p is not None and p.exists()
     back = load_world(saved.yaml)
     assert np.array_equal(back.occupied, w.occupied)
     assert np.array_equal(back.bog, w.bog)
@@ -159,11 +159,16 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
     # a stem works as well as a directory
     saved2 = save_world(w, tmp_path / "sub" / "mine")
     assert saved2.yaml.name == "mine.yaml" and saved2.pgm.name == "mine.pgm"
+    # without the picture (runs with --no-map): the same world, no PNG
+    bare = save_world(w, tmp_path / "bare" / "world", png=False)
+    assert bare.png is None and not list((tmp_path / "bare").glob("*.png"))
+    assert np.array_equal(load_world(bare.yaml).occupied, w.occupied)
 
 
 def test_png_colours(tmp_path: Path) -> None:
     w = grid_world(["....", ".#~.", "...."], start=(0.05, 0.05))
     saved = save_world(w, tmp_path / "w", png_scale=3)
+    assert saved.png is not None
     assert read_png_size(saved.png) == (12, 9)
     img = decode_png(saved.png)
     assert tuple(img[4, 4]) == COLOUR_OBSTACLE  # cell (1, 1)
