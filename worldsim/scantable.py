@@ -178,8 +178,9 @@ class ScanTable:
         # takes: k <= k_max < 127, or < 2**15), so a run pays only for the cells and
         # directions its robots scan from; :meth:`build_all` fills the rest.
         self._unset = int(np.iinfo(dtype).max)
-        self._first = np.full((self.rows * self.cols, n_bins), self._unset, dtype=dtype)
-        self._first_flat = self._first.reshape(-1)
+        self._first_shape = (self.rows * self.cols, n_bins)
+        self._first_dtype = np.dtype(dtype)
+        self._first_arr: npt.NDArray[Any] | None = None  # (see _first)
         self._doff = self._doff_flat.reshape(n_bins, k_max + 1)
         self._blocked_flat = blocked.ravel()
         self._all_built = False
@@ -193,6 +194,19 @@ class ScanTable:
         wrapped = np.arange(n_bins) * (2 * math.pi / n_bins)
         #: Each bin's direction in radians, wrapped to (-π, π].
         self.angles = np.where(wrapped > math.pi, wrapped - 2 * math.pi, wrapped)
+
+    @property
+    def _first(self) -> npt.NDArray[Any]:
+        """The table, ``first[cell, bin]``, allocated on first use: a table taken from the
+        cache (:meth:`load`) never fills one of its own (writing 26.5 MB of "unset" only to
+        replace it was ~30 ms of a run's set-up)."""
+        if self._first_arr is None:
+            self._first_arr = np.full(self._first_shape, self._unset, dtype=self._first_dtype)
+        return self._first_arr
+
+    @property
+    def _first_flat(self) -> npt.NDArray[Any]:
+        return self._first.reshape(-1)
 
     @property
     def edge(self) -> int:
@@ -224,7 +238,7 @@ class ScanTable:
             return self._digest
         h = hashlib.sha256()
         h.update(f"fcoord-scantable-1 {self.rows}x{self.cols} {self.cell_size!r} ".encode())
-        h.update(f"{self.n_bins} {self.range_m!r} {self._first.dtype.str}".encode())
+        h.update(f"{self.n_bins} {self.range_m!r} {self._first_dtype.str}".encode())
         h.update(np.packbits(self._occ_flat).tobytes())
         self._digest = h.hexdigest()
         return self._digest
@@ -265,10 +279,9 @@ class ScanTable:
             first = np.asarray(np.load(path, allow_pickle=False, mmap_mode="c"))
         except (OSError, ValueError):
             return False
-        if first.shape != self._first.shape or first.dtype != self._first.dtype:
+        if first.shape != self._first_shape or first.dtype != self._first_dtype:
             return False
-        self._first = first
-        self._first_flat = first.reshape(-1)
+        self._first_arr = first
         self._all_built = True
         return True
 
