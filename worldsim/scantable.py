@@ -271,12 +271,11 @@ class ScanTable:
         (and nothing changed) if it does not or the file is unreadable or of another shape."""
         path = self._cache_file(cache)
         try:
-            # Mapped copy-on-write, not read: a run looks up the entries of the cells its
-            # robots stand on, so only those pages are ever read (from the page cache the
-            # other runs of the world share), and reading the whole 26.5 MB was ~1 % of a
-            # Table 1 run.  Writable as a private copy, as the compiled look-ups expect; the
-            # file is only ever replaced whole (``save``), never changed in place.
-            first = np.asarray(np.load(path, allow_pickle=False, mmap_mode="c"))
+            # Read whole, not mapped: mapped (copy-on-write) it loaded in 1 ms instead of
+            # ~40, but the runs took 3 % longer (4 paired runs, one per core): the look-ups
+            # land all over the 26.5 MB, and a file's 4 kB pages cost what the anonymous
+            # memory of a read does not.
+            first = np.load(path, allow_pickle=False)
         except (OSError, ValueError):
             return False
         if first.shape != self._first_shape or first.dtype != self._first_dtype:

@@ -153,8 +153,6 @@ def test_a_cached_table_is_the_table_and_other_worlds_miss(tmp_path: Path) -> No
     again = ScanTable(w.occupied, w.cell_size, 36, 1.5)
     assert again.load(cache)
     assert np.array_equal(again._first, built._first)
-    again._first_flat[:10] ^= 1  # mapped copy-on-write: a private copy, the file unchanged
-    assert np.array_equal(np.load(path), built._first)
     # Cut short after its header: a miss.
     data = path.read_bytes()
     short = cache / "short"
