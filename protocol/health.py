@@ -244,6 +244,13 @@ class TokenLosses:
     def back(self, robot: str) -> None:
         self._held.pop(robot, None)
 
+    def next_due(self) -> float | None:
+        """When the earliest loss still held ripens (wall seconds), or ``None``: a caller
+        that judged too early — a timer of an event loop whose clock is not this one, as
+        uvloop's millisecond timers are not ``time.monotonic`` — looks again then."""
+        live = [t for t in self._held.values() if t > self._ignore_until]
+        return min(live) + self.hold if live else None
+
     def due(self, wall: float) -> tuple[list[tuple[str, float]], list[str]]:
         """(losses that count now, each with the wall time it was seen; a burst taken for
         our own link), robots by name."""

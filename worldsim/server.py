@@ -225,7 +225,12 @@ class SteppedWorld:
         asyncio.get_running_loop().call_later(self.delete_hold, self._judge_losses)
 
     def _judge_losses(self) -> None:
-        counted, burst = self._losses.due(time.monotonic())
+        now = time.monotonic()
+        counted, burst = self._losses.due(now)
+        later = self._losses.next_due()
+        if later is not None:  # the timer fired before a loss ripened: judge it then
+            asyncio.get_running_loop().call_later(max(later - now, 0.0) + 0.001,
+                                                  self._judge_losses)  # fmt: skip
         if burst:
             log.warning("%d tokens vanished at once (%s): our own link dropped; keeping them",
                         len(burst), ", ".join(burst))  # fmt: skip

@@ -151,3 +151,28 @@ def test_token_losses_count_after_the_hold_and_a_burst_is_our_own_link() -> None
     losses.lost("d7", 3.000)
     losses.back("d7")  # its token came back within the hold
     assert losses.due(3.020) == ([], [])
+
+
+def test_token_losses_say_when_a_loss_still_held_ripens() -> None:
+    """A judge that came too early (an event loop whose timers run on their own clock, as
+    uvloop's millisecond ones do) learns when to look again, and then counts the loss; with
+    nothing held, or only a burst's stragglers, there is nothing to wait for."""
+    from protocol.health import TokenLosses
+
+    losses = TokenLosses(population=8, hold=0.015)
+    assert losses.next_due() is None
+    losses.lost("d1", 1.000)
+    losses.lost("d2", 1.004)
+    assert losses.due(1.0149) == ([], [])  # 0.1 ms early: nothing counts yet …
+    assert losses.next_due() == pytest.approx(1.015)  # … but it is known when it will
+    # (at exactly 1.015 the float difference is a hair short of the hold: the world's
+    # timer looks 1 ms after next_due)
+    assert losses.due(1.016) == ([("d1", 1.000)], [])
+    assert losses.next_due() == pytest.approx(1.019)
+    assert losses.due(1.020) == ([("d2", 1.004)], [])
+    assert losses.next_due() is None
+    for i, r in enumerate(("d3", "d4", "d5", "d6")):
+        losses.lost(r, 2.000 + i * 0.001)
+    assert losses.due(2.020) == ([], ["d3", "d4", "d5", "d6"])
+    losses.lost("d7", 2.010)  # a straggler of that burst: ignored, not waited for
+    assert losses.next_due() is None
