@@ -12,7 +12,6 @@ round trip).
 from __future__ import annotations
 
 import argparse
-import asyncio
 import importlib
 import logging
 import random
@@ -22,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from agents.coordination.team import TeamConfig, TeamConfigError, load_team
+from deploy import evloop
 from deploy.argtypes import CliError, add_timing, cfg_pair, positive, share
 from protocol.runtime.history import History
 from protocol.runtime.session import AgentConfig, Role, serve
@@ -214,7 +214,7 @@ def run_agent(options: AgentOptions) -> int:
 
     failed: list[BaseException] = []
     try:
-        asyncio.run(serve(config, role))
+        evloop.run(serve(config, role))
     except* HandoverTimeout as group:
         failed.extend(group.exceptions)
     if failed:

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from deploy import evloop
 from deploy.history import check_run
 from deploy.launcher import DeployError, Deployment, DeployOptions
 from deploy.netns import Hosts, NetnsError, unavailable
@@ -604,6 +605,6 @@ def render_map(out: Path, world: World, results: dict[str, Any]) -> None:
 
 def run_sync(opts: RunOptions) -> dict[str, Any]:
     try:
-        return asyncio.run(run_scenario(opts))
+        return evloop.run(run_scenario(opts))
     except* DeployError as group:
         raise RunError(str(group.exceptions[0])) from None
