@@ -322,13 +322,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _run_watched(opts: RunOptions) -> dict[str, Any]:
-    import asyncio
-
+    from deploy import evloop
     from deploy.cmd_watch import console_for, run_watched
     from deploy.launcher import DeployError
 
     try:
-        return asyncio.run(run_watched(opts, console_for()))
+        return evloop.run(run_watched(opts, console_for()))
     except* DeployError as group:
         raise RunError(str(group.exceptions[0])) from None
 

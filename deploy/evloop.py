@@ -4,8 +4,9 @@ A run is one asyncio loop per process handling thousands of small callbacks per 
 (Zenoh's deliveries handed over with ``call_soon_threadsafe``, timers, the superstep
 protocol's tasks); uvloop runs the same coroutines with less overhead per callback.
 Measured on a Table 1 run (c06, tasks hosting, one run per core, eight pairs): 4.95 s
-against 5.09 s of run wall, the same results.  Only the agents' processes and ``fcoord run``
-use it; one-shot commands (status, keys…) keep ``asyncio.run``.
+against 5.09 s of run wall, the same results.  The agents' processes and every run of a
+scenario (``fcoord run``, ``fcoord demo`` with or without ``--watch``, and the experiments
+and benches built on them) use it; one-shot commands (status, keys…) keep ``asyncio.run``.
 """
 
 from __future__ import annotations
