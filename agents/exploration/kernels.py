@@ -254,6 +254,21 @@ def grid_search(
     return path, expanded, diag
 
 
+@_jit(inline="always")
+def _add_evidence(logodds: npt.NDArray[np.int16], observed: npt.NDArray[np.bool_],
+                  states: npt.NDArray[np.int8], c: int, d: int, clamp: int) -> None:
+    """Cell ``c`` gets log-odds change ``d`` (clamped to ``±clamp``), is marked observed and
+    its state set: 100 occupied where the log-odds are positive, else 0 free."""
+    v = int(logodds[c]) + d  # (a machine integer in numba: no int16 wrap before the clamp)
+    if v > clamp:
+        v = clamp
+    elif v < -clamp:
+        v = -clamp
+    logodds[c] = v
+    observed[c] = True
+    states[c] = 100 if v > 0 else 0
+
+
 @_jit(
     numba.types.int64(
         _i16, _b1, _i8, _i32, _b1, _u8, _i64, _i64, numba.types.int64, numba.types.int64,
@@ -291,14 +306,7 @@ def apply_scan(
             continue
         scratch[c] = 1
         n += 1
-        v = logodds[c] + d
-        if v > clamp:
-            v = clamp
-        elif v < -clamp:
-            v = -clamp
-        logodds[c] = v
-        observed[c] = True
-        states[c] = 100 if v > 0 else 0
+        _add_evidence(logodds, observed, states, c, d, clamp)
         pending[c] += d
         pending_mask[c] = True
     for k in range(hit.size):
@@ -325,20 +333,11 @@ def merge_cells(
     deltas: npt.NDArray[np.int32],
     clamp: int,
 ) -> None:
-    """A patch into an occupancy map's flat arrays: each cell (distinct) gets its delta
-    (log-odds clamped to ``±clamp``), is marked observed and its state set (100 occupied
-    where the log-odds are positive, else 0 free) — :meth:`OccupancyMap.merge
+    """A patch into an occupancy map's flat arrays: each cell (distinct) gets its delta as
+    a scan's cells do (:func:`_add_evidence`) — :meth:`OccupancyMap.merge
     <agents.exploration.occupancy.OccupancyMap.merge>`'s work, in one pass."""
     for k in range(cells.size):
-        c = cells[k]
-        v = np.int32(logodds[c]) + deltas[k]
-        if v > clamp:
-            v = clamp
-        elif v < -clamp:
-            v = -clamp
-        logodds[c] = v
-        observed[c] = True
-        states[c] = 100 if v > 0 else 0
+        _add_evidence(logodds, observed, states, cells[k], deltas[k], clamp)
 
 
 @_jit(numba.types.int64(_b1, _b1, _b1, numba.types.int64, numba.types.int64,
