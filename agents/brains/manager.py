@@ -380,9 +380,7 @@ class ManagerBrain:
         if self.otes_window is None:
             return self.monitor.assess(self.state, a.assignment, pulse_lost=failed)
         self._recent = [*self._recent, reports][-self.otes_window:]
-        window = self.monitor.start()
-        for batch in self._recent:
-            window = self.monitor.record_interval(window, batch)
+        window = self.monitor.window(self._recent)
         recent = self.monitor.assess(window, a.assignment, pulse_lost=failed)
         for t, r, v, ok in zip(recent.history_tasks, recent.history_robots,
                                recent.history_otes_ind.tolist(),

@@ -415,6 +415,69 @@ class Monitor:
         """Close one monitoring interval: this interval's RA/RA′ (and RU/RU′) per reporting
         robot, added to ORA/ORA′ (eq 8–9).  Pairs without data this interval count as not
         reported (and add nothing).  Returns the new state (``interval`` + 1)."""
+        batches = self._batches(data)
+        # New pairs get rows at the end.
+        index = dict(state.index)
+        pair_task = list(state.pair_task.tolist())
+        pair_robot = list(state.pair_robot)
+        self._add_pairs(batches, index, pair_task, pair_robot)
+        p = len(pair_robot)
+        ra, ra_exp, ru, ru_exp, reported = self._fill(batches, index, p)
+        old = len(state.pair_robot)
+
+        def grow(x: FloatArray) -> FloatArray:
+            if old == p:
+                return x
+            out = np.zeros((p, x.shape[1]))
+            out[:old] = x
+            return out
+
+        intervals = np.zeros(p, np.int64)
+        intervals[:old] = state.intervals
+        intervals += reported
+        return MonitorState(
+            state.interval + 1, np.array(pair_task, np.intp).reshape(p), tuple(pair_robot),
+            index, reported, intervals, ra, ra_exp, grow(state.ora) + ra,
+            grow(state.ora_exp) + ra_exp, ru, ru_exp, grow(state.oru) + ru,
+            grow(state.oru_exp) + ru_exp,
+        )
+
+    def window(self, data: Sequence[Iterable[Report | TaskBatch]]) -> MonitorState:
+        """The state after recording each interval of ``data`` in turn from :meth:`start`
+        — the same arrays, bit for bit, as folding :meth:`record_interval` over them, made
+        in one pass.  An OTES window (the manager's, each ``T_m``) is its last few intervals
+        recorded afresh; the fold built every intermediate state (index, rows, sums) only
+        to drop it, three to four times the work (a fortieth of a Table 1 run)."""
+        per = [self._batches(d) for d in data]
+        index: dict[tuple[str, str], int] = {}
+        pair_task: list[int] = []
+        pair_robot: list[str] = []
+        for batches in per:
+            self._add_pairs(batches, index, pair_task, pair_robot)
+        p = len(pair_robot)
+        s, sl = self.weight.shape[1], self.load_weight.shape[1]
+        # Each sum starts from 0 and adds the intervals in order, element by element: the
+        # fold's ``grow(sum) + ra`` (a new pair's earlier intervals are its zero rows).
+        ora, ora_exp = np.zeros((p, s)), np.zeros((p, s))
+        oru, oru_exp = np.zeros((p, sl)), np.zeros((p, sl))
+        intervals = np.zeros(p, np.int64)
+        ra, ra_exp, ru, ru_exp = ora.copy(), ora.copy(), oru.copy(), oru.copy()
+        reported = np.zeros(p, bool)
+        for batches in per:
+            ra, ra_exp, ru, ru_exp, reported = self._fill(batches, index, p)
+            ora += ra
+            ora_exp += ra_exp
+            oru += ru
+            oru_exp += ru_exp
+            intervals += reported
+        return MonitorState(
+            len(per), np.array(pair_task, np.intp).reshape(p), tuple(pair_robot), index,
+            reported, intervals, ra, ra_exp, ora, ora_exp, ru, ru_exp, oru, oru_exp,
+        )
+
+    def _batches(self, data: Iterable[Report | TaskBatch]) -> list[TaskBatch]:
+        """One interval's data as batches, one per task, each robot in it once (else a
+        ValueError naming the task)."""
         items = list(data)
         batches = [b for b in items if isinstance(b, TaskBatch)]
         batches += self.batch(r for r in items if isinstance(r, Report))
@@ -427,10 +490,11 @@ class Monitor:
             if len(set(b.robots)) != len(b.robots):
                 raise ValueError(f"task {b.task!r}: a robot appears twice in one interval")
             seen.add(b.task)
-        # New pairs get rows at the end.
-        index = dict(state.index)
-        pair_task = list(state.pair_task.tolist())
-        pair_robot = list(state.pair_robot)
+        return batches
+
+    def _add_pairs(self, batches: Sequence[TaskBatch], index: dict[tuple[str, str], int],
+                   pair_task: list[int], pair_robot: list[str]) -> None:
+        """Rows at the end for the pairs of ``batches`` not in ``index`` yet."""
         t_index = {t: i for i, t in enumerate(self.tasks)}
         for b in batches:
             for r in b.robots:
@@ -438,7 +502,11 @@ class Monitor:
                     index[(b.task, r)] = len(pair_robot)
                     pair_task.append(t_index[b.task])
                     pair_robot.append(r)
-        p = len(pair_robot)
+
+    def _fill(
+        self, batches: Sequence[TaskBatch], index: Mapping[tuple[str, str], int], p: int
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+        """One interval's RA, RA′, RU, RU′ (``p`` rows, by ``index``) and who reported."""
         s, sl = self.weight.shape[1], self.load_weight.shape[1]
         ra, ra_exp = np.zeros((p, s)), np.zeros((p, s))
         ru, ru_exp = np.zeros((p, sl)), np.zeros((p, sl))
@@ -460,24 +528,7 @@ class Monitor:
                 ru_exp[rows, :wl] = _checked(b.expected_load, (n, wl),
                                              f"task {b.task!r} expected_load")
             reported[rows] = True
-        old = len(state.pair_robot)
-
-        def grow(x: FloatArray) -> FloatArray:
-            if old == p:
-                return x
-            out = np.zeros((p, x.shape[1]))
-            out[:old] = x
-            return out
-
-        intervals = np.zeros(p, np.int64)
-        intervals[:old] = state.intervals
-        intervals += reported
-        return MonitorState(
-            state.interval + 1, np.array(pair_task, np.intp).reshape(p), tuple(pair_robot),
-            index, reported, intervals, ra, ra_exp, grow(state.ora) + ra,
-            grow(state.ora_exp) + ra_exp, ru, ru_exp, grow(state.oru) + ru,
-            grow(state.oru_exp) + ru_exp,
-        )
+        return ra, ra_exp, ru, ru_exp, reported
 
     def assess(
         self,

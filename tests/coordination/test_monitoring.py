@@ -172,6 +172,55 @@ def test_array_batches_equal_reports() -> None:
     assert x3.pairs() == x1.pairs()
 
 
+def test_a_window_is_its_intervals_recorded_in_turn_bit_for_bit() -> None:
+    """Monitor.window (the manager's OTES window, in one pass) against folding
+    record_interval from start(): every array equal bit for bit, with its dtype and shape,
+    over random intervals where pairs join mid-window, leave, report as Reports, as checked
+    and unchecked batches, with and without load arrays, in values whose sums round."""
+    team = load_default_team()
+    m = Monitor.from_team(team)
+    rng = np.random.default_rng(7)
+    robots = [r.name for r in team.robots]
+    for trial in range(200):
+        intervals: list[list[Report | TaskBatch]] = []
+        for _ in range(int(rng.integers(0, 6))):
+            data: list[Report | TaskBatch] = []
+            for task in m.tasks:
+                who = tuple(sorted(str(r) for r in rng.choice(robots, int(rng.integers(0, 4)),
+                                                                   replace=False)))
+                if not who or rng.random() < 0.2:
+                    continue
+                w, wl = len(m.schemas[task].keys), len(m.load_schemas[task].keys)
+                def values(shape: tuple[int, int]) -> np.ndarray:
+                    x = rng.random(shape) * 10.0 ** rng.integers(-17, 17, shape)
+                    return np.where(rng.random(shape) < 0.3, 0.0, x)
+                load = values((len(who), wl)) if rng.random() < 0.7 else None
+                b = TaskBatch(task, who, values((len(who), w)), values((len(who), w)), load,
+                              values((len(who), wl)) if rng.random() < 0.7 else None,
+                              checked=bool(rng.random() < 0.5))
+                data.append(b)
+            intervals.append(data)
+        fold = m.start()
+        for data in intervals:
+            fold = m.record_interval(fold, data)
+        got = m.window(intervals)
+        assert got.interval == fold.interval == len(intervals)
+        assert got.pair_robot == fold.pair_robot and dict(got.index) == dict(fold.index)
+        for name in ("pair_task", "reported", "intervals", "ra", "ra_exp", "ora", "ora_exp",
+                     "ru", "ru_exp", "oru", "oru_exp"):
+            a, b = getattr(got, name), getattr(fold, name)
+            assert a.dtype == b.dtype and a.shape == b.shape, (trial, name)
+            assert a.tobytes() == b.tobytes(), (trial, name)
+    # Reports go through the same path as batches, and bad input raises as it does there.
+    reps = [rep("a", (6, 10), (2, 4), (0.2, 0.4)), rep("b", (4, 10), (4, 4), (0.4, 0.4))]
+    tm = Monitor.from_team(TEAM)
+    one = tm.window([reps, reps[:1]])
+    two = tm.record_interval(tm.record_interval(tm.start(), reps), reps[:1])
+    assert tm.assess(one, ASSIGN).pairs() == tm.assess(two, ASSIGN).pairs()
+    with pytest.raises(ValueError, match="unknown task"):
+        tm.window([reps, [Report("a", "dance", {}, {})]])
+
+
 def test_bad_reports_raise_value_errors_naming_the_input() -> None:
     m = Monitor.from_team(TEAM)
     with pytest.raises(ValueError, match=r"no sub-category sense\.smell"):
