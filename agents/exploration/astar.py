@@ -21,7 +21,8 @@ Unknown cells (the planners' policy)
 Speed
     The search is compiled (:func:`agents.exploration.kernels.grid_search`, numba).  The
     grid is stored once, padded with a one-cell blocked border (no bounds checks); cells are
-    flat indices; g-scores, parents and the closed set are flat arrays kept by the planner.
+    flat indices; g-scores, parents and the closed set are flat arrays each thread keeps
+    for every planner (:func:`_scratch`).
     The best child of an expansion skips the heap when its key beats the current one (a
     "heap bypass", exact: it is the cell the heap would pop next), and a search resets
     only the cells it touched.
@@ -32,6 +33,7 @@ The result is a :class:`GridPath` or an explicit :class:`NoPath`, never ``None``
 from __future__ import annotations
 
 import itertools
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -143,9 +145,7 @@ class GridPlanner:
     itself is the compiled :func:`agents.exploration.kernels.grid_search`.
     """
 
-    __slots__ = (
-        "_closed", "_free", "_g", "_goal", "_h", "_parent", "_pos", "_touched", "_w", "_wp",
-    )  # fmt: skip
+    __slots__ = ("_free", "_h", "_w", "_wp")
 
     def __init__(self, blocked: npt.ArrayLike) -> None:
         b = np.asarray(blocked, dtype=np.bool_)
@@ -157,17 +157,6 @@ class GridPlanner:
         padded = np.zeros((hp, wp), dtype=np.uint8)
         np.logical_not(b, out=padded[1:-1, 1:-1], casting="unsafe")
         self._free = padded.ravel()
-        # Scratch reused by every query; a search resets only the cells it wrote, so a
-        # short query on a big map costs what it explores, not the map's size.
-        n = hp * wp
-        self._g = np.full(n, np.inf)
-        # Parents are never reset: every cell on the path back from the cell found had its
-        # parent written by that search, and the chain ends at the start (parent -1).
-        self._parent = np.empty(n, dtype=np.int64)
-        self._closed = np.zeros(n, dtype=np.uint8)
-        self._touched = np.empty(n, dtype=np.int64)
-        self._pos = np.full(n, -1, dtype=np.int64)
-        self._goal = np.zeros(n, dtype=np.uint8)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -196,7 +185,7 @@ class GridPlanner:
             return NoPath(start, goal, "start cell is blocked")
         if not free[gi]:
             return NoPath(start, goal, "goal cell is blocked")
-        target = self._goal
+        target = _scratch(self._free.size)[5]
         target[gi] = 1
         try:
             path = self._search(s, target, goal, True)
@@ -277,9 +266,10 @@ class GridPlanner:
         """
         n_cells = self._free.size
         eps = 1.0 / (4.0 * n_cells * (self._h + self._w + 4))
+        g, parent, closed, touched, pos, _ = _scratch(n_cells)
         cells, expanded, diag = grid_search(
             self._free, self._wp, s, target, aim[0] + 1, aim[1] + 1, eps, a_star,
-            self._g, self._parent, self._closed, self._touched, self._pos,
+            g, parent, closed, touched, pos,
         )  # fmt: skip
         if cells.size == 0:
             return int(expanded)
@@ -290,6 +280,33 @@ class GridPlanner:
         length = (len(rows) - 1 - diag) + diag * SQRT2
         return GridPath(cells=tuple(zip(rows, cols, strict=True)), length=length,
                         expanded=int(expanded))  # fmt: skip
+
+
+_pool = threading.local()
+
+
+def _scratch(n: int) -> tuple[
+    npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.uint8],
+    npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.uint8],
+]:  # fmt: skip
+    """The search's scratch for a padded grid of ``n`` cells: ``g`` (all inf), ``parent``,
+    ``closed`` (all 0), ``touched``, ``pos`` (all -1) and a goal mask (all 0), as the first
+    ``n`` cells of arrays this thread keeps (grown when a bigger grid asks).
+
+    A search leaves them as it found them (it resets only the cells it wrote; ``parent``
+    and ``touched`` need no values), so planners share them: an explorer makes a new
+    planner for each coverage window and travel plan, and filling a fresh ``g`` and
+    ``pos`` for each was 1 % of a Table 1 run.  Per thread, because robots step in the
+    event loop's worker threads and ``plan`` writes its goal cell from Python, between
+    the kernel's calls; within one thread searches never overlap (the kernel holds the GIL).
+    """
+    arrays = getattr(_pool, "arrays", None)
+    if arrays is None or arrays[0].size < n:
+        arrays = (np.full(n, np.inf), np.empty(n, np.int64), np.zeros(n, np.uint8),
+                  np.empty(n, np.int64), np.full(n, -1, np.int64), np.zeros(n, np.uint8))
+        _pool.arrays = arrays
+    return (arrays[0][:n], arrays[1][:n], arrays[2][:n], arrays[3][:n], arrays[4][:n],
+            arrays[5][:n])
 
 
 def astar(blocked: npt.ArrayLike, start: Cell, goal: Cell) -> PathResult:

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import sys
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from agents.exploration.astar import (
     GridPath,
     GridPlanner,
     NoPath,
+    _scratch,
     astar,
     first_blocked_step,
     path_length,
@@ -178,3 +182,71 @@ def test_a_reused_planner_answers_like_a_fresh_one() -> None:
             assert type(near) is type(near_want)
             if isinstance(near, GridPath) and isinstance(near_want, GridPath):
                 assert near.cells == near_want.cells
+
+
+def _answers(cases: list[tuple[np.ndarray, tuple[int, int], tuple[int, int], np.ndarray]],
+             check_clean: bool = False) -> list[tuple[object, ...]]:
+    """Each case's plan, nearest and plan_to_region answers from a planner made for it;
+    with ``check_clean``, asserts after each query that this thread's scratch is back to
+    all-inf g, all-0 closed and goal, all -1 pos (what the next planner relies on)."""
+    out: list[tuple[object, ...]] = []
+    for blocked, a, b, targets in cases:
+        planner = GridPlanner(blocked)
+        for res in (planner.plan(a, b), planner.nearest(a, targets),
+                    planner.plan_to_region(a, (b[0] - 2, b[1] - 2, b[0] + 3, b[1] + 3), b)):
+            out.append((type(res).__name__, res.cells if isinstance(res, GridPath) else
+                        res.reason if isinstance(res, NoPath) else None))
+            if check_clean:
+                g, _, closed, _, pos, goal = _scratch(planner._free.size)
+                assert np.isinf(g).all() and not closed.any() and not goal.any()
+                assert (pos == -1).all()
+    return out
+
+
+def _mixed_cases(seed: int, n: int) -> list[tuple[np.ndarray, tuple[int, int], tuple[int, int],
+                                                  np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    cases = []
+    for _ in range(n):
+        shape = (int(rng.integers(3, 60)), int(rng.integers(3, 60)))
+        blocked = rng.random(shape) < rng.uniform(0.0, 0.45)
+        free = np.argwhere(~blocked)
+        if len(free) == 0:
+            continue
+        a, b = (tuple(int(v) for v in free[k]) for k in rng.choice(len(free), 2))
+        cases.append((blocked, a, b, rng.random(shape) < 0.02))
+    return cases
+
+
+def test_planners_of_every_size_share_one_scratch_per_thread_and_leave_it_clean() -> None:
+    """Planners of many sizes, one after another in one thread, use the first cells of one
+    set of scratch arrays (grown on demand): each query leaves them as it found them, and
+    the answers are those of a thread that starts with no scratch at all."""
+    cases = _mixed_cases(11, 120)
+    got = _answers(cases, check_clean=True)
+    with ThreadPoolExecutor(1) as fresh:  # a new thread: a scratch of its own, made anew
+        want = fresh.submit(_answers, cases).result()
+    assert got == want
+    assert sum(kind == "GridPath" for kind, _ in got) > 100  # found paths, not only NoPath
+
+
+def test_threads_planning_at_once_do_not_disturb_each_other() -> None:
+    """Robots step in worker threads: planners searching in several threads at once (plan
+    writes its goal cell between the kernel's calls) give each thread's answers alone."""
+    cases = [_mixed_cases(20 + k, 60) for k in range(4)]
+    alone = [_answers(c) for c in cases]
+    start = threading.Barrier(4)
+
+    def run(c: list[tuple[np.ndarray, tuple[int, int], tuple[int, int], np.ndarray]]
+            ) -> list[tuple[object, ...]]:
+        start.wait()
+        return _answers(c)
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # threads switch between almost any two bytecodes
+    try:
+        with ThreadPoolExecutor(4) as pool:
+            together = list(pool.map(run, cases))
+    finally:
+        sys.setswitchinterval(interval)
+    assert together == alone
