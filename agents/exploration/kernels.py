@@ -408,6 +408,91 @@ def flood4(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.bool_], rows: 
     return out
 
 
+@_jit(_b1(_i8, numba.types.int64, numba.types.int64, _i64, _i64))
+def reachable_unknown_cells(
+    states: npt.NDArray[np.int8], rows: int, cols: int, seed_r: I64Array, seed_c: I64Array
+) -> npt.NDArray[np.bool_]:
+    """The unknown cells (state -1) of a ``rows`` × ``cols`` grid of cell states (flat, C
+    order; 0 free, 100 occupied) 4-connected through unknown cells to one next to a free
+    cell or to a seed ``(seed_r[k], seed_c[k])`` on the grid that is not occupied; every
+    unknown cell if there is no free cell and no such seed
+    (:func:`agents.exploration.occupancy.reachable_unknown` says why this is the set).
+
+    One pass finds the unknown cells beside free ones; a scanline fill goes on from them:
+    it marks a cell's whole row run of unknown cells at once and looks for new runs only
+    in the rows above and below it.  The cells are those of the breadth-first fill
+    (:func:`flood4`) from the masks this replaced (free and unknown, shifted four ways):
+    on the 279 fills of a Table 1 run (c06) 137 ms instead of 174."""
+    n = rows * cols
+    out = np.zeros(n, np.bool_)
+    # Starts: at most one per cell plus the seeds; each run filled pushes at most one
+    # start per run of the rows beside it, and a cell is beside two rows: 2n more.
+    stack = np.empty(3 * n + seed_r.size + 1, np.int64)
+    top = 0
+    known = False
+    for r in range(rows):
+        base = r * cols
+        for c in range(cols):
+            i = base + c
+            if states[i] != -1:
+                if states[i] == 0:
+                    known = True
+                continue
+            if ((r > 0 and states[i - cols] == 0) or (r < rows - 1 and states[i + cols] == 0)
+                    or (c > 0 and states[i - 1] == 0) or (c < cols - 1 and states[i + 1] == 0)):
+                stack[top] = i
+                top += 1
+    for k in range(seed_r.size):
+        r = seed_r[k]
+        c = seed_c[k]
+        if 0 <= r < rows and 0 <= c < cols:
+            i = r * cols + c
+            if states[i] != 100:
+                known = True
+                if states[i] == -1:
+                    stack[top] = i
+                    top += 1
+    if not known:
+        for i in range(n):
+            out[i] = states[i] == -1
+        return out
+    while top > 0:
+        top -= 1
+        i = stack[top]
+        if out[i]:
+            continue
+        r = i // cols
+        base = r * cols
+        lo = i - base
+        while lo > 0 and states[base + lo - 1] == -1 and not out[base + lo - 1]:
+            lo -= 1
+        hi = i - base
+        while hi < cols - 1 and states[base + hi + 1] == -1 and not out[base + hi + 1]:
+            hi += 1
+        for x in range(lo, hi + 1):
+            out[base + x] = True
+        for side in range(2):
+            if side == 0:
+                if r == 0:
+                    continue
+                nb = base - cols
+            else:
+                if r == rows - 1:
+                    continue
+                nb = base + cols
+            in_run = False
+            for x in range(lo, hi + 1):
+                j = nb + x
+                if states[j] == -1 and not out[j]:
+                    if not in_run:
+                        stack[top] = j
+                        top += 1
+                        in_run = True
+                else:
+                    in_run = False
+    return out
+
+
 @_jit(_b1(_b1, numba.types.int64, numba.types.int64, _i64, _i64, numba.types.boolean))
 def dilate(occupied: npt.NDArray[np.bool_], rows: int, cols: int, dr: I64Array, dc: I64Array,
            edge: bool) -> npt.NDArray[np.bool_]:  # fmt: skip

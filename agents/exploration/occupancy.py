@@ -40,7 +40,13 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.exploration.grid import Cell
-from agents.exploration.kernels import apply_scan, fill4, flood4, merge_cells
+from agents.exploration.kernels import (
+    apply_scan,
+    fill4,
+    flood4,
+    merge_cells,
+    reachable_unknown_cells,
+)
 
 
 class CellState(IntEnum):
@@ -335,28 +341,23 @@ def reachable_unknown(states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()) -> np
     unknown cell counts (nothing can be ruled out yet).
     """
     s = np.asarray(states)
-    unknown: npt.NDArray[np.bool_] = np.asarray(s == CellState.UNKNOWN, dtype=np.bool_)
-    free: npt.NDArray[np.bool_] = np.asarray(s == CellState.FREE, dtype=np.bool_)
+    if s.ndim != 2:
+        raise ValueError(f"states must be a 2-D grid, got shape {s.shape}")
+    if s.dtype != np.int8:
+        # Another integer dtype holding -1 / 0 / 100 compares as the int8 values do.
+        s = np.where(s == CellState.UNKNOWN, -1, np.where(s == CellState.FREE, 0, 100))
     # The fill runs through unknown cells only, from those next to a free cell and the
     # unknown seeds: the same cells as a fill through every non-occupied cell from the
     # free ones and the seeds (a path from an unknown cell to a free one or a seed first
     # leaves the unknown cells onto a free one, or reaches an unknown seed), but it visits
     # the unknown cells left, not the whole explored map (the planner's fill was a
-    # twentieth of a Table 1 run's CPU).
-    start = np.zeros_like(unknown)
-    start[1:] |= free[:-1]
-    start[:-1] |= free[1:]
-    start[:, 1:] |= free[:, :-1]
-    start[:, :-1] |= free[:, 1:]
-    start &= unknown
-    known_start = bool(free.any())
-    for r, c in seeds:
-        if 0 <= r < s.shape[0] and 0 <= c < s.shape[1] and s[r, c] != CellState.OCCUPIED:
-            known_start = True
-            start[r, c] |= unknown[r, c]
-    if not known_start:
-        return unknown.copy()
-    return connected_to(unknown, start)
+    # twentieth of a Table 1 run's CPU).  One compiled pass (:func:`~agents.exploration.
+    # kernels.reachable_unknown_cells`) finds those starts and fills from them.
+    rows, cols = s.shape
+    seed_r = np.fromiter((int(r) for r, _ in seeds), np.int64, len(seeds))
+    seed_c = np.fromiter((int(c) for _, c in seeds), np.int64, len(seeds))
+    flat = np.ascontiguousarray(s, dtype=np.int8).reshape(-1)
+    return reachable_unknown_cells(flat, rows, cols, seed_r, seed_c).reshape(rows, cols)
 
 
 def reaches_more_than(
