@@ -231,13 +231,17 @@ def success(
     sub-categories with ra′ > 0, and :data:`NEUTRAL` where none is judged.  Also RLS (with RU,
     RU′) and, with ORA/ORA′, OTES_ind.
     """
+    # The ufuncs themselves (np.clip's and .sum's Python wrappers were a third of the
+    # cost on a manager's few rows); clip(x, 0, 1) is min(max(x, 0), 1), value for value.
     mask = expected > 0
     ratio = np.divide(actual, expected, out=np.zeros(actual.shape), where=mask)
-    np.clip(ratio, 0.0, 1.0, out=ratio)
+    np.maximum(ratio, 0.0, out=ratio)
+    np.minimum(ratio, 1.0, out=ratio)
     wm = weight * mask
-    den = wm.sum(axis=1)
-    num = (ratio * wm).sum(axis=1)
-    total = weight.sum(axis=-1)
+    den = np.add.reduce(wm, axis=1)
+    ratio *= wm
+    num = np.add.reduce(ratio, axis=1)
+    total = np.add.reduce(weight, axis=-1)
     judged = den > 0
     value = np.full(den.shape, NEUTRAL)
     np.divide(total * num, den, out=value, where=judged)
@@ -559,10 +563,21 @@ class Monitor:
                                                                       strict=True)), np.intp, m)
         g = np.fromiter((t_index[t] for t in m_tasks), np.intp, m)
 
-        def gather(x: FloatArray) -> FloatArray:
-            return np.vstack([x, np.zeros((1, x.shape[1]))])[rows]
+        missing = rows == p
+        some_missing = bool(missing.any())
+        safe = np.minimum(rows, p - 1) if p else rows
 
-        rep = np.append(state.reported, False)[rows]
+        def gather(x: FloatArray) -> FloatArray:
+            if not p:
+                return np.zeros((m, x.shape[1]))
+            out = x[safe]
+            if some_missing:
+                out[missing] = 0.0
+            return out
+
+        rep = state.reported[safe] if p else np.zeros(m, bool)
+        if some_missing and p:
+            rep[missing] = False
         ra, ra_exp = gather(state.ra), gather(state.ra_exp)
         ora, ora_exp = gather(state.ora), gather(state.ora_exp)
         w = self.weight[g]
