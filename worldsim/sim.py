@@ -701,10 +701,12 @@ class Sim:
                 rows = kq + 1
                 if ib.size == n:  # every body scans (the usual case): no column gather
                     sx, sy, sth = px[rows].ravel(), py[rows].ravel(), pth[rows].ravel()
-                else:
-                    sx, sy = px[rows][:, ib].ravel(), py[rows][:, ib].ravel()
-                    sth = pth[rows][:, ib].ravel()
-                shots.append((np.repeat(grid[kq], ib.size), np.tile(ib, kq.size), sx, sy, sth))
+                else:  # one gather of rows × scanning columns (not rows, then columns)
+                    at = (rows[:, None], ib)
+                    sx, sy, sth = px[at].ravel(), py[at].ravel(), pth[at].ravel()
+                body = np.empty((kq.size, ib.size), np.intp)  # np.tile(ib, kq.size), as
+                body[:] = ib  # one copy without its Python wrapper's cost
+                shots.append((np.repeat(grid[kq], ib.size), body.reshape(-1), sx, sy, sth))
         self.now = t_reached
         for i in blocked:
             b = bodies[i]
