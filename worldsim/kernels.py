@@ -11,7 +11,8 @@
   :func:`collect_listed` does the same from cells already listed;
 * :func:`may_meet` bounds whether bodies can touch during a physics chunk, and
   :func:`time_grid` lays out a chunk's time grid;
-* :func:`segments_exact_clear` is the exact clearance test of short segments.
+* :func:`segments_exact_clear` is the exact clearance test of short segments;
+* :func:`lay_out_rays` lays out the rays of scans by bodies with different ray layouts.
 
 The compile cache is placed as :mod:`agents.exploration.kernels` places it (the two
 packages never import each other): ``NUMBA_CACHE_DIR``, unless the environment names one,
@@ -483,6 +484,42 @@ def segments_exact_clear(grid: BoolArray, pad: int, rows: int, cols: int, k: int
             if not out[s]:
                 break
     return out
+
+
+_LAID_OUT = _t.Tuple((_i1, _i1, _f1, _f1))  # type: ignore[no-untyped-call]
+
+
+@_jit(_LAID_OUT(_f1, _i1, _i1, _f2, _f1))
+def lay_out_rays(theta: npt.NDArray[np.float64], body: IntArray, per_body: IntArray,
+                 offsets: npt.NDArray[np.float64], range_of_body: npt.NDArray[np.float64],
+                 ) -> tuple[IntArray, IntArray, npt.NDArray[np.float64],
+                            npt.NDArray[np.float64]]:  # fmt: skip
+    """The rays of scans whose bodies have different ray layouts: scan ``k`` (heading
+    ``theta[k]``, body ``body[k]``) has ``per_body[body[k]]`` rays, ray ``j`` at heading
+    ``theta[k] + offsets[body[k], j]``.  Returns ``(ray_start, body_of_ray, laid_out,
+    range_of_ray)``: scan ``k``'s rays are ``ray_start[k]:ray_start[k + 1]``, each with its
+    body, heading and the body's sensor range — the values the numpy layout (a cumulative
+    sum, repeats and a gathered table added to repeated headings) gave, one addition per
+    ray, without its eight whole-batch temporaries."""
+    n = theta.size
+    ray_start = np.empty(n + 1, np.intp)
+    ray_start[0] = 0
+    for k in range(n):
+        ray_start[k + 1] = ray_start[k] + per_body[body[k]]
+    total = ray_start[n]
+    body_of_ray = np.empty(total, np.intp)
+    laid_out = np.empty(total, np.float64)
+    range_of_ray = np.empty(total, np.float64)
+    for k in range(n):
+        b = body[k]
+        t = theta[k]
+        r = range_of_body[b]
+        at = ray_start[k]
+        for j in range(per_body[b]):
+            body_of_ray[at + j] = b
+            laid_out[at + j] = t + offsets[b, j]
+            range_of_ray[at + j] = r
+    return ray_start, body_of_ray, laid_out, range_of_ray
 
 
 def warm() -> None:

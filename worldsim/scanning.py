@@ -33,7 +33,7 @@ from typing import Protocol
 
 import numpy as np
 
-from worldsim.kernels import collect_listed, collect_rays
+from worldsim.kernels import collect_listed, collect_rays, lay_out_rays
 from worldsim.raycast import RayCaster
 from worldsim.robots import (
     BoolArray,
@@ -224,20 +224,16 @@ class Scanner(ABC):
             ray_start = np.arange(n_shots + 1, dtype=np.intp) * n
             body_of_ray = None
             laid_out = None
+            mr_ray: FloatArray | float = mr[0]
         else:
             per_body = np.array([o.size for o in offs], dtype=np.intp)
-            counts = per_body[bidx]
-            ray_start = np.zeros(n_shots + 1, dtype=np.intp)
-            np.cumsum(counts, out=ray_start[1:])
-            scan_of_ray = np.repeat(np.arange(n_shots), counts)
             off_tab = np.zeros((len(bodies), max(int(per_body.max(initial=0)), 1)))
             for i, o in enumerate(offs):
                 off_tab[i, : o.size] = o
-            j = np.arange(scan_of_ray.size) - ray_start[scan_of_ray]
-            body_of_ray = bidx[scan_of_ray]
-            laid_out = shots.theta[scan_of_ray] + off_tab[body_of_ray, j]
+            ray_start, body_of_ray, laid_out, mr_ray = lay_out_rays(
+                np.ascontiguousarray(shots.theta, dtype=np.float64),
+                np.ascontiguousarray(bidx, dtype=np.intp), per_body, off_tab, mr_body)
         per_scan = np.diff(ray_start)
-        mr_ray = np.repeat(mr, per_scan) if body_of_ray is not None else mr[0]
         return _Rays(shots, first, uniform, mr_body, failed_body, mr, ray_start, per_scan,
                      body_of_ray, mr_ray, laid_out)  # fmt: skip
 

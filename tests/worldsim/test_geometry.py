@@ -1,5 +1,6 @@
-"""Exact clearance of discs swept along segments (worldsim.geometry.Clearance): the
-compiled test against the numpy expression it replaced, and by hand."""
+"""Exact clearance of discs swept along segments (worldsim.geometry.Clearance) and the
+scanner's ray layout for mixed bodies: the compiled kernels against the numpy they replaced;
+clearance by hand too."""
 
 from __future__ import annotations
 
@@ -87,3 +88,40 @@ def test_clearance_by_hand() -> None:
         == [False]  # fmt: skip
     assert not c.point_clear(0.05, 0.3, 0.1)
     assert c.point_clear(0.3, 0.3, 0.1)
+
+
+def _numpy_lay_out(theta: np.ndarray, body: np.ndarray, per_body: np.ndarray,
+                   offsets: np.ndarray, range_of_body: np.ndarray
+                   ) -> tuple[np.ndarray, ...]:  # fmt: skip
+    """The scanner's ray layout for mixed bodies as it was before it was compiled."""
+    counts = per_body[body]
+    ray_start = np.zeros(theta.size + 1, dtype=np.intp)
+    np.cumsum(counts, out=ray_start[1:])
+    scan_of_ray = np.repeat(np.arange(theta.size), counts)
+    j = np.arange(scan_of_ray.size) - ray_start[scan_of_ray]
+    body_of_ray = body[scan_of_ray]
+    laid_out = theta[scan_of_ray] + offsets[body_of_ray, j]
+    return ray_start, body_of_ray, laid_out, np.repeat(range_of_body[body], counts)
+
+
+def test_mixed_ray_layout_is_the_numpy_layout_bit_for_bit() -> None:
+    """worldsim.kernels.lay_out_rays against the numpy layout it replaced: random batches of
+    scans by bodies with different ray counts (some none: a failed sensor), headings and
+    offsets of every magnitude — every array equal, bit for bit, with its dtype."""
+    from worldsim.kernels import lay_out_rays
+
+    rng = np.random.default_rng(17)
+    for _ in range(500):
+        n_bodies = int(rng.integers(1, 6))
+        per_body = rng.integers(0, 40, n_bodies).astype(np.intp)
+        offsets = np.zeros((n_bodies, max(int(per_body.max()), 1)))
+        for b in range(n_bodies):
+            offsets[b, : per_body[b]] = rng.uniform(-math.pi, math.pi, per_body[b])
+        n = int(rng.integers(0, 30))
+        theta = rng.uniform(-1e3, 1e3, n) * 10.0 ** rng.integers(-8, 1, n)
+        body = rng.integers(0, n_bodies, n).astype(np.intp)
+        ranges = rng.uniform(0.5, 8.0, n_bodies)
+        got = lay_out_rays(theta, body, per_body, offsets, ranges)
+        want = _numpy_lay_out(theta, body, per_body, offsets, ranges)
+        for g, w in zip(got, want, strict=True):
+            assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes()
