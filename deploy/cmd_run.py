@@ -54,8 +54,8 @@ def register(sub: Any, bench_sub: Any) -> None:
     )
     p.add_argument("--out", type=Path,
                    help="output directory (default: a new temporary one); a previous run's "
-                        "history/ and acked/ there are removed first, its other files "
-                        "overwritten")
+                        "history/, acked/ and events.jsonl there are removed first, its "
+                        "other files overwritten")
     p.add_argument("--timeout", type=float, help="override the scenario's timeout (sim seconds)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument(

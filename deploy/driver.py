@@ -28,7 +28,6 @@ import asyncio
 import contextlib
 import json
 import math
-import shutil
 import signal
 import sys
 import time
@@ -224,30 +223,10 @@ class _Driver:
         return True
 
 
-#: What a run writes into its directory by robot, kept from nothing before it: robots
-#: append to their history (a robot restarted mid-run goes on in its own file), so a run
-#: into a reused ``--out`` would have been checked against the earlier run's history too
-#: (acknowledged cells that run's map never had counted as lost) and left its robots'
-#: acknowledged cells beside this one's.
-RUN_OWN_DIRS = ("history", "acked")
-
-
-def fresh_run_dir(out: Path) -> None:
-    """Make ``out`` ready for a run: created if missing; the previous run's per-robot
-    :data:`RUN_OWN_DIRS` removed (everything else a run writes it overwrites)."""
-    out.mkdir(parents=True, exist_ok=True)
-    for name in RUN_OWN_DIRS:
-        stale = out / name
-        if stale.is_dir() and not stale.is_symlink():
-            shutil.rmtree(stale)
-        elif stale.exists() or stale.is_symlink():
-            stale.unlink()
-
-
 async def run_scenario(opts: RunOptions) -> dict[str, Any]:
     t_setup = time.monotonic()
     out = opts.out
-    fresh_run_dir(out)
+    out.mkdir(parents=True, exist_ok=True)
     sc = opts.scenario
     try:
         team_path, team = resolve_team(sc, opts.base_dir, out)

@@ -146,6 +146,25 @@ class Child:
         return 1 if self.task.exception() is not None else 0
 
 
+#: What a deployment writes into its run directory by robot, kept from nothing before it:
+#: robots append to their history (a robot restarted mid-run goes on in its own file) and
+#: the manager to the event log, so a run into a reused directory was checked against the
+#: earlier run's history too (cells only that run acknowledged counted as lost) and kept
+#: its robots' acknowledged cells beside this one's.
+RUN_OWN = ("history", "acked", "events.jsonl")
+
+
+def fresh_run_dir(run: Path) -> None:
+    """Make ``run`` ready for a deployment: the previous run's :data:`RUN_OWN` removed
+    (everything else a run writes it overwrites)."""
+    for name in RUN_OWN:
+        stale = run / name
+        if stale.is_dir() and not stale.is_symlink():
+            shutil.rmtree(stale)
+        else:
+            stale.unlink(missing_ok=True)
+
+
 @dataclass(slots=True)
 class Deployment:
     """A running local deployment.  Use ``async with Deployment(options) as d: …``."""
@@ -223,8 +242,8 @@ class Deployment:
         team_file = run / "team.toml"
         if Path(src).resolve() != team_file.resolve():  # noqa: ASYNC240
             shutil.copyfile(src, team_file)
+        fresh_run_dir(run)
         events = run / "events.jsonl"
-        events.unlink(missing_ok=True)
         port = opts.port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         if opts.secure and opts.hosts is None:

@@ -71,11 +71,11 @@ def test_two_managers_in_one_epoch_is_split_brain(tmp_path: Path) -> None:
 
 
 def test_a_run_into_a_reused_directory_starts_with_no_history(tmp_path: Path) -> None:
-    """Robots append to their history files, so the driver clears the previous run's
-    history/ and acked/ before a run (a rerun into one --out was checked against both
-    runs' acknowledgements: cells only the first run's map had counted as lost); what
-    else is in the directory stays."""
-    from deploy.driver import fresh_run_dir
+    """Robots append to their history files, so a deployment clears the previous run's
+    history/, acked/ and events.jsonl first (a rerun into one --out was checked against
+    both runs' acknowledgements: cells only the first run's map had counted as lost);
+    what else is in the directory stays."""
+    from deploy.launcher import fresh_run_dir
 
     out = tmp_path / "run"
     old = History(out / "history" / "d1.jsonl")
@@ -84,12 +84,12 @@ def test_a_run_into_a_reused_directory_starts_with_no_history(tmp_path: Path) ->
     (out / "acked").mkdir()
     np.save(out / "acked" / "d9.npy", np.arange(3))
     (out / "input.toml").write_text("kept", encoding="utf-8")
+    (out / "events.jsonl").write_text("{}\n", encoding="utf-8")
     fresh_run_dir(out)
-    assert not (out / "history").exists() and not (out / "acked").exists()
+    assert not any((out / n).exists() for n in ("history", "acked", "events.jsonl"))
     assert (out / "input.toml").read_text(encoding="utf-8") == "kept"
     new = History(out / "history" / "d1.jsonl")
     new.record("acked", cells=[7])
     new.close()
     assert [r.get("cells") for r in read_records(out / "history")["d1"]] == [[7]]
-    fresh_run_dir(tmp_path / "new" / "dir")  # a directory not there yet is made
-    assert (tmp_path / "new" / "dir").is_dir()
+    fresh_run_dir(tmp_path / "not-there")  # nothing to remove: no error
