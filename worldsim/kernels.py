@@ -486,26 +486,35 @@ def segments_exact_clear(grid: BoolArray, pad: int, rows: int, cols: int, k: int
     return out
 
 
-_LAID_OUT = _t.Tuple((_i1, _i1, _f1, _f1))  # type: ignore[no-untyped-call]
+_LAID_OUT = _t.Tuple((_i1, _i1, _i1, _f1, _f1))  # type: ignore[no-untyped-call]
 
 
-@_jit(_LAID_OUT(_f1, _i1, _i1, _f2, _f1))
+_ro_i1 = _t.Array(_t.intp, 1, "C", readonly=True)
+_ro_f1 = _t.Array(_t.float64, 1, "C", readonly=True)
+_ro_f2 = _t.Array(_t.float64, 2, "C", readonly=True)
+
+
+@_jit(_LAID_OUT(_f1, _i1, _ro_i1, _ro_f2, _ro_f1))
 def lay_out_rays(theta: npt.NDArray[np.float64], body: IntArray, per_body: IntArray,
                  offsets: npt.NDArray[np.float64], range_of_body: npt.NDArray[np.float64],
-                 ) -> tuple[IntArray, IntArray, npt.NDArray[np.float64],
+                 ) -> tuple[IntArray, IntArray, IntArray, npt.NDArray[np.float64],
                             npt.NDArray[np.float64]]:  # fmt: skip
     """The rays of scans whose bodies have different ray layouts: scan ``k`` (heading
     ``theta[k]``, body ``body[k]``) has ``per_body[body[k]]`` rays, ray ``j`` at heading
-    ``theta[k] + offsets[body[k], j]``.  Returns ``(ray_start, body_of_ray, laid_out,
-    range_of_ray)``: scan ``k``'s rays are ``ray_start[k]:ray_start[k + 1]``, each with its
+    ``theta[k] + offsets[body[k], j]``.  Returns ``(ray_start, per_scan, body_of_ray,
+    laid_out, range_of_ray)``: scan ``k``'s ``per_scan[k]`` rays are ``ray_start[k]:
+    ray_start[k + 1]``, each with its
     body, heading and the body's sensor range — the values the numpy layout (a cumulative
     sum, repeats and a gathered table added to repeated headings) gave, one addition per
-    ray, without its eight whole-batch temporaries."""
+    ray, without its eight whole-batch temporaries.  The per-body tables are read-only
+    (the scanner keeps them for every batch of the same bodies)."""
     n = theta.size
     ray_start = np.empty(n + 1, np.intp)
+    per_scan = np.empty(n, np.intp)
     ray_start[0] = 0
     for k in range(n):
-        ray_start[k + 1] = ray_start[k] + per_body[body[k]]
+        per_scan[k] = per_body[body[k]]
+        ray_start[k + 1] = ray_start[k] + per_scan[k]
     total = ray_start[n]
     body_of_ray = np.empty(total, np.intp)
     laid_out = np.empty(total, np.float64)
@@ -519,7 +528,7 @@ def lay_out_rays(theta: npt.NDArray[np.float64], body: IntArray, per_body: IntAr
             body_of_ray[at + j] = b
             laid_out[at + j] = t + offsets[b, j]
             range_of_ray[at + j] = r
-    return ray_start, body_of_ray, laid_out, range_of_ray
+    return ray_start, per_scan, body_of_ray, laid_out, range_of_ray
 
 
 def warm() -> None:

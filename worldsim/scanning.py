@@ -141,6 +141,19 @@ class _Rays:
         return np.repeat(np.arange(self.shots.times.size), self.per_scan)
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class _Layout:
+    """A batch's bodies as its ray layout needs them (:meth:`Scanner._layout`)."""
+
+    specs: tuple[RobotSpec, ...]  # held: their ids are the cache key
+    first: FloatArray
+    uniform: bool
+    mr_body: FloatArray
+    failed_body: BoolArray
+    per_body: IntArray
+    off_tab: FloatArray
+
+
 class Scanner(ABC):
     """One scan model over one world (see module docstring)."""
 
@@ -148,6 +161,7 @@ class Scanner(ABC):
         self.world = world
         self._noise_std_m = noise_std_m
         self._offset_cache: dict[tuple[float, float], FloatArray] = {}
+        self._layouts: dict[tuple[int | bool, ...], _Layout] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -203,14 +217,17 @@ class Scanner(ABC):
             collector=collector,
         )
 
-    def _lay_out(self, shots: Shots) -> _Rays:
-        n_shots = shots.times.size
-        bodies = shots.bodies
+    def _layout(self, bodies: Sequence[ScanBody]) -> _Layout:
+        """What the ray layout of a batch takes from its bodies alone (offsets, ranges,
+        failed sensors), kept per set of bodies: a world's chunks scan the same bodies
+        over and over, and building it per chunk was half of the layout's cost."""
+        key = (*(id(b.spec) for b in bodies), *(b.sensor_ok for b in bodies))
+        got = self._layouts.get(key)
+        if got is not None:
+            return got
         offs = [self.offsets(b.spec) if b.sensor_ok else _NO_RAYS for b in bodies]
         mr_body = np.array([b.spec.sensor_range_m for b in bodies], dtype=np.float64)
         failed_body = np.array([not b.sensor_ok for b in bodies], dtype=np.bool_)
-        bidx = shots.body
-        mr = mr_body[bidx]
         # One ray layout for every scan (same scanner, all sensors working: the usual case)
         # needs no per-ray bookkeeping; otherwise rays are laid out scan by scan.
         first = offs[0]
@@ -218,24 +235,40 @@ class Scanner(ABC):
             o is first and b.spec.sensor_range_m == bodies[0].spec.sensor_range_m
             for o, b in zip(offs, bodies, strict=True)
         )
+        per_body = np.array([o.size for o in offs], dtype=np.intp)
+        off_tab = np.zeros((len(bodies), max(int(per_body.max(initial=0)), 1)))
+        for i, o in enumerate(offs):
+            off_tab[i, : o.size] = o
+        for a in (mr_body, failed_body, per_body, off_tab):
+            a.flags.writeable = False  # shared by every batch of these bodies
+        if len(self._layouts) >= 64:
+            self._layouts.clear()
+        # The specs are kept with it: while the entry lives, no other spec takes their ids.
+        got = _Layout(tuple(b.spec for b in bodies), first, uniform, mr_body, failed_body,
+                      per_body, off_tab)
+        self._layouts[key] = got
+        return got
+
+    def _lay_out(self, shots: Shots) -> _Rays:
+        n_shots = shots.times.size
+        lay = self._layout(shots.bodies)
+        bidx = shots.body
+        mr = lay.mr_body[bidx]
         laid_out: FloatArray | None
-        if uniform:
-            n = first.size
+        if lay.uniform:
+            n = lay.first.size
             ray_start = np.arange(n_shots + 1, dtype=np.intp) * n
+            per_scan = np.full(n_shots, n, dtype=np.intp)
             body_of_ray = None
             laid_out = None
             mr_ray: FloatArray | float = mr[0]
         else:
-            per_body = np.array([o.size for o in offs], dtype=np.intp)
-            off_tab = np.zeros((len(bodies), max(int(per_body.max(initial=0)), 1)))
-            for i, o in enumerate(offs):
-                off_tab[i, : o.size] = o
-            ray_start, body_of_ray, laid_out, mr_ray = lay_out_rays(
+            ray_start, per_scan, body_of_ray, laid_out, mr_ray = lay_out_rays(
                 np.ascontiguousarray(shots.theta, dtype=np.float64),
-                np.ascontiguousarray(bidx, dtype=np.intp), per_body, off_tab, mr_body)
-        per_scan = np.diff(ray_start)
-        return _Rays(shots, first, uniform, mr_body, failed_body, mr, ray_start, per_scan,
-                     body_of_ray, mr_ray, laid_out)  # fmt: skip
+                np.ascontiguousarray(bidx, dtype=np.intp), lay.per_body, lay.off_tab,
+                lay.mr_body)  # fmt: skip
+        return _Rays(shots, lay.first, lay.uniform, lay.mr_body, lay.failed_body, mr,
+                     ray_start, per_scan, body_of_ray, mr_ray, laid_out)  # fmt: skip
 
     @abstractmethod
     def _cast(

@@ -101,7 +101,8 @@ def _numpy_lay_out(theta: np.ndarray, body: np.ndarray, per_body: np.ndarray,
     j = np.arange(scan_of_ray.size) - ray_start[scan_of_ray]
     body_of_ray = body[scan_of_ray]
     laid_out = theta[scan_of_ray] + offsets[body_of_ray, j]
-    return ray_start, body_of_ray, laid_out, np.repeat(range_of_body[body], counts)
+    return (ray_start, np.diff(ray_start), body_of_ray, laid_out,
+            np.repeat(range_of_body[body], counts))
 
 
 def test_mixed_ray_layout_is_the_numpy_layout_bit_for_bit() -> None:
@@ -121,6 +122,8 @@ def test_mixed_ray_layout_is_the_numpy_layout_bit_for_bit() -> None:
         theta = rng.uniform(-1e3, 1e3, n) * 10.0 ** rng.integers(-8, 1, n)
         body = rng.integers(0, n_bodies, n).astype(np.intp)
         ranges = rng.uniform(0.5, 8.0, n_bodies)
+        for table in (per_body, offsets, ranges):
+            table.flags.writeable = False  # as the scanner keeps them
         got = lay_out_rays(theta, body, per_body, offsets, ranges)
         want = _numpy_lay_out(theta, body, per_body, offsets, ranges)
         for g, w in zip(got, want, strict=True):
