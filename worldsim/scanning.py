@@ -327,6 +327,7 @@ class GridScanner(Scanner):
         self._n_bins = n_bins
         self._table: ScanTable | None = None
         self._bin_cache: dict[tuple[float, float], IntArray | None] = {}
+        self._n_in_tabs: dict[tuple[ScanTable, bytes], IntArray] = {}
         super().__init__(world, noise_std_m)
 
     def reset(self) -> None:
@@ -395,6 +396,21 @@ class GridScanner(Scanner):
             last = table.seen(p[3], _n_in_of(table, p[4], p[2]), p[5])
             table.mark(self._seen, flat, p[2], last)
 
+    def _n_in_table(self, table: ScanTable, mr_body: FloatArray) -> IntArray:
+        """Per body (of sensor range ``mr_body``) and bin, the template cells in range
+        (:meth:`ScanTable.n_within`), kept per table and set of ranges: stacked per chunk
+        it was a fifth of a mixed team's cast."""
+        key = (table, mr_body.tobytes())
+        got = self._n_in_tabs.get(key)
+        if got is None:
+            cs = self.world.cell_size
+            got = np.stack([table.n_within(float(r) / cs) for r in mr_body])
+            got.flags.writeable = False
+            if len(self._n_in_tabs) >= 64:
+                self._n_in_tabs.clear()
+            self._n_in_tabs[key] = got
+        return got
+
     def _cast(
         self, rays: _Rays, reach_m: float
     ) -> tuple[FloatArray, FloatArray, BoolArray, Callable[[], CellLists], Collector]:
@@ -429,8 +445,7 @@ class GridScanner(Scanner):
             if body_of_ray is None:
                 n_in = table.n_within(float(mr[0]) / cs)[bins]
             else:
-                n_in_tab = np.stack([table.n_within(float(r) / cs) for r in rays.mr_body])
-                n_in = n_in_tab[body_of_ray, bins]
+                n_in = self._n_in_table(table, rays.mr_body)[body_of_ray, bins]
             if lut is not None:
                 code, t_end, hit = table.look_lut(index, bins, lut)
             else:
