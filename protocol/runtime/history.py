@@ -47,8 +47,13 @@ def distinct_cells(cells: npt.NDArray[np.integer[Any]], size: int) -> npt.NDArra
     0.6 s of each Table 1 run's 8).  Values outside ``[0, size)`` (none, unless a message
     lied) are kept too."""
     flat = np.asarray(cells).reshape(-1).astype(np.int64, copy=False)
-    inside = (flat >= 0) & (flat < size)
     mask = np.zeros(max(size, 0), dtype=np.bool_)
+    if flat.size == 0 or (flat.min() >= 0 and flat.max() < size):
+        # Every value on the grid (always, unless a message lied): two reductions instead
+        # of the comparisons' masks and the copy of the values inside.
+        mask[flat] = True
+        return np.flatnonzero(mask).astype(np.int64)
+    inside = (flat >= 0) & (flat < size)
     mask[flat[inside]] = True
     out = np.flatnonzero(mask).astype(np.int64)
     if not inside.all():
