@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
@@ -108,20 +108,33 @@ class Shots:
         return Shots(bodies, f[0], cat[1].astype(np.intp), f[2], f[3], f[4])
 
 
-@dataclass(frozen=True, slots=True)
-class _Rays:
-    """The rays of a batch of shots: scan ``k``'s are ``ray_start[k]:ray_start[k+1]``.
+@dataclass(frozen=True, slots=True, eq=False)
+class _Layout:
+    """A batch's bodies as its ray layout needs them (:meth:`Scanner._layout`), and what
+    the grid model derives from them per scan table (``n_in``: per body and bin, the
+    template cells in range)."""
 
-    ``uniform``: every scan has the same offsets ``first`` and range (then ``body_of_ray``
-    and ``laid_out`` are ``None``: no per-ray bookkeeping); ``mr_ray`` is the range per ray,
-    or the one range of a uniform batch.
-    """
-
-    shots: Shots
+    specs: tuple[RobotSpec, ...]  # held: their ids are the cache key
     first: FloatArray
     uniform: bool
     mr_body: FloatArray
     failed_body: BoolArray
+    per_body: IntArray
+    off_tab: FloatArray
+    n_in: dict[ScanTable, IntArray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class _Rays:
+    """The rays of a batch of shots: scan ``k``'s are ``ray_start[k]:ray_start[k+1]``.
+
+    ``layout.uniform``: every scan has the same offsets ``layout.first`` and range (then
+    ``body_of_ray`` and ``laid_out`` are ``None``: no per-ray bookkeeping); ``mr_ray`` is
+    the range per ray, or the one range of a uniform batch.
+    """
+
+    shots: Shots
+    layout: _Layout
     mr: FloatArray
     ray_start: IntArray
     per_scan: IntArray
@@ -133,25 +146,12 @@ class _Rays:
         """Each ray's heading plus offset (not wrapped)."""
         if self.laid_out is not None:
             return self.laid_out
-        out: FloatArray = (self.shots.theta[:, None] + self.first[None, :]).ravel()
+        out: FloatArray = (self.shots.theta[:, None] + self.layout.first[None, :]).ravel()
         return out
 
     def ray_scans(self) -> IntArray:
         """Each ray's scan index."""
         return np.repeat(np.arange(self.shots.times.size), self.per_scan)
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class _Layout:
-    """A batch's bodies as its ray layout needs them (:meth:`Scanner._layout`)."""
-
-    specs: tuple[RobotSpec, ...]  # held: their ids are the cache key
-    first: FloatArray
-    uniform: bool
-    mr_body: FloatArray
-    failed_body: BoolArray
-    per_body: IntArray
-    off_tab: FloatArray
 
 
 class Scanner(ABC):
@@ -208,7 +208,7 @@ class Scanner(ABC):
             y=shots.y,
             theta=shots.theta,
             max_range_m=rays.mr,
-            failed=rays.failed_body[shots.body],
+            failed=rays.layout.failed_body[shots.body],
             ray_start=rays.ray_start,
             angles=angles,
             ranges=ranges,
@@ -267,8 +267,8 @@ class Scanner(ABC):
                 np.ascontiguousarray(shots.theta, dtype=np.float64),
                 np.ascontiguousarray(bidx, dtype=np.intp), lay.per_body, lay.off_tab,
                 lay.mr_body)  # fmt: skip
-        return _Rays(shots, lay.first, lay.uniform, lay.mr_body, lay.failed_body, mr,
-                     ray_start, per_scan, body_of_ray, mr_ray, laid_out)  # fmt: skip
+        return _Rays(shots, lay, mr, ray_start, per_scan, body_of_ray, mr_ray,
+                     laid_out)  # fmt: skip
 
     @abstractmethod
     def _cast(
@@ -327,7 +327,6 @@ class GridScanner(Scanner):
         self._n_bins = n_bins
         self._table: ScanTable | None = None
         self._bin_cache: dict[tuple[float, float], IntArray | None] = {}
-        self._n_in_tabs: dict[tuple[ScanTable, bytes], IntArray] = {}
         super().__init__(world, noise_std_m)
 
     def reset(self) -> None:
@@ -396,19 +395,16 @@ class GridScanner(Scanner):
             last = table.seen(p[3], _n_in_of(table, p[4], p[2]), p[5])
             table.mark(self._seen, flat, p[2], last)
 
-    def _n_in_table(self, table: ScanTable, mr_body: FloatArray) -> IntArray:
-        """Per body (of sensor range ``mr_body``) and bin, the template cells in range
-        (:meth:`ScanTable.n_within`), kept per table and set of ranges: stacked per chunk
-        it was a fifth of a mixed team's cast."""
-        key = (table, mr_body.tobytes())
-        got = self._n_in_tabs.get(key)
+    def _n_in_table(self, table: ScanTable, layout: _Layout) -> IntArray:
+        """Per body of ``layout`` and bin, the template cells in range
+        (:meth:`ScanTable.n_within`), kept with the layout per table: stacked per chunk it
+        was a fifth of a mixed team's cast."""
+        got = layout.n_in.get(table)
         if got is None:
             cs = self.world.cell_size
-            got = np.stack([table.n_within(float(r) / cs) for r in mr_body])
+            got = np.stack([table.n_within(float(r) / cs) for r in layout.mr_body])
             got.flags.writeable = False
-            if len(self._n_in_tabs) >= 64:
-                self._n_in_tabs.clear()
-            self._n_in_tabs[key] = got
+            layout.n_in[table] = got
         return got
 
     def _cast(
@@ -417,12 +413,12 @@ class GridScanner(Scanner):
         shots = rays.shots
         mr, per_scan, body_of_ray = rays.mr, rays.per_scan, rays.body_of_ray
         cs = self.world.cell_size
-        table = self.table(float(rays.mr_body.max(initial=0.0)), reach_m)
+        table = self.table(float(rays.layout.mr_body.max(initial=0.0)), reach_m)
         nb = table.n_bins
         rows = cell_index(shots.y / cs, self.world.rows)
         cols = cell_index(shots.x / cs, self.world.cols)
         flat_scan = rows * self.world.cols + cols
-        ob = self.whole_bins(shots.bodies[0].spec) if rays.uniform else None
+        ob = self.whole_bins(shots.bodies[0].spec) if rays.layout.uniform else None
         lut = table.lut(float(mr[0]) / cs) if body_of_ray is None else None
         n_in: IntArray | float
         if ob is not None and lut is not None:
@@ -445,7 +441,7 @@ class GridScanner(Scanner):
             if body_of_ray is None:
                 n_in = table.n_within(float(mr[0]) / cs)[bins]
             else:
-                n_in = self._n_in_table(table, rays.mr_body)[body_of_ray, bins]
+                n_in = self._n_in_table(table, rays.layout)[body_of_ray, bins]
             if lut is not None:
                 code, t_end, hit = table.look_lut(index, bins, lut)
             else:
