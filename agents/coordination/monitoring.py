@@ -51,7 +51,7 @@ import enum
 import math
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -87,6 +87,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+_T = TypeVar("_T", bound=np.generic)
 
 #: The explicit value of an individual success figure that could not be judged.
 NEUTRAL = 1.0
@@ -567,17 +568,16 @@ class Monitor:
         some_missing = bool(missing.any())
         safe = np.minimum(rows, p - 1) if p else rows
 
-        def gather(x: FloatArray) -> FloatArray:
+        def gather(x: NDArray[_T]) -> NDArray[_T]:
+            """Members' rows of ``x``; zeros (False) for a member that never reported."""
             if not p:
-                return np.zeros((m, x.shape[1]))
+                return np.zeros((m, *x.shape[1:]), x.dtype)
             out = x[safe]
             if some_missing:
-                out[missing] = 0.0
+                out[missing] = 0
             return out
 
-        rep = state.reported[safe] if p else np.zeros(m, bool)
-        if some_missing and p:
-            rep[missing] = False
+        rep = gather(state.reported)
         ra, ra_exp = gather(state.ra), gather(state.ra_exp)
         ora, ora_exp = gather(state.ora), gather(state.ora_exp)
         w = self.weight[g]
