@@ -16,7 +16,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from worldsim.kernels import segments_exact_clear
+from worldsim.kernels import longest_segment, not_quickly_clear, segments_exact_clear
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -92,24 +92,16 @@ class Clearance:
     def segments_clear(self, a: FloatArray, b: FloatArray, radius_m: float) -> BoolArray:
         """For segments ``a[i] → b[i]`` ((n, 2) arrays of (x, y) metres): is each one clear for
         a disc of ``radius_m`` metres?  Segments should be at most a few cells long."""
-        a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
-        b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+        a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+        b = np.ascontiguousarray(b, dtype=np.float64).reshape(-1, 2)
         n = a.shape[0]
         if n == 0:
             return np.zeros(0, dtype=np.bool_)
-        cs = self.cell_size
         clear = np.ones(n, dtype=np.bool_)
         # Quick accept: a segment no longer than ``seg`` whose start cell is far from everything
         # cannot come within radius_m of an obstacle (the start is within h√2 of its centre).
-        seg = float(np.max(np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])))
-        far = self.far_mask(self._quick_key(radius_m, seg))
-        pad = self._pad
-        ra = np.floor(a[:, 1] / cs).astype(np.intp) + pad
-        ca = np.floor(a[:, 0] / cs).astype(np.intp) + pad
-        inside = (ra >= 0) & (ra < far.shape[0]) & (ca >= 0) & (ca < far.shape[1])
-        quick = np.zeros(n, dtype=np.bool_)
-        quick[inside] = far[ra[inside], ca[inside]]
-        todo = np.flatnonzero(~quick)
+        far = self.far_mask(self._quick_key(radius_m, longest_segment(a, b)))
+        todo = not_quickly_clear(a, far, self._pad, self.cell_size)
         if todo.size == 0:
             return clear
         clear[todo] = self._exact(a[todo], b[todo], radius_m)

@@ -13,6 +13,10 @@
   :func:`time_grid` lays out a chunk's time grid;
 * :func:`segments_exact_clear` is the exact clearance test of short segments;
 * :func:`lay_out_rays` lays out the rays of scans by bodies with different ray layouts.
+* :func:`densify_path`, :func:`longest_segment`, :func:`not_quickly_clear` and
+  :func:`plan_segments` build a motion command's plan (samples, the clearance test's quick
+  accept, lengths and terrain of its segments) in a few passes instead of ~40 small numpy
+  operations.
 
 The compile cache is placed as :mod:`agents.exploration.kernels` places it (the two
 packages never import each other): ``NUMBA_CACHE_DIR``, unless the environment names one,
@@ -492,6 +496,7 @@ _LAID_OUT = _t.Tuple((_i1, _i1, _i1, _f1, _f1))  # type: ignore[no-untyped-call]
 _ro_i1 = _t.Array(_t.intp, 1, "C", readonly=True)
 _ro_f1 = _t.Array(_t.float64, 1, "C", readonly=True)
 _ro_f2 = _t.Array(_t.float64, 2, "C", readonly=True)
+_ro_b2 = _t.Array(_t.boolean, 2, "C", readonly=True)
 
 
 @_jit(_LAID_OUT(_f1, _i1, _ro_i1, _ro_f2, _ro_f1))
@@ -529,6 +534,112 @@ def lay_out_rays(theta: npt.NDArray[np.float64], body: IntArray, per_body: IntAr
             laid_out[at + j] = t + offsets[b, j]
             range_of_ray[at + j] = r
     return ray_start, per_scan, body_of_ray, laid_out, range_of_ray
+
+
+@_jit(_f2(_ro_f2, _t.float64))
+def densify_path(corners: npt.NDArray[np.float64], ds: float) -> npt.NDArray[np.float64]:
+    """Points along the polyline through ``corners`` ((m, 2), m >= 1) at most ``ds`` apart:
+    leg ``i`` of length ``L`` gets ``n = max(1, ceil(L / ds))`` steps, its points
+    ``corner_i + (j / n) · (corner_{i+1} - corner_i)`` for ``j < n`` and then the next corner
+    itself (corners kept exactly).  The float operations of the numpy expression it
+    replaces (repeats, a gathered fraction per point), one point at a time."""
+    m = corners.shape[0]
+    steps = np.empty(max(m - 1, 0), np.intp)
+    total = 1
+    for i in range(m - 1):
+        length = np.hypot(corners[i + 1, 0] - corners[i, 0], corners[i + 1, 1] - corners[i, 1])
+        n = int(max(1.0, np.ceil(length / ds)))
+        steps[i] = n
+        total += n
+    out = np.empty((total, 2), np.float64)
+    out[0, 0], out[0, 1] = corners[0, 0], corners[0, 1]
+    k = 1
+    for i in range(m - 1):
+        x0, y0 = corners[i, 0], corners[i, 1]
+        dx, dy = corners[i + 1, 0] - x0, corners[i + 1, 1] - y0
+        n = steps[i]
+        for j in range(1, n):
+            f = j / n
+            out[k, 0] = x0 + f * dx
+            out[k, 1] = y0 + f * dy
+            k += 1
+        out[k, 0], out[k, 1] = corners[i + 1, 0], corners[i + 1, 1]
+        k += 1
+    return out
+
+
+@_jit(_t.float64(_ro_f2, _ro_f2))
+def longest_segment(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:
+    """The longest of segments ``a[i] → b[i]`` (``np.max(np.hypot(b - a))``; -inf for none)."""
+    best = -np.inf
+    for i in range(a.shape[0]):
+        d = np.hypot(b[i, 0] - a[i, 0], b[i, 1] - a[i, 1])
+        if d > best:
+            best = d
+    return best
+
+
+@_jit(_i1(_ro_f2, _ro_b2, _int, _t.float64))
+def not_quickly_clear(a: npt.NDArray[np.float64], far: BoolArray, pad: int,
+                      cs: float) -> IntArray:  # fmt: skip
+    """The segments (indices, ascending) whose start ``a[i]`` is not in a cell set in
+    ``far`` (the padded frame: cell ``floor(y / cs) + pad, floor(x / cs) + pad``; off the
+    mask counts as not set) — those :class:`~worldsim.geometry.Clearance` must test
+    exactly."""
+    n = a.shape[0]
+    out = np.empty(n, np.intp)
+    m = 0
+    rows, cols = far.shape
+    for i in range(n):
+        r = int(np.floor(a[i, 1] / cs)) + pad
+        c = int(np.floor(a[i, 0] / cs)) + pad
+        if not (0 <= r < rows and 0 <= c < cols and far[r, c]):
+            out[m] = i
+            m += 1
+    return out[:m].copy()
+
+
+_PLAN_SEGMENTS = _t.Tuple((_f2, _f1, _f1, _f1, _f1))  # type: ignore[no-untyped-call]
+
+
+@_jit(_PLAN_SEGMENTS(_ro_f2, _ro_b2, _t.float64, _t.float64, _t.boolean))
+def plan_segments(xy: npt.NDArray[np.float64], bog: BoolArray, cs: float, bog_factor: float,
+                  on_terrain: bool) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64],
+                                             npt.NDArray[np.float64], npt.NDArray[np.float64],
+                                             npt.NDArray[np.float64]]:  # fmt: skip
+    """A plan's samples without its zero-length steps (the first point kept, then every
+    point that differs from the one before it), and per remaining segment its length
+    (``hypot``), ``dx``, ``dy`` and terrain factor: ``bog_factor`` where the segment's
+    midpoint lies in a bog cell of ``bog`` (index ``trunc(v / cs)`` clamped to the grid)
+    and ``on_terrain``, else 1."""
+    n = xy.shape[0]
+    keep = np.empty(n, np.intp)
+    keep[0] = 0
+    m = 1
+    for i in range(1, n):
+        if np.hypot(xy[i, 0] - xy[i - 1, 0], xy[i, 1] - xy[i - 1, 1]) > 0:
+            keep[m] = i
+            m += 1
+    pts = np.empty((m, 2), np.float64)
+    for j in range(m):
+        pts[j, 0], pts[j, 1] = xy[keep[j], 0], xy[keep[j], 1]
+    rows, cols = bog.shape
+    seg_len = np.empty(m - 1, np.float64)
+    dx = np.empty(m - 1, np.float64)
+    dy = np.empty(m - 1, np.float64)
+    terrain = np.ones(m - 1, np.float64)
+    for j in range(m - 1):
+        dx[j] = pts[j + 1, 0] - pts[j, 0]
+        dy[j] = pts[j + 1, 1] - pts[j, 1]
+        seg_len[j] = np.hypot(dx[j], dy[j])
+        if on_terrain:
+            r = int((pts[j, 1] + pts[j + 1, 1]) / 2.0 / cs)
+            c = int((pts[j, 0] + pts[j + 1, 0]) / 2.0 / cs)
+            r = min(max(r, 0), rows - 1)
+            c = min(max(c, 0), cols - 1)
+            if bog[r, c]:
+                terrain[j] = bog_factor
+    return pts, seg_len, dx, dy, terrain
 
 
 def warm() -> None:

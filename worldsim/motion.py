@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from worldsim.kernels import densify_path
 from worldsim.robots import CommandError, EventKind, FloatArray, FollowPath
 
 
@@ -79,15 +80,9 @@ class Plan:
 
 
 def densify(corners: FloatArray, ds: float) -> FloatArray:
-    """Points along the polyline through ``corners`` at most ``ds`` metres apart (corners kept)."""
-    d = corners[1:] - corners[:-1]
-    n = np.maximum(1, np.ceil(np.hypot(d[:, 0], d[:, 1]) / ds)).astype(np.intp)
-    leg = np.repeat(np.arange(n.size), n)
-    first = np.repeat(np.cumsum(n) - n, n)
-    f = ((np.arange(leg.size) - first + 1) / n[leg])[:, None]
-    pts = corners[leg] + f * d[leg]
-    pts[np.cumsum(n) - 1] = corners[1:]  # exact corners
-    return np.concatenate([corners[:1], pts], axis=0)
+    """Points along the polyline through ``corners`` at most ``ds`` metres apart (corners
+    kept; :func:`worldsim.kernels.densify_path`)."""
+    return densify_path(np.ascontiguousarray(corners, dtype=np.float64), float(ds))
 
 
 def check_waypoints(name: str, cmd: FollowPath, width_m: float, height_m: float) -> FloatArray:

@@ -62,7 +62,7 @@ import numpy as np
 import numpy.typing as npt
 
 from worldsim.geometry import Clearance, effective_radius
-from worldsim.kernels import may_meet, time_grid
+from worldsim.kernels import may_meet, plan_segments, time_grid
 from worldsim.motion import Plan, check_speed, check_waypoints, densify, distance_to_edge
 from worldsim.robots import (
     BoolArray,
@@ -84,7 +84,7 @@ from worldsim.robots import (
     Stop,
     empty_batch,
 )
-from worldsim.scanning import ExactScanner, GridScanner, Scanner, ShotPart, Shots, cell_index
+from worldsim.scanning import ExactScanner, GridScanner, Scanner, ShotPart, Shots
 from worldsim.world import World
 
 _EPS_T = 1e-12
@@ -439,21 +439,12 @@ class Sim:
             xy = xy[: j + 1]
             end_kind = EventKind.PATH_BLOCKED
             reason = "obstacle" if self._hits_obstacle(xy[-1], b) else "edge"
-        d = xy[1:] - xy[:-1]
-        seg_len = np.hypot(d[:, 0], d[:, 1])
-        keep = seg_len > 0
-        if not keep.all():
-            xy = np.concatenate([xy[:1], xy[1:][keep]], axis=0)
-            d = xy[1:] - xy[:-1]
-            seg_len = np.hypot(d[:, 0], d[:, 1])
-        theta = np.arctan2(d[:, 1], d[:, 0]) if seg_len.size else np.array([b.theta])
-        mid = (xy[:-1] + xy[1:]) / 2.0
-        terrain = np.ones(seg_len.size, dtype=np.float64)
-        if b.spec.drive != "tracked" and seg_len.size:
-            cs = self.world.cell_size
-            mr_ = cell_index(mid[:, 1] / cs, self.world.rows)
-            mc_ = cell_index(mid[:, 0] / cs, self.world.cols)
-            terrain[self.world.bog[mr_, mc_]] = self.config.bog_factor
+        # Without zero-length steps; per segment its length, direction and terrain factor.
+        xy, seg_len, dx, dy, terrain = plan_segments(
+            xy, self.world.bog, self.world.cell_size, self.config.bog_factor,
+            b.spec.drive != "tracked",
+        )  # fmt: skip
+        theta = np.arctan2(dy, dx) if seg_len.size else np.array([b.theta])
         plan = Plan(xy, seg_len, terrain, theta, speed, end_kind, reason)
         plan.retime(self.now, b.factor)
         if seg_len.size == 0:
