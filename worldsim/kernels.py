@@ -16,7 +16,9 @@
 * :func:`densify_path`, :func:`longest_segment`, :func:`not_quickly_clear` and
   :func:`plan_segments` build a motion command's plan (samples, the clearance test's quick
   accept, lengths and terrain of its segments) in a few passes instead of ~40 small numpy
-  operations.
+  operations;
+* :func:`ray_bins` and :func:`ray_ends` turn a batch's ray headings into scan-table
+  indices and the table's entries into where each ray stopped.
 
 The compile cache is placed as :mod:`agents.exploration.kernels` places it (the two
 packages never import each other): ``NUMBA_CACHE_DIR``, unless the environment names one,
@@ -640,6 +642,63 @@ def plan_segments(xy: npt.NDArray[np.float64], bog: BoolArray, cs: float, bog_fa
             if bog[r, c]:
                 terrain[j] = bog_factor
     return pts, seg_len, dx, dy, terrain
+
+
+_BINS = _t.Tuple((_i1, _i1))  # type: ignore[no-untyped-call]
+
+
+@_jit(_BINS(_ro_f1, _t.float64, _t.float64, _int, _ro_i1, _ro_i1))
+def ray_bins(raw: npt.NDArray[np.float64], scale: float, shift: float, nb: int,
+             flat_scan: IntArray, per_scan: IntArray) -> tuple[IntArray, IntArray]:  # fmt: skip
+    """Each ray's heading bin and scan-table index: rays of scan ``k`` are the next
+    ``per_scan[k]`` of ``raw`` (headings), taken from flat cell ``flat_scan[k]``; bin
+    ``trunc(raw * scale + shift) % nb`` (``shift`` keeps the value positive, so truncation
+    is floor), index ``flat_scan * nb + bin`` — the numpy expression's float operations,
+    one ray at a time."""
+    n = raw.size
+    bins = np.empty(n, np.intp)
+    index = np.empty(n, np.intp)
+    i = 0
+    for k in range(flat_scan.size):
+        base = flat_scan[k] * nb
+        for _ in range(per_scan[k]):
+            b = int(raw[i] * scale + shift) % nb
+            bins[i] = b
+            index[i] = base + b
+            i += 1
+    return bins, index
+
+
+_ENDS = _t.Tuple((_f1, _b1))  # type: ignore[no-untyped-call]
+_RAY_ENDS_ARGS = (_ro_i1, _ro_i1, _ro_f1, _int, _ro_f1, _int)
+
+
+@_jit(
+    _ENDS(_t.Array(_t.uint8, 1, "C", readonly=True), *_RAY_ENDS_ARGS),
+    _ENDS(_t.Array(_t.uint16, 1, "C", readonly=True), *_RAY_ENDS_ARGS),
+)
+def ray_ends(code: npt.NDArray[Any], bins: IntArray, n_in: IntArray,
+             range_cells: npt.NDArray[np.float64], edge: int, t_flat: npt.NDArray[np.float64],
+             k_max: int) -> tuple[npt.NDArray[np.float64], BoolArray]:  # fmt: skip
+    """Where each grid-model ray stopped and whether an obstacle stopped it
+    (:meth:`~worldsim.scantable.ScanTable.look`): its first stop ``k = code & (edge - 1)``
+    stops it when ``k < n_in`` (its template cells in range), at ``t_flat[bin * (k_max + 1)
+    + k]``, a hit unless the stop is the grid edge (``code >= edge``); else it runs its
+    whole ``range_cells``."""
+    n = code.size
+    t_end = np.empty(n, np.float64)
+    hit = np.empty(n, np.bool_)
+    low = edge - 1
+    for i in range(n):
+        c = np.intp(code[i])
+        k = c & low
+        if k < n_in[i]:
+            t_end[i] = t_flat[bins[i] * (k_max + 1) + k]
+            hit[i] = c < edge
+        else:
+            t_end[i] = range_cells[i]
+            hit[i] = False
+    return t_end, hit
 
 
 def warm() -> None:

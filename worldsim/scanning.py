@@ -33,7 +33,7 @@ from typing import Protocol
 
 import numpy as np
 
-from worldsim.kernels import collect_listed, collect_rays, lay_out_rays
+from worldsim.kernels import collect_listed, collect_rays, lay_out_rays, ray_bins
 from worldsim.raycast import RayCaster
 from worldsim.robots import (
     BoolArray,
@@ -435,9 +435,8 @@ class GridScanner(Scanner):
         else:
             # floor(a * nb / 2π + 0.5) mod nb; angles >= -2π, so the shift keeps it
             # positive and truncation is floor.
-            scaled = rays.raw_angles() * (nb / (2 * math.pi)) + (2 * nb + 0.5)
-            bins = scaled.astype(np.intp) % nb
-            index = np.repeat(flat_scan * nb, per_scan) + bins
+            bins, index = ray_bins(rays.raw_angles(), nb / (2 * math.pi), 2 * nb + 0.5, nb,
+                                   flat_scan, per_scan)  # fmt: skip
             if body_of_ray is None:
                 n_in = table.n_within(float(mr[0]) / cs)[bins]
             else:

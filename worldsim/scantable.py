@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from worldsim.kernels import build_first, first_stops, mark_rays, ray_cells
+from worldsim.kernels import build_first, first_stops, mark_rays, ray_cells, ray_ends
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -313,10 +313,15 @@ class ScanTable:
         their range.
         """
         code = self._codes(index)
-        k = code & (self._edge - 1)
-        stopped = k < n_in
-        hit = stopped & (code < self._edge)
-        t_end = np.where(stopped, self._t_flat[bins * (self.k_max + 1) + k], range_cells)
+        if isinstance(range_cells, float | int):
+            rc = np.full(code.size, float(range_cells))
+        else:
+            rc = np.ascontiguousarray(range_cells, dtype=np.float64)
+            if rc.shape != code.shape:
+                raise ValueError(f"{rc.size} ranges for {code.size} rays")
+        t_end, hit = ray_ends(code, np.ascontiguousarray(bins, dtype=np.intp),
+                              np.ascontiguousarray(n_in, dtype=np.intp), rc, self._edge,
+                              self._t_flat, self.k_max)  # fmt: skip
         return code, t_end, hit
 
     def lut(self, range_cells: float) -> tuple[FloatArray, BoolArray] | None:
