@@ -637,13 +637,14 @@ class Sim:
         py = np.empty((kk + 1, n))
         pth = np.empty((kk + 1, n))
         moving = np.zeros(n, dtype=np.bool_)
+        # Every body where it is, in every row (three fills, not three per body); then the
+        # moving ones' columns from their plans.
+        here = np.array([(b.x, b.y, b.theta) for b in bodies], dtype=np.float64).reshape(n, 3)
+        px[:], py[:], pth[:] = here[:, 0], here[:, 1], here[:, 2]
         for i, b in enumerate(bodies):
-            px[0, i], py[0, i], pth[0, i] = b.x, b.y, b.theta
             if b.plan is not None and b.plan.t is not None:
                 moving[i] = True
                 px[1:, i], py[1:, i], pth[1:, i] = b.plan.at(grid)
-            else:
-                px[1:, i], py[1:, i], pth[1:, i] = b.x, b.y, b.theta
         k_stop = kk  # commit up to grid index k_stop - 1 (i.e. rows 1..k_stop)
         blocked: list[int] = []
         if n >= 2 and moving.any() and self._may_meet(bodies, px, py):
