@@ -64,6 +64,7 @@ Open points decided here (see DESIGN.md, "The paper leaves these open"):
 
 from __future__ import annotations
 
+import functools
 import tomllib
 from collections.abc import Mapping
 from importlib import resources
@@ -338,7 +339,17 @@ def parse_team(text: str, source: str = "<string>") -> TeamConfig:
     """Parse and validate team-file TOML ``text``; ``source`` names it in errors.
 
     Raises :class:`TeamConfigError` with ``source: field.path: what was wrong`` lines.
+
+    A text is parsed once per process: the same ``(text, source)`` again returns the same
+    (frozen) model — the agents of a run hosted in one process each read the run's team
+    file, 18 parses and ~40 ms of a Table 1 run.  A faulty text is not remembered: it
+    raises every time.
     """
+    return _parse_team(text, source)
+
+
+@functools.lru_cache(maxsize=32)
+def _parse_team(text: str, source: str) -> TeamConfig:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -110,6 +110,21 @@ def test_bad_toml_and_missing_file(tmp_path: Path) -> None:
     assert isinstance(TeamConfigError("x"), ValueError)
 
 
+def test_a_text_is_parsed_once_and_a_faulty_one_fails_every_time() -> None:
+    """The agents of one process share the parse of their team file (a frozen model); a
+    file that fails fails on each read, with its own source named."""
+    first = parse_team(MINIMAL, source="a.toml")
+    assert parse_team(MINIMAL, source="a.toml") is first
+    other = parse_team(MINIMAL, source="b.toml")
+    assert other == first
+    with pytest.raises(ValueError, match="frozen"):
+        first.robots[0].name = "z"  # type: ignore[misc]
+    bad = MINIMAL + '[[robots]]\nname="b"\ntier="aunt"\n'
+    for source in ("c.toml", "c.toml", "d.toml"):
+        with pytest.raises(TeamConfigError, match=rf"^{source[0]}\.toml: robots\[1\]\.tier"):
+            parse_team(bad, source=source)
+
+
 def test_select_manager_prefers_grandmother_then_value_then_name() -> None:
     base = """
 [manager]
