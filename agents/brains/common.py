@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from agents.exploration import CellState, MapPatch, OccupancyMap
+from agents.exploration import MapPatch, OccupancyMap
 from agents.exploration.grid import Cell
 from agents.exploration.kernels import dilate
+from agents.exploration.occupancy import GRID_OCCUPIED, GRID_UNKNOWN
 from protocol.bodies import GroupTask, Patch, Point
 from protocol.messages import FollowPath, Waypoint
 
@@ -97,9 +98,9 @@ def map_patch(sender: str, body: Patch, shape: tuple[int, int]) -> MapPatch:
         if st.size != idx.size:
             raise ValueError(f"patch {body.seq} from {sender!r}: {idx.size} cells, "
                              f"{st.size} states")
-        keep = st != CellState.UNKNOWN
+        keep = st != GRID_UNKNOWN
         idx = idx[keep]
-        d = np.where(st[keep] == CellState.OCCUPIED, _SEED_HIT, _SEED_FREE).astype(np.int32)
+        d = np.where(st[keep] == GRID_OCCUPIED, _SEED_HIT, _SEED_FREE).astype(np.int32)
     if d.size != idx.size:
         raise ValueError(f"patch {body.seq} from {sender!r}: {idx.size} cells, {d.size} deltas")
     idx, d = _first_of_each(idx, d)
@@ -114,11 +115,11 @@ def seed_unknown(
     if cells.size == 0:
         return 0
     unknown = grid.unknown_mask().reshape(-1)
-    ok = (states != CellState.UNKNOWN) & unknown[cells]
+    ok = (states != GRID_UNKNOWN) & unknown[cells]
     idx = cells[ok]
     if idx.size == 0:
         return 0
-    d = np.where(states[ok] == CellState.OCCUPIED, _SEED_HIT, _SEED_FREE)
+    d = np.where(states[ok] == GRID_OCCUPIED, _SEED_HIT, _SEED_FREE)
     idx, d = _first_of_each(idx, d)
     grid.merge(MapPatch(source, seq, grid.shape, idx, d))
     return int(idx.size)

@@ -77,7 +77,12 @@ from agents.exploration import (
     next_goal,
 )
 from agents.exploration.grid import Cell
-from agents.exploration.occupancy import connected_to, reaches_more_than
+from agents.exploration.occupancy import (
+    GRID_OCCUPIED,
+    GRID_UNKNOWN,
+    connected_to,
+    reaches_more_than,
+)
 from protocol.bodies import AreaAssign, ExplorerState, GroupTask, Patch, PatchAck, TeamBody
 from protocol.brain import Record, StepInput, StepOutput
 from protocol.messages import Halt, RobotObs, Watch, WorldCommand
@@ -276,7 +281,7 @@ class ExplorerBrain:
         r0, c0 = max(tile.row0 - m, 0), max(tile.col0 - m, 0)
         r1, c1 = min(tile.row1 + m, self.shape[0]), min(tile.col1 + m, self.shape[1])
         states = self._states()[r0:r1, c0:c1]
-        passable = ~inflate(states == CellState.OCCUPIED, self._offsets)
+        passable = ~inflate(states == GRID_OCCUPIED, self._offsets)
         here = cell_of(*self._pose, self.task.cell_size, self.shape)
         seed = np.zeros(states.shape, dtype=np.bool_)
         hr, hc = min(max(here[0] - r0, 0), r1 - r0 - 1), min(max(here[1] - c0, 0), c1 - c0 - 1)
@@ -284,7 +289,7 @@ class ExplorerBrain:
         passable |= seed
         target = np.zeros(states.shape, dtype=np.bool_)
         inside = (slice(tile.row0 - r0, tile.row1 - r0), slice(tile.col0 - c0, tile.col1 - c0))
-        target[inside] = states[inside] == CellState.UNKNOWN
+        target[inside] = states[inside] == GRID_UNKNOWN
         return passable, seed, target
 
     def step(self, inp: StepInput) -> StepOutput:
@@ -485,7 +490,7 @@ class ExplorerBrain:
         self._cover(now, commands)
 
     def _blocked_for_planning(self, states: np.ndarray) -> BoolArray:
-        occupied = states == CellState.OCCUPIED
+        occupied = states == GRID_OCCUPIED
         extra: BoolArray = self._inflater(occupied) & ~occupied
         for a in self._avoid:  # the expired ones were dropped by _cover
             extra |= a.cells
@@ -512,7 +517,7 @@ class ExplorerBrain:
         k = math.ceil(mine / cs) + 1
         r0, r1 = max(here[0] - k, 0), min(here[0] + k + 1, self.shape[0])
         c0, c1 = max(here[1] - k, 0), min(here[1] + k + 1, self.shape[1])
-        rr, cc = np.nonzero(states[r0:r1, c0:c1] == CellState.OCCUPIED)
+        rr, cc = np.nonzero(states[r0:r1, c0:c1] == GRID_OCCUPIED)
         px = np.clip(x, (cc + c0) * cs, (cc + c0 + 1) * cs)
         py = np.clip(y, (rr + r0) * cs, (rr + r0 + 1) * cs)
         w, h = self.shape[1] * cs, self.shape[0] * cs
@@ -538,7 +543,7 @@ class ExplorerBrain:
         where it was heading: one of them leads away from everything touching it."""
         cs = self.task.cell_size
         x, y = self._pose
-        occupied = inflate(states == CellState.OCCUPIED, self._offsets)
+        occupied = inflate(states == GRID_OCCUPIED, self._offsets)
         here = cell_of(x, y, cs, self.shape)
         n = len(_FAN)
         for k in range(n):
@@ -583,7 +588,7 @@ class ExplorerBrain:
 
         if self._path is not None and self._moving:
             still_wanted = self._goal is None or states[self._goal] == CellState.UNKNOWN
-            blocked = (states == CellState.OCCUPIED) | extra()
+            blocked = (states == GRID_OCCUPIED) | extra()
             rest = _remaining(self._path, here)
             if still_wanted and first_blocked_step(blocked, self._path, rest) < 0:
                 return  # keep going
@@ -655,7 +660,7 @@ class ExplorerBrain:
         (``None``: hemmed in by avoided spots, try again shortly)."""
         assert self._worlds is not None
         tile = self._worlds.worlds[self.local_world]
-        blocked = (states == CellState.OCCUPIED) | extra
+        blocked = (states == GRID_OCCUPIED) | extra
         blocked[here] = False
         centre = (int(tile.centre[0]), int(tile.centre[1]))
         res = GridPlanner(blocked).plan_to_region(here, tile.bounds, centre)

@@ -42,7 +42,8 @@ from agents.brains.common import encode_cells, map_patch
 from agents.coordination import Allocation, Monitor, MonitorState, Report, devolve, reallocate
 from agents.coordination.monitoring import Assessment, TaskBatch, Verdict
 from agents.coordination.team import MonitoringConfig, TeamConfig
-from agents.exploration import CellState, OccupancyMap
+from agents.exploration import OccupancyMap
+from agents.exploration.occupancy import GRID_UNKNOWN
 from protocol.bodies import (
     Achievement,
     Assign,
@@ -261,7 +262,7 @@ class ManagerBrain:
 
     def _send_map(self, robot: str, mails: list[tuple[str, TeamBody]]) -> None:
         states = self.map.states().reshape(-1)
-        known = np.flatnonzero(states != CellState.UNKNOWN)
+        known = np.flatnonzero(states != GRID_UNKNOWN)
         if known.size == 0:
             return
         self._map_seq += 1

@@ -69,7 +69,6 @@ from agents.coordination.team import RobotConfig, TeamConfig
 from agents.exploration import (
     NO_WORLD,
     AssignmentConfig,
-    CellState,
     LocalWorlds,
     NoPath,
     OccupancyMap,
@@ -79,6 +78,7 @@ from agents.exploration import (
 )
 from agents.exploration import ExplorerState as Candidate
 from agents.exploration.grid import Cell
+from agents.exploration.occupancy import GRID_FREE, GRID_OCCUPIED, GRID_UNKNOWN
 from protocol.bodies import (
     AreaAssign,
     ExplorerState,
@@ -553,7 +553,7 @@ class PlannerBrain:
     def _area_assign(self, name: str, start: Cell, world: int) -> AreaAssign:
         robot = self._robot(name)
         states = self.map.states()
-        occupied = states == CellState.OCCUPIED
+        occupied = states == GRID_OCCUPIED
         offsets = clearance_cells(robot.capabilities.act.base_size or 0.2, self.task.cell_size)
         blocked = inflate(occupied, offsets)
         if robot.drive != "tracked" and not self._special[world]:
@@ -574,7 +574,7 @@ class PlannerBrain:
         r1, c1 = min(tile.row1 + m, self.shape[0]), min(tile.col1 + m, self.shape[1])
         window = np.zeros(self.shape, dtype=np.bool_)
         window[r0:r1, c0:c1] = True
-        known = np.flatnonzero((window & (states != CellState.UNKNOWN)).reshape(-1))
+        known = np.flatnonzero((window & (states != GRID_UNKNOWN)).reshape(-1))
         return AreaAssign(
             epoch=self._next_epoch(),
             local_world=world,
@@ -592,7 +592,7 @@ def _goal_cell(blocked: BoolArray, states: np.ndarray,
     sub = ~blocked[r0:r1, c0:c1]
     if not sub.any():
         return None
-    known_free = sub & (states[r0:r1, c0:c1] == CellState.FREE)
+    known_free = sub & (states[r0:r1, c0:c1] == GRID_FREE)
     pick = known_free if known_free.any() else sub
     rr, cc = np.nonzero(pick)
     cr, cc0 = (r1 - r0 - 1) / 2.0, (c1 - c0 - 1) / 2.0

@@ -20,7 +20,7 @@ from agents.brains.common import encode_cells, interval_index, next_boundary
 from agents.brains.explorer import RESEND_PERIODS, ExplorerBrain
 from agents.brains.planner import PlannerBrain
 from agents.coordination.team import TeamConfig
-from agents.exploration.occupancy import CellState
+from agents.exploration.occupancy import GRID_UNKNOWN
 from protocol.bodies import (
     Achievement,
     AchievementEntry,
@@ -174,8 +174,8 @@ class WorkerBrain:
         states = maps[0].states().reshape(-1)
         for other in maps[1:]:
             more = other.states().reshape(-1)
-            states = np.where(states == CellState.UNKNOWN, more, states)
-        known = np.flatnonzero(states != CellState.UNKNOWN)
+            states = np.where(states == GRID_UNKNOWN, more, states)
+        known = np.flatnonzero(states != GRID_UNKNOWN)
         if known.size == 0:
             return
         if self.explorer is not None:

@@ -35,7 +35,7 @@ import numpy.typing as npt
 from agents.exploration.astar import GridPath, GridPlanner, NoPath
 from agents.exploration.grid import Cell, check_cell
 from agents.exploration.local_worlds import LocalWorlds
-from agents.exploration.occupancy import CellState
+from agents.exploration.occupancy import GRID_OCCUPIED, GRID_UNKNOWN
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,7 +96,7 @@ def next_goal(
     r1 = min(max(tile.row1 + margin, pose[0] + 1), h)
     c1 = min(max(tile.col1 + margin, pose[1] + 1), w)
     win = s[r0:r1, c0:c1]
-    win_blocked = win == CellState.OCCUPIED
+    win_blocked = win == GRID_OCCUPIED
     if extra_blocked is not None:
         eb = np.asarray(extra_blocked, dtype=np.bool_)
         if eb.shape != worlds.shape:
@@ -106,7 +106,7 @@ def next_goal(
     tr0, tc0 = tile.row0 - r0, tile.col0 - c0
     tr1, tc1 = tile.row1 - r0, tile.col1 - c0
     t_view = targets[tr0:tr1, tc0:tc1]
-    np.equal(win[tr0:tr1, tc0:tc1], CellState.UNKNOWN, out=t_view)
+    np.equal(win[tr0:tr1, tc0:tc1], GRID_UNKNOWN, out=t_view)
     t_view &= ~win_blocked[tr0:tr1, tc0:tc1]
     pr, pc = pose[0] - r0, pose[1] - c0
     targets[pr, pc] = False

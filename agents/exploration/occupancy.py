@@ -57,6 +57,15 @@ class CellState(IntEnum):
     OCCUPIED = 100
 
 
+# The states as int8 scalars, for comparing whole grids of them: numpy takes an IntEnum
+# member for an int64 value (not a Python int, whose type yields to the array's), so
+# ``grid == CellState.OCCUPIED`` casts an int8 grid to int64 before comparing — 60 µs for
+# 384² cells against 6.5 µs with these; the booleans are the same.
+GRID_UNKNOWN = np.int8(CellState.UNKNOWN)
+GRID_FREE = np.int8(CellState.FREE)
+GRID_OCCUPIED = np.int8(CellState.OCCUPIED)
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class MapPatch:
     """A compact set of cell updates from one robot (read-only numpy arrays).
@@ -345,7 +354,7 @@ def reachable_unknown(states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()) -> np
         raise ValueError(f"states must be a 2-D grid, got shape {s.shape}")
     if s.dtype != np.int8:
         # Another integer dtype holding -1 / 0 / 100 compares as the int8 values do.
-        s = np.where(s == CellState.UNKNOWN, -1, np.where(s == CellState.FREE, 0, 100))
+        s = np.where(s == GRID_UNKNOWN, -1, np.where(s == GRID_FREE, 0, 100))
     # The fill runs through unknown cells only, from those next to a free cell and the
     # unknown seeds: the same cells as a fill through every non-occupied cell from the
     # free ones and the seeds (a path from an unknown cell to a free one or a seed first

@@ -287,3 +287,19 @@ def test_reaches_more_than_is_the_count_of_the_whole_fill() -> None:
             assert reaches_more_than(passable, seeds, target, limit) == (n > limit)
     with pytest.raises(ValueError, match="one 2-D shape"):
         reaches_more_than(np.ones((3, 3), bool), np.ones((3, 4), bool), np.ones((3, 3), bool), 1)
+
+
+def test_grid_state_scalars_are_the_states_in_the_maps_dtype() -> None:
+    """GRID_* (what whole-grid comparisons use instead of the enum's members, which numpy
+    takes for int64 and so casts the grid first) are the same states as int8: comparing a
+    map's grid with them gives the enum comparison's booleans, without promoting."""
+    from agents.exploration.occupancy import GRID_FREE, GRID_OCCUPIED, GRID_UNKNOWN
+
+    pairs = ((GRID_UNKNOWN, CellState.UNKNOWN), (GRID_FREE, CellState.FREE),
+             (GRID_OCCUPIED, CellState.OCCUPIED))  # fmt: skip
+    grid = np.random.default_rng(1).choice(np.array([-1, 0, 100], np.int8), size=(40, 50))
+    for scalar, state in pairs:
+        assert isinstance(scalar, np.int8) and int(scalar) == int(state)
+        assert np.result_type(grid, scalar) == np.int8
+        assert np.array_equal(grid == scalar, grid == state)
+        assert np.array_equal(grid != scalar, grid != state)
