@@ -48,15 +48,13 @@ def distinct_cells(cells: npt.NDArray[np.integer[Any]], size: int) -> npt.NDArra
     lied) are kept too."""
     flat = np.asarray(cells).reshape(-1).astype(np.int64, copy=False)
     mask = np.zeros(max(size, 0), dtype=np.bool_)
-    if flat.size == 0 or (flat.min() >= 0 and flat.max() < size):
-        # Every value on the grid (always, unless a message lied): two reductions instead
-        # of the comparisons' masks and the copy of the values inside.
-        mask[flat] = True
-        return np.flatnonzero(mask).astype(np.int64)
-    inside = (flat >= 0) & (flat < size)
-    mask[flat[inside]] = True
+    # Every value is on the grid (always, unless a message lied) when two reductions say
+    # so; only otherwise are the values inside picked out by comparisons and a copy.
+    on_grid = flat.size == 0 or (flat.min() >= 0 and flat.max() < size)
+    inside = None if on_grid else (flat >= 0) & (flat < size)
+    mask[flat if inside is None else flat[inside]] = True
     out = np.flatnonzero(mask).astype(np.int64)
-    if not inside.all():
+    if inside is not None:
         outside = np.unique(flat[~inside])
         out = np.concatenate([outside[outside < 0], out, outside[outside >= size]])
     return out
