@@ -70,3 +70,8 @@ def bfs_reachable(
 
 def close(a: float, b: float, tol: float = 1e-9) -> bool:
     return math.isclose(a, b, rel_tol=0.0, abs_tol=tol)
+
+
+def bit_equal(x: np.ndarray, y: np.ndarray) -> bool:
+    """Same dtype, same shape and the same bytes (bit for bit: -0.0 and NaNs included)."""
+    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()

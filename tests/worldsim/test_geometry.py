@@ -9,6 +9,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from tests.worldsim.helpers import bit_equal
 from worldsim.geometry import Clearance
 
 
@@ -127,4 +128,4 @@ def test_mixed_ray_layout_is_the_numpy_layout_bit_for_bit() -> None:
         got = lay_out_rays(theta, body, per_body, offsets, ranges)
         want = _numpy_lay_out(theta, body, per_body, offsets, ranges)
         for g, w in zip(got, want, strict=True):
-            assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes()
+            assert bit_equal(g, w)

@@ -11,6 +11,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from tests.worldsim.helpers import bit_equal
 from worldsim.geometry import Clearance
 from worldsim.kernels import longest_segment, not_quickly_clear, plan_segments
 from worldsim.motion import densify
@@ -79,16 +80,13 @@ def _polyline(rng: np.random.Generator, size_m: float) -> F:
     return np.ascontiguousarray(pts)
 
 
-def _equal(x: np.ndarray, y: np.ndarray) -> bool:
-    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
-
 
 def test_densify_matches_the_numpy_it_replaced() -> None:
     rng = np.random.default_rng(5)
     for _ in range(3000):
         corners = _polyline(rng, 10.0)
         ds = float(rng.choice([0.05, 0.025, 0.1, 0.0333]))
-        assert _equal(densify(corners, ds), _numpy_densify(corners, ds))
+        assert bit_equal(densify(corners, ds), _numpy_densify(corners, ds))
 
 
 def test_densify_by_hand() -> None:
@@ -118,12 +116,12 @@ def test_quick_accept_chooses_the_segments_it_chose_before() -> None:
             assert seg == float(np.max(np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])))
             far = c.far_mask(c._quick_key(radius, seg))
             todo = not_quickly_clear(a, far, c.pad, c.cell_size)
-            assert _equal(todo, _numpy_quick_todo(c, a, b, radius)), trial
+            assert bit_equal(todo, _numpy_quick_todo(c, a, b, radius)), trial
             clear = c.segments_clear(a, b, radius)
             want = np.ones(a.shape[0], np.bool_)
             if todo.size:
                 want[todo] = c._exact(a[todo], b[todo], radius)
-            assert _equal(clear, want)
+            assert bit_equal(clear, want)
 
 
 def test_plan_segments_match_the_numpy_they_replaced() -> None:
@@ -136,8 +134,8 @@ def test_plan_segments_match_the_numpy_they_replaced() -> None:
         on = bool(rng.random() < 0.8)
         pts, seg_len, dx, dy, terrain = plan_segments(xy, bog, 0.1, 0.4, on)
         w_xy, w_len, w_theta, w_terrain = _numpy_segments(xy, bog, 0.1, 0.4, on)
-        assert _equal(pts, w_xy) and _equal(seg_len, w_len) and _equal(terrain, w_terrain)
-        assert _equal(np.arctan2(dy, dx), w_theta)
+        assert bit_equal(pts, w_xy) and bit_equal(seg_len, w_len) and bit_equal(terrain, w_terrain)
+        assert bit_equal(np.arctan2(dy, dx), w_theta)
 
 
 def test_plan_segments_by_hand() -> None:

@@ -10,12 +10,9 @@ import math
 import numpy as np
 import pytest
 
+from tests.worldsim.helpers import bit_equal
 from worldsim.kernels import ray_bins
 from worldsim.scantable import ScanTable
-
-
-def _same(x: np.ndarray, y: np.ndarray) -> bool:
-    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
 
 
 def test_ray_bins_match_the_numpy_expression() -> None:
@@ -32,7 +29,7 @@ def test_ray_bins_match_the_numpy_expression() -> None:
         bins, index = ray_bins(raw, scale, shift, nb, flat_scan, per_scan)
         want_bins = (raw * scale + shift).astype(np.intp) % nb
         want_index = np.repeat(flat_scan * nb, per_scan) + want_bins
-        assert _same(bins, want_bins) and _same(index, want_index)
+        assert bit_equal(bins, want_bins) and bit_equal(index, want_index)
 
 
 @pytest.mark.parametrize("range_m", [4.0, 15.0])  # 8-bit entries, then 16-bit ones
@@ -55,4 +52,4 @@ def test_look_matches_the_numpy_expression(range_m: float) -> None:
         stopped = k < n_in
         want_hit = stopped & (code < table.edge)
         want_t = np.where(stopped, table.t.ravel()[bins * (table.k_max + 1) + k], rc)
-        assert _same(t_end, want_t) and _same(hit, want_hit)
+        assert bit_equal(t_end, want_t) and bit_equal(hit, want_hit)
