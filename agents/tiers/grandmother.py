@@ -15,7 +15,9 @@ Failover (:mod:`agents.coordination.failover` decides; this shell carries it out
   publishes that release's mails — acknowledgements of patches among them — only once
   each standby has answered that it holds it.  A standby steps its own copy of the brain on
   the same entries, so it knows the allocation, the monitoring windows, the global map and
-  every acknowledged patch.  A new standby is sent the log from its first entry.
+  every acknowledged patch — when CPU is spare, never more than ``REPLICA_LAG`` entries
+  behind, and all of them before a takeover (``Manager._pace``).  A new standby is sent
+  the log from its first entry.
 * **Takeover.**  A standby that sees the manager fail (its token goes, or its pulses stop
   for ``miss_limit`` periods plus ``takeover_grace``) and is the first live standby takes
   over with the next epoch: its replica becomes the brain, its first step tells every
@@ -80,6 +82,7 @@ from protocol.messages import (
     WorldStatus,
 )
 from protocol.runtime.history import History, distinct_cells
+from protocol.runtime.load import CpuProbe
 from protocol.runtime.session import Runtime
 from protocol.runtime.stepping import Stepper
 
@@ -90,6 +93,8 @@ EPOCHS_PER_TERM = 2**32  # a manager of term t numbers its allocations from t ·
 MAP_PERIOD_S = 5.0  # sim seconds between the active manager's map snapshots (views, recordings)
 REPLICA_CHUNK = 64  # log entries per replication query, at most
 REPLICA_BYTES = 2 * 1024 * 1024  # ... and about this many bytes (the codec caps at 4 MiB)
+REPLICA_LAG = 256  # entries a standby may hold unstepped while no CPU is spare
+REPLICA_PROBE_S = 0.05  # wall seconds between two looks for spare CPU
 
 
 def _fits(msg: Replicate, team: str) -> bool:
@@ -148,6 +153,8 @@ class Manager:
     _brain: Brain | None = None  # the manager brain (active) or its replica (standby)
     _replica_of: str = ""  # whose brain our replica copies
     _unapplied: int = 0  # entries of ``log`` held but not yet stepped through the replica
+    _pacer: asyncio.Handle | None = None  # the next look at whether to step one
+    _probe: CpuProbe = field(default_factory=CpuProbe)
     _stepper: Stepper | None = None
     _held: dict[str, list[str]] = field(default_factory=dict)
     _standbys: frozenset[str] = frozenset()  # standby_candidates(team), fixed with the team
@@ -442,21 +449,68 @@ class Manager:
         for entry in msg.entries:
             if entry.index == len(self.log):
                 self.log.append(entry)
-                if self._unapplied == 0:
-                    asyncio.get_running_loop().call_soon(self.apply_held)
                 self._unapplied += 1
+        self._pace()
         fo.caught(len(self.log) >= msg.log_length)
         # Holding the entries is what the ack promises (primary-backup); stepping them
-        # through the replica comes right after the reply, so the manager's release no
-        # longer waits for a second brain step (it did: the standby hold was about half of
-        # the manager's release).  Whoever reads the replica applies what is held first.
+        # through the replica is a cache of that log, filled later (see _pace), so the
+        # manager's release never waits for a second brain step.  Whoever reads the
+        # replica applies what is held first.
         return ReplicaAck(sender=rt.name, term=msg.term, upto=len(self.log))
+
+    def _pace(self) -> None:
+        """Step the held entries when CPU is spare, and at once beyond REPLICA_LAG.
+
+        The replica is read only at a takeover (and by a status query), which apply what
+        is held first; stepping it as entries come took CPU from whoever shares it — the
+        whole team when robots are tasks of one process (a twentieth of a Table 1 run),
+        the other robots' processes on a busy machine.  So a standby steps its replica
+        when neither its own process nor the machine is busy, one entry per turn of the
+        event loop (its pulses and checks go on between them), and never holds more than
+        REPLICA_LAG unstepped: a takeover steps at most that many (about 0.5 s of one
+        core) before it acts.  What the replica holds after N entries is the same
+        whenever they were stepped: stepping is deterministic in the entries."""
+        if self._pacer is not None or not self._unapplied:
+            return
+        loop = asyncio.get_running_loop()
+        if self._unapplied > REPLICA_LAG:
+            self._pacer = loop.call_soon(self._pace_step, False)
+        else:
+            self._pacer = loop.call_later(REPLICA_PROBE_S, self._pace_step, False)
+
+    def _pace_step(self, draining: bool) -> None:
+        """One look (or, ``draining``, one more entry of a drain begun when CPU was spare)."""
+        self._pacer = None
+        if not self._unapplied:
+            return
+        if not draining and self._unapplied <= REPLICA_LAG:
+            draining = self._probe.spare()
+            if not draining:
+                self._pace()
+                return
+        self._apply_next()
+        if not self._unapplied:
+            self._probe.reset()  # our own stepping is no sign of anyone else's work
+            return
+        self._pacer = asyncio.get_running_loop().call_soon(self._pace_step, draining)
+
+    def _apply_next(self) -> None:
+        """Step the replica through the oldest entry held but not yet applied."""
+        entry = self.log[len(self.log) - self._unapplied]
+        self._unapplied -= 1
+        self._apply_entry(entry)
 
     def apply_held(self) -> None:
         """Step the replica through the entries held but not yet applied, in log order."""
-        n, self._unapplied = self._unapplied, 0
-        for entry in self.log[len(self.log) - n :] if n else ():
-            self._apply_entry(entry)
+        while self._unapplied:
+            self._apply_next()
+
+    async def _apply_held_yielding(self) -> None:
+        """:meth:`apply_held`, letting the event loop run between entries (a standby's
+        pulses and deadline checks must not stall behind it)."""
+        while self._unapplied:
+            self._apply_next()
+            await asyncio.sleep(0)
 
     def _reset_replica(self, msg: Replicate) -> None:
         assert self.team is not None
@@ -681,10 +735,10 @@ class Manager:
             self.reported_rejects[message.sender] = message.rejected
             self.reported_reasons[message.sender] = dict(message.rejected_by)
 
-    def on_status_query(self, key: str, payload: bytes) -> HealthTable:
+    async def on_status_query(self, key: str, payload: bytes) -> HealthTable:
         rt = self._rt
         assert rt is not None
-        self.apply_held()
+        await self._apply_held_yielding()  # a standby's roles come from its replica
         entries: list[HealthEntry] = []
         now = self.clock()
         figures = self._figures()
