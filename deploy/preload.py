@@ -11,7 +11,7 @@ from __future__ import annotations
 import concurrent.futures.thread  # (the event loop's default executor, on first use)
 import gc
 
-import cryptography.hazmat.primitives.serialization  # (key loading; ~10 ms per run else)
+import nacl.signing  # (the signing keys; ~10 ms per run else)
 
 import agents.brains.explorer
 import agents.brains.manager
@@ -37,7 +37,7 @@ worldsim.kernels.warm()
 # forked Table 1 run: 0.14–0.21 s of collection → 0.05 s), and its pages stay shared.
 gc.freeze()
 
-LOADED = (concurrent.futures.thread, cryptography.hazmat.primitives.serialization,
+LOADED = (concurrent.futures.thread, nacl.signing,
           agents.brains.explorer, agents.brains.manager, agents.brains.planner,
           agents.brains.worker, deploy.agent, deploy.cli, deploy.cmd_run, deploy.driver,
           deploy.forking, deploy.history, deploy.launcher, deploy.router,

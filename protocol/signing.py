@@ -5,6 +5,11 @@ signers' public keys refuses a message from a signer without a valid one
 (``bad_signature``).  The keys are made per run with the credentials (deploy.secrets).
 
 Pure: no Zenoh, no asyncio (the runtime calls it on the way in and out).
+
+The keys and signatures are libsodium's (PyNaCl): the same Ed25519 (RFC 8032, so the same
+signature for the same key and bytes as any other implementation, and the same raw 32-byte
+keys), but a check took 63 µs here against OpenSSL's 124–184 µs through ``cryptography``,
+and a signature 25 against 59 µs — on a Table 1 run, about 700 of each.
 """
 
 from __future__ import annotations
@@ -13,11 +18,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import msgpack
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives.asymmetric.ed25519 import (
-    Ed25519PrivateKey,
-    Ed25519PublicKey,
-)
+from nacl.exceptions import CryptoError
+from nacl.signing import SigningKey, VerifyKey
 
 from protocol.messages import Command, Handover, Mail, Message
 
@@ -41,20 +43,26 @@ class Signing:
     name: str
     private: bytes | None = None
     public: Mapping[str, bytes] = field(default_factory=dict)
-    _key: Ed25519PrivateKey | None = None
-    _pub: dict[str, Ed25519PublicKey] = field(default_factory=dict)
+    _key: SigningKey | None = None
+    _pub: dict[str, VerifyKey] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.private is not None:
-            self._key = Ed25519PrivateKey.from_private_bytes(self.private)
-        self._pub = {n: Ed25519PublicKey.from_public_bytes(k) for n, k in self.public.items()}
+            if len(self.private) != 32:
+                raise ValueError(f"{self.name}: a private key is 32 bytes, got {len(self.private)}")
+            self._key = SigningKey(self.private)
+        for n, k in self.public.items():
+            if len(k) != 32:
+                raise ValueError(f"public key of {n!r}: 32 bytes expected, got {len(k)}")
+        self._pub = {n: VerifyKey(k) for n, k in self.public.items()}
 
     def sign(self, message: Message) -> Message:
         """``message`` with its signature, if we sign and it is of a signed kind (one
         signed already, e.g. a mail the outbox keeps, is returned as it is)."""
         if self._key is None or not isinstance(message, SIGNED) or message.sig:
             return message
-        return message.model_copy(update={"sig": self._key.sign(signed_bytes(message))})
+        sig = self._key.sign(signed_bytes(message)).signature
+        return message.model_copy(update={"sig": sig})
 
     def check(self, message: Message) -> str:
         """"" if ``message`` may be accepted, else why not."""
@@ -68,18 +76,13 @@ class Signing:
         if not message.sig:
             return f"a {message.kind} from signer {message.sender!r} without a signature"
         try:
-            key.verify(message.sig, signed_bytes(message))
-        except InvalidSignature:
+            key.verify(signed_bytes(message), message.sig)
+        except CryptoError:  # forged, corrupt, or not 64 bytes long
             return f"a {message.kind} from {message.sender!r} with a bad signature"
         return ""
 
 
 def new_key() -> tuple[bytes, bytes]:
-    """A fresh Ed25519 key pair as raw (private, public) bytes."""
-    from cryptography.hazmat.primitives import serialization
-
-    k = Ed25519PrivateKey.generate()
-    raw = serialization.Encoding.Raw
-    priv = k.private_bytes(raw, serialization.PrivateFormat.Raw, serialization.NoEncryption())
-    pub = k.public_key().public_bytes(raw, serialization.PublicFormat.Raw)
-    return priv, pub
+    """A fresh Ed25519 key pair as raw (private seed, public) bytes, 32 each."""
+    k = SigningKey.generate()
+    return bytes(k), bytes(k.verify_key)
