@@ -288,11 +288,13 @@ class Manager:
 
     def _take_over(self, rt: Runtime, act: TakeOver) -> None:
         assert self.tracker is not None
-        self.apply_held()
-        rt.term = act.term
-        self.progress = ReplicaProgress()
         last = self.tracker.last_pulse(act.failed)
         latency_ms = (self.clock() - last) * 1000 if last >= 0 else -1.0
+        stepped, t0 = self._unapplied, time.perf_counter()
+        self.apply_held()  # the replica's lag (see _pace), before it becomes the brain
+        stepped_ms = (time.perf_counter() - t0) * 1000
+        rt.term = act.term
+        self.progress = ReplicaProgress()
         cause = "pulse-timeout" if self.tracker.has_token(act.failed) else "liveliness"
         self.roles[act.failed] = "failed"
         self.roles[rt.name] = "manager"
@@ -317,7 +319,8 @@ class Manager:
         self.record(HealthEvent(act.failed, "manager_failed", cause, now, rt.sim_time))
         detail = {"epoch": act.term, "from": act.failed, "entries": entries,
                   "complete": act.complete,
-                  "since_last_pulse_ms": round(latency_ms, 1)}  # fmt: skip
+                  "since_last_pulse_ms": round(latency_ms, 1),
+                  "replica_lag": stepped, "replica_lag_ms": round(stepped_ms, 1)}  # fmt: skip
         self.record(HealthEvent(rt.name, "takeover", f"epoch {act.term}", now, rt.sim_time),
                     json.dumps(detail, sort_keys=True))  # fmt: skip
         self.history.record("takeover", term=act.term, manager=rt.name, failed=act.failed)
