@@ -209,6 +209,9 @@ class Manager:
                     tg.create_task(self._stepper.run(rt))
                 self._apply(actions)
         finally:
+            if self._pacer is not None:  # a stopped standby steps its replica no more
+                self._pacer.cancel()
+                self._pacer = None
             if self._events_file is not None:
                 self._events_file.close()
             self.history.close()
