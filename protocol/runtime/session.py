@@ -321,13 +321,36 @@ class Runtime:
         choice (:func:`deploy.operator.speaking_table`)."""
         data = encode(payload, self.config.team_id) if payload is not None else None
         every = {"target": zenoh.QueryTarget.ALL, "consolidation": zenoh.ConsolidationMode.NONE}
+        # Replies are collected on Zenoh's thread and handed over once, when Zenoh drops
+        # the handler (every reply in, or ``within`` passed): a thread of ours blocking on
+        # the replies cost two more thread hops per query (206 µs against 57-68 µs for a
+        # 55 kB replication answered in the same process; 278 a Table 1 run, each on the
+        # manager's release).
+        loop = asyncio.get_running_loop()
+        done: asyncio.Future[list[bytes]] = loop.create_future()
+        got: list[bytes] = []
 
-        def ask() -> list[bytes]:
-            replies = self._session.get(key, payload=data, timeout=within, **every)
-            return [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
+        def on_reply(reply: zenoh.Reply) -> None:
+            if reply.ok is not None:
+                got.append(reply.ok.payload.to_bytes())
 
+        def finish() -> None:
+            if not done.done():
+                done.set_result(got)
+
+        def on_drop() -> None:
+            with contextlib.suppress(RuntimeError):  # the loop is closed: we are stopping
+                loop.call_soon_threadsafe(finish)
+
+        self._session.get(key, zenoh.handlers.Callback(on_reply, on_drop, indirect=False),
+                          payload=data, timeout=within, **every)  # fmt: skip
+        try:
+            # (Zenoh drops the handler at ``within``; the margin is for a drop never seen)
+            replies = await asyncio.wait_for(done, within + 1.0)
+        except TimeoutError:
+            replies = list(got)
         out: list[Message] = []
-        for reply in await asyncio.to_thread(ask):
+        for reply in replies:
             try:
                 out.append(decode(reply, team=self.config.team_id, key=key))
             except RemoteProtocolError as exc:
