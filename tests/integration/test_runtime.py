@@ -237,3 +237,40 @@ async def test_inject_unknown_robot_in_live_run(deployment: Deployment) -> None:
     )
     assert proc.returncode == 2
     assert "no agent 'nobody'" in proc.stderr
+
+
+async def test_a_query_hands_over_its_replies_once_answered_and_nothing_past_its_timeout() -> None:
+    """Runtime.query over a real Zenoh session on 127.0.0.1: the replies of a queryable
+    that answers (decoded), at once when nobody answers, and none, after the timeout,
+    from one that holds the query without answering."""
+    import zenoh
+
+    from deploy.launcher import free_port
+    from protocol.runtime.session import AgentConfig, Runtime
+
+    rt = Runtime(AgentConfig(robot="gm", tier="grandmother", mode="peer", connect=(),
+                             listen=(f"tcp/127.0.0.1:{free_port()}",), announce=False))  # fmt: skip
+    await rt.open()
+    loop = asyncio.create_task(rt.dispatch_loop())
+    held: list[zenoh.Query] = []
+    try:
+        pulse = Pulse(sender="gm", tier="grandmother", seq=7, sim_time=1.5, incarnation=3)
+        rt.serve_queries("fcoord/test/answers", lambda key, payload: pulse)
+        quiet = rt._session.declare_queryable(
+            "fcoord/test/holds", zenoh.handlers.Callback(held.append, indirect=False))
+        await asyncio.sleep(0.2)
+        t0 = time.monotonic()
+        got = await rt.query("fcoord/test/answers", within=2.0)
+        assert got == [pulse] and time.monotonic() - t0 < 1.0
+        t0 = time.monotonic()
+        assert await rt.query("fcoord/test/nobody", within=2.0) == []
+        assert time.monotonic() - t0 < 1.0  # no queryable: Zenoh ends the query at once
+        t0 = time.monotonic()
+        assert await rt.query("fcoord/test/holds", within=0.5) == []
+        assert 0.4 < time.monotonic() - t0 < 1.5 and len(held) == 1
+        quiet.undeclare()
+    finally:
+        held.clear()
+        loop.cancel()
+        await asyncio.gather(loop, return_exceptions=True)
+        await rt.close()
