@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 PROC_STAT = Path("/proc/stat")
+CLOCK_TICKS = float(os.sysconf("SC_CLK_TCK")) if hasattr(os, "sysconf") else 100.0
+"""/proc/stat's ticks per second (fixed for the kernel: read once, not per probe)."""
 
 
 def machine_times(path: Path = PROC_STAT) -> tuple[float, float] | None:
@@ -33,9 +35,8 @@ def machine_times(path: Path = PROC_STAT) -> tuple[float, float] | None:
         ticks = [int(x) for x in first[1:9]]  # user nice system idle iowait irq softirq steal
     except ValueError:
         return None
-    hz = float(os.sysconf("SC_CLK_TCK")) if hasattr(os, "sysconf") else 100.0
     idle = ticks[3] + (ticks[4] if len(ticks) > 4 else 0)
-    return idle / hz, sum(ticks) / hz
+    return idle / CLOCK_TICKS, sum(ticks) / CLOCK_TICKS
 
 
 @dataclass(slots=True)
