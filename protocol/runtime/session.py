@@ -345,8 +345,13 @@ class Runtime:
         self._session.get(key, zenoh.handlers.Callback(on_reply, on_drop, indirect=False),
                           payload=data, timeout=within, **every)  # fmt: skip
         try:
-            # (Zenoh drops the handler at ``within``; the margin is for a drop never seen)
-            replies = await asyncio.wait_for(done, within + 1.0)
+            # (Zenoh drops the handler at ``within``; the margin is for a drop never seen.)
+            # Not ``asyncio.wait_for``: on Python 3.11 it returns the result, swallowing a
+            # cancellation, when the future completes as the caller is cancelled (CPython
+            # gh-86296), and a cancelled health poll then went on polling: ``fcoord watch``
+            # hung at Ctrl-C.  ``asyncio.timeout`` turns only its own expiry into TimeoutError.
+            async with asyncio.timeout(within + 1.0):
+                replies = await done
         except TimeoutError:
             replies = list(got)
         out: list[Message] = []

@@ -274,3 +274,45 @@ async def test_a_query_hands_over_its_replies_once_answered_and_nothing_past_its
         loop.cancel()
         await asyncio.gather(loop, return_exceptions=True)
         await rt.close()
+
+
+async def test_a_query_cancelled_as_its_replies_arrive_ends_cancelled() -> None:
+    """A cancel accepted by a pending query ends it, even when it lands in the loop
+    iterations between the replies' hand-over and the query's wake-up (Python 3.11's
+    ``asyncio.wait_for`` returned the replies then, swallowing the cancel: a cancelled
+    health poll went on polling and ``fcoord watch`` hung at Ctrl-C).  Real Zenoh on
+    127.0.0.1; cancels spread over the first loop iterations after each query starts."""
+    from deploy.launcher import free_port
+    from protocol.runtime.session import AgentConfig, Runtime
+
+    rt = Runtime(AgentConfig(robot="gm", tier="grandmother", mode="peer", connect=(),
+                             listen=(f"tcp/127.0.0.1:{free_port()}",), announce=False))  # fmt: skip
+    await rt.open()
+    loop = asyncio.create_task(rt.dispatch_loop())
+    try:
+        pulse = Pulse(sender="gm", tier="grandmother", seq=7, sim_time=1.5, incarnation=3)
+        rt.serve_queries("fcoord/test/answers", lambda key, payload: pulse)
+        await asyncio.sleep(0.2)
+        swallowed = cancelled = answered = 0
+        for trial in range(300):
+            task = asyncio.create_task(rt.query("fcoord/test/answers", within=2.0))
+            for _ in range(trial % 30):  # let the query run a few iterations, then cancel
+                await asyncio.sleep(0)
+            await asyncio.sleep(0.0001 * (trial // 30))
+            accepted = task.cancel()
+            try:
+                got = await task
+            except asyncio.CancelledError:
+                cancelled += 1
+                continue
+            if accepted:
+                swallowed += 1
+            else:
+                assert got == [pulse]
+                answered += 1
+        assert swallowed == 0, f"{swallowed} of 300 accepted cancels swallowed"
+        assert cancelled > 0
+    finally:
+        loop.cancel()
+        await asyncio.gather(loop, return_exceptions=True)
+        await rt.close()
