@@ -215,10 +215,10 @@ def _run_team(
         rays += res.scans.n_rays
         if read_cells:
             owner = np.array([index[r] for r in res.scans.robots], dtype=np.intp)
-            cells, owners, hits, hit_owners = res.scans.collect(owner, seen, hit)
+            cells, at, hits, hit_at = res.scans.collect(owner, seen, hit)
             for i in range(len(names)):  # each robot's release: its distinct cells, sorted
-                free_out, hit_out = hand_out(seen[i], hit[i], cells[owners == i],
-                                             hits[hit_owners == i])  # fmt: skip
+                free_out, hit_out = hand_out(seen[i], hit[i], cells[at[i] : at[i + 1]],
+                                             hits[hit_at[i] : hit_at[i + 1]])  # fmt: skip
                 cells_out += free_out.size + hit_out.size
             covered = sim.coverage().seen_m2
         n_events += len(res.events)
@@ -285,5 +285,9 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
             world, sim_seconds=20.0 if quick else 100.0, seed=seed, repeats=1 if quick else 5
         )
     )
-    res["goals"] = {"rays_per_s": 1_000_000, "physics_sim_s_per_wall_s": 5_000}
+    res["goals"] = {
+        "rays_per_s": 1_000_000,
+        "physics_sim_s_per_wall_s": 5_000,
+        "physics_with_cells_sim_s_per_wall_s": 5_000,  # issue 18's figure
+    }
     return res

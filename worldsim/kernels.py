@@ -7,8 +7,9 @@
 * :func:`ray_cells` lists every cell rays saw (a prefix of each ray's template);
 * :func:`mark_rays` marks the same cells in a seen mask without listing them;
 * :func:`collect_rays` files the cells rays saw and hit under each scan's owner as distinct
-  cells (per-owner masks and the cells newly set), never listing the duplicates, and
-  :func:`collect_listed` does the same from cells already listed;
+  cells (per-owner masks and the cells newly set), never listing the duplicates,
+  :func:`collect_listed` does the same from cells already listed, and
+  :func:`release_cells` hands a body's cells out and clears its masks;
 * :func:`may_meet` bounds whether bodies can touch during a physics chunk, and
   :func:`time_grid` lays out a chunk's time grid;
 * :func:`segments_exact_clear` is the exact clearance test of short segments;
@@ -186,20 +187,43 @@ def ray_cells(
 
 
 @_jit(inline="always")
-def _take(cell: int, o: int, mask: BoolArray, out: IntArray, out_owner: IntArray,
-          m: int) -> int:
-    """Set ``mask[o, cell]`` and list it in ``out[m]`` (owner ``o``) if it was not set;
-    the next free slot of ``out``."""
-    if mask[o, cell]:
-        return m
-    mask[o, cell] = True
-    out[m] = cell
-    out_owner[m] = o
-    return m + 1
+def _take(cell: int, o: int, mask: BoolArray, out: IntArray, at: IntArray) -> None:
+    """Set ``mask[o, cell]`` and list it at ``out[at[o]]`` (owner ``o``'s next free slot,
+    then moved on) if it was not set."""
+    if not mask[o, cell]:
+        mask[o, cell] = True
+        out[at[o]] = cell
+        at[o] += 1
+
+
+@_jit()
+def _regions(room: IntArray) -> tuple[IntArray, IntArray]:
+    """Per owner, where its region of an output of ``room[o]`` slots per owner starts:
+    ``(base, at)`` (``at``: a copy, the write positions)."""
+    base = np.zeros(room.size + 1, dtype=np.intp)
+    for o in range(room.size):
+        base[o + 1] = base[o] + room[o]
+    return base, base[:-1].copy()
+
+
+@_jit()
+def _packed(out: IntArray, base: IntArray, at: IntArray) -> tuple[IntArray, IntArray]:
+    """Close the gaps between the owners' regions of ``out`` (owner ``o`` wrote
+    ``base[o]:at[o]``): ``(cells, start)``, owner ``o``'s cells ``start[o]:start[o + 1]``."""
+    n = at.size
+    start = np.zeros(n + 1, dtype=np.intp)
+    m = 0
+    for o in range(n):
+        start[o] = m
+        for j in range(base[o], at[o]):  # m <= j: a forward move never overwrites unread
+            out[m] = out[j]
+            m += 1
+    start[n] = m
+    return out[:m], start
 
 
 _COLLECTED = _t.Tuple((_i1, _i1, _i1, _i1))  # type: ignore[no-untyped-call]
-_COLLECT_RAYS_ARGS = (_b1, _t.boolean, _b2, _b2, _i1, _i1, _i1, _i1, _b1, _i1, _int, _i2)
+_COLLECT_RAYS_ARGS = (_b1, _t.boolean, _b2, _b2, _i1, _i1, _i1, _i1, _b1, _i1, _int, _i2, _i1)
 
 
 @_jit(
@@ -220,6 +244,7 @@ def collect_rays(
     n_in: IntArray,
     edge: int,
     dflat: IntArray,
+    shared: IntArray,
 ) -> tuple[IntArray, IntArray, IntArray, IntArray]:
     """The cells grid-model rays saw and hit, filed under their scan's owner as distinct
     cells, without listing the duplicates.
@@ -231,69 +256,106 @@ def collect_rays(
     and ``hit[i]``; it saw its template cells ``0..last`` (``last`` as
     :meth:`~worldsim.scantable.ScanTable.seen` computes it) and, if it hit, stopped in cell
     ``last``.  ``dflat[b, k]``: template cell ``k`` of bin ``b`` as a flat offset
-    (``dr * cols + dc``: a seen cell is on the grid, so the sum never wraps a row).
+    (``dr * cols + dc``: a seen cell is on the grid, so the sum never wraps a row);
+    ``shared[b]``: how many leading cells bin ``b``'s template has in common with bin
+    ``b - 1``'s (:attr:`~worldsim.scantable.ScanTable.shared`).
 
     Each seen cell not yet set in ``seen[owner]`` is set there and listed, each hit cell not
     yet set in ``hits[owner]`` likewise; with ``mark`` every seen cell (any owner's) is also
-    set in ``cover`` (flat).  Returns ``(seen_cells, seen_owner, hit_cells, hit_owner)``:
-    the newly set flat cells and their owners, in ray order.
+    set in ``cover`` (flat).  Returns ``(seen_cells, seen_start, hit_cells, hit_start)``:
+    the newly set flat cells grouped by owner (owner ``o``'s are
+    ``seen_cells[seen_start[o]:seen_start[o + 1]]``, in ray order), and the same for hits.
     """
     n_scans = flat_scan.size
+    n_bins = dflat.shape[0]
+    n_owners = seen.shape[0]
     low = edge - 1
+    # Where each ray's walk starts (``-1``: no walk) and ends.  Two cheap rules skip cells
+    # already set by this call, exactly (a walk sets cells 0..last of its ray, and a
+    # skipped ray's cells were set by the walk that let it skip):
+    # * a ray from the cell and in the bin of one its owner already filed in this batch, no
+    #   longer than that one, sees only cells set already: no walk.  A robot at 10 Hz takes
+    #   several scans per cell (standing, or turning: a turn shifts the bins, most of which
+    #   the last scans had);
+    # * the scan's previous ray, one bin back (the scanner's rays go up in whole bins), set
+    #   the cells its template shares with this one's up to its own end: the walk starts
+    #   after them.  Neighbouring 2° rays share about 8 of their ~35 cells near the robot.
+    # On the world benchmark the walks then touch 0.32 of the rays' cells (0.41 with the
+    # first rule alone).  Each owner's output gets as many slots as its walks have cells.
     last = np.empty(bins.size, dtype=np.intp)
-    total = 0
-    n_hit = 0
+    first = np.full(bins.size, -1, dtype=np.intp)
+    from_cell = np.full((n_owners, n_bins), -1, dtype=np.intp)
+    reach = np.empty((n_owners, n_bins), dtype=np.intp)
+    room = np.zeros(n_owners, dtype=np.intp)
+    room_hit = np.zeros(n_owners, dtype=np.intp)
     for s in range(n_scans):
+        o = owner[s]
+        p = flat_scan[s]
         for i in range(ray_start[s], ray_start[s + 1]):
             k = code[i] & low
             n = n_in[i]
             li = k - 1 + (1 if hit[i] else 0) if k < n else n - 1
             last[i] = li
-            if owner[s] >= 0:
-                if li >= 0:
-                    total += li + 1
+            b = bins[i]
+            if o >= 0:
                 if hit[i]:
-                    n_hit += 1
-    out = np.empty(total, dtype=np.intp)
-    out_owner = np.empty(total, dtype=np.intp)
-    out_hit = np.empty(n_hit, dtype=np.intp)
-    out_hit_owner = np.empty(n_hit, dtype=np.intp)
-    m = 0
-    h = 0
-    # A ray from the cell and in the bin of one its owner already filed in this batch, no
-    # longer than that one, sees only cells set already (coverage too): its walk is
-    # skipped.  A robot at 10 Hz takes several scans per cell (standing, or turning: a
-    # turn shifts the bins, most of which the last scans had).
-    n_bins = dflat.shape[0]
-    from_cell = np.full((seen.shape[0], n_bins), -1, dtype=np.intp)
-    reach = np.empty((seen.shape[0], n_bins), dtype=np.intp)
+                    room_hit[o] += 1
+                if from_cell[o, b] == p and reach[o, b] >= li:
+                    continue
+                from_cell[o, b] = p
+                reach[o, b] = li
+            elif not mark:
+                continue
+            k0 = 0
+            if i > ray_start[s]:
+                bp = bins[i - 1]
+                if b == bp:
+                    k0 = last[i - 1] + 1
+                elif b == bp + 1 or (b == 0 and bp == n_bins - 1):
+                    k0 = min(shared[b], last[i - 1] + 1)
+            first[i] = k0
+            if o >= 0 and li >= k0:
+                room[o] += li + 1 - k0
+    base, at = _regions(room)
+    base_hit, at_hit = _regions(room_hit)
+    out = np.empty(base[n_owners], dtype=np.intp)
+    out_hit = np.empty(base_hit[n_owners], dtype=np.intp)
     for s in range(n_scans):
         o = owner[s]
         if o < 0 and not mark:
             continue
         p = flat_scan[s]
+        row = seen[o] if o >= 0 else cover  # (cover: unused, for a type)
         for i in range(ray_start[s], ray_start[s + 1]):
             b = bins[i]
             li = last[i]
-            if o >= 0:
-                if from_cell[o, b] == p and reach[o, b] >= li:
-                    walk = False
+            k0 = first[i]
+            if k0 >= 0:
+                d = dflat[b]
+                if o >= 0:
+                    m = at[o]
+                    for k in range(k0, li + 1):
+                        cell = p + d[k]
+                        if mark:
+                            cover[cell] = True
+                        if not row[cell]:
+                            row[cell] = True
+                            out[m] = cell
+                            m += 1
+                    at[o] = m
                 else:
-                    walk = True
-                    from_cell[o, b] = p
-                    reach[o, b] = li
-            else:
-                walk = True
-            if walk:
-                for k in range(li + 1):
-                    cell = p + dflat[b, k]
-                    if mark:
-                        cover[cell] = True
-                    if o >= 0:
-                        m = _take(cell, o, seen, out, out_owner, m)
+                    for k in range(k0, li + 1):
+                        cover[p + d[k]] = True
             if o >= 0 and hit[i]:
-                h = _take(p + dflat[b, li], o, hits, out_hit, out_hit_owner, h)
-    return out[:m], out_owner[:m], out_hit[:h], out_hit_owner[:h]
+                # (written out: through _take, this cost a quarter of the kernel)
+                cell = p + dflat[b, li]
+                if not hits[o, cell]:
+                    hits[o, cell] = True
+                    out_hit[at_hit[o]] = cell
+                    at_hit[o] += 1
+    cells, start = _packed(out, base, at)
+    cells_hit, start_hit = _packed(out_hit, base_hit, at_hit)
+    return cells, start, cells_hit, start_hit
 
 
 @_jit(_COLLECTED(_b2, _b2, _i1, _i1, _i1, _i1, _i1, _b1, _i1, _i1, _int))
@@ -314,23 +376,50 @@ def collect_listed(
     seen cells ``seen_start[k]:seen_start[k + 1]``, ray ``i``'s hit cell ``hit_rows[i],
     hit_cols[i]`` where ``hit[i]``); marks no coverage."""
     n_scans = owner.size
-    out = np.empty(seen_rows.size, dtype=np.intp)
-    out_owner = np.empty(seen_rows.size, dtype=np.intp)
-    out_hit = np.empty(hit.size, dtype=np.intp)
-    out_hit_owner = np.empty(hit.size, dtype=np.intp)
-    m = 0
-    h = 0
+    n_owners = seen.shape[0]
+    room = np.zeros(n_owners, dtype=np.intp)
+    room_hit = np.zeros(n_owners, dtype=np.intp)
+    for s in range(n_scans):
+        o = owner[s]
+        if o >= 0:
+            room[o] += seen_start[s + 1] - seen_start[s]
+            for i in range(ray_start[s], ray_start[s + 1]):
+                if hit[i]:
+                    room_hit[o] += 1
+    base, at = _regions(room)
+    base_hit, at_hit = _regions(room_hit)
+    out = np.empty(base[n_owners], dtype=np.intp)
+    out_hit = np.empty(base_hit[n_owners], dtype=np.intp)
     for s in range(n_scans):
         o = owner[s]
         if o < 0:
             continue
         for j in range(seen_start[s], seen_start[s + 1]):
-            m = _take(seen_rows[j] * cols + seen_cols[j], o, seen, out, out_owner, m)
+            _take(seen_rows[j] * cols + seen_cols[j], o, seen, out, at)
         for i in range(ray_start[s], ray_start[s + 1]):
             if hit[i]:
-                cell = hit_rows[i] * cols + hit_cols[i]
-                h = _take(cell, o, hits, out_hit, out_hit_owner, h)
-    return out[:m], out_owner[:m], out_hit[:h], out_hit_owner[:h]
+                _take(hit_rows[i] * cols + hit_cols[i], o, hits, out_hit, at_hit)
+    cells, start = _packed(out, base, at)
+    cells_hit, start_hit = _packed(out_hit, base_hit, at_hit)
+    return cells, start, cells_hit, start_hit
+
+
+@_jit(_i1(_b1, _b1, _i1, _i1))
+def release_cells(seen: BoolArray, hits: BoolArray, seen_cells: IntArray,
+                  hit_cells: IntArray) -> IntArray:
+    """A body's seen cells that are not hit cells, in the order given, and its mask rows
+    cleared (``seen`` at ``seen_cells``, ``hits`` at ``hit_cells``): one pass instead of
+    the five numpy calls it replaced (at a few thousand cells, mostly call overhead)."""
+    free = np.empty(seen_cells.size, dtype=np.intp)
+    n = 0
+    for c in seen_cells:
+        if not hits[c]:
+            free[n] = c
+            n += 1
+        seen[c] = False
+    for c in hit_cells:
+        hits[c] = False
+    return free[:n]
 
 
 @_jit(_t.void(_b2, _i1, _i1, _i1, _int, _i2, _i2))

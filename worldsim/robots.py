@@ -15,6 +15,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from worldsim.kernels import release_cells
+
 Drive = Literal["wheeled", "tracked"]
 DRIVES: tuple[Drive, ...] = ("wheeled", "tracked")
 
@@ -200,7 +202,7 @@ CellLists = tuple[IntArray, IntArray, IntArray, IntArray, IntArray]
 """``(hit_rows, hit_cols, seen_start, seen_rows, seen_cols)`` of a :class:`ScanBatch`."""
 
 Collected = tuple[IntArray, IntArray, IntArray, IntArray]
-"""``(seen_cells, seen_owner, hit_cells, hit_owner)``: see :meth:`ScanBatch.collect`."""
+"""``(seen_cells, seen_start, hit_cells, hit_start)``: see :meth:`ScanBatch.collect`."""
 
 #: What :meth:`ScanBatch.collect` calls: ``(owner, seen, hits)`` to :data:`Collected`.
 Collector = Callable[[IntArray, BoolArray, BoolArray], Collected]
@@ -213,11 +215,8 @@ def hand_out(
     under it (``seen``, ``hits``: its rows of the masks; ``seen_cells``, ``hit_cells``: the
     cells set there, each once): ``(free, hit)``, sorted, hit cells not among the free
     ones; its rows are cleared for the next release."""
-    hit = np.sort(hit_cells)
-    free = np.sort(seen_cells[~hits[seen_cells]])
-    seen[seen_cells] = False
-    hits[hit] = False
-    return free, hit
+    free = np.sort(release_cells(seen, hits, seen_cells, hit_cells))
+    return free, np.sort(hit_cells)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -284,9 +283,11 @@ class ScanBatch:
         belongs to row ``owner[k]`` of the ``owners x cells`` masks ``seen`` and ``hits``
         (``-1``: to nobody).  A seen cell (flat, ``row * cols + col``; hit cells are seen
         too) not yet set in its owner's row of ``seen`` is set there, a hit cell likewise in
-        ``hits``; returns ``(seen_cells, seen_owner, hit_cells, hit_owner)``, the cells newly
-        set and their owners.  Records coverage as reading the cell lists does; the lists
-        stay readable after."""
+        ``hits``; returns ``(seen_cells, seen_start, hit_cells, hit_start)``, the cells
+        newly set grouped by owner: owner ``o``'s are
+        ``seen_cells[seen_start[o]:seen_start[o + 1]]`` (``owners + 1`` starts; a slice
+        each, no mask to build per owner), and likewise the hit cells.  Records coverage as
+        reading the cell lists does; the lists stay readable after."""
         return self.collector(owner, seen, hits)
 
     def __len__(self) -> int:
@@ -338,7 +339,8 @@ def empty_batch() -> ScanBatch:
     b = np.zeros(0, dtype=np.bool_)
 
     def nothing(owner: IntArray, seen: BoolArray, hits: BoolArray) -> Collected:
-        return i, i, i, i
+        start = np.zeros(seen.shape[0] + 1, dtype=np.intp)
+        return i, start, i, start
 
     return ScanBatch((), f, f, f, f, f, b, z, f, f, b, lambda: (i, i, z, i, i), nothing)
 

@@ -477,7 +477,7 @@ class GridScanner(Scanner):
             return collect_rays(
                 self._seen.reshape(-1) if mark else no_cover, mark, seen_m, hit_m, owner, code,
                 rays.ray_start, flat_scan, bins, hit, _n_in_of(table, n_in, bins),
-                table.edge, table.dflat,
+                table.edge, table.dflat, table.shared,
             )  # fmt: skip
 
         return angles, ranges, hit, grid_cells, grid_collect

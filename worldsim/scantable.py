@@ -158,6 +158,13 @@ class ScanTable:
             self.dr[b, n:], self.dc[b, n:], self.t[b, n:] = tp.dr[-1], tp.dc[-1], tp.t[-1]
         #: ``dr * cols + dc``: a template cell as a flat offset (for cells on the grid).
         self.dflat = self.dr * self.cols + self.dc
+        #: ``shared[b]``: how many leading cells bin ``b``'s template has in common with bin
+        #: ``b - 1``'s (within both templates' lengths): a ray one bin on from another from
+        #: the same cell sees those cells too.
+        same = self.dflat == np.roll(self.dflat, 1, axis=0)
+        both = np.minimum(self.length, np.roll(self.length, 1))
+        same &= np.arange(k_max + 1)[None, :] < both[:, None]
+        self.shared = np.argmin(same, axis=1).astype(np.intp)  # column k_max is never same
         pad = int(max(np.abs(self.dr).max(initial=0), np.abs(self.dc).max(initial=0))) + 1
         self._pad = pad
         wp = self.cols + 2 * pad

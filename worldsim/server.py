@@ -547,7 +547,7 @@ class SteppedWorld:
             return fired
         row = self._row
         owner = np.array([row.get(r, -1) for r in batch.robots], dtype=np.intp)
-        seen_cells, seen_owner, hit_cells, hit_owner = batch.collect(
+        seen_cells, seen_start, hit_cells, hit_start = batch.collect(
             owner, self._seen, self._hits
         )
         robots = np.array(batch.robots)
@@ -558,8 +558,8 @@ class SteppedWorld:
             o = row[name]
             mine = robots == name
             buf.scans += int(np.count_nonzero(mine))
-            seen = seen_cells[seen_owner == o]
-            hit = hit_cells[hit_owner == o]
+            seen = seen_cells[seen_start[o] : seen_start[o + 1]]
+            hit = hit_cells[hit_start[o] : hit_start[o + 1]]
             if seen.size:
                 buf.free.append(seen)
             if hit.size:

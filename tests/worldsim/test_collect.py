@@ -7,7 +7,7 @@ import numpy.typing as npt
 import pytest
 
 from worldsim.generate import generate_world
-from worldsim.robots import FollowPath, Pose, RobotSpec, ScanBatch
+from worldsim.robots import FollowPath, Pose, RobotSpec, ScanBatch, hand_out
 from worldsim.sim import Sim, SimConfig
 
 Cells = npt.NDArray[np.intp]
@@ -61,8 +61,8 @@ def test_collect_matches_the_cell_lists(model: str, mixed: bool) -> None:
         owner = np.array([row.get(r, -1) for r in b.robots], dtype=np.intp)
         sc, so, hc, ho = b.collect(owner, seen_m, hit_m)
         for o in (0, 1):
-            new_seen = sc[so == o]
-            new_hit = hc[ho == o]
+            new_seen = sc[so[o] : so[o + 1]]
+            new_hit = hc[ho[o] : ho[o + 1]]
             listed = [_listed(a, k, cols) for k in range(len(a)) if owner[k] == o]
             seen = np.concatenate([s for s, _ in listed] or [np.zeros(0, np.intp)])
             hit = np.concatenate([h for _, h in listed] or [np.zeros(0, np.intp)])
@@ -101,6 +101,52 @@ def test_collect_skips_repeated_scans_of_a_standing_robot_exactly() -> None:
         listed = [_listed(a, k, cols) for k in range(len(a)) if owner[k] == o]
         seen = np.unique(np.concatenate([s for s, _ in listed]))
         hit = np.unique(np.concatenate([h for _, h in listed]))
-        assert np.array_equal(np.sort(sc[so == o]), seen)
-        assert np.array_equal(np.sort(hc[ho == o]), hit)
+        assert np.array_equal(np.sort(sc[so[o] : so[o + 1]]), seen)
+        assert np.array_equal(np.sort(hc[ho[o] : ho[o + 1]]), hit)
     assert np.array_equal(listing.seen_mask(), collecting.seen_mask())
+
+
+def test_hand_out_gives_sorted_free_and_hit_cells_and_clears_the_rows() -> None:
+    """A release: the seen cells that are not hit cells, and the hit cells, each sorted;
+    the body's rows of the masks are left clear for the next release."""
+    n = 50
+    seen = np.zeros(n, np.bool_)
+    hits = np.zeros(n, np.bool_)
+    seen_cells = np.array([31, 4, 17, 9, 40, 2], dtype=np.intp)
+    hit_cells = np.array([40, 9], dtype=np.intp)
+    seen[seen_cells] = True
+    hits[hit_cells] = True
+    free, hit = hand_out(seen, hits, seen_cells, hit_cells)
+    assert free.tolist() == [2, 4, 17, 31] and hit.tolist() == [9, 40]
+    assert not seen.any() and not hits.any()
+    none = np.zeros(0, np.intp)
+    free, hit = hand_out(seen, hits, none, none)
+    assert free.size == 0 and hit.size == 0
+
+
+@pytest.mark.parametrize("model", ["grid", "exact"])
+def test_collect_groups_each_owners_cells_in_ray_order(model: str) -> None:
+    """Owner ``o``'s new cells are one slice, ``start[o]:start[o + 1]``, in the order its
+    scans' rays first saw them (the cell lists' order, first sightings kept)."""
+    listing, collecting = _sims(model, False)
+    world = listing.world
+    cols, n = world.cols, world.rows * world.cols
+    for sim in (listing, collecting):
+        sim.command("r0", FollowPath(((2.0, 2.0),)))
+        sim.command("r2", FollowPath(((3.0, 10.5),)))
+    a = listing.advance_until(1.5, scan_period=0.25).scans
+    b = collecting.advance_until(1.5, scan_period=0.25).scans
+    owner = np.array([{"r0": 2, "r1": -1, "r2": 0}[r] for r in b.robots], dtype=np.intp)
+    seen_m = np.zeros((3, n), np.bool_)
+    hit_m = np.zeros((3, n), np.bool_)
+    sc, ss, hc, hs = b.collect(owner, seen_m, hit_m)
+    assert ss.tolist()[0] == 0 and ss[-1] == sc.size and hs[-1] == hc.size
+    assert ss[2] == ss[1]  # owner 1 has no scans: an empty slice
+    for o in (0, 2):
+        listed = [_listed(a, k, cols) for k in range(len(a)) if owner[k] == o]
+        seen = np.concatenate([s for s, _ in listed])
+        _, first = np.unique(seen, return_index=True)
+        assert np.array_equal(sc[ss[o] : ss[o + 1]], seen[np.sort(first)])
+        hit = np.concatenate([h for _, h in listed])
+        _, first = np.unique(hit, return_index=True)
+        assert np.array_equal(hc[hs[o] : hs[o + 1]], hit[np.sort(first)])

@@ -88,6 +88,23 @@ def test_template_is_a_prefix_whatever_the_range() -> None:
     assert short.t[-1] <= 7.5 < long.t[k]
 
 
+@pytest.mark.parametrize("n_bins", [180, 72, 7])
+def test_shared_counts_the_cells_a_bin_has_in_common_with_the_last(n_bins: int) -> None:
+    """``shared[b]``: the leading cells of bin ``b``'s template equal to bin ``b - 1``'s,
+    stopping at the first that differs or where either template ends."""
+    table = ScanTable(np.zeros((60, 60), dtype=np.bool_), 0.1, n_bins, 2.5)
+    for b in range(n_bins):
+        a = table.templates[b - 1]
+        t = table.templates[b]
+        k = int(table.shared[b])
+        assert k <= min(a.t.size, t.t.size)
+        assert (a.dr[:k] == t.dr[:k]).all() and (a.dc[:k] == t.dc[:k]).all()
+        if k < min(a.t.size, t.t.size):
+            assert (a.dr[k], a.dc[k]) != (t.dr[k], t.dc[k])
+    assert table.shared.min() >= 1  # every template starts in the ray's own cell
+    assert table.shared.max() < table.length.min()  # no two bins alike
+
+
 def test_table_refuses_a_range_beyond_its_own_and_huge_grids() -> None:
     table = ScanTable(np.zeros((5, 5), dtype=np.bool_), 0.1, 36, 1.0)
     with pytest.raises(ValueError, match="beyond"):
