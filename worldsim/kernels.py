@@ -186,10 +186,12 @@ def ray_cells(
     return start, rows, cs
 
 
-@_jit(inline="always")
+@_jit()
 def _take(cell: int, o: int, mask: BoolArray, out: IntArray, at: IntArray) -> None:
     """Set ``mask[o, cell]`` and list it at ``out[at[o]]`` (owner ``o``'s next free slot,
-    then moved on) if it was not set."""
+    then moved on) if it was not set.  Not ``inline="always"``: inlined by numba (before
+    LLVM), it made :func:`collect_rays` 11 ms against 8.4 ms per 100 sim s of ``bench
+    world``; as a plain kernel, LLVM inlines it and the loop is as fast as written out."""
     if not mask[o, cell]:
         mask[o, cell] = True
         out[at[o]] = cell
@@ -347,12 +349,7 @@ def collect_rays(
                     for k in range(k0, li + 1):
                         cover[p + d[k]] = True
             if o >= 0 and hit[i]:
-                # (written out: through _take, this cost a quarter of the kernel)
-                cell = p + dflat[b, li]
-                if not hits[o, cell]:
-                    hits[o, cell] = True
-                    out_hit[at_hit[o]] = cell
-                    at_hit[o] += 1
+                _take(p + dflat[b, li], o, hits, out_hit, at_hit)
     cells, start = _packed(out, base, at)
     cells_hit, start_hit = _packed(out_hit, base_hit, at_hit)
     return cells, start, cells_hit, start_hit
