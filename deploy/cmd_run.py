@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import shutil
 import sys
@@ -128,8 +129,11 @@ def register(sub: Any, bench_sub: Any) -> None:
         "object: sim_seconds_per_wall_second (the goal is 1000), supersteps, releases, "
         "set-up wall seconds (the kernels are loaded from numba's cache there), the wall "
         "seconds spent waiting for released robots and in physics, the robots' own split "
-        "(brains, mail, messaging), and the floor: Zenoh's round trip through a router, "
-        "measured after the run, times the supersteps.",
+        "(brains, mail, messaging), the floor: Zenoh's round trip through a router, "
+        "measured after the run, times the supersteps, and superstep_hops: the supersteps "
+        "that released one robot split hop by hop (tick out, in transit, the robot's "
+        "queue, thread hops, brain, publishing, the Done's transit, the world's commands "
+        "and physics; medians in µs, from trace points every process of the run writes).",
     )
     _add_hosting(b)
     b.add_argument(
@@ -373,12 +377,22 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="fcoord-bench-team-"))
     opts = RunOptions(scenario=scenario, out=tmp, seed=args.seed, hosting=args.hosting,
                       record=False)  # (the team's own speed, without an observer)
+    from deploy.hops import superstep_hops
+    from protocol.runtime import trace
+
+    # Every process of the run (forked after this, or tasks here) writes its trace points
+    # there: the hops of each superstep (deploy.hops).
+    os.environ[trace.ENV] = str(tmp / "trace")
     try:
         r = run_sync(opts)
     except RunError as exc:  # its message may name a log in the run directory: keep it
         raise CliError(f"{exc} (run directory kept: {tmp})") from exc
+    finally:
+        del os.environ[trace.ENV]
+        trace.reset()
     truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
     agents = _agent_walls(tmp / "logs")
+    hops = superstep_hops(tmp / "trace")
     shutil.rmtree(tmp, ignore_errors=True)
     from deploy.machine import python_loop_s
     from deploy.roundtrip import RoundTripError, measure
@@ -425,6 +439,9 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 "zenoh_floor_s": round(r["steps"] * rtt["median_ms"] / 1e3, 3) if rtt else None,
                 "agents": {n: {"releases": a[0], "brain_wall_s": a[1], "release_wall_s": a[2],
                                "mail_wait_s": a[3]} for n, a in sorted(agents.items())},
+                # the supersteps that released one robot, split hop by hop (deploy.hops:
+                # medians in µs, from trace points on the machine's monotonic clock)
+                "superstep_hops": hops,
                 "explored_fraction": r["explored_fraction"],
                 "timed_out": r["timed_out"],
                 # this machine's speed at a fixed piece of Python (deploy.machine), to tell a

@@ -49,6 +49,7 @@ from protocol.messages import (
     WorldControl,
     WorldStatus,
 )
+from protocol.runtime import trace
 from protocol.runtime.session import Runtime
 from worldsim.pacing import Pacer, Speed
 from worldsim.placement import park
@@ -198,6 +199,7 @@ class SteppedWorld:
         if message.step == -1:
             self.sched.ready(name)
         elif message.step == self.step and name in self.sched.waiting:
+            trace.point("w_done", self.step, name)
             self._dones[name] = message
             self.sched.done(name, message.sent, message.wake_at, message.lazy, message.upto)
         self._changed.set()
@@ -408,6 +410,7 @@ class SteppedWorld:
 
     async def _release(self, rt: Runtime, due: list[str]) -> None:
         self.step += 1
+        trace.point("w_release", self.step)
         self._dones.clear()
         rt.sim_time = self.sim.now
         ticks: dict[str, Tick] = {}
@@ -424,6 +427,7 @@ class SteppedWorld:
                 obs=self._observe(name),
             )
             rt.publish(rt.keys.obs(name), ticks[name])
+            trace.point("w_tick", self.step, name)
         deadline = time.monotonic() + self.done_timeout
         # Repeats back off: a release lost at start-up (a put Zenoh dropped before it had
         # matched the subscriber; 3 runs in 40 lost one) costs 0.2 s, not a whole period,
@@ -458,8 +462,10 @@ class SteppedWorld:
                     await self._changed.wait()
             except TimeoutError:
                 pass
+        trace.point("w_dones", self.step)
         for name in sorted(self._dones):
             self._command(name, self._dones[name])
+        trace.point("w_cmds", self.step)
 
     def _command(self, name: str, done: Done) -> None:
         if name not in self._obs:

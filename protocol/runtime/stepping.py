@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from protocol.brain import Brain, StepInput, StepOutput
 from protocol.errors import RemoteProtocolError
 from protocol.messages import Mail, MailBatch, MailRequest, Message, Rejected, Tick
+from protocol.runtime import trace
 from protocol.runtime.session import Runtime
 from protocol.superstep import StepBook, TickVerdict
 
@@ -125,6 +126,7 @@ class Stepper:
 
     def _on_tick(self, key: str, message: Message) -> None:
         if isinstance(message, Tick):
+            trace.point("a_tick", message.step, self._rt.name if self._rt else "")
             self._ticks.put_nowait(message)
         elif isinstance(message, Rejected):
             self.rejected.append(message)
@@ -206,6 +208,7 @@ class Stepper:
 
     async def _release(self, rt: Runtime, book: StepBook, tick: Tick) -> None:
         t_tick = time.perf_counter()
+        trace.point("a_release", tick.step, rt.name)
         rt.sim_time = tick.sim_time
         mails = await self._collect(rt, book, tick.expect)
         self.mail_wall += time.perf_counter() - t_tick
@@ -216,26 +219,42 @@ class Stepper:
             out = await asyncio.to_thread(self._timed_step, inp)
         else:
             out = self._timed_step(inp)
+        trace.point("a_back", tick.step, rt.name)
         if self.on_output is not None:
             self.on_output(inp, out)
         if self.before_publish is not None and not await self.before_publish(inp, out):
             return
+        trace.point("a_ready", tick.step, rt.name)
         book.term = self.term
         book.answer(tick, out)
         self._publish(rt)
+        trace.point("a_done", tick.step, rt.name)
         self.releases += 1
         self.release_wall += time.perf_counter() - t_tick
 
     def _timed_step(self, inp: StepInput) -> StepOutput:
+        name = self._rt.name if self._rt is not None else ""
+        trace.point("a_brain", inp.step, name)
         t0 = time.perf_counter()
         out = self.brain.step(inp)
         self.brain_wall += time.perf_counter() - t0
+        trace.point("a_stepped", inp.step, name)
         return out
 
     def _publish(self, rt: Runtime) -> None:
-        """Publish the last answer's mails and Done (receivers drop duplicate mails)."""
+        """Publish the last answer's Done, then its mails (receivers drop duplicate mails).
+
+        The Done goes first: the world waits for it, and the next superstep cannot start
+        before it, while a mail's receiver is released at the earliest by that next
+        superstep — after the world's physics, by when the mail (put a few µs after the
+        Done) has long arrived; if it has not, the receiver waits for it (and asks for it
+        again, as for any late mail).  Every mail is in the outbox before the Done is out,
+        so a receiver asking for one the world counted finds it.  Mails first, the Done
+        queued behind them in the router: 290 µs from put to the world, against 180 for a
+        tick (``fcoord bench team``, ``superstep_hops``)."""
         assert self.book is not None and self.book.last is not None
         mails, done = self.book.last
+        out: list[Mail] = []
         for m in mails:
             if rt.config.signing is not None:  # the outbox keeps it signed, for recovery
                 m = rt.config.signing.sign(m)  # type: ignore[assignment]
@@ -243,5 +262,7 @@ class Stepper:
             if self.drop is not None and self.drop(m):
                 self.dropped += 1
                 continue
-            rt.publish(rt.keys.mail(rt.name, m.to), m)
+            out.append(m)
         rt.publish(rt.keys.act(rt.name), done)
+        for m in out:
+            rt.publish(rt.keys.mail(rt.name, m.to), m)

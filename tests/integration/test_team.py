@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from deploy.driver import RunOptions, run_sync
+from deploy.hops import HOPS
 from deploy.scenario import parse_scenario
 from tests.integration.conftest import T_M, cli, small_scenario
 
@@ -141,3 +142,12 @@ def test_bench_team_reports_its_rate_and_where_the_wall_time_went() -> None:
     assert r["agents_messaging_wall_s"] == pytest.approx(
         r["agents_release_wall_s"] - r["agents_brain_wall_s"] - r["agents_mail_wait_s"],
         abs=2e-3)
+    # the hops, from every robot's and the world's trace points: each superstep but the
+    # last is timed, as a single or a shared release, and the single ones are split
+    h = r["superstep_hops"]
+    assert h["single_release_supersteps"] + h["multi_release_supersteps"] == r["steps"] - 1
+    assert 0 < h["split"] <= h["single_release_supersteps"]
+    assert set(h["median_us"]) == {name for name, _, _ in HOPS}
+    assert all(v >= 0 for v in h["median_us"].values()) and h["median_us"]["brain"] > 0
+    assert h["single_release_wall_s"] + h["multi_release_wall_s"] <= (
+        r["setup_wall_s"] + r["run_wall_s"])

@@ -1,0 +1,141 @@
+"""Superstep trace points (protocol.runtime.trace), the hops joined from them
+(deploy.hops), and the order a stepper publishes an answer in."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from deploy.hops import HOPS, TraceError, read_points, superstep_hops
+from protocol.bodies import PatchAck
+from protocol.brain import Brain, StepInput, StepOutput
+from protocol.keys import Keys
+from protocol.messages import Done, Mail, Message, Tick
+from protocol.runtime import trace
+from protocol.runtime.stepping import Stepper
+from protocol.superstep import StepBook
+
+
+@pytest.fixture(autouse=True)
+def _fresh_trace(monkeypatch: pytest.MonkeyPatch) -> Any:
+    monkeypatch.delenv(trace.ENV, raising=False)
+    trace.reset()
+    yield
+    trace.reset()
+
+
+def test_points_are_not_written_unless_a_directory_is_named(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    trace.point("w_release", 1)
+    assert list(tmp_path.rglob("*.trace")) == []
+
+
+def test_points_are_written_one_line_each_into_this_processes_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv(trace.ENV, str(tmp_path / "t"))
+    trace.point("w_release", 3)
+    trace.point("w_tick", 3, "d1")
+    lines = (tmp_path / "t" / f"{os.getpid()}.trace").read_text().splitlines()
+    assert [x.split()[1:] for x in lines] == [["w_release", "3", "-"], ["w_tick", "3", "d1"]]
+    first, second = (int(x.split()[0]) for x in lines)
+    assert 0 < first <= second
+    assert read_points(tmp_path / "t") == {("w_release", 3, ""): first,
+                                           ("w_tick", 3, "d1"): second}  # fmt: skip
+
+
+CHAIN = [p for _, a, b in HOPS for p in (a, b) if p != "w_next"]
+CHAIN = list(dict.fromkeys(CHAIN))  # the points in the order a release passes them
+
+
+def _write(path: Path, rows: list[tuple[int, str, int, str]]) -> None:
+    path.write_text("".join(f"{ns} {p} {s} {r or '-'}\n" for ns, p, s, r in rows))
+
+
+def test_hops_of_a_single_release_are_split_and_a_shared_superstep_only_timed(
+    tmp_path: Path,
+) -> None:
+    world: list[tuple[int, str, int, str]] = []
+    robot: list[tuple[int, str, int, str]] = []
+    ms = 1_000_000  # ns
+    # Superstep 1 releases d1 alone: each point k ms after the start, so every hop is
+    # 1 ms but the brain (the 5th hop: 10 ms) and the physics (to 100 ms).
+    t = 1000 * ms
+    for k, p in enumerate(CHAIN):
+        ns = t + k * ms + (9 * ms if CHAIN.index(p) > CHAIN.index("a_brain") else 0)
+        (world if p.startswith("w_") else robot).append(
+            (ns, p, 1, "" if p in ("w_release", "w_dones", "w_cmds") else "d1"))
+    robot.append((t + 50 * ms, "a_tick", 1, "d1"))  # a repeated tick: the first pass counts
+    # Superstep 2 releases d1 and d2 (100 ms after 1 started) and lasts 400 ms.
+    world += [(t + 100 * ms, "w_release", 2, ""), (t + 101 * ms, "w_tick", 2, "d1"),
+              (t + 102 * ms, "w_tick", 2, "d2")]  # fmt: skip
+    # Superstep 3 releases gm, fenced (no a_ready): timed, not split.  4 is the last.
+    world += [(t + 500 * ms, "w_release", 3, ""), (t + 501 * ms, "w_tick", 3, "gm"),
+              (t + 900 * ms, "w_release", 4, ""), (t + 901 * ms, "w_tick", 4, "d1")]  # fmt: skip
+    robot += [(t + 503 * ms, "a_tick", 3, "gm"), (t + 504 * ms, "a_release", 3, "gm")]
+    _write(tmp_path / "1.trace", world)
+    _write(tmp_path / "2.trace", robot)
+
+    h = superstep_hops(tmp_path)
+    assert h["single_release_supersteps"] == 2  # 1 and 3 (4, the last, has no end)
+    assert h["multi_release_supersteps"] == 1
+    assert h["single_release_wall_s"] == 0.1 + 0.4
+    assert h["multi_release_wall_s"] == 0.4
+    assert h["split"] == 1
+    us = h["median_us"]
+    assert list(us) == [name for name, _, _ in HOPS]
+    assert us["brain"] == 10_000.0
+    assert us["tick_transit"] == 1000.0  # not 49 ms: the repeated tick is not the first pass
+    last = (len(CHAIN) - 1) + 9  # ms: the last point of the chain (w_cmds)
+    assert us["physics"] == (100 - last) * 1000.0
+    assert sum(us.values()) == 100_000.0
+    assert h["median_total_us"] == 100_000.0
+    assert h["by_robot"] == {}  # fewer than MIN_PER_ROBOT single releases each
+
+
+def test_a_malformed_trace_line_is_named_by_file_and_line(tmp_path: Path) -> None:
+    (tmp_path / "7.trace").write_text("1 w_release 1 -\n2 w_tick one d1\n")
+    with pytest.raises(TraceError, match=r"7\.trace:2: "):
+        read_points(tmp_path)
+
+
+class _Recorder:
+    """A runtime's publishing face that records what was published, and what the
+    stepper's outbox held at each put (a unit test of the shell, not of Zenoh)."""
+
+    def __init__(self, stepper: Stepper) -> None:
+        self.name = "d1"
+        self.keys = Keys("t")
+        self.config = SimpleNamespace(signing=None)
+        self.stepper = stepper
+        self.puts: list[tuple[str, Message, int]] = []
+
+    def publish(self, key: str, message: Message) -> None:
+        held = sum(len(v) for v in self.stepper._outbox.values())
+        self.puts.append((key, message, held))
+
+
+class _Still(Brain):
+    def step(self, inp: StepInput) -> StepOutput:
+        return StepOutput()
+
+
+def test_an_answer_publishes_its_done_first_with_every_mail_already_kept() -> None:
+    stepper = Stepper(_Still())
+    book = stepper.book = StepBook("d1")
+    rt = _Recorder(stepper)
+    tick = Tick(sender="world", step=4, sim_time=2.0)
+    book.on_tick(tick)
+    book.answer(tick, StepOutput(mails=(("gm", PatchAck(seq=1)), ("m1", PatchAck(seq=2)))))
+    stepper._publish(rt)  # type: ignore[arg-type]
+    kinds = [type(m) for _, m, _ in rt.puts]
+    assert kinds == [Done, Mail, Mail]
+    assert rt.puts[0][0] == rt.keys.act("d1")
+    assert rt.puts[0][2] == 2  # both mails were in the outbox when the Done went out
+    assert [m.to for _, m, _ in rt.puts[1:]] == ["gm", "m1"]  # type: ignore[attr-defined]
