@@ -45,6 +45,9 @@ HOPS: tuple[tuple[str, str, str], ...] = (
     ("commands", "w_dones", "w_cmds"),
     ("physics", "w_cmds", "w_next"),
 )
+WORLD_WIDE = frozenset({"w_release", "w_dones", "w_cmds"})  # once per superstep, no robot
+CHAIN = tuple(dict.fromkeys(p for _, a, b in HOPS for p in (a, b) if p != "w_next"))
+"""The points a release passes, in order (``w_next`` is the next superstep's start)."""
 MIN_PER_ROBOT = 10  # single releases a robot needs to be listed on its own
 
 
@@ -102,16 +105,10 @@ def superstep_hops(where: Path) -> dict[str, Any]:
         if kind != "single":
             continue
         robot = robots[0]
-
-        def at(point: str, step: int = step, robot: str = robot) -> int | None:
-            if point == "w_next":
-                return starts[nxt[step]]
-            return pts.get((point, step, "" if point in ("w_release", "w_dones", "w_cmds")
-                            else robot))  # fmt: skip
-
-        times = {p: at(p) for p in {p for _, a, b in HOPS for p in (a, b)}}
-        if any(t is None for t in times.values()):
+        times = {p: pts.get((p, step, "" if p in WORLD_WIDE else robot)) for p in CHAIN}
+        if None in times.values():
             continue  # fenced, dropped or cut short: not a whole chain
+        times["w_next"] = starts[nxt[step]]
         for hop, a, b in HOPS:
             us = (times[b] - times[a]) / 1e3  # type: ignore[operator]
             single[hop].append(us)

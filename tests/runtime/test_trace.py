@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from deploy.hops import HOPS, TraceError, read_points, superstep_hops
+from deploy.hops import CHAIN, HOPS, WORLD_WIDE, TraceError, read_points, superstep_hops
 from protocol.bodies import PatchAck
 from protocol.brain import Brain, StepInput, StepOutput
 from protocol.keys import Keys
@@ -50,8 +50,6 @@ def test_points_are_written_one_line_each_into_this_processes_file(
                                            ("w_tick", 3, "d1"): second}  # fmt: skip
 
 
-CHAIN = [p for _, a, b in HOPS for p in (a, b) if p != "w_next"]
-CHAIN = list(dict.fromkeys(CHAIN))  # the points in the order a release passes them
 
 
 def _write(path: Path, rows: list[tuple[int, str, int, str]]) -> None:
@@ -70,7 +68,7 @@ def test_hops_of_a_single_release_are_split_and_a_shared_superstep_only_timed(
     for k, p in enumerate(CHAIN):
         ns = t + k * ms + (9 * ms if CHAIN.index(p) > CHAIN.index("a_brain") else 0)
         (world if p.startswith("w_") else robot).append(
-            (ns, p, 1, "" if p in ("w_release", "w_dones", "w_cmds") else "d1"))
+            (ns, p, 1, "" if p in WORLD_WIDE else "d1"))
     robot.append((t + 50 * ms, "a_tick", 1, "d1"))  # a repeated tick: the first pass counts
     # Superstep 2 releases d1 and d2 (100 ms after 1 started) and lasts 400 ms.
     world += [(t + 100 * ms, "w_release", 2, ""), (t + 101 * ms, "w_tick", 2, "d1"),
