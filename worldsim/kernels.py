@@ -327,7 +327,6 @@ def collect_rays(
         if o < 0 and not mark:
             continue
         p = flat_scan[s]
-        row = seen[o] if o >= 0 else cover  # (cover: unused, for a type)
         for i in range(ray_start[s], ray_start[s + 1]):
             b = bins[i]
             li = last[i]
@@ -335,16 +334,11 @@ def collect_rays(
             if k0 >= 0:
                 d = dflat[b]
                 if o >= 0:
-                    m = at[o]
                     for k in range(k0, li + 1):
                         cell = p + d[k]
                         if mark:
                             cover[cell] = True
-                        if not row[cell]:
-                            row[cell] = True
-                            out[m] = cell
-                            m += 1
-                    at[o] = m
+                        _take(cell, o, seen, out, at)
                 else:
                     for k in range(k0, li + 1):
                         cover[p + d[k]] = True
