@@ -352,19 +352,19 @@ def cmd_scenario_check(args: argparse.Namespace) -> int:
 
 _STEPPED = re.compile(
     r"(\S+): stepped (\d+) releases: ([0-9.]+) s wall in the brain, ([0-9.]+) s tick to done, "
-    r"([0-9.]+) s waiting for mail"
+    r"([0-9.]+) s waiting for mail, (\d+) steps in the thread"
 )
 
 
-def _agent_walls(logs: Path) -> dict[str, tuple[int, float, float, float]]:
-    """Per agent, ``(releases, brain wall s, tick-to-done wall s, mail-wait wall s)`` from
-    the line each agent's stepper logs as it stops (agents hosted as processes log to
-    ``logs/``)."""
-    out: dict[str, tuple[int, float, float, float]] = {}
+def _agent_walls(logs: Path) -> dict[str, tuple[int, float, float, float, int]]:
+    """Per agent, ``(releases, brain wall s, tick-to-done wall s, mail-wait wall s, steps in
+    the worker thread)`` from the line each agent's stepper logs as it stops (agents hosted
+    as processes log to ``logs/``)."""
+    out: dict[str, tuple[int, float, float, float, int]] = {}
     for path in sorted(logs.glob("*.log")) if logs.is_dir() else []:
         for m in _STEPPED.finditer(path.read_text(encoding="utf-8", errors="replace")):
             out[m.group(1)] = (int(m.group(2)), float(m.group(3)), float(m.group(4)),
-                               float(m.group(5)))  # fmt: skip
+                               float(m.group(5)), int(m.group(6)))  # fmt: skip
     return out
 
 
@@ -437,8 +437,11 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 "zenoh_round_trip_ms": rtt["median_ms"] if rtt else None,
                 "zenoh_round_trip_p90_ms": rtt["p90_ms"] if rtt else None,
                 "zenoh_floor_s": round(r["steps"] * rtt["median_ms"] / 1e3, 3) if rtt else None,
+                # (threaded_steps: steps its brain took in the worker thread, the first
+                # and any after one of 20 ms or more; see Stepper.in_thread)
                 "agents": {n: {"releases": a[0], "brain_wall_s": a[1], "release_wall_s": a[2],
-                               "mail_wait_s": a[3]} for n, a in sorted(agents.items())},
+                               "mail_wait_s": a[3], "threaded_steps": a[4]}
+                           for n, a in sorted(agents.items())},
                 # the supersteps that released one robot, split hop by hop (deploy.hops:
                 # medians in µs, from trace points on the machine's monotonic clock)
                 "superstep_hops": hops,

@@ -35,10 +35,11 @@ from protocol.superstep import StepBook, TickVerdict
 
 OUTBOX_LIMIT = 4096  # mails kept per recipient for resending (the oldest go first)
 #: What a stepper logs as it stops (name, releases, then wall seconds: in the brain, tick to
-#: done, waiting for mail), for benchmarks to split a release's time (``bench team``).
+#: done, waiting for mail; then the steps taken in the worker thread), for benchmarks to
+#: split a release's time (``bench team``).
 STEP_SUMMARY = (
     "%s: stepped %d releases: %.3f s wall in the brain, %.3f s tick to done, "
-    "%.3f s waiting for mail"
+    "%.3f s waiting for mail, %d steps in the thread"
 )
 
 
@@ -60,11 +61,17 @@ class Stepper:
     mail_wait: float = 5.0  # wall seconds to wait for mails the world says were sent
     health: Callable[[], tuple[frozenset[str], frozenset[str]]] | None = None
     on_output: Callable[[StepInput, StepOutput], None] | None = None
-    # Step the brain in a worker thread (the default): a long planning step must not stop
-    # this agent's pulses.  Agents hosted as tasks of one process share one GIL, and there a
-    # thread only competes with the event loop for it (measured 25-30 % slower); they step
-    # inline, and a step (milliseconds) delays the pulses by far less than the miss grace.
+    # A long step goes to a worker thread (the default): a long planning step must not stop
+    # this agent's pulses.  A short one steps on the event loop, as the hop into a thread and
+    # back costs more than the step delays the pulses: with the compiled kernels a step takes
+    # 0.5-1 ms and at most 5 ms on the default team, against pulses every 100 ms that are
+    # suspected late after 150.  The previous step's wall is the guess at this one's: under
+    # ``inline_under`` wall seconds it steps inline, else (and for the first step) in the
+    # thread.  Agents hosted as tasks of one process share one GIL, and there a thread only
+    # competes with the event loop for it (measured 25-30 % slower): ``in_thread=False``
+    # steps inline always.
     in_thread: bool = True
+    inline_under: float = 0.02
     peers: tuple[str, ...] = ()  # whose mail keys are declared early (see Runtime.declare)
     # Awaited after the brain stepped and before anything is published (the manager waits
     # here until its standby holds the release: primary-backup); False: publish nothing
@@ -82,6 +89,8 @@ class Stepper:
     brain_wall: float = 0.0  # wall seconds inside brain.step
     release_wall: float = 0.0  # wall seconds from a release's tick to its Done published
     mail_wall: float = 0.0  # ... of which waiting for the mails the tick counts
+    threaded: int = 0  # steps taken in the worker thread (see in_thread)
+    _last_step: float = float("inf")  # wall seconds of the previous brain step
     book: StepBook | None = None
     _outbox: dict[str, dict[int, Mail]] = field(default_factory=dict)
     _rt: Runtime | None = None
@@ -122,7 +131,7 @@ class Stepper:
             # One line per agent, for benchmarks to split a release's wall time into the
             # brain's step and the rest (mail, thread hop, codec, publishing).
             log.info(STEP_SUMMARY, rt.name, self.releases, self.brain_wall, self.release_wall,
-                     self.mail_wall)  # fmt: skip
+                     self.mail_wall, self.threaded)  # fmt: skip
 
     def _on_tick(self, key: str, message: Message) -> None:
         if isinstance(message, Tick):
@@ -215,7 +224,8 @@ class Stepper:
         failed, readmitted = self.health() if self.health else (frozenset(), frozenset())
         inp = book.input(tick, mails, failed, readmitted)
         # Awaited either way (see in_thread), so the order of steps is unchanged.
-        if self.in_thread:
+        if self.in_thread and self._last_step >= self.inline_under:
+            self.threaded += 1
             out = await asyncio.to_thread(self._timed_step, inp)
         else:
             out = self._timed_step(inp)
@@ -237,7 +247,8 @@ class Stepper:
         trace.point("a_brain", inp.step, name)
         t0 = time.perf_counter()
         out = self.brain.step(inp)
-        self.brain_wall += time.perf_counter() - t0
+        self._last_step = time.perf_counter() - t0
+        self.brain_wall += self._last_step
         trace.point("a_stepped", inp.step, name)
         return out
 

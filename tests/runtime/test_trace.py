@@ -1,9 +1,13 @@
 """Superstep trace points (protocol.runtime.trace), the hops joined from them
-(deploy.hops), and the order a stepper publishes an answer in."""
+(deploy.hops), and the stepper's release: where its brain steps, and the order it
+publishes an answer in."""
 
 from __future__ import annotations
 
+import asyncio
 import os
+import threading
+import time
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -111,6 +115,7 @@ class _Recorder:
         self.name = "d1"
         self.keys = Keys("t")
         self.config = SimpleNamespace(signing=None)
+        self.sim_time = 0.0
         self.stepper = stepper
         self.puts: list[tuple[str, Message, int]] = []
 
@@ -137,3 +142,47 @@ def test_an_answer_publishes_its_done_first_with_every_mail_already_kept() -> No
     assert rt.puts[0][0] == rt.keys.act("d1")
     assert rt.puts[0][2] == 2  # both mails were in the outbox when the Done went out
     assert [m.to for _, m, _ in rt.puts[1:]] == ["gm", "m1"]  # type: ignore[attr-defined]
+
+
+class _Timed(Brain):
+    """Sleeps the given wall seconds per step, recording the thread each step ran on."""
+
+    def __init__(self, waits: list[float]) -> None:
+        self.waits = waits
+        self.threads: list[bool] = []  # True: the event loop's (main) thread
+
+    def step(self, inp: StepInput) -> StepOutput:
+        self.threads.append(threading.current_thread() is threading.main_thread())
+        time.sleep(self.waits[len(self.threads) - 1])
+        return StepOutput()
+
+
+def _release_all(stepper: Stepper, steps: int) -> None:
+    async def go() -> None:
+        book = stepper.book = StepBook("d1")
+        rt = _Recorder(stepper)
+        for k in range(1, steps + 1):
+            tick = Tick(sender="world", step=k, sim_time=float(k))
+            book.on_tick(tick)
+            await stepper._release(rt, book, tick)  # type: ignore[arg-type]
+        assert [type(m) for _, m, _ in rt.puts] == [Done] * steps
+
+    asyncio.run(go())
+
+
+def test_a_short_step_runs_on_the_event_loop_and_one_after_a_long_step_in_the_thread() -> None:
+    # first: in the thread (nothing known yet); then inline while the one before was short;
+    # the long 4th still inline (its predecessor was short); the 5th in the thread after it
+    brain = _Timed([0.0, 0.0, 0.0, 0.08, 0.0, 0.0])
+    stepper = Stepper(brain, inline_under=0.04)
+    _release_all(stepper, 6)
+    assert brain.threads == [False, True, True, True, False, True]
+    assert stepper.threaded == 2 and stepper.releases == 6
+
+
+def test_a_stepper_told_not_to_use_the_thread_steps_inline_always() -> None:
+    brain = _Timed([0.0, 0.08, 0.0])
+    stepper = Stepper(brain, in_thread=False, inline_under=0.04)
+    _release_all(stepper, 3)
+    assert brain.threads == [True, True, True]
+    assert stepper.threaded == 0

@@ -90,9 +90,9 @@ def test_bench_team_reads_the_steppers_summaries(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()
     (logs / "d1.log").write_text(
-        "2026-12-15 INFO fcoord.stepping: " + STEP_SUMMARY % ("d1", 278, 1.3654, 2.6221, 0.01)
+        "2026-12-15 INFO fcoord.stepping: " + STEP_SUMMARY % ("d1", 278, 1.3654, 2.6221, 0.01, 3)
         + "\nother line\n",
         encoding="utf-8",
     )
-    assert _agent_walls(logs) == {"d1": (278, 1.365, 2.622, 0.01)}
+    assert _agent_walls(logs) == {"d1": (278, 1.365, 2.622, 0.01, 3)}
     assert _agent_walls(tmp_path / "none") == {}
