@@ -2,10 +2,11 @@
 (:mod:`protocol.runtime.trace`, written by the world and every robot into one directory)
 joined per superstep.
 
-Only supersteps that released exactly one robot are split into hops: there the chain is
-one line (world → robot → world → physics), so each hop's time is its own.  A superstep
-that released several robots waits for the slowest, whose hops overlap the others'; those
-are counted with their wall time but not split.
+A superstep that released exactly one robot is one chain (world → robot → world →
+physics), so each hop's time is its own.  One that released several waits for the robot
+whose Done came last; it is split along that robot's chain (``multi``), whose hops then
+include waiting for the others: ``tick_out`` the world building every tick before its,
+the robot's hops the others' use of the machine's cores.
 
 The hops, named as ``fcoord bench team`` prints them (the points are in the trace module)::
 
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 import itertools
 import statistics
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -80,7 +81,8 @@ def read_points(where: Path) -> dict[tuple[str, int, str], int]:
 def superstep_hops(where: Path) -> dict[str, Any]:
     """The hops of the run traced under ``where`` (see the module docstring): medians in
     µs over single-release supersteps, overall and per robot with at least
-    :data:`MIN_PER_ROBOT` of them, and the wall seconds of both kinds of superstep."""
+    :data:`MIN_PER_ROBOT` of them; the same along the last robot's chain over those that
+    released several, with how often each robot was last; and the wall seconds of both."""
     pts = read_points(where)
     starts = {step: ns for (name, step, _), ns in pts.items() if name == "w_release"}
     released: dict[int, list[str]] = defaultdict(list)
@@ -89,9 +91,11 @@ def superstep_hops(where: Path) -> dict[str, Any]:
             released[step].append(robot)
     order = sorted(starts)
     nxt = dict(itertools.pairwise(order))
-    single: dict[str, list[float]] = defaultdict(list)
+    hops: dict[str, dict[str, list[float]]] = {"single": defaultdict(list),
+                                               "multi": defaultdict(list)}  # fmt: skip
     per_robot: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    totals: list[float] = []
+    totals: dict[str, list[float]] = {"single": [], "multi": []}
+    last_robot: Counter[str] = Counter()
     wall = {"single": 0.0, "multi": 0.0}
     counts = {"single": 0, "multi": 0}
     for step in order:
@@ -102,34 +106,49 @@ def superstep_hops(where: Path) -> dict[str, Any]:
         kind = "single" if len(robots) == 1 else "multi"
         wall[kind] += span
         counts[kind] += 1
-        if kind != "single":
-            continue
-        robot = robots[0]
+        dones = {r: pts.get(("w_done", step, r)) for r in robots}
+        if not robots or None in dones.values():
+            continue  # fenced, dropped or cut short: no last Done to follow
+        robot = max(robots, key=lambda r: dones[r] or 0)
         times = {p: pts.get((p, step, "" if p in WORLD_WIDE else robot)) for p in CHAIN}
         if None in times.values():
-            continue  # fenced, dropped or cut short: not a whole chain
+            continue  # not a whole chain
         times["w_next"] = starts[nxt[step]]
         for hop, a, b in HOPS:
             us = (times[b] - times[a]) / 1e3  # type: ignore[operator]
-            single[hop].append(us)
-            per_robot[robot][hop].append(us)
-        totals.append(span * 1e6)
+            hops[kind][hop].append(us)
+            if kind == "single":
+                per_robot[robot][hop].append(us)
+        totals[kind].append(span * 1e6)
+        if kind == "multi":
+            last_robot[robot] += 1
 
     def medians(by_hop: dict[str, list[float]]) -> dict[str, float]:
         return {hop: round(statistics.median(by_hop[hop]), 1) for hop, _, _ in HOPS
                 if by_hop.get(hop)}  # fmt: skip
+
+    def median(xs: list[float]) -> float | None:
+        return round(statistics.median(xs), 1) if xs else None
 
     return {
         "single_release_supersteps": counts["single"],
         "single_release_wall_s": round(wall["single"], 3),
         "multi_release_supersteps": counts["multi"],
         "multi_release_wall_s": round(wall["multi"], 3),
-        "split": len(totals),
-        "median_us": medians(single),
-        "median_total_us": round(statistics.median(totals), 1) if totals else None,
+        "split": len(totals["single"]),
+        "median_us": medians(hops["single"]),
+        "median_total_us": median(totals["single"]),
         "by_robot": {
             r: {"split": len(h["brain"]), "median_us": medians(h)}
             for r, h in sorted(per_robot.items())
             if len(h["brain"]) >= MIN_PER_ROBOT
+        },
+        # the supersteps that released several robots, along the chain of the one answering
+        # last (its tick_out includes building the ticks before its own)
+        "multi": {
+            "split": len(totals["multi"]),
+            "median_us": medians(hops["multi"]),
+            "median_total_us": median(totals["multi"]),
+            "last_robot": dict(sorted(last_robot.items())),
         },
     }

@@ -151,3 +151,12 @@ def test_bench_team_reports_its_rate_and_where_the_wall_time_went() -> None:
     assert all(v >= 0 for v in h["median_us"].values()) and h["median_us"]["brain"] > 0
     assert h["single_release_wall_s"] + h["multi_release_wall_s"] <= (
         r["setup_wall_s"] + r["run_wall_s"])
+    # the shared ones along the chain of the robot answering last: each counted once
+    m = h["multi"]
+    assert m["split"] <= h["multi_release_supersteps"]
+    assert sum(m["last_robot"].values()) == m["split"]
+    if m["split"]:
+        assert set(m["median_us"]) == {name for name, _, _ in HOPS}
+        assert m["median_total_us"] > 0
+    # agents hosted as tasks step their brains inline, never in the thread
+    assert r["agents"] and all(a["threaded_steps"] == 0 for a in r["agents"].values())

@@ -60,27 +60,34 @@ def _write(path: Path, rows: list[tuple[int, str, int, str]]) -> None:
     path.write_text("".join(f"{ns} {p} {s} {r or '-'}\n" for ns, p, s, r in rows))
 
 
-def test_hops_of_a_single_release_are_split_and_a_shared_superstep_only_timed(
-    tmp_path: Path,
-) -> None:
+MS = 1_000_000  # ns
+
+
+def _chain(t: int, step: int, robot: str) -> list[tuple[int, str, int, str]]:
+    """A whole chain from ``t`` (ns): each point 1 ms after the one before, but the
+    brain's (the 5th hop), 10 ms."""
+    return [(t + k * MS + (9 * MS if k > CHAIN.index("a_brain") else 0), p, step,
+             "" if p in WORLD_WIDE else robot) for k, p in enumerate(CHAIN)]  # fmt: skip
+
+
+def test_hops_of_a_release_are_split_along_the_robot_answering_last(tmp_path: Path) -> None:
     world: list[tuple[int, str, int, str]] = []
     robot: list[tuple[int, str, int, str]] = []
-    ms = 1_000_000  # ns
-    # Superstep 1 releases d1 alone: each point k ms after the start, so every hop is
-    # 1 ms but the brain (the 5th hop: 10 ms) and the physics (to 100 ms).
-    t = 1000 * ms
-    for k, p in enumerate(CHAIN):
-        ns = t + k * ms + (9 * ms if CHAIN.index(p) > CHAIN.index("a_brain") else 0)
-        (world if p.startswith("w_") else robot).append(
-            (ns, p, 1, "" if p in WORLD_WIDE else "d1"))
-    robot.append((t + 50 * ms, "a_tick", 1, "d1"))  # a repeated tick: the first pass counts
-    # Superstep 2 releases d1 and d2 (100 ms after 1 started) and lasts 400 ms.
-    world += [(t + 100 * ms, "w_release", 2, ""), (t + 101 * ms, "w_tick", 2, "d1"),
-              (t + 102 * ms, "w_tick", 2, "d2")]  # fmt: skip
-    # Superstep 3 releases gm, fenced (no a_ready): timed, not split.  4 is the last.
-    world += [(t + 500 * ms, "w_release", 3, ""), (t + 501 * ms, "w_tick", 3, "gm"),
-              (t + 900 * ms, "w_release", 4, ""), (t + 901 * ms, "w_tick", 4, "d1")]  # fmt: skip
-    robot += [(t + 503 * ms, "a_tick", 3, "gm"), (t + 504 * ms, "a_release", 3, "gm")]
+    t = 1000 * MS
+    last = (len(CHAIN) - 1) + 9  # ms: the last point of a chain (w_cmds)
+    # Superstep 1 releases d1 alone; physics to 100 ms.
+    for row in _chain(t, 1, "d1"):
+        (world if row[1].startswith("w_") else robot).append(row)
+    robot.append((t + 50 * MS, "a_tick", 1, "d1"))  # a repeated tick: the first pass counts
+    # Superstep 2 releases d1 and d2 (100 ms after 1 started) and lasts 400 ms; d1 answers
+    # at 105 ms, d2 (whose chain the split follows) at 118.
+    for row in _chain(t + 100 * MS, 2, "d2"):
+        (world if row[1].startswith("w_") else robot).append(row)
+    world += [(t + 101 * MS, "w_tick", 2, "d1"), (t + 105 * MS, "w_done", 2, "d1")]
+    # Superstep 3 releases gm, fenced (no a_ready nor Done): timed, not split.  4 is last.
+    world += [(t + 500 * MS, "w_release", 3, ""), (t + 501 * MS, "w_tick", 3, "gm"),
+              (t + 900 * MS, "w_release", 4, ""), (t + 901 * MS, "w_tick", 4, "d1")]  # fmt: skip
+    robot += [(t + 503 * MS, "a_tick", 3, "gm"), (t + 504 * MS, "a_release", 3, "gm")]
     _write(tmp_path / "1.trace", world)
     _write(tmp_path / "2.trace", robot)
 
@@ -94,11 +101,27 @@ def test_hops_of_a_single_release_are_split_and_a_shared_superstep_only_timed(
     assert list(us) == [name for name, _, _ in HOPS]
     assert us["brain"] == 10_000.0
     assert us["tick_transit"] == 1000.0  # not 49 ms: the repeated tick is not the first pass
-    last = (len(CHAIN) - 1) + 9  # ms: the last point of the chain (w_cmds)
     assert us["physics"] == (100 - last) * 1000.0
     assert sum(us.values()) == 100_000.0
     assert h["median_total_us"] == 100_000.0
     assert h["by_robot"] == {}  # fewer than MIN_PER_ROBOT single releases each
+    multi = h["multi"]
+    assert multi["split"] == 1 and multi["last_robot"] == {"d2": 1}
+    assert multi["median_us"]["brain"] == 10_000.0
+    assert multi["median_us"]["physics"] == (400 - last) * 1000.0
+    assert sum(multi["median_us"].values()) == multi["median_total_us"] == 400_000.0
+
+
+def test_a_shared_superstep_is_not_split_while_a_robot_has_not_answered(
+    tmp_path: Path,
+) -> None:
+    t = 1000 * MS  # d2 answers, d1 was released (its tick) but has not
+    rows = [*_chain(t, 1, "d2"), (t + 1 * MS, "w_tick", 1, "d1"),
+            (t + 900 * MS, "w_release", 2, "")]
+    _write(tmp_path / "1.trace", rows)
+    h = superstep_hops(tmp_path)
+    assert h["multi_release_supersteps"] == 1 and h["multi_release_wall_s"] == 0.9
+    assert h["multi"]["split"] == 0 and h["multi"]["median_total_us"] is None
 
 
 def test_a_malformed_trace_line_is_named_by_file_and_line(tmp_path: Path) -> None:
