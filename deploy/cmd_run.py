@@ -133,13 +133,17 @@ def register(sub: Any, bench_sub: Any) -> None:
         "measured after the run, times the supersteps, and superstep_hops: the supersteps "
         "that released one robot split hop by hop (tick out, in transit, the robot's "
         "queue, thread hops, brain, publishing, the Done's transit, the world's commands "
-        "and physics; medians in µs, from trace points every process of the run writes).",
+        "and physics; medians in µs, from trace points every process of the run writes), "
+        "and those that released several split along the robot answering last.",
     )
     _add_hosting(b)
     b.add_argument(
         "--timeout", type=float, default=3000.0, help="sim seconds to run at most (default 3000)"
     )
     b.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
+    b.add_argument("--insecure", action="store_true",
+                   help="without per-run credentials, router access control and signed "
+                   "messages (what security costs; by default the team runs as the demo)")
     b.add_argument("--json", action="store_true", help="print JSON (the default)")
     b.set_defaults(func=cmd_bench_team)
 
@@ -376,7 +380,7 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     )
     tmp = Path(tempfile.mkdtemp(prefix="fcoord-bench-team-"))
     opts = RunOptions(scenario=scenario, out=tmp, seed=args.seed, hosting=args.hosting,
-                      record=False)  # (the team's own speed, without an observer)
+                      record=False, secure=not args.insecure)  # (no observer either)
     from deploy.hops import superstep_hops
     from protocol.runtime import trace
 
@@ -393,6 +397,7 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
     agents = _agent_walls(tmp / "logs")
     hops = superstep_hops(tmp / "trace")
+    secure = (tmp / "secrets").is_dir()  # what the run did: it made credentials
     shutil.rmtree(tmp, ignore_errors=True)
     from deploy.machine import python_loop_s
     from deploy.roundtrip import RoundTripError, measure
@@ -410,6 +415,7 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
         json.dumps(
             {
                 "hosting": args.hosting,
+                "secure": secure,
                 "sim_seconds_per_wall_second": r["timing"]["sim_seconds_per_wall_second"],
                 "sim_s": r["timing"]["sim_s"],
                 "run_wall_s": r["timing"]["run_wall_s"],

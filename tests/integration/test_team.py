@@ -127,6 +127,7 @@ def test_bench_team_reports_its_rate_and_where_the_wall_time_went() -> None:
     done = cli("bench", "team", "--hosting", "tasks", "--timeout", "30")
     assert done.returncode == 0, done.stderr
     r = json.loads(done.stdout)
+    assert r["secure"] is True  # as the demo runs
     assert r["sim_s"] == 30.0 and r["timed_out"]
     assert r["sim_seconds_per_wall_second"] == pytest.approx(30.0 / r["run_wall_s"], rel=0.02)
     assert r["steps"] > 0 and r["releases"] >= r["steps"]
@@ -160,3 +161,10 @@ def test_bench_team_reports_its_rate_and_where_the_wall_time_went() -> None:
         assert m["median_total_us"] > 0
     # agents hosted as tasks step their brains inline, never in the thread
     assert r["agents"] and all(a["threaded_steps"] == 0 for a in r["agents"].values())
+
+
+def test_bench_team_insecure_runs_the_team_without_credentials() -> None:
+    done = cli("bench", "team", "--hosting", "tasks", "--timeout", "10", "--insecure")
+    assert done.returncode == 0, done.stderr
+    r = json.loads(done.stdout)
+    assert r["secure"] is False and r["sim_s"] == 10.0 and r["steps"] > 0
