@@ -191,7 +191,12 @@ def _take(cell: int, o: int, mask: BoolArray, out: IntArray, at: IntArray) -> No
     """Set ``mask[o, cell]`` and list it at ``out[at[o]]`` (owner ``o``'s next free slot,
     then moved on) if it was not set.  Not ``inline="always"``: inlined by numba (before
     LLVM), it made :func:`collect_rays` 11 ms against 8.4 ms per 100 sim s of ``bench
-    world``; as a plain kernel, LLVM inlines it and the loop is as fast as written out."""
+    world``; as a plain kernel, LLVM inlines it, and once per ray (a hit) it costs nothing.
+    The seen cells' walk, once per *cell*, keeps its own copy of it: there the owner's row
+    and its write position stay in registers, where ``_take`` loads and stores ``at[o]`` and
+    indexes two dimensions per cell — through ``_take`` the filing took 8.9 ms against 7.9
+    per 100 sim s (measured twice each, alternating, with the old code on ``PYTHONPATH`` run
+    from outside the checkout)."""
     if not mask[o, cell]:
         mask[o, cell] = True
         out[at[o]] = cell
@@ -327,6 +332,7 @@ def collect_rays(
         if o < 0 and not mark:
             continue
         p = flat_scan[s]
+        row = seen[o] if o >= 0 else cover  # (cover: unused, for a type; see _take)
         for i in range(ray_start[s], ray_start[s + 1]):
             b = bins[i]
             li = last[i]
@@ -334,11 +340,16 @@ def collect_rays(
             if k0 >= 0:
                 d = dflat[b]
                 if o >= 0:
+                    m = at[o]
                     for k in range(k0, li + 1):
                         cell = p + d[k]
                         if mark:
                             cover[cell] = True
-                        _take(cell, o, seen, out, at)
+                        if not row[cell]:
+                            row[cell] = True
+                            out[m] = cell
+                            m += 1
+                    at[o] = m
                 else:
                     for k in range(k0, li + 1):
                         cover[p + d[k]] = True
