@@ -51,7 +51,7 @@ class AgentOptions:
     zenoh_cfg: tuple[tuple[str, str], ...] = ()
     exit_with_parent: int | None = None
     log_level: str = "INFO"
-    brain_thread: bool = True  # False: step the brain on the event loop (tasks hosting)
+    brain_thread: bool = True  # False: always step the brain on the event loop (tasks hosting)
     scan_cache: Path | None = None  # world: keep built scan tables here
     history: Path | None = None  # robots: append their history to DIR/<robot>.jsonl
     drop_mail: float = 0.0  # test hook: the share of mail this agent loses at sending
@@ -251,8 +251,10 @@ def register_agent(p: argparse.ArgumentParser) -> None:
                    "before, else build it and keep it there (about 26 MB per 384x384 "
                    "world)")  # fmt: skip
     p.add_argument("--brain-inline", action="store_true",
-                   help="step the robot's brain on the event loop, not in a worker thread "
-                   "(what --hosting tasks does: agents in one process share one GIL)")  # fmt: skip
+                   help="step the robot's brain on the event loop always (what --hosting "
+                   "tasks does: agents in one process share one GIL); by default the first "
+                   "step, and any after one of 20 ms or more, runs in a worker thread so "
+                   "that a long step does not hold up the pulses")  # fmt: skip
     p.add_argument("--history", type=Path, metavar="DIR",
                    help="robots: append acknowledgements, accepted manager epochs and fenced "
                    "mail to DIR/<robot>.jsonl (what a fault checker reads)")  # fmt: skip

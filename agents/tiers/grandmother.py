@@ -127,7 +127,7 @@ class Manager:
     settle_after: float = 0.3  # wall seconds of first sightings before appointing standbys
     delete_hold: float = 0.015  # wall seconds a token DELETE waits (protocol.health.TokenLosses)
     brain_factory: BrainFactory = default_manager_brain
-    brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
+    brain_thread: bool = True  # a long step in a thread, a short one inline (Stepper.in_thread)
     # Wall clock for pulses and failure detection (the only wall-time facts a manager uses;
     # DESIGN.md principle 5), injectable for tests.
     clock: Callable[[], float] = time.time

@@ -43,7 +43,7 @@ class Worker:
     status_period: float = 0.5  # wall seconds between status reports
     state: str = "idle"
     brain_factory: Callable[[str, TeamConfig | None], Brain] = default_worker_brain
-    brain_thread: bool = True  # step the brain in a thread (see Stepper.in_thread)
+    brain_thread: bool = True  # a long step in a thread, a short one inline (Stepper.in_thread)
     drop: Callable[[Mail], bool] | None = None  # test hook: lose mail at the sender
     history: History = field(default_factory=lambda: History(None))
     _rt: Runtime | None = None
