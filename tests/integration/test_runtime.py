@@ -4,12 +4,14 @@ timeout, re-admission, a blocked event loop, malformed traffic, and clean shutdo
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import AsyncIterator
 from pathlib import Path
 
 import msgpack
@@ -18,6 +20,7 @@ import pytest
 from deploy.launcher import Deployment, pid_alive
 from protocol.codec import encode
 from protocol.messages import SCHEMA_VERSION, Command, Event, Pulse
+from protocol.runtime.session import AgentConfig, Runtime
 from tests.integration.conftest import ROBOTS, cli, reap
 
 pytestmark = pytest.mark.integration
@@ -239,41 +242,50 @@ async def test_inject_unknown_robot_in_live_run(deployment: Deployment) -> None:
     assert "no agent 'nobody'" in proc.stderr
 
 
+@contextlib.asynccontextmanager
+async def _answering_runtime() -> AsyncIterator[tuple[Runtime, Pulse]]:
+    """A runtime on real Zenoh (peer mode on 127.0.0.1, its dispatch loop running) that
+    answers queries on ``fcoord/test/answers`` with the pulse it yields beside itself."""
+    from deploy.launcher import free_port
+
+    rt = Runtime(AgentConfig(robot="gm", tier="grandmother", mode="peer", connect=(),
+                             listen=(f"tcp/127.0.0.1:{free_port()}",), announce=False))  # fmt: skip
+    await rt.open()
+    loop = asyncio.create_task(rt.dispatch_loop())
+    try:
+        pulse = Pulse(sender="gm", tier="grandmother", seq=7, sim_time=1.5, incarnation=3)
+        rt.serve_queries("fcoord/test/answers", lambda key, payload: pulse)
+        yield rt, pulse
+    finally:
+        loop.cancel()
+        await asyncio.gather(loop, return_exceptions=True)
+        await rt.close()
+
+
 async def test_a_query_hands_over_its_replies_once_answered_and_nothing_past_its_timeout() -> None:
     """Runtime.query over a real Zenoh session on 127.0.0.1: the replies of a queryable
     that answers (decoded), at once when nobody answers, and none, after the timeout,
     from one that holds the query without answering."""
     import zenoh
 
-    from deploy.launcher import free_port
-    from protocol.runtime.session import AgentConfig, Runtime
-
-    rt = Runtime(AgentConfig(robot="gm", tier="grandmother", mode="peer", connect=(),
-                             listen=(f"tcp/127.0.0.1:{free_port()}",), announce=False))  # fmt: skip
-    await rt.open()
-    loop = asyncio.create_task(rt.dispatch_loop())
     held: list[zenoh.Query] = []
-    try:
-        pulse = Pulse(sender="gm", tier="grandmother", seq=7, sim_time=1.5, incarnation=3)
-        rt.serve_queries("fcoord/test/answers", lambda key, payload: pulse)
-        quiet = rt._session.declare_queryable(
-            "fcoord/test/holds", zenoh.handlers.Callback(held.append, indirect=False))
-        await asyncio.sleep(0.2)
-        t0 = time.monotonic()
-        got = await rt.query("fcoord/test/answers", within=2.0)
-        assert got == [pulse] and time.monotonic() - t0 < 1.0
-        t0 = time.monotonic()
-        assert await rt.query("fcoord/test/nobody", within=2.0) == []
-        assert time.monotonic() - t0 < 1.0  # no queryable: Zenoh ends the query at once
-        t0 = time.monotonic()
-        assert await rt.query("fcoord/test/holds", within=0.5) == []
-        assert 0.4 < time.monotonic() - t0 < 1.5 and len(held) == 1
-        quiet.undeclare()
-    finally:
-        held.clear()
-        loop.cancel()
-        await asyncio.gather(loop, return_exceptions=True)
-        await rt.close()
+    async with _answering_runtime() as (rt, pulse):
+        try:  # (the held queries go before the session closes, whatever happens)
+            quiet = rt._session.declare_queryable(
+                "fcoord/test/holds", zenoh.handlers.Callback(held.append, indirect=False))
+            await asyncio.sleep(0.2)
+            t0 = time.monotonic()
+            got = await rt.query("fcoord/test/answers", within=2.0)
+            assert got == [pulse] and time.monotonic() - t0 < 1.0
+            t0 = time.monotonic()
+            assert await rt.query("fcoord/test/nobody", within=2.0) == []
+            assert time.monotonic() - t0 < 1.0  # no queryable: Zenoh ends the query at once
+            t0 = time.monotonic()
+            assert await rt.query("fcoord/test/holds", within=0.5) == []
+            assert 0.4 < time.monotonic() - t0 < 1.5 and len(held) == 1
+            quiet.undeclare()
+        finally:
+            held.clear()
 
 
 async def test_a_query_cancelled_as_its_replies_arrive_ends_cancelled() -> None:
@@ -282,16 +294,7 @@ async def test_a_query_cancelled_as_its_replies_arrive_ends_cancelled() -> None:
     ``asyncio.wait_for`` returned the replies then, swallowing the cancel: a cancelled
     health poll went on polling and ``fcoord watch`` hung at Ctrl-C).  Real Zenoh on
     127.0.0.1; cancels spread over the first loop iterations after each query starts."""
-    from deploy.launcher import free_port
-    from protocol.runtime.session import AgentConfig, Runtime
-
-    rt = Runtime(AgentConfig(robot="gm", tier="grandmother", mode="peer", connect=(),
-                             listen=(f"tcp/127.0.0.1:{free_port()}",), announce=False))  # fmt: skip
-    await rt.open()
-    loop = asyncio.create_task(rt.dispatch_loop())
-    try:
-        pulse = Pulse(sender="gm", tier="grandmother", seq=7, sim_time=1.5, incarnation=3)
-        rt.serve_queries("fcoord/test/answers", lambda key, payload: pulse)
+    async with _answering_runtime() as (rt, pulse):
         await asyncio.sleep(0.2)
         swallowed = cancelled = answered = 0
         for trial in range(300):
@@ -312,7 +315,3 @@ async def test_a_query_cancelled_as_its_replies_arrive_ends_cancelled() -> None:
                 answered += 1
         assert swallowed == 0, f"{swallowed} of 300 accepted cancels swallowed"
         assert cancelled > 0
-    finally:
-        loop.cancel()
-        await asyncio.gather(loop, return_exceptions=True)
-        await rt.close()
