@@ -226,9 +226,9 @@ class Stepper:
         # Awaited either way (see in_thread), so the order of steps is unchanged.
         if self.in_thread and self._last_step >= self.inline_under:
             self.threaded += 1
-            out = await asyncio.to_thread(self._timed_step, inp)
+            out = await asyncio.to_thread(self._timed_step, inp, rt.name)
         else:
-            out = self._timed_step(inp)
+            out = self._timed_step(inp, rt.name)
         trace.point("a_back", tick.step, rt.name)
         if self.on_output is not None:
             self.on_output(inp, out)
@@ -242,8 +242,7 @@ class Stepper:
         self.releases += 1
         self.release_wall += time.perf_counter() - t_tick
 
-    def _timed_step(self, inp: StepInput) -> StepOutput:
-        name = self._rt.name if self._rt is not None else ""
+    def _timed_step(self, inp: StepInput, name: str) -> StepOutput:
         trace.point("a_brain", inp.step, name)
         t0 = time.perf_counter()
         out = self.brain.step(inp)
