@@ -12,7 +12,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from deploy.argtypes import share
 from deploy.cli import CliError
@@ -360,15 +360,25 @@ _STEPPED = re.compile(
 )
 
 
-def _agent_walls(logs: Path) -> dict[str, tuple[int, float, float, float, int]]:
-    """Per agent, ``(releases, brain wall s, tick-to-done wall s, mail-wait wall s, steps in
-    the worker thread)`` from the line each agent's stepper logs as it stops (agents hosted
-    as processes log to ``logs/``)."""
-    out: dict[str, tuple[int, float, float, float, int]] = {}
+class AgentWalls(NamedTuple):
+    """One agent's stepper summary (:data:`protocol.runtime.stepping.STEP_SUMMARY`)."""
+
+    releases: int
+    brain_s: float  # wall seconds in the brain
+    release_s: float  # tick to Done published
+    mail_s: float  # of which waiting for mail
+    threaded: int  # steps taken in the worker thread
+
+
+def _agent_walls(logs: Path) -> dict[str, AgentWalls]:
+    """Per agent, its :class:`AgentWalls` from the line its stepper logs as it stops
+    (agents hosted as processes log to ``logs/``)."""
+    out: dict[str, AgentWalls] = {}
     for path in sorted(logs.glob("*.log")) if logs.is_dir() else []:
         for m in _STEPPED.finditer(path.read_text(encoding="utf-8", errors="replace")):
-            out[m.group(1)] = (int(m.group(2)), float(m.group(3)), float(m.group(4)),
-                               float(m.group(5)), int(m.group(6)))  # fmt: skip
+            out[m.group(1)] = AgentWalls(int(m.group(2)), float(m.group(3)),
+                                         float(m.group(4)), float(m.group(5)),
+                                         int(m.group(6)))  # fmt: skip
     return out
 
 
@@ -408,9 +418,9 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     except RoundTripError as exc:
         print(f"warning: Zenoh round trip not measured: {exc}", file=sys.stderr)
         rtt = None
-    brain = sum(a[1] for a in agents.values())
-    release = sum(a[2] for a in agents.values())
-    mail = sum(a[3] for a in agents.values())
+    brain = sum(a.brain_s for a in agents.values())
+    release = sum(a.release_s for a in agents.values())
+    mail = sum(a.mail_s for a in agents.values())
     print(
         json.dumps(
             {
@@ -445,8 +455,9 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 "zenoh_floor_s": round(r["steps"] * rtt["median_ms"] / 1e3, 3) if rtt else None,
                 # (threaded_steps: steps its brain took in the worker thread, the first
                 # and any after one of 20 ms or more; see Stepper.in_thread)
-                "agents": {n: {"releases": a[0], "brain_wall_s": a[1], "release_wall_s": a[2],
-                               "mail_wait_s": a[3], "threaded_steps": a[4]}
+                "agents": {n: {"releases": a.releases, "brain_wall_s": a.brain_s,
+                               "release_wall_s": a.release_s, "mail_wait_s": a.mail_s,
+                               "threaded_steps": a.threaded}
                            for n, a in sorted(agents.items())},
                 # the supersteps that released one robot, split hop by hop (deploy.hops:
                 # medians in µs, from trace points on the machine's monotonic clock)
