@@ -391,22 +391,34 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="fcoord-bench-team-"))
     opts = RunOptions(scenario=scenario, out=tmp, seed=args.seed, hosting=args.hosting,
                       record=False, secure=not args.insecure)  # (no observer either)
-    from deploy.hops import superstep_hops
+    from deploy import cpu
+    from deploy.hops import read_points, superstep_hops
     from protocol.runtime import trace
 
     # Every process of the run (forked after this, or tasks here) writes its trace points
     # there: the hops of each superstep (deploy.hops).
     os.environ[trace.ENV] = str(tmp / "trace")
+    # and the CPU each process of the run uses, against what the machine's cores allow
+    sampler = cpu.CpuSampler(logs=tmp / "logs").start() if cpu.available() else None
     try:
         r = run_sync(opts)
     except RunError as exc:  # its message may name a log in the run directory: keep it
         raise CliError(f"{exc} (run directory kept: {tmp})") from exc
     finally:
+        if sampler is not None:
+            sampler.stop()
         del os.environ[trace.ENV]
         trace.reset()
     truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
     agents = _agent_walls(tmp / "logs")
     hops = superstep_hops(tmp / "trace")
+    window = cpu.trace_window(read_points(tmp / "trace"))
+    cpu_use: dict[str, Any] | None = None
+    if sampler is not None and window is not None:
+        cpu_use = cpu.summary(cpu.window_use(sampler.samples, *window), sampler.labels,
+                              (window[1] - window[0]) / 1e9, r["timing"]["sim_s"],
+                              len(os.sched_getaffinity(0)))  # fmt: skip
+        cpu_use["sampler_cpu_s"] = round(sampler.sampler_cpu_s, 3)
     secure = (tmp / "secrets").is_dir()  # what the run did: it made credentials
     shutil.rmtree(tmp, ignore_errors=True)
     from deploy.machine import python_loop_s
@@ -462,6 +474,10 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
                 # the supersteps that released one robot, split hop by hop (deploy.hops:
                 # medians in µs, from trace points on the machine's monotonic clock)
                 "superstep_hops": hops,
+                # every process's CPU over the supersteps and its wait for a core
+                # (deploy.cpu), and the rate the machine's cores allow for that much work
+                # (None where /proc has no per-thread schedstat)
+                "cpu": cpu_use,
                 "explored_fraction": r["explored_fraction"],
                 "timed_out": r["timed_out"],
                 # this machine's speed at a fixed piece of Python (deploy.machine), to tell a

@@ -7,6 +7,7 @@ Each test runs a small scenario end to end with ``deploy.driver`` — the same d
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -168,3 +169,22 @@ def test_bench_team_insecure_runs_the_team_without_credentials() -> None:
     assert done.returncode == 0, done.stderr
     r = json.loads(done.stdout)
     assert r["secure"] is False and r["sim_s"] == 10.0 and r["steps"] > 0
+
+
+def test_bench_team_accounts_for_each_process_cpu() -> None:
+    # one process per robot, as the figure is taken: each is named from the log it writes
+    done = cli("bench", "team", "--timeout", "15")
+    assert done.returncode == 0, done.stderr
+    r = json.loads(done.stdout)
+    c = r["cpu"]
+    if c is None:
+        pytest.skip("this kernel has no per-thread schedstat in /proc")
+    assert c["cores"] == len(os.sched_getaffinity(0))
+    for name in ("world", "router", "gm", "gm2", "m1", "d1", "d2", "d3"):
+        assert c["core_s"][name] > 0, name  # every process of the team did some work
+    assert set(c["waiting_for_core_s"]) == set(c["core_s"])
+    assert c["total_core_s"] == pytest.approx(sum(c["core_s"].values()), abs=0.01)
+    # no more work than the cores could do in the window (5 % for the interpolation)
+    assert 0 < c["total_core_s"] <= c["cores"] * c["window_s"] * 1.05
+    assert c["cores_bound_sim_s_per_wall_s"] == pytest.approx(
+        r["sim_s"] * c["cores"] / c["total_core_s"], rel=0.01)

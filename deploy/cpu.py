@@ -1,0 +1,246 @@
+"""Where a run's CPU goes, process by process, and what the machine's cores allow.
+
+``fcoord bench team`` asks how fast the team can go.  The trace points (:mod:`deploy.hops`)
+say where one superstep's wall time goes along its chain; this says how much work the whole
+run is for the machine.  A sampler thread in the bench's own process reads, every
+``period`` seconds, each thread's ``/proc/<pid>/task/<tid>/schedstat`` for every process
+descended from it (the router, the fork server's robots and world, the bench itself): the
+nanoseconds the thread has run on a core, and the nanoseconds it was runnable but waiting
+for one.  Both counters only grow, so the use over a window (the supersteps, from the
+trace) is each thread's difference, interpolated linearly at the window's two ends between
+the samples around them; a thread that ends keeps its last reading.
+
+The bound: the run's processes need ``core_s`` seconds of CPU; a machine with ``cores``
+cores cannot do them in less than ``core_s / cores`` of wall, so the team cannot go faster
+than ``sim_s / (core_s / cores)`` sim seconds per wall second however its hops are
+arranged, unless the work itself shrinks.  (Part of the work grows with the wall time, the
+pulses and Zenoh's own timers, so the bound is slightly above what a faster run could
+reach.)
+
+Reading ``/proc`` costs a few microseconds per thread; at 5 Hz over a dozen processes of
+eight to ten threads that is well under one per cent of a core, and the sampler's own
+thread is left out of the bench process's account and reported on its own.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from bisect import bisect_left
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+Counters = dict[int, tuple[int, int]]
+"""Per thread id: (ns run on a core, ns runnable and waiting for a core)."""
+
+
+def available() -> bool:
+    """Whether this machine has per-thread schedstat (Linux with schedstats in /proc)."""
+    return os.path.isfile(f"/proc/self/task/{threading.get_native_id()}/schedstat")
+
+
+def _read(path: str) -> bytes:
+    fd = os.open(path, os.O_RDONLY)  # (plain os calls: a third of pathlib's cost here)
+    try:
+        return os.read(fd, 4096)
+    finally:
+        os.close(fd)
+
+
+def read_threads(pid: int, proc: str = "/proc") -> Counters:
+    """Every thread of ``pid`` and its two counters (empty if the process is gone)."""
+    out: Counters = {}
+    task = f"{proc}/{pid}/task"
+    try:
+        tids = os.listdir(task)
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            run_ns, wait_ns, _ = _read(f"{task}/{tid}/schedstat").split()
+        except (OSError, ValueError):
+            continue  # the thread ended between the listing and the read
+        out[int(tid)] = (int(run_ns), int(wait_ns))
+    return out
+
+
+def descendants(root: int, proc: str = "/proc") -> list[int]:
+    """``root`` and every process below it (from each process's parent in ``stat``)."""
+    parent: dict[int, int] = {}
+    for entry in os.listdir(proc):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = _read(f"{proc}/{entry}/stat")
+        except OSError:
+            continue
+        # "pid (comm) state ppid ...": comm may hold spaces or parentheses
+        parent[int(entry)] = int(stat[stat.rindex(b")") + 2:].split()[1])
+    found = [root]
+    for pid in found:  # grows as children are found: breadth first
+        found.extend(c for c, p in parent.items() if p == pid)
+    return found
+
+
+def label_of(pid: int, root: int, logs: Path | None, proc: str = "/proc") -> str | None:
+    """A readable name for ``pid``: ``bench`` for ``root``, ``router``, a robot's or the
+    world's name from the log file it writes under ``logs``, or None while unknown (a
+    forked process opens its log a moment after it starts)."""
+    if pid == root:
+        return "bench"
+    try:
+        cmd = _read(f"{proc}/{pid}/cmdline").split(b"\0")
+    except OSError:
+        return None
+    if b"deploy.router" in cmd:
+        return "router"
+    if logs is not None:
+        try:
+            fds = os.listdir(f"{proc}/{pid}/fd")
+        except OSError:
+            fds = []
+        for fd in fds:
+            try:
+                target = Path(os.readlink(f"{proc}/{pid}/fd/{fd}"))
+            except OSError:
+                continue
+            if target.parent == logs and target.suffix == ".log":
+                return target.stem
+    if any(b"resource_tracker" in c for c in cmd):
+        return "resource-tracker"
+    if any(b"multiprocessing.forkserver" in c for c in cmd):  # it, or one not yet logging
+        try:
+            stat = _read(f"{proc}/{pid}/stat")
+        except OSError:
+            return None
+        if int(stat[stat.rindex(b")") + 2:].split()[1]) == root:
+            return "fork-server"  # (its robots are its children)
+    return None
+
+
+@dataclass
+class Sample:
+    ns: int  # CLOCK_MONOTONIC, as the trace points
+    threads: dict[int, Counters]  # per pid
+
+
+@dataclass
+class CpuSampler:
+    """Samples the process tree under ``root`` in a thread until :meth:`stop`."""
+
+    root: int = field(default_factory=os.getpid)
+    logs: Path | None = None
+    period: float = 0.2
+    reader: Callable[[int], Counters] = read_threads
+    finder: Callable[[int], list[int]] = descendants
+    samples: list[Sample] = field(default_factory=list)
+    labels: dict[int, str] = field(default_factory=dict)
+    sampler_cpu_s: float = 0.0
+    _tid: int = 0
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _thread: threading.Thread | None = None
+
+    def sample(self) -> None:
+        pids = self.finder(self.root)
+        for pid in pids:
+            if pid not in self.labels:
+                name = label_of(pid, self.root, self.logs)
+                if name is not None:
+                    self.labels[pid] = name
+        threads = {pid: self.reader(pid) for pid in pids}
+        if self._tid and self.root in threads:
+            threads[self.root].pop(self._tid, None)  # not the sampler's own work
+        self.samples.append(Sample(time.monotonic_ns(), threads))
+
+    def _loop(self) -> None:
+        self._tid = threading.get_native_id()
+        while True:
+            self.sample()
+            if self._stop.wait(self.period):
+                break
+        self.sample()
+        self.sampler_cpu_s = time.thread_time()
+
+    def start(self) -> CpuSampler:
+        self._thread = threading.Thread(target=self._loop, name="cpu-sampler", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+
+
+def _at(samples: list[Sample], ns: int, pid: int, tid: int) -> tuple[float, float]:
+    """The thread's counters at ``ns``, interpolated between the samples around it (a
+    thread not yet seen counts 0; one that ended keeps its last reading)."""
+    times = [s.ns for s in samples]
+    i = bisect_left(times, ns)
+
+    def value(k: int) -> tuple[int, int]:
+        for j in range(k, -1, -1):  # its latest reading at or before sample k
+            got = samples[j].threads.get(pid, {}).get(tid)
+            if got is not None:
+                return got
+        return (0, 0)
+
+    if i == 0:
+        return tuple(map(float, value(0)))  # type: ignore[return-value]
+    if i >= len(samples):
+        return tuple(map(float, value(len(samples) - 1)))  # type: ignore[return-value]
+    (r0, w0), (r1, w1) = value(i - 1), value(i)
+    f = (ns - times[i - 1]) / (times[i] - times[i - 1]) if times[i] > times[i - 1] else 1.0
+    return r0 + f * (r1 - r0), w0 + f * (w1 - w0)
+
+
+def window_use(samples: list[Sample], start_ns: int, end_ns: int) -> dict[int, tuple[float, float]]:
+    """Per pid, (CPU seconds, seconds waiting for a core) between ``start_ns`` and
+    ``end_ns``, summed over its threads."""
+    threads: dict[int, set[int]] = {}
+    for s in samples:
+        for pid, counters in s.threads.items():
+            threads.setdefault(pid, set()).update(counters)
+    out: dict[int, tuple[float, float]] = {}
+    for pid, tids in threads.items():
+        run = wait = 0.0
+        for tid in tids:
+            r0, w0 = _at(samples, start_ns, pid, tid)
+            r1, w1 = _at(samples, end_ns, pid, tid)
+            run += r1 - r0
+            wait += w1 - w0
+        out[pid] = (run / 1e9, wait / 1e9)
+    return out
+
+
+def summary(use: Mapping[int, tuple[float, float]], labels: Mapping[int, str],
+            window_s: float, sim_s: float, cores: int) -> dict[str, object]:  # fmt: skip
+    """The JSON block ``fcoord bench team`` prints: per process (by label; unnamed ones are
+    ``other``), the totals, and the bound the cores set."""
+    core_s: dict[str, float] = {}
+    waiting_s: dict[str, float] = {}
+    for pid, (run, wait) in use.items():
+        name = labels.get(pid, "other")
+        core_s[name] = core_s.get(name, 0.0) + run
+        waiting_s[name] = waiting_s.get(name, 0.0) + wait
+    total = sum(core_s.values())
+    return {
+        "cores": cores,
+        "window_s": round(window_s, 3),
+        "core_s": {k: round(v, 3) for k, v in sorted(core_s.items())},
+        "waiting_for_core_s": {k: round(v, 3) for k, v in sorted(waiting_s.items())},
+        "total_core_s": round(total, 3),
+        "busy_cores": round(total / window_s, 2) if window_s > 0 else None,
+        # no arrangement of the hops can do this much work faster on this many cores
+        "cores_bound_sim_s_per_wall_s": round(sim_s * cores / total, 1) if total > 0 else None,
+    }
+
+
+def trace_window(points: Mapping[tuple[str, int, str], int]) -> tuple[int, int] | None:
+    """The supersteps' span in a run's trace points (:func:`deploy.hops.read_points`):
+    from the first ``w_release`` to the last ``w_cmds`` (None if there is neither)."""
+    starts = [ns for (name, _, _), ns in points.items() if name == "w_release"]
+    ends = [ns for (name, _, _), ns in points.items() if name == "w_cmds"]
+    return (min(starts), max(ends)) if starts and ends else None

@@ -1,0 +1,95 @@
+"""The per-process CPU account of ``fcoord bench team`` (deploy.cpu): the window arithmetic
+on hand-made samples, and the sampler on a real child process that burns a known amount."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from deploy import cpu
+from deploy.cpu import Sample
+
+MS = 1_000_000  # ns
+
+
+def _samples() -> list[Sample]:
+    # pid 10: thread 10 runs 1 ms per ms throughout; thread 11 starts at t=20 ms and ends
+    # after t=30 (its last reading kept); pid 20 appears at t=20 ms
+    return [
+        Sample(0 * MS, {10: {10: (0, 0)}}),
+        Sample(10 * MS, {10: {10: (10 * MS, 2 * MS)}}),
+        Sample(20 * MS, {10: {10: (20 * MS, 4 * MS), 11: (0, 0)}, 20: {20: (0, 0)}}),
+        Sample(30 * MS, {10: {10: (30 * MS, 6 * MS), 11: (5 * MS, 0)}, 20: {20: (3 * MS, MS)}}),
+        Sample(40 * MS, {10: {10: (40 * MS, 8 * MS)}, 20: {20: (6 * MS, 2 * MS)}}),
+    ]
+
+
+def test_a_window_is_interpolated_between_the_samples_around_its_ends() -> None:
+    use = cpu.window_use(_samples(), 5 * MS, 35 * MS)
+    run, wait = use[10]
+    # thread 10: 30 ms of its steady 1 ms per ms; thread 11: all its 5 ms, which it kept
+    assert run == pytest.approx(0.030 + 0.005)
+    assert wait == pytest.approx(0.006)
+    run, wait = use[20]  # not seen before t=20 ms: counted from zero; 4.5 ms by t=35
+    assert run == pytest.approx(0.0045) and wait == pytest.approx(0.0015)
+
+
+def test_a_window_past_the_samples_takes_the_last_reading() -> None:
+    use = cpu.window_use(_samples(), 0, 99 * MS)
+    assert use[10][0] == pytest.approx(0.045) and use[20][0] == pytest.approx(0.006)
+
+
+def test_the_summary_names_the_processes_and_the_bound_the_cores_set() -> None:
+    use = {1: (0.5, 0.1), 2: (0.3, 0.4), 3: (0.2, 0.0)}
+    s = cpu.summary(use, {1: "world", 2: "router"}, window_s=1.0, sim_s=500.0, cores=2)
+    assert s["core_s"] == {"world": 0.5, "router": 0.3, "other": 0.2}
+    assert s["waiting_for_core_s"] == {"world": 0.1, "router": 0.4, "other": 0.0}
+    assert s["total_core_s"] == 1.0 and s["busy_cores"] == 1.0
+    # 1 core-second of work on 2 cores takes at least 0.5 s: at most 1 000 sim s per wall s
+    assert s["cores_bound_sim_s_per_wall_s"] == 1000.0
+
+
+def test_the_window_is_the_supersteps_in_the_trace() -> None:
+    points = {("w_release", 1, ""): 100, ("w_tick", 1, "d1"): 150, ("w_cmds", 1, ""): 300,
+              ("w_release", 2, ""): 400, ("w_cmds", 2, ""): 700}  # fmt: skip
+    assert cpu.trace_window(points) == (100, 700)
+    assert cpu.trace_window({("w_tick", 1, "d1"): 150}) is None
+
+
+@pytest.mark.skipif(not cpu.available(), reason="this kernel has no per-thread schedstat")
+def test_the_sampler_measures_a_child_burning_a_known_amount(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    burn = ("import sys, time\n"
+            f"log = open({str(logs / 'burner.log')!r}, 'w')\n"
+            "sys.stdin.readline()\n"  # started: burn when told
+            "end = time.thread_time() + 0.3\n"
+            "while time.thread_time() < end: pass\n"
+            "print('done', flush=True)\n"
+            "sys.stdin.readline()\n")  # fmt: skip
+    child = subprocess.Popen([sys.executable, "-c", burn], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert child.stdin is not None and child.stdout is not None
+    sampler = cpu.CpuSampler(logs=logs, period=0.05).start()
+    try:
+        time.sleep(0.3)  # the child's start-up (imports) ends well before this
+        t0 = time.monotonic_ns()
+        child.stdin.write("go\n")
+        child.stdin.flush()
+        assert child.stdout.readline() == "done\n"
+        t1 = time.monotonic_ns()
+        time.sleep(0.1)
+    finally:
+        sampler.stop()
+        child.communicate("bye\n", timeout=10)
+    assert sampler.labels[child.pid] == "burner" and sampler.labels[os.getpid()] == "bench"
+    use = cpu.window_use(sampler.samples, t0, t1)
+    assert use[child.pid][0] == pytest.approx(0.3, abs=0.06)
+    # the bench's own process did next to nothing meanwhile (its sampler is left out)
+    assert use[os.getpid()][0] < 0.1
+    assert sampler.sampler_cpu_s > 0
