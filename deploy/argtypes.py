@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from typing import Any
 
 
@@ -34,6 +35,29 @@ def share(text: str) -> float:
     if not 0.0 <= value < 1.0:
         raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
     return value
+
+
+def cpu_list(text: str) -> frozenset[int]:
+    """An argparse type: CPU numbers as ``taskset -c`` takes them (``0``, ``0,1``, ``0-3``),
+    each one this process may run on."""
+    cpus: set[int] = set()
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected CPU numbers such as 0,1 or 0-3, got "
+                                             f"{text!r}") from None  # fmt: skip
+        if a < 0 or b < a:
+            raise argparse.ArgumentTypeError(f"not a CPU range: {part.strip()!r}")
+        cpus.update(range(a, b + 1))
+    allowed = os.sched_getaffinity(0)
+    if not cpus <= allowed:
+        raise argparse.ArgumentTypeError(
+            f"CPU {min(cpus - allowed)} is not one this process may use "
+            f"(allowed: {','.join(map(str, sorted(allowed)))})")  # fmt: skip
+    return frozenset(cpus)
 
 
 def cfg_pair(text: str) -> tuple[str, str]:

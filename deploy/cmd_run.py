@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from deploy.argtypes import share
+from deploy.argtypes import cpu_list, share
 from deploy.cli import CliError
 from deploy.driver import RunError, RunOptions, run_sync
 from deploy.scenario import (
@@ -134,7 +134,9 @@ def register(sub: Any, bench_sub: Any) -> None:
         "that released one robot split hop by hop (tick out, in transit, the robot's "
         "queue, thread hops, brain, publishing, the Done's transit, the world's commands "
         "and physics; medians in µs, from trace points every process of the run writes), "
-        "and those that released several split along the robot answering last.",
+        "those that released several split along the robot answering last, and cpu: each "
+        "process's CPU seconds over the supersteps and its wait for a core (from /proc), "
+        "with the rate the cores allow for that much work (cores_bound_sim_s_per_wall_s).",
     )
     _add_hosting(b)
     b.add_argument(
@@ -144,6 +146,10 @@ def register(sub: Any, bench_sub: Any) -> None:
     b.add_argument("--insecure", action="store_true",
                    help="without per-run credentials, router access control and signed "
                    "messages (what security costs; by default the team runs as the demo)")
+    b.add_argument("--cpus", type=cpu_list, metavar="LIST",
+                   help="run the team on these CPUs only, as taskset -c takes them (0, 0,1, "
+                   "0-3; default: every CPU this process may use): how the rate and the cpu "
+                   "block's bound change with the cores")  # fmt: skip
     b.add_argument("--json", action="store_true", help="print JSON (the default)")
     b.set_defaults(func=cmd_bench_team)
 
@@ -400,11 +406,15 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     os.environ[trace.ENV] = str(tmp / "trace")
     # and the CPU each process of the run uses, against what the machine's cores allow
     sampler = cpu.CpuSampler(logs=tmp / "logs").start() if cpu.available() else None
+    allowed = os.sched_getaffinity(0)
+    if args.cpus is not None:  # every process of the run is started after this: inherited
+        os.sched_setaffinity(0, args.cpus)
     try:
         r = run_sync(opts)
     except RunError as exc:  # its message may name a log in the run directory: keep it
         raise CliError(f"{exc} (run directory kept: {tmp})") from exc
     finally:
+        os.sched_setaffinity(0, allowed)
         if sampler is not None:
             sampler.stop()
         del os.environ[trace.ENV]
@@ -417,7 +427,7 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     if sampler is not None and window is not None:
         cpu_use = cpu.summary(cpu.window_use(sampler.samples, *window), sampler.labels,
                               (window[1] - window[0]) / 1e9, r["timing"]["sim_s"],
-                              len(os.sched_getaffinity(0)))  # fmt: skip
+                              len(args.cpus or allowed))  # fmt: skip
         cpu_use["sampler_cpu_s"] = round(sampler.sampler_cpu_s, 3)
     secure = (tmp / "secrets").is_dir()  # what the run did: it made credentials
     shutil.rmtree(tmp, ignore_errors=True)

@@ -3,6 +3,8 @@ on hand-made samples, and the sampler on a real child process that burns a known
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
 import subprocess
 import sys
@@ -12,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from deploy import cpu
+from deploy.argtypes import cpu_list
 from deploy.cpu import Sample
 
 MS = 1_000_000  # ns
@@ -93,3 +96,33 @@ def test_the_sampler_measures_a_child_burning_a_known_amount(tmp_path: Path) -> 
     # the bench's own process did next to nothing meanwhile (its sampler is left out)
     assert use[os.getpid()][0] < 0.1
     assert sampler.sampler_cpu_s > 0
+
+
+def test_cpu_lists_parse_as_taskset_takes_them() -> None:
+    allowed = sorted(os.sched_getaffinity(0))
+    first = allowed[0]
+    assert cpu_list(str(first)) == {first}
+    assert cpu_list(",".join(map(str, allowed))) == set(allowed)
+    if len(allowed) > 1 and allowed[1] == first + 1:
+        assert cpu_list(f"{first}-{first + 1}") == {first, first + 1}
+    for bad, says in (("x", "expected CPU numbers"), ("1-0", "not a CPU range"),
+                      ("-1", "expected CPU numbers"),
+                      (str(max(allowed) + 1), "is not one this process may use")):  # fmt: skip
+        with pytest.raises(argparse.ArgumentTypeError, match=says):
+            cpu_list(bad)
+
+
+def test_bench_team_on_one_cpu_runs_every_process_there() -> None:
+    # the pinning is inherited by the router, the fork server and every robot: the cpu
+    # block counts one core, and the run's processes together did no more than one core's
+    # work (unpinned on two cores they keep 1.2-1.3 busy)
+    from tests.integration.conftest import cli
+
+    cpu0 = str(min(os.sched_getaffinity(0)))
+    done = cli("bench", "team", "--timeout", "40", "--cpus", cpu0)
+    assert done.returncode == 0, done.stderr
+    c = json.loads(done.stdout)["cpu"]
+    if c is None:
+        pytest.skip("this kernel has no per-thread schedstat in /proc")
+    assert c["cores"] == 1
+    assert c["total_core_s"] <= c["window_s"] * 1.05
