@@ -4,7 +4,6 @@ on hand-made samples, and the sampler on a real child process that burns a known
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -111,18 +110,3 @@ def test_cpu_lists_parse_as_taskset_takes_them() -> None:
         with pytest.raises(argparse.ArgumentTypeError, match=says):
             cpu_list(bad)
 
-
-def test_bench_team_on_one_cpu_runs_every_process_there() -> None:
-    # the pinning is inherited by the router, the fork server and every robot: the cpu
-    # block counts one core, and the run's processes together did no more than one core's
-    # work (unpinned on two cores they keep 1.2-1.3 busy)
-    from tests.integration.conftest import cli
-
-    cpu0 = str(min(os.sched_getaffinity(0)))
-    done = cli("bench", "team", "--timeout", "40", "--cpus", cpu0)
-    assert done.returncode == 0, done.stderr
-    c = json.loads(done.stdout)["cpu"]
-    if c is None:
-        pytest.skip("this kernel has no per-thread schedstat in /proc")
-    assert c["cores"] == 1
-    assert c["total_core_s"] <= c["window_s"] * 1.05

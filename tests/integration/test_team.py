@@ -188,3 +188,17 @@ def test_bench_team_accounts_for_each_process_cpu() -> None:
     assert 0 < c["total_core_s"] <= c["cores"] * c["window_s"] * 1.05
     assert c["cores_bound_sim_s_per_wall_s"] == pytest.approx(
         r["sim_s"] * c["cores"] / c["total_core_s"], rel=0.01)
+
+
+def test_bench_team_on_one_cpu_runs_every_process_there() -> None:
+    # the pinning is inherited by the router, the fork server and every robot: the cpu
+    # block counts one core, and the run's processes together did no more than one core's
+    # work (unpinned on two cores they keep 1.2-1.3 busy)
+    cpu0 = str(min(os.sched_getaffinity(0)))
+    done = cli("bench", "team", "--timeout", "40", "--cpus", cpu0)
+    assert done.returncode == 0, done.stderr
+    c = json.loads(done.stdout)["cpu"]
+    if c is None:
+        pytest.skip("this kernel has no per-thread schedstat in /proc")
+    assert c["cores"] == 1
+    assert c["total_core_s"] <= c["window_s"] * 1.05
