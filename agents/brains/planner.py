@@ -141,6 +141,7 @@ class PlannerBrain:
     _early: dict[str, ExplorerState] = field(default_factory=dict)
     _closed: set[int] = field(default_factory=set)
     _special: tuple[bool, ...] = ()
+    _min_area: tuple[float, ...] = ()  # per local world, the m² below which it is done
     _bog: BoolArray = field(init=False)
     _scores: TaskScores | None = None
     _epoch: int = 0
@@ -170,6 +171,9 @@ class PlannerBrain:
         )
         self._bog = bog_mask(self.task)
         self._special = self.worlds.needs_special_drive(self._bog, min_fraction=BOG_FRACTION)
+        # (once: open_worlds asks for every world's at each of the planner's steps)
+        self._min_area = tuple(MIN_UNEXPLORED_FRACTION * w.area_m2(self.task.cell_size)
+                               for w in self.worlds.worlds)  # fmt: skip
         self.set_explorers(self.explorers)
 
     # -- the public face --------------------------------------------------------------------
@@ -369,11 +373,11 @@ class PlannerBrain:
         return self._unexplored
 
     def _min_m2(self, world: int) -> float:
-        return MIN_UNEXPLORED_FRACTION * self.worlds.worlds[world].area_m2(self.task.cell_size)
+        return self._min_area[world]
 
     def open_worlds(self) -> list[int]:
-        un = self.unexplored()
-        return [w for w in range(len(self.worlds)) if un[w] > self._min_m2(w)]
+        un, least = self.unexplored(), self._min_area
+        return [w for w in range(len(self.worlds)) if un[w] > least[w]]
 
     def _progress(self, now: float) -> Progress:
         opened = self.open_worlds()

@@ -87,35 +87,50 @@ class TwoTierPlanner:
     # -- high level ----------------------------------------------------------------------
 
     def _crossable_edges(self) -> tuple[tuple[int, ...], ...]:
+        """Per local world, the neighbours a robot can step across to (module docstring),
+        in :attr:`LocalWorlds.neighbours` order.
+
+        Every border is decided at once, on whole rows and columns of the grid (the
+        planner builds this for each area it assigns: a loop over the 8 × 8 tiles' 420
+        neighbour pairs took 0.58 ms, this 0.1 ms).  The tiles are ``side`` squares from
+        the top-left corner, the last row and column of them possibly smaller:
+
+        - tiles one above the other: some column of theirs has both cells free at their
+          shared border (the orthogonal step down);
+        - side by side: some row of theirs, likewise (the step right);
+        - meeting at a corner, the grid point ``(r, c)``: the diagonal step between the
+          two corner cells without cutting a corner needs all four cells around the point
+          free, ``[r-1:r+1, c-1:c+1]`` — the same four for either diagonal there.
+        """
         free = ~self._blocked
+        lw = self.worlds
+        s, gr, gc = lw.side_cells, lw.grid_rows, lw.grid_cols
+        inner_r = np.arange(1, gr) * s  # first rows of the tiles below a border
+        inner_c = np.arange(1, gc) * s
+        starts_r, starts_c = np.arange(gr) * s, np.arange(gc) * s
+        down = np.logical_or.reduceat(free[inner_r - 1, :] & free[inner_r, :], starts_c,
+                                      axis=1).tolist() if gr > 1 else []  # fmt: skip
+        right = np.logical_or.reduceat(free[:, inner_c - 1] & free[:, inner_c], starts_r,
+                                       axis=0).tolist() if gc > 1 else []  # fmt: skip
+        ri, ci = inner_r[:, None], inner_c[None, :]
+        corner = (free[ri - 1, ci - 1] & free[ri - 1, ci] & free[ri, ci - 1]
+                  & free[ri, ci]).tolist()  # fmt: skip
         out: list[tuple[int, ...]] = []
-        for w in self.worlds.worlds:
+        for w in range(gr * gc):
+            tr, tc = divmod(w, gc)
             ok: list[int] = []
-            for v_id in self.worlds.neighbours[w.id]:
-                v = self.worlds.worlds[v_id]
-                if self._crossable(free, w.bounds, v.bounds):
-                    ok.append(v_id)
+            for v in lw.neighbours[w]:
+                vr, vc = divmod(v, gc)
+                if vc == tc:
+                    crossable = down[min(tr, vr)][tc]
+                elif vr == tr:
+                    crossable = right[tr][min(tc, vc)]
+                else:
+                    crossable = corner[min(tr, vr)][min(tc, vc)]
+                if crossable:
+                    ok.append(v)
             out.append(tuple(ok))
         return tuple(out)
-
-    @staticmethod
-    def _crossable(
-        free: npt.NDArray[np.bool_], a: tuple[int, int, int, int], b: tuple[int, int, int, int]
-    ) -> bool:
-        ar0, ac0, ar1, ac1 = a
-        br0, bc0, br1, bc1 = b
-        if ac0 == bc0 or ar0 == br0:  # share an edge: an orthogonal step crosses it
-            if ac0 == bc0:  # vertical neighbours: border between rows
-                r_a, r_b = (ar1 - 1, br0) if br0 == ar1 else (ar0, br1 - 1)
-                return bool(np.any(free[r_a, ac0:ac1] & free[r_b, ac0:ac1]))
-            c_a, c_b = (ac1 - 1, bc0) if bc0 == ac1 else (ac0, bc1 - 1)
-            return bool(np.any(free[ar0:ar1, c_a] & free[ar0:ar1, c_b]))
-        # share a corner: the diagonal step between the two corner cells, no cutting
-        r_a = ar1 - 1 if br0 == ar1 else ar0
-        c_a = ac1 - 1 if bc0 == ac1 else ac0
-        r_b = br0 if br0 == ar1 else br1 - 1
-        c_b = bc0 if bc0 == ac1 else bc1 - 1
-        return bool(free[r_a, c_a] and free[r_b, c_b] and free[r_a, c_b] and free[r_b, c_a])
 
     def high_level(
         self, start_world: int, goal_world: int, banned: frozenset[tuple[int, int]] = frozenset()

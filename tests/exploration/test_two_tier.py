@@ -81,3 +81,56 @@ def test_two_tier_is_valid_and_never_shorter_than_flat(
     assert step_error(blocked, two.path.cells) is None
     assert two.path.cells[0] == start and two.path.cells[-1] == goal
     assert two.length >= flat.length - 1e-9
+
+
+def _crossable_by_moves(blocked: np.ndarray, worlds: LocalWorlds, a: int, b: int) -> bool:
+    """The high level's edge by its definition: some legal grid move (a diagonal only
+    with both orthogonal cells free) from a free cell of tile ``a`` into one of tile ``b``."""
+    h, w = blocked.shape
+    ta, tb = worlds.worlds[a], worlds.worlds[b]
+    for r in range(ta.row0, ta.row1):
+        for c in range(ta.col0, ta.col1):
+            if blocked[r, c]:
+                continue
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    r2, c2 = r + dr, c + dc
+                    if not (dr or dc) or not (0 <= r2 < h and 0 <= c2 < w):
+                        continue
+                    if not tb.contains((r2, c2)) or blocked[r2, c2]:
+                        continue
+                    if dr and dc and (blocked[r + dr, c] or blocked[r, c + dc]):
+                        continue
+                    return True
+    return False
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.integers(1, 30), st.integers(1, 30), st.integers(1, 9),
+    st.sampled_from([0.0, 0.3, 0.6, 0.85, 1.0]), st.integers(0, 2**31),
+)
+def test_high_level_edges_are_the_crossable_borders(
+    h: int, w: int, side: int, density: float, seed: int
+) -> None:
+    # the whole-row decision against the definition, move by move, on every pair of
+    # neighbouring tiles (the last row and column of tiles often smaller)
+    blocked = np.random.default_rng(seed).random((h, w)) < density
+    worlds = LocalWorlds.with_side((h, w), 0.1, side)
+    edges = TwoTierPlanner(blocked, worlds)._edges
+    for a in range(len(worlds.worlds)):
+        expected = tuple(b for b in worlds.neighbours[a]
+                         if _crossable_by_moves(blocked, worlds, a, b))  # fmt: skip
+        assert edges[a] == expected, (a, worlds.worlds[a])
+
+
+def test_a_diagonal_border_needs_the_four_cells_at_the_corner() -> None:
+    # 2 x 2 tiles of 3 cells: only the four cells around the grid point (3, 3) are free
+    blocked = np.ones((6, 6), dtype=bool)
+    blocked[2:4, 2:4] = False
+    worlds = LocalWorlds.with_side((6, 6), 0.1, 3)
+    edges = TwoTierPlanner(blocked, worlds)._edges
+    assert edges == ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2))
+    blocked[2, 3] = True  # one cell of the four blocked (tile 1's only free cell): the
+    edges = TwoTierPlanner(blocked, worlds)._edges  # diagonals would cut its corner
+    assert edges == ((2,), (), (0, 3), (2,))
