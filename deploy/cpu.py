@@ -17,9 +17,10 @@ arranged, unless the work itself shrinks.  (Part of the work grows with the wall
 pulses and Zenoh's own timers, so the bound is slightly above what a faster run could
 reach.)
 
-Reading ``/proc`` costs a few microseconds per thread; at 5 Hz over a dozen processes of
-eight to ten threads that is well under one per cent of a core, and the sampler's own
-thread is left out of the bench process's account and reported on its own.
+Reading ``/proc`` costs a few microseconds a file; at 5 Hz over a dozen processes of eight
+to ten threads (and the process list, to find them) the sampler used 0.04 s of one core
+in a 3-second team run.  Its own thread is left out of the bench process's account and
+reported on its own.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import os
 import threading
 import time
 from bisect import bisect_left
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -66,6 +67,12 @@ def read_threads(pid: int, proc: str = "/proc") -> Counters:
     return out
 
 
+def _ppid(stat: bytes) -> int:
+    """The parent's pid in a ``/proc/<pid>/stat`` line, ``pid (comm) state ppid ...``
+    (``comm`` may hold spaces and parentheses: the last ``)`` ends it)."""
+    return int(stat[stat.rindex(b")") + 2 :].split()[1])
+
+
 def descendants(root: int, proc: str = "/proc") -> list[int]:
     """``root`` and every process below it (from each process's parent in ``stat``)."""
     parent: dict[int, int] = {}
@@ -76,8 +83,7 @@ def descendants(root: int, proc: str = "/proc") -> list[int]:
             stat = _read(f"{proc}/{entry}/stat")
         except OSError:
             continue
-        # "pid (comm) state ppid ...": comm may hold spaces or parentheses
-        parent[int(entry)] = int(stat[stat.rindex(b")") + 2:].split()[1])
+        parent[int(entry)] = _ppid(stat)
     found = [root]
     for pid in found:  # grows as children are found: breadth first
         found.extend(c for c, p in parent.items() if p == pid)
@@ -115,7 +121,7 @@ def label_of(pid: int, root: int, logs: Path | None, proc: str = "/proc") -> str
             stat = _read(f"{proc}/{pid}/stat")
         except OSError:
             return None
-        if int(stat[stat.rindex(b")") + 2:].split()[1]) == root:
+        if _ppid(stat) == root:
             return "fork-server"  # (its robots are its children)
     return None
 
@@ -133,8 +139,6 @@ class CpuSampler:
     root: int = field(default_factory=os.getpid)
     logs: Path | None = None
     period: float = 0.2
-    reader: Callable[[int], Counters] = read_threads
-    finder: Callable[[int], list[int]] = descendants
     samples: list[Sample] = field(default_factory=list)
     labels: dict[int, str] = field(default_factory=dict)
     sampler_cpu_s: float = 0.0
@@ -143,13 +147,13 @@ class CpuSampler:
     _thread: threading.Thread | None = None
 
     def sample(self) -> None:
-        pids = self.finder(self.root)
+        pids = descendants(self.root)
         for pid in pids:
             if pid not in self.labels:
                 name = label_of(pid, self.root, self.logs)
                 if name is not None:
                     self.labels[pid] = name
-        threads = {pid: self.reader(pid) for pid in pids}
+        threads = {pid: read_threads(pid) for pid in pids}
         if self._tid and self.root in threads:
             threads[self.root].pop(self._tid, None)  # not the sampler's own work
         self.samples.append(Sample(time.monotonic_ns(), threads))
@@ -174,10 +178,11 @@ class CpuSampler:
             self._thread.join()
 
 
-def _at(samples: list[Sample], ns: int, pid: int, tid: int) -> tuple[float, float]:
-    """The thread's counters at ``ns``, interpolated between the samples around it (a
-    thread not yet seen counts 0; one that ended keeps its last reading)."""
-    times = [s.ns for s in samples]
+def _at(samples: list[Sample], times: list[int], ns: int, pid: int,
+        tid: int) -> tuple[float, float]:  # fmt: skip
+    """The thread's counters at ``ns``, interpolated between the samples around it
+    (``times``: theirs; a thread not yet seen counts 0, one that ended keeps its last
+    reading)."""
     i = bisect_left(times, ns)
 
     def value(k: int) -> tuple[int, int]:
@@ -187,10 +192,9 @@ def _at(samples: list[Sample], ns: int, pid: int, tid: int) -> tuple[float, floa
                 return got
         return (0, 0)
 
-    if i == 0:
-        return tuple(map(float, value(0)))  # type: ignore[return-value]
-    if i >= len(samples):
-        return tuple(map(float, value(len(samples) - 1)))  # type: ignore[return-value]
+    if i == 0 or i >= len(samples):
+        r, w = value(min(i, len(samples) - 1))
+        return float(r), float(w)
     (r0, w0), (r1, w1) = value(i - 1), value(i)
     f = (ns - times[i - 1]) / (times[i] - times[i - 1]) if times[i] > times[i - 1] else 1.0
     return r0 + f * (r1 - r0), w0 + f * (w1 - w0)
@@ -199,6 +203,7 @@ def _at(samples: list[Sample], ns: int, pid: int, tid: int) -> tuple[float, floa
 def window_use(samples: list[Sample], start_ns: int, end_ns: int) -> dict[int, tuple[float, float]]:
     """Per pid, (CPU seconds, seconds waiting for a core) between ``start_ns`` and
     ``end_ns``, summed over its threads."""
+    times = [s.ns for s in samples]
     threads: dict[int, set[int]] = {}
     for s in samples:
         for pid, counters in s.threads.items():
@@ -207,8 +212,8 @@ def window_use(samples: list[Sample], start_ns: int, end_ns: int) -> dict[int, t
     for pid, tids in threads.items():
         run = wait = 0.0
         for tid in tids:
-            r0, w0 = _at(samples, start_ns, pid, tid)
-            r1, w1 = _at(samples, end_ns, pid, tid)
+            r0, w0 = _at(samples, times, start_ns, pid, tid)
+            r1, w1 = _at(samples, times, end_ns, pid, tid)
             run += r1 - r0
             wait += w1 - w0
         out[pid] = (run / 1e9, wait / 1e9)
