@@ -421,8 +421,9 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
         trace.reset()
     truth = json.loads((tmp / "truth.json").read_text(encoding="utf-8"))
     agents = _agent_walls(tmp / "logs")
-    hops = superstep_hops(tmp / "trace")
-    window = cpu.trace_window(read_points(tmp / "trace"))
+    points = read_points(tmp / "trace")  # (read once: the hops and the CPU window)
+    hops = superstep_hops(points)
+    window = cpu.trace_window(points)
     cpu_use: dict[str, Any] | None = None
     if sampler is not None and window is not None:
         cpu_use = cpu.summary(cpu.window_use(sampler.samples, *window), sampler.labels,

@@ -29,6 +29,7 @@ from __future__ import annotations
 import itertools
 import statistics
 from collections import Counter, defaultdict
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -78,12 +79,11 @@ def read_points(where: Path) -> dict[tuple[str, int, str], int]:
     return first
 
 
-def superstep_hops(where: Path) -> dict[str, Any]:
-    """The hops of the run traced under ``where`` (see the module docstring): medians in
-    µs over single-release supersteps, overall and per robot with at least
+def superstep_hops(pts: Mapping[tuple[str, int, str], int]) -> dict[str, Any]:
+    """The hops of a run's trace points (:func:`read_points`; see the module docstring):
+    medians in µs over single-release supersteps, overall and per robot with at least
     :data:`MIN_PER_ROBOT` of them; the same along the last robot's chain over those that
     released several, with how often each robot was last; and the wall seconds of both."""
-    pts = read_points(where)
     starts = {step: ns for (name, step, _), ns in pts.items() if name == "w_release"}
     released: dict[int, list[str]] = defaultdict(list)
     for name, step, robot in pts:

@@ -91,7 +91,7 @@ def test_hops_of_a_release_are_split_along_the_robot_answering_last(tmp_path: Pa
     _write(tmp_path / "1.trace", world)
     _write(tmp_path / "2.trace", robot)
 
-    h = superstep_hops(tmp_path)
+    h = superstep_hops(read_points(tmp_path))
     assert h["single_release_supersteps"] == 2  # 1 and 3 (4, the last, has no end)
     assert h["multi_release_supersteps"] == 1
     assert h["single_release_wall_s"] == 0.1 + 0.4
@@ -119,7 +119,7 @@ def test_a_shared_superstep_is_not_split_while_a_robot_has_not_answered(
     rows = [*_chain(t, 1, "d2"), (t + 1 * MS, "w_tick", 1, "d1"),
             (t + 900 * MS, "w_release", 2, "")]
     _write(tmp_path / "1.trace", rows)
-    h = superstep_hops(tmp_path)
+    h = superstep_hops(read_points(tmp_path))
     assert h["multi_release_supersteps"] == 1 and h["multi_release_wall_s"] == 0.9
     assert h["multi"]["split"] == 0 and h["multi"]["median_total_us"] is None
 
