@@ -73,8 +73,9 @@ def _ppid(stat: bytes) -> int:
     return int(stat[stat.rindex(b")") + 2 :].split()[1])
 
 
-def descendants(root: int, proc: str = "/proc") -> list[int]:
-    """``root`` and every process below it (from each process's parent in ``stat``)."""
+def descendants(root: int, proc: str = "/proc") -> dict[int, int]:
+    """``root`` and every process below it, breadth first, each with its parent's pid (from
+    each process's ``stat``)."""
     parent: dict[int, int] = {}
     for entry in os.listdir(proc):
         if not entry.isdigit():
@@ -87,13 +88,14 @@ def descendants(root: int, proc: str = "/proc") -> list[int]:
     found = [root]
     for pid in found:  # grows as children are found: breadth first
         found.extend(c for c, p in parent.items() if p == pid)
-    return found
+    return {pid: parent.get(pid, 0) for pid in found}
 
 
-def label_of(pid: int, root: int, logs: Path | None, proc: str = "/proc") -> str | None:
-    """A readable name for ``pid``: ``bench`` for ``root``, ``router``, a robot's or the
-    world's name from the log file it writes under ``logs``, or None while unknown (a
-    forked process opens its log a moment after it starts)."""
+def label_of(pid: int, parent: int, root: int, logs: Path | None,
+             proc: str = "/proc") -> str | None:  # fmt: skip
+    """A readable name for ``pid`` (whose parent is ``parent``): ``bench`` for ``root``,
+    ``router``, a robot's or the world's name from the log file it writes under ``logs``,
+    or None while unknown (a forked process opens its log a moment after it starts)."""
     if pid == root:
         return "bench"
     try:
@@ -116,13 +118,8 @@ def label_of(pid: int, root: int, logs: Path | None, proc: str = "/proc") -> str
                 return target.stem
     if any(b"resource_tracker" in c for c in cmd):
         return "resource-tracker"
-    if any(b"multiprocessing.forkserver" in c for c in cmd):  # it, or one not yet logging
-        try:
-            stat = _read(f"{proc}/{pid}/stat")
-        except OSError:
-            return None
-        if _ppid(stat) == root:
-            return "fork-server"  # (its robots are its children)
+    if parent == root and any(b"multiprocessing.forkserver" in c for c in cmd):
+        return "fork-server"  # (its robots, its children, share its command line)
     return None
 
 
@@ -148,9 +145,9 @@ class CpuSampler:
 
     def sample(self) -> None:
         pids = descendants(self.root)
-        for pid in pids:
+        for pid, parent in pids.items():
             if pid not in self.labels:
-                name = label_of(pid, self.root, self.logs)
+                name = label_of(pid, parent, self.root, self.logs)
                 if name is not None:
                     self.labels[pid] = name
         threads = {pid: read_threads(pid) for pid in pids}
