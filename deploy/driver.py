@@ -348,14 +348,15 @@ async def _deployed(
                     f"run did not finish within {opts.wall_limit_s:.0f} wall seconds"
                 ) from None
             driver.last = st
-            if st.state == "paused":
-                assert st.breakpoint is not None, "the world pauses only at a breakpoint"
-                await driver.breakpoint(st.breakpoint)
-            elif st.state == "finished":
+            if st.state == "finished":
                 break
-            if opts.progress is not None and time.monotonic() - last_progress > 0.5:
+            paused = st.state == "paused"  # a scripted failure's moment: always shown
+            if opts.progress is not None and (paused or time.monotonic() - last_progress > 0.5):
                 last_progress = time.monotonic()
                 opts.progress(_progress(st, d))
+            if paused:
+                assert st.breakpoint is not None, "the world pauses only at a breakpoint"
+                await driver.breakpoint(st.breakpoint)
             for name in ("world", *(r.name for r in team.robots if r.tier == "grandmother")):
                 child = d.children.get(name)
                 if child is not None and child.poll() is not None and name == "world":

@@ -700,7 +700,7 @@ class SteppedWorld:
         breakpoint: float | None = None,
     ) -> None:
         progress: dict[str, Any] = {}
-        if state == "running":
+        if state != "finished":  # paused too: a breakpoint's progress line shows the area
             cov = self.sim.coverage()
             progress = {"coverage": round(cov.fraction, 5), "live": len(self.sched.live())}
         rt.publish(

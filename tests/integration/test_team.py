@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,10 +22,12 @@ from tests.integration.conftest import T_M, cli, small_scenario
 
 pytestmark = pytest.mark.integration
 
-def run(tmp_path: Path, text: str, hosting: str = "processes", seed: int = 3) -> dict[str, Any]:
+def run(tmp_path: Path, text: str, hosting: str = "processes", seed: int = 3,
+        progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     scenario = parse_scenario(text, source="test")
     out = tmp_path / f"run-{hosting}-{seed}"
-    return run_sync(RunOptions(scenario=scenario, out=out, seed=seed, hosting=hosting))
+    return run_sync(RunOptions(scenario=scenario, out=out, seed=seed, hosting=hosting,
+                               progress=progress))  # fmt: skip
 
 
 def events(out: Path) -> list[dict[str, Any]]:
@@ -89,10 +92,14 @@ def test_dead_sensor_is_a_partial_failure_and_loses_the_explorer_task(tmp_path: 
         '[[failures]]\nkind = "partial_failure"\nrobot = "d1"\nmode = "sensor"\nat_s = 20\n',
         size=16.0,
     )
-    r = run(tmp_path, text)
+    shown: list[dict[str, Any]] = []
+    r = run(tmp_path, text, progress=shown.append)
     out = tmp_path / "run-processes-3"
     pf = [f for f in r["failures_detected"] if f["robot"] == "d1" and f["kind"] == "PF"]
     assert pf, r["failures_detected"]
+    # The progress line shows the failure's moment, with the area explored by then.
+    at = [p for p in shown if p["sim_time_s"] == 20.0]
+    assert at and isinstance(at[0]["coverage"], float) and at[0]["coverage"] > 0, shown[:5]
     assert pf[0]["sim_time_s"] <= 20 + 3 * T_M
     assert "explorer" not in roles_after(out, pf[0]["sim_time_s"]).get("d1", [])
 
