@@ -12,7 +12,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TextIO
 
 from deploy.argtypes import cpu_list, share
 from deploy.cli import CliError
@@ -179,14 +179,35 @@ def _load(path: Path | None) -> tuple[Scenario, Path | None]:
         raise CliError(str(exc)) from exc
 
 
-def _progress_line(p: dict[str, Any]) -> None:
-    cov = p.get("coverage")
-    cov_s = f"{100 * cov:5.1f} %" if isinstance(cov, float) else "   ?  "
-    sys.stderr.write(
-        f"\r  sim {p['sim_time_s']:8.1f} s   explored {cov_s}   failures {p['failures']}"
-        f"   reallocations {p['reallocations']}   "
-    )
-    sys.stderr.flush()
+class ProgressLine:
+    """The run's progress on standard error: on a terminal one line redrawn in place; in a
+    pipe, a file or a CI log, a line each ``every_s`` sim seconds and at every scripted
+    failure's moment, so that a captured log reads line by line."""
+
+    def __init__(self, stream: TextIO | None = None, every_s: float = 50.0) -> None:
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.every_s = every_s
+        self._next = 0.0
+
+    def __call__(self, p: dict[str, Any]) -> None:
+        cov = p.get("coverage")
+        cov_s = f"{100 * cov:5.1f} %" if isinstance(cov, float) else "   ?  "
+        line = (f"  sim {p['sim_time_s']:8.1f} s   explored {cov_s}   failures {p['failures']}"
+                f"   reallocations {p['reallocations']}   ")  # fmt: skip
+        if self.tty:
+            self.stream.write("\r" + line)
+        elif p.get("at_breakpoint") or p["sim_time_s"] >= self._next:
+            self._next = (p["sim_time_s"] // self.every_s + 1) * self.every_s
+            self.stream.write(line.rstrip() + "\n")
+        else:
+            return
+        self.stream.flush()
+
+    def end(self) -> None:
+        """After the run: end the line drawn in place (a log's lines are ended already)."""
+        if self.tty:
+            self.stream.write("\n")
 
 
 def _with_world(scenario: Scenario, world: Path | None) -> Scenario:
@@ -212,6 +233,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
     out = args.out or Path(tempfile.mkdtemp(prefix="fcoord-run-"))
     seed = args.seed if args.seed is not None else scenario.seed
+    progress = None if args.quiet else ProgressLine()
     opts = RunOptions(
         scenario=scenario,
         out=out,
@@ -219,7 +241,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         base_dir=base,
         hosting=args.hosting,
         speed=args.speed,
-        progress=None if args.quiet else _progress_line,
+        progress=progress,
         scan_cache=args.scan_cache,
         draw_map=not args.no_map,
         drop_mail=args.drop_mail,
@@ -232,8 +254,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         results = run_sync(opts)
     except RunError as exc:
         raise CliError(f"{exc} (run directory: {out})") from exc
-    if not args.quiet:
-        sys.stderr.write("\n")
+    if progress is not None:
+        progress.end()
     _summary(results, out, time.monotonic() - t0)
     return 1 if results.get("outcome") == "no_manager" else 0
 
@@ -316,13 +338,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
             else (f" ({f.mode})" if f.kind == "partial_failure" else " (SIGKILL)")
         )
         print(f"  scripted: {f.kind}{extra} of {f.robot} at {f.at_s:.0f} s")
+    sys.stdout.flush()  # (before the progress lines on standard error)
+    progress = None if args.watch else ProgressLine()
     opts = RunOptions(
         scenario=scenario,
         out=out,
         seed=scenario.seed,
         hosting=args.hosting,
         speed=speed,
-        progress=None if args.watch else _progress_line,
+        progress=progress,
         secure=not args.insecure,
         record=not args.no_record,
         foxglove=args.foxglove,
@@ -332,8 +356,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         results = _run_watched(opts) if args.watch else run_sync(opts)
     except RunError as exc:
         raise CliError(f"{exc} (run directory: {out})") from exc
-    if not args.watch:
-        sys.stderr.write("\n")
+    if progress is not None:
+        progress.end()
     _summary(results, out, time.monotonic() - t0)
     return 0
 

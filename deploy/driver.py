@@ -350,10 +350,13 @@ async def _deployed(
             driver.last = st
             if st.state == "finished":
                 break
-            paused = st.state == "paused"  # a scripted failure's moment: always shown
-            if opts.progress is not None and (paused or time.monotonic() - last_progress > 0.5):
+            paused = st.state == "paused"
+            first_pause = paused and st.breakpoint not in driver.resumes  # (not a repeat)
+            # A scripted failure's moment is always shown; otherwise every 0.5 s of wall.
+            if opts.progress is not None and (first_pause
+                                              or time.monotonic() - last_progress > 0.5):
                 last_progress = time.monotonic()
-                opts.progress(_progress(st, d))
+                opts.progress(_progress(st, d, at_breakpoint=first_pause))
             if paused:
                 assert st.breakpoint is not None, "the world pauses only at a breakpoint"
                 await driver.breakpoint(st.breakpoint)
@@ -416,9 +419,10 @@ async def _beside(d: Deployment, during: Callable[[Deployment], Awaitable[None]]
     d.publish(d.keys.world_control, WorldControl(sender="operator", action="finish"))
 
 
-def _progress(st: WorldStatus, d: Deployment) -> dict[str, Any]:
+def _progress(st: WorldStatus, d: Deployment, *, at_breakpoint: bool) -> dict[str, Any]:
     return {
         "sim_time_s": st.sim_time,
+        "at_breakpoint": at_breakpoint,  # the world has just paused: a scripted failure is due
         "coverage": st.coverage,
         "failures": sum(1 for e in d.events if e.event == "failure_detected"),
         "reallocations": reallocation_rounds(

@@ -97,9 +97,10 @@ def test_dead_sensor_is_a_partial_failure_and_loses_the_explorer_task(tmp_path: 
     out = tmp_path / "run-processes-3"
     pf = [f for f in r["failures_detected"] if f["robot"] == "d1" and f["kind"] == "PF"]
     assert pf, r["failures_detected"]
-    # The progress line shows the failure's moment, with the area explored by then.
-    at = [p for p in shown if p["sim_time_s"] == 20.0]
-    assert at and isinstance(at[0]["coverage"], float) and at[0]["coverage"] > 0, shown[:5]
+    # The progress shows the failure's moment once, with the area explored by then.
+    at = [p for p in shown if p["at_breakpoint"]]
+    assert [p["sim_time_s"] for p in at] == [20.0], shown
+    assert isinstance(at[0]["coverage"], float) and at[0]["coverage"] > 0, at
     assert pf[0]["sim_time_s"] <= 20 + 3 * T_M
     assert "explorer" not in roles_after(out, pf[0]["sim_time_s"]).get("d1", [])
 
