@@ -186,6 +186,8 @@ class ProgressLine:
 
     def __init__(self, stream: TextIO | None = None, every_s: float = 50.0) -> None:
         self.stream = stream or sys.stderr
+        # (deploy.progress.wanted says the same, but importing it brings rich: 28 ms more
+        # at every fcoord run's start)
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.every_s = every_s
         self._next = 0.0

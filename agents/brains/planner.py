@@ -344,7 +344,7 @@ class PlannerBrain:
         tiles = []
         for w in self.worlds.worlds:
             area = un[w.id] if un else 0.0
-            done = w.id in self._closed or (bool(un) and area <= self._min_m2(w.id))
+            done = w.id in self._closed or (bool(un) and area <= self._min_area[w.id])
             tiles.append(WorldTile(world=w.id, row0=w.row0, col0=w.col0, row1=w.row1,
                                    col1=w.col1, state="done" if done else "open",
                                    bog=self._special[w.id], explorer=holders.get(w.id),
@@ -371,9 +371,6 @@ class PlannerBrain:
                                      for w, a in enumerate(raw))
             self._stale = False
         return self._unexplored
-
-    def _min_m2(self, world: int) -> float:
-        return self._min_area[world]
 
     def open_worlds(self) -> list[int]:
         un, least = self.unexplored(), self._min_area

@@ -57,7 +57,8 @@ def point(name: str, step: int, robot: str = "") -> None:
 
 
 def reset() -> None:
-    """Forget the file (tests; a forked child must not write into its parent's)."""
+    """Close and forget the file, so that the next point looks at ``FCOORD_TRACE`` again
+    (the bench after its run, and tests)."""
     global _out, _checked
     if _out is not None:
         _out.close()
