@@ -77,6 +77,7 @@ def descendants(root: int, proc: str = "/proc") -> dict[int, int]:
     """``root`` and every process below it, breadth first, each with its parent's pid (from
     each process's ``stat``)."""
     parent: dict[int, int] = {}
+    children: dict[int, list[int]] = {}
     for entry in os.listdir(proc):
         if not entry.isdigit():
             continue
@@ -84,10 +85,12 @@ def descendants(root: int, proc: str = "/proc") -> dict[int, int]:
             stat = _read(f"{proc}/{entry}/stat")
         except OSError:
             continue
-        parent[int(entry)] = _ppid(stat)
+        pid, ppid = int(entry), _ppid(stat)
+        parent[pid] = ppid
+        children.setdefault(ppid, []).append(pid)
     found = [root]
     for pid in found:  # grows as children are found: breadth first
-        found.extend(c for c, p in parent.items() if p == pid)
+        found.extend(children.get(pid, ()))
     return {pid: parent.get(pid, 0) for pid in found}
 
 

@@ -64,6 +64,20 @@ def test_the_window_is_the_supersteps_in_the_trace() -> None:
 
 
 @pytest.mark.skipif(not cpu.available(), reason="this kernel has no per-thread schedstat")
+def test_descendants_are_the_tree_below_the_root_breadth_first(tmp_path: Path) -> None:
+    # a made-up /proc: 1 -> 5 -> (7, 9), 9 -> 12; 3 is another tree, and a comm holding
+    # spaces and parentheses does not shift the parent's field
+    tree = {1: (0, "init"), 3: (1, "other"), 5: (1, "bench"), 7: (5, "router"),
+            9: (5, "fork) (server"), 12: (9, "d1"), 20: (3, "elsewhere")}
+    for pid, (ppid, comm) in tree.items():
+        (tmp_path / str(pid)).mkdir()
+        (tmp_path / str(pid) / "stat").write_text(f"{pid} ({comm}) S {ppid} 0 0\n")
+    (tmp_path / "self").mkdir()  # not a process directory: skipped
+    assert cpu.descendants(5, proc=str(tmp_path)) == {5: 1, 7: 5, 9: 5, 12: 9}
+    order = list(cpu.descendants(5, proc=str(tmp_path)))  # (siblings in listing order)
+    assert order[0] == 5 and order[-1] == 12  # each parent before its children
+
+
 def test_the_sampler_measures_a_child_burning_a_known_amount(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()
