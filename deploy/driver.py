@@ -5,7 +5,8 @@ schedule, writes ``OUT/scenario.json``, deploys the team (one process per robot,
 task per robot with ``--hosting tasks``), and then only reacts: at each breakpoint the
 world pauses, the driver injects the failures due there — complete failure by a real
 SIGKILL through the same path as ``fcoord inject kill`` (a task abort when hosted as tasks),
-waiting until the manager has seen it; poor performance and partial failures through the
+waiting until the manager has seen it, then telling the world to drop the robot at that
+same sim time (``process_killed``); poor performance and partial failures through the
 world — and resumes.  The world ends the run when the manager records
 ``exploration_complete`` (no open local world left) or ``exploration_stalled`` (open worlds
 remain, but nobody explores them and nothing is left to give out — the paper's explorers
@@ -165,6 +166,8 @@ class _Driver:
                             f"the manager never saw {f.robot} fail after "
                             f"{'its link was cut' if f.kind == 'cut' else sig.name}"
                         ) from None
+                if f.kind == "complete_failure":  # dropped at bp, not when the world judges
+                    faults.append(Fault(robot=f.robot, fault="process_killed"))
                 self.injected.append(
                     {
                         "robot": f.robot,

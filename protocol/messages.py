@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 9
+SCHEMA_VERSION = 10
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -249,12 +249,16 @@ class Done(_Message):
 
 
 class Fault(BaseModel):
-    """A fault the world applies to a robot's body (poor performance / partial failure)."""
+    """A fault the world applies to a robot's body (poor performance / partial failure), or
+    ``process_killed``: the driver SIGKILLed the robot's process at the breakpoint this
+    control resumes, so the world drops it there — its body stops for good where it
+    stands and the world no longer waits for it — instead of at whatever later superstep
+    its own liveliness judgement lands (wall time, so not the same in every run)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     robot: Name
-    fault: Literal["degrade", "sensor", "drive", "kill", "clear"]
+    fault: Literal["degrade", "sensor", "drive", "kill", "clear", "process_killed"]
     factor: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
 
 

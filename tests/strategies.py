@@ -200,7 +200,8 @@ STRATEGIES.update(
                 st.builds(
                     m.Fault,
                     robot=names,
-                    fault=st.sampled_from(["degrade", "sensor", "drive", "kill", "clear"]),
+                    fault=st.sampled_from(["degrade", "sensor", "drive", "kill", "clear",
+                                             "process_killed"]),
                     factor=st.floats(min_value=0.0, max_value=10.0),
                 ),
                 max_size=2,

@@ -146,7 +146,8 @@ class SteppedWorld:
     takeovers: list[dict[str, object]] = field(default_factory=list)
     _headless_since: float | None = None
     _tokens: set[str] = field(default_factory=set)  # agents whose liveliness token is up
-    _killed: set[str] = field(default_factory=set)  # bodies a world fault killed
+    _killed: set[str] = field(default_factory=set)  # bodies dead for good (a fault, a SIGKILL)
+    dropped: dict[str, float] = field(default_factory=dict)  # sim time each first left the barrier
     _capable_seen: float = 0.0  # wall time a manager-capable robot was last seen alive
     delete_hold: float = 0.015  # wall seconds a token DELETE waits (see on_token)
     _losses: TokenLosses = field(init=False)
@@ -257,6 +258,7 @@ class SteppedWorld:
 
     def _vanish(self, name: str) -> None:
         log.info("%s vanished at sim %.2f s: out of the barrier, body stays", name, self.sim.now)
+        self.dropped.setdefault(name, self.sim.now)
         self.sched.vanish(name)
         if name in self._obs and name in self.sim.agents:
             self.sim.kill(name)
@@ -659,6 +661,9 @@ class SteppedWorld:
 
     def apply_faults(self, faults: Sequence[Fault]) -> None:
         for f in faults:
+            if f.fault == "process_killed":
+                self._process_killed(f.robot)
+                continue
             if f.robot not in self._obs or f.robot not in self.sim.robots:
                 self.rejected_commands += 1
                 log.warning("fault for unknown robot %s refused", f.robot)
@@ -678,6 +683,23 @@ class SteppedWorld:
                 f.robot,
                 self.sim.now,
             )
+
+    def _process_killed(self, name: str) -> None:
+        """The driver SIGKILLed ``name``'s process at this breakpoint: drop it now, at the
+        breakpoint's sim time, as its token's loss would.  Its token may still be held
+        here — the driver resumes once the *manager* has seen the loss, and this world's
+        own judgement can come a superstep or more later — so waiting for it let the dead
+        body drive and scan on for a wall-dependent stretch of sim time (found in Table 1:
+        one run in 200 saw 27 cells more).  Its token's loss, when it comes, finds it gone."""
+        slot = self.sched.slots.get(name)
+        if slot is None:
+            self.rejected_commands += 1
+            log.warning("process_killed for %s refused: not a participant of this world", name)
+            return
+        if name in self.sim.robots:
+            self._killed.add(name)  # a dead process never drives its body again
+        if slot.live:
+            self._vanish(name)
 
     async def _pause(self, bp: float) -> None:
         rt = self._rt
@@ -732,6 +754,7 @@ class SteppedWorld:
             "releases": self.releases,
             "resent_releases": self.resent,
             "watch_wakes": self.watch_wakes,
+            "dropped": self.dropped,
             "wall_release_s": round(self.wall["release"], 3),
             "wall_physics_s": round(self.wall["physics"], 3),
         }

@@ -70,6 +70,10 @@ def test_killed_explorer_is_replaced_and_its_acknowledged_cells_survive(tmp_path
     states = np.load(out / "global_map.npy").ravel()
     assert acked.size > 0, "d3 had reported nothing before it died"
     assert np.all(states[acked] != -1), "the manager lost cells it had acknowledged from d3"
+    # The world dropped d3 at the failure's own sim time, not when its wall-clock judgement
+    # of the token's loss happened to land (its body would drive and scan on until then).
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["dropped"]["d3"] == 20.0, truth["dropped"]
 
 
 def test_degraded_explorer_detected_as_poor_performer_and_replaced(tmp_path: Path) -> None:
