@@ -146,7 +146,7 @@ class SteppedWorld:
     takeovers: list[dict[str, object]] = field(default_factory=list)
     _headless_since: float | None = None
     _tokens: set[str] = field(default_factory=set)  # agents whose liveliness token is up
-    _killed: set[str] = field(default_factory=set)  # bodies dead for good (a fault, a SIGKILL)
+    _killed: set[str] = field(default_factory=set)  # dead for good: a fault, a SIGKILL at a bp
     dropped: dict[str, float] = field(default_factory=dict)  # sim time each first left the barrier
     _capable_seen: float = 0.0  # wall time a manager-capable robot was last seen alive
     delete_hold: float = 0.015  # wall seconds a token DELETE waits (see on_token)
