@@ -6,7 +6,7 @@ task per robot with ``--hosting tasks``), and then only reacts: at each breakpoi
 world pauses, the driver injects the failures due there — complete failure by a real
 SIGKILL through the same path as ``fcoord inject kill`` (a task abort when hosted as tasks),
 waiting until the manager has seen it, then telling the world to drop the robot at that
-same sim time (``process_killed``); poor performance and partial failures through the
+same sim time (``WorldControl.killed``); poor performance and partial failures through the
 world — and resumes.  The world ends the run when the manager records
 ``exploration_complete`` (no open local world left) or ``exploration_stalled`` (open worlds
 remain, but nobody explores them and nothing is left to give out — the paper's explorers
@@ -143,6 +143,7 @@ class _Driver:
             return
         due = [f for f in self.failures if abs(f.at_s - bp) < 1e-6]
         faults: list[Fault] = []
+        killed: list[str] = []  # dropped at bp by the world, not when it judges their tokens
         for f in due:
             if f.kind in ("complete_failure", "hang", "cut"):
                 sig = signal.SIGKILL if f.kind == "complete_failure" else signal.SIGSTOP
@@ -166,8 +167,8 @@ class _Driver:
                             f"the manager never saw {f.robot} fail after "
                             f"{'its link was cut' if f.kind == 'cut' else sig.name}"
                         ) from None
-                if f.kind == "complete_failure":  # dropped at bp, not when the world judges
-                    faults.append(Fault(robot=f.robot, fault="process_killed"))
+                if f.kind == "complete_failure":
+                    killed.append(f.robot)
                 self.injected.append(
                     {
                         "robot": f.robot,
@@ -210,7 +211,8 @@ class _Driver:
                     {"robot": f.robot, "kind": "PF", "sim_time_s": bp, "mode": f.mode}
                 )
         resume = WorldControl(
-            sender="operator", action="resume", breakpoint=bp, faults=tuple(faults)
+            sender="operator", action="resume", breakpoint=bp, faults=tuple(faults),
+            killed=tuple(killed),
         )  # (after a manager's failure, the world holds sim time until a takeover)
         self.resumes[bp] = resume
         self.d.publish(self.d.keys.world_control, resume)

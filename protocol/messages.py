@@ -249,26 +249,28 @@ class Done(_Message):
 
 
 class Fault(BaseModel):
-    """A fault the world applies to a robot's body (poor performance / partial failure), or
-    ``process_killed``: the driver SIGKILLed the robot's process at the breakpoint this
-    control resumes, so the world drops it there — its body stops for good where it
-    stands and the world no longer waits for it — instead of at whatever later superstep
-    its own liveliness judgement lands (wall time, so not the same in every run)."""
+    """A fault the world applies to a robot's body (poor performance / partial failure)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     robot: Name
-    fault: Literal["degrade", "sensor", "drive", "kill", "clear", "process_killed"]
+    fault: Literal["degrade", "sensor", "drive", "kill", "clear"]
     factor: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
 
 
 class WorldControl(_Message):
-    """Operator/driver → world: apply faults, resume after a breakpoint, or stop."""
+    """Operator/driver → world: apply faults, resume after a breakpoint, or stop.
+
+    ``killed`` (with ``resume``): the robots whose processes the driver SIGKILLed at that
+    breakpoint.  The world drops them there — out of its barrier, a body stopped for good
+    where it stands — and not at whatever later superstep its own judgement of their
+    tokens' loss lands (wall time, so not the same in every run)."""
 
     kind: Literal["world_control"] = "world_control"
     action: Literal["faults", "resume", "finish"]
     faults: tuple[Fault, ...] = ()
     breakpoint: SimTime = 0.0
+    killed: tuple[Name, ...] = ()
 
 
 class WorldStatus(_Message):

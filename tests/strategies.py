@@ -200,13 +200,13 @@ STRATEGIES.update(
                 st.builds(
                     m.Fault,
                     robot=names,
-                    fault=st.sampled_from(["degrade", "sensor", "drive", "kill", "clear",
-                                             "process_killed"]),
+                    fault=st.sampled_from(["degrade", "sensor", "drive", "kill", "clear"]),
                     factor=st.floats(min_value=0.0, max_value=10.0),
                 ),
                 max_size=2,
             ).map(tuple),
             breakpoint=sim_times,
+            killed=st.lists(names, max_size=2).map(tuple),
         ),
         m.WorldStatus: st.builds(
             m.WorldStatus,

@@ -651,6 +651,8 @@ class SteppedWorld:
             elif c.action == "resume":
                 if breakpoint is not None and abs(c.breakpoint - breakpoint) < 1e-6:
                     self.apply_faults(c.faults)
+                    for name in c.killed:
+                        self.process_killed(name)
                     resumed = True
                 elif breakpoint is None:
                     continue  # a stale resume
@@ -661,9 +663,6 @@ class SteppedWorld:
 
     def apply_faults(self, faults: Sequence[Fault]) -> None:
         for f in faults:
-            if f.fault == "process_killed":
-                self._process_killed(f.robot)
-                continue
             if f.robot not in self._obs or f.robot not in self.sim.robots:
                 self.rejected_commands += 1
                 log.warning("fault for unknown robot %s refused", f.robot)
@@ -684,7 +683,7 @@ class SteppedWorld:
                 self.sim.now,
             )
 
-    def _process_killed(self, name: str) -> None:
+    def process_killed(self, name: str) -> None:
         """The driver SIGKILLed ``name``'s process at this breakpoint: drop it now, at the
         breakpoint's sim time, as its token's loss would.  Its token may still be held
         here — the driver resumes once the *manager* has seen the loss, and this world's
@@ -694,7 +693,7 @@ class SteppedWorld:
         slot = self.sched.slots.get(name)
         if slot is None:
             self.rejected_commands += 1
-            log.warning("process_killed for %s refused: not a participant of this world", name)
+            log.warning("killed %s refused: not a participant of this world", name)
             return
         if name in self.sim.robots:
             self._killed.add(name)  # a dead process never drives its body again

@@ -3,15 +3,15 @@
 The driver resumes a breakpoint once the *manager* has seen a SIGKILLed robot's token go;
 the world's own judgement of that loss runs on its own wall-clock timer and can land a
 superstep or more after the resume, and until then the dead robot's body drove and scanned
-on (a Table 1 run saw 27 cells more than its reruns).  The resume therefore carries a
-``process_killed`` fault, and the world drops the robot at the breakpoint's sim time
-whatever its token's state.  These tests drive the world's control handling directly; the
-real-process run is ``tests/integration/test_team.py``.
+on (a Table 1 run saw 27 cells more than its reruns).  The resume therefore names the
+robots killed there (``WorldControl.killed``), and the world drops each at the
+breakpoint's sim time whatever its token's state.  These tests drive the world's control
+handling directly; the real-process run is ``tests/integration/test_team.py``.
 """
 
 from __future__ import annotations
 
-from protocol.messages import Fault, WorldControl
+from protocol.messages import WorldControl
 from worldsim.generate import generate_world
 from worldsim.server import SteppedWorld, body_spec
 
@@ -25,13 +25,13 @@ def _world() -> SteppedWorld:
     return w
 
 
-def _resume(*faults: Fault) -> WorldControl:
-    return WorldControl(sender="operator", action="resume", breakpoint=20.0, faults=faults)
+def _resume(*killed: str) -> WorldControl:
+    return WorldControl(sender="operator", action="resume", breakpoint=20.0, killed=killed)
 
 
 def test_a_killed_robot_leaves_the_barrier_and_its_body_stops_at_the_breakpoint() -> None:
     w = _world()
-    w._controls.append(_resume(Fault(robot="d1", fault="process_killed")))
+    w._controls.append(_resume("d1"))
     assert w._apply_controls(resume_only=True, breakpoint=20.0)
     assert not w.sched.slots["d1"].live and w.sched.slots["d2"].live
     assert "d1" not in w.sim.agents and "d2" in w.sim.agents
@@ -44,7 +44,7 @@ def test_a_killed_robot_leaves_the_barrier_and_its_body_stops_at_the_breakpoint(
 
 def test_its_token_judged_later_changes_nothing() -> None:
     w = _world()
-    w.apply_faults([Fault(robot="d1", fault="process_killed")])
+    w.process_killed("d1")
     w.sim.now = 23.0  # the world's own judgement of the token's loss, some supersteps on
     w._vanish("d1")
     assert w.dropped == {"d1": 20.0}
@@ -52,7 +52,7 @@ def test_its_token_judged_later_changes_nothing() -> None:
 
 def test_a_killed_manager_without_a_body_leaves_the_barrier_and_holds_sim_time() -> None:
     w = _world()
-    w.apply_faults([Fault(robot="gm", fault="process_killed")])
+    w.process_killed("gm")
     assert not w.sched.slots["gm"].live
     assert w._headless_since is not None  # no manager until a standby takes over
     assert w.dropped == {"gm": 20.0}
@@ -61,5 +61,5 @@ def test_a_killed_manager_without_a_body_leaves_the_barrier_and_holds_sim_time()
 
 def test_a_name_outside_the_world_is_refused_and_counted() -> None:
     w = _world()
-    w.apply_faults([Fault(robot="d9", fault="process_killed")])
+    w.process_killed("d9")
     assert w.rejected_commands == 1 and w.dropped == {}
