@@ -43,7 +43,7 @@ from deploy import evloop
 from deploy.history import check_run
 from deploy.launcher import DeployError, Deployment, DeployOptions
 from deploy.netns import Hosts, NetnsError, unavailable
-from deploy.operator import complete_failure_of, takeover_from
+from deploy.operator import complete_failure_of, gone_of, takeover_from
 from deploy.scenario import (
     Failure,
     Resolved,
@@ -149,6 +149,7 @@ class _Driver:
                 sig = signal.SIGKILL if f.kind == "complete_failure" else signal.SIGSTOP
                 t0 = time.time()
                 manager, epoch = self.d.manager, self.d.term
+                since = len(self.d.events)  # (a robot hung, resumed and hung again)
                 try:
                     if f.kind == "cut":
                         self._hosts().cut(self._host_of(f.robot))
@@ -158,15 +159,26 @@ class _Driver:
                     raise RunError(f"failures: {f.kind} of {f.robot}: {exc}") from None
                 if f.robot == manager:
                     seen = await self._takeover_after(f.robot, epoch)
+                    detect_ms = round((time.time() - t0) * 1000, 1)
                 else:
+                    how = "its link was cut" if f.kind == "cut" else sig.name
                     try:
-                        await self.d.wait_event(complete_failure_of(f.robot), within=15.0)
+                        await self.d.wait_event(complete_failure_of(f.robot), 15.0, since)
                         seen = True
                     except TimeoutError:
-                        raise RunError(
-                            f"the manager never saw {f.robot} fail after "
-                            f"{'its link was cut' if f.kind == 'cut' else sig.name}"
-                        ) from None
+                        raise RunError(f"the manager never saw {f.robot} fail after {how}"
+                                       ) from None  # fmt: skip
+                    detect_ms = round((time.time() - t0) * 1000, 1)
+                    # Sim time holds until coordination treats the robot as failed too:
+                    # at once for a lost token, a session lease later (in wall time) for a
+                    # hung robot or a cut link, whose token outlives its pulses.  Resumed
+                    # any earlier, the manager would act on it at whichever of its releases
+                    # came after the lease, a different one from run to run.
+                    try:
+                        await self.d.wait_event(gone_of(f.robot), 15.0, since)
+                    except TimeoutError:
+                        raise RunError(f"the manager saw {f.robot} fail after {how} but "
+                                       "never treated it as failed") from None  # fmt: skip
                 if f.kind == "complete_failure":
                     killed.append(f.robot)
                 self.injected.append(
@@ -175,7 +187,7 @@ class _Driver:
                         "kind": "CF",
                         "signal": "cut" if f.kind == "cut" else sig.name,
                         "sim_time_s": bp,
-                        "detect_ms": round((time.time() - t0) * 1000, 1) if seen else None,
+                        "detect_ms": detect_ms if seen else None,
                     }
                 )
             elif f.kind == "heal":

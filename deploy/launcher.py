@@ -484,9 +484,12 @@ class Deployment:
     def publish(self, key: str, message: Message) -> None:
         self.operator.publish(key, message)
 
-    async def wait_event(self, pred: Callable[[Event], bool], within: float) -> Event:
-        """The first event (already seen or coming) that satisfies ``pred``."""
-        return await self.operator.wait_event(pred, within)
+    async def wait_event(
+        self, pred: Callable[[Event], bool], within: float, since: int = 0
+    ) -> Event:
+        """The first event (already seen from ``events[since]`` on, or coming) that
+        satisfies ``pred``."""
+        return await self.operator.wait_event(pred, within, since)
 
     async def health(self, within: float = 2.0) -> HealthTable:
         return await self.operator.health(within)

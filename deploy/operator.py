@@ -33,6 +33,12 @@ def complete_failure_of(robot: str) -> Callable[[Event], bool]:
     return lambda e: e.event == "complete_failure" and e.robot == robot
 
 
+def gone_of(robot: str) -> Callable[[Event], bool]:
+    """An event predicate: the manager's coordination now treats ``robot`` as completely
+    failed (its ``gone`` event; see ``Manager._tell_gone``)."""
+    return lambda e: e.event == "gone" and e.robot == robot
+
+
 def takeover_from(manager: str, after: int = 0) -> Callable[[Event], bool]:
     """An event predicate: a standby took over from ``manager`` with an epoch past
     ``after`` (the epoch in force when the fault was made: a robot that stood by again and
@@ -132,9 +138,12 @@ class Operator:
         """Call ``handler`` on the event loop for every valid message on ``key``."""
         self.rt.subscribe(key, lambda _key, message: handler(message))
 
-    async def wait_event(self, pred: Callable[[Event], bool], within: float) -> Event:
-        """The first event (already seen or coming) that satisfies ``pred``."""
-        for ev in self.events:
+    async def wait_event(
+        self, pred: Callable[[Event], bool], within: float, since: int = 0
+    ) -> Event:
+        """The first event (already seen from ``events[since]`` on, or coming) that
+        satisfies ``pred``."""
+        for ev in self.events[since:]:
             if pred(ev):
                 return ev
         fut: asyncio.Future[Event] = asyncio.get_running_loop().create_future()

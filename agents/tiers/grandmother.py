@@ -158,6 +158,7 @@ class Manager:
     _stepper: Stepper | None = None
     _held: dict[str, list[str]] = field(default_factory=dict)
     _standbys: frozenset[str] = frozenset()  # standby_candidates(team), fixed with the team
+    _gone_told: frozenset[str] = frozenset()  # the robots a ``gone`` event announced
     _replicating: asyncio.Lock = field(default_factory=asyncio.Lock)
     _losses: TokenLosses | None = None
     _catch_up: asyncio.Event = field(default_factory=asyncio.Event)
@@ -236,6 +237,8 @@ class Manager:
             bursts = self.tracker.bursts
             for ev in self.tracker.check(now, rt.sim_time):
                 self.record(ev)
+            if self.active:
+                self._tell_gone(now, rt.sim_time)
             if self.tracker.bursts > bursts:
                 log.warning("many pulses late at once: our own inbox is behind or our link "
                             "is down; %.1f s more before they count", self.tracker.burst_grace)
@@ -255,6 +258,21 @@ class Manager:
             ):  # no standby took over (a newer epoch would have named another manager)
                 self._apply(fo.health(fo.manager, False))
             await asyncio.sleep(self.check_period)
+
+    def _tell_gone(self, now: float, sim_time: float) -> None:
+        """Record a ``gone`` event for each robot that has just joined the set the brain is
+        told is completely failed (:meth:`_health_facts`): a token lost, or a pulse-timeout
+        held for ``hang_grace``.  ``complete_failure`` comes first (the runtime's verdict);
+        ``gone`` says coordination will act on it at the manager's next release.  The
+        scenario driver holds a breakpoint until it, so that a hung robot (SIGSTOP: its
+        token outlives it by a session lease) is acted on at the same sim time however
+        long the lease took in wall time.  A new manager announces what it finds gone."""
+        assert self.tracker is not None
+        gone = self.tracker.gone(now, self.hang_grace)
+        for robot in sorted(gone - self._gone_told):
+            cause = "pulse-timeout" if self.tracker.has_token(robot) else "liveliness"
+            self.record(HealthEvent(robot, "gone", cause, now, sim_time))
+        self._gone_told = gone
 
     def _health_facts(self) -> tuple[frozenset[str], frozenset[str]]:
         """Robots the runtime saw fail completely, and those re-admitted since (for the brain)."""

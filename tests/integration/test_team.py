@@ -136,6 +136,30 @@ def test_same_seed_same_results_in_both_hostings(tmp_path: Path) -> None:
     assert a == b
 
 
+def test_a_hung_explorer_is_acted_on_as_a_killed_one_is(tmp_path: Path) -> None:
+    """SIGSTOP leaves the robot's liveliness token alive until its session's lease runs
+    out (wall time); the breakpoint holds sim time until the manager's coordination treats
+    the robot as failed (its ``gone`` event), so the hang's run is the kill's run."""
+    runs = {}
+    for kind in ("hang", "complete_failure"):
+        text = small_scenario(
+            f'[[failures]]\nkind = "{kind}"\nrobot = "d3"\nat_s = 20\n', timeout=400
+        )
+        runs[kind] = run(tmp_path / kind, text)
+    hung = events(tmp_path / "hang" / "run-processes-3")
+    gone = [e for e in hung if e["event"] == "gone" and e["robot"] == "d3"]
+    cf = next(e for e in hung if e["event"] == "complete_failure" and e["robot"] == "d3")
+    assert cf["cause"] == "pulse-timeout"  # the token outlived the pulses ...
+    assert [(e["cause"], e["sim_time"]) for e in gone] == [("liveliness", 20.0)]  # ... a lease
+    assert gone[0]["wall_time"] > cf["wall_time"]
+    for r in runs.values():
+        r.pop("timing")
+        for f in r.get("failures_injected", []):
+            f.pop("detect_ms", None)
+            f.pop("signal", None)
+    assert runs["hang"] == runs["complete_failure"]
+
+
 def test_bench_team_reports_its_rate_and_where_the_wall_time_went() -> None:
     done = cli("bench", "team", "--hosting", "tasks", "--timeout", "30")
     assert done.returncode == 0, done.stderr
