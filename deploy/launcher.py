@@ -151,7 +151,9 @@ class Child:
 #: the manager to the event log, so a run into a reused directory was checked against the
 #: earlier run's history too (cells only that run acknowledged counted as lost) and kept
 #: its robots' acknowledged cells beside this one's.
-RUN_OWN = ("history", "acked", "events.jsonl")
+#: ``final.json`` says which manager (and epoch) wrote ``global_map.npy`` and ``acked/``:
+#: an earlier run's newer epoch would keep this run's manager from writing its own.
+RUN_OWN = ("history", "acked", "events.jsonl", "final.json", "global_map.npy")
 
 
 def fresh_run_dir(run: Path) -> None:

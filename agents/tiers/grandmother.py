@@ -31,6 +31,7 @@ Failover (:mod:`agents.coordination.failover` decides; this shell carries it out
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import json
 import logging
 import math
@@ -38,7 +39,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -638,10 +639,34 @@ class Manager:
         )  # fmt: skip
 
     def write_final(self, run_dir: Path) -> None:
-        """The global map (OccupancyGrid states) and each robot's acknowledged cells."""
+        """The global map (OccupancyGrid states) and each robot's acknowledged cells, and
+        ``final.json`` (the writer and its epoch) — unless a manager of a newer epoch wrote
+        them already.  A manager hung until the run's end is resumed to be stopped
+        (SIGCONT, SIGTERM) still believing itself active, since it never heard of the
+        takeover; writing its stale map over its successor's would drop every cell
+        acknowledged since (a file lock orders the two writers)."""
         brain_map = getattr(self._brain, "map", None)
-        if brain_map is None:
+        rt = self._rt
+        if brain_map is None or rt is None:
             return
+        ours = rt.term if rt.term is not None else 0
+        with open(run_dir / ".final.lock", "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released as the file closes
+            mark = run_dir / "final.json"
+            try:
+                wrote = json.loads(mark.read_text(encoding="utf-8"))
+                newer = int(wrote["term"]) > ours
+            except (OSError, ValueError, KeyError, TypeError):
+                wrote, newer = {}, False
+            if newer:
+                log.warning("final map not written: %s wrote it in epoch %s (ours is %d)",
+                            wrote.get("manager"), wrote["term"], ours)  # fmt: skip
+                return
+            self._write_final(run_dir, brain_map)
+            mark.write_text(json.dumps({"manager": rt.name, "term": ours}) + "\n",
+                            encoding="utf-8")  # fmt: skip
+
+    def _write_final(self, run_dir: Path, brain_map: Any) -> None:
         np.save(run_dir / "global_map.npy", np.asarray(brain_map.states(), dtype=np.int8))
         (run_dir / "acked").mkdir(exist_ok=True)
         size = int(np.prod(brain_map.shape))

@@ -92,6 +92,23 @@ def test_hung_manager_is_taken_over_and_steps_down_when_resumed(tmp_path: Path) 
     assert all(e["term"] == 2 for e in ev if e["wall_time"] > t and e["event"] != "step_down")
 
 
+def test_a_manager_hung_to_the_end_leaves_its_successors_final_map_alone(
+    tmp_path: Path,
+) -> None:
+    """gm is SIGSTOPped and never resumed: the launcher resumes it only to stop it, and it
+    still believes itself epoch 1's active manager.  Its final map is older than gm2's;
+    written over it, every cell acknowledged since the takeover read as lost."""
+    text = small_scenario(failure("hang", "gm", 20), timeout=600)
+    r, out = run(tmp_path, text, "processes")
+    assert r["outcome"] == "complete"
+    assert [t["manager"] for t in r["takeovers"]] == ["gm2"]
+    h = r["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0, h
+    # gm, resumed to be stopped, writes before gm2 (then gm2 writes over it) or after (then
+    # it finds epoch 2's files and leaves them, and says so in its log): epoch 2's stay.
+    assert json.loads((out / "final.json").read_text()) == {"manager": "gm2", "term": 2}
+
+
 def test_a_standby_deaf_when_the_manager_died_takes_over_without_its_log_and_resyncs(
     tmp_path: Path,
 ) -> None:
