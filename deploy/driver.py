@@ -270,6 +270,11 @@ async def run_scenario(opts: RunOptions) -> dict[str, Any]:
         failures=failures,
         name=sc.name,
     )
+    stops = sorted({f"{f.kind} of {f.robot} at {f.at_s:g} s" for f in failures
+                    if f.kind in ("hang", "resume")})  # fmt: skip
+    if stops and opts.hosting != "processes":  # said before the run, not at the breakpoint
+        raise RunError(f"failures: {', '.join(stops)}: SIGSTOP and SIGCONT need "
+                       "--hosting processes (a task cannot be stopped)")  # fmt: skip
     scenario_json = out / "scenario.json"
     scenario_json.write_text(resolved.to_json() + "\n", encoding="utf-8")
     hosts, placement, made = _hosts_for_cuts(opts, failures)

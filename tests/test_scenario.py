@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from deploy.scenario import (
@@ -50,3 +52,16 @@ def test_default_scenario_is_the_papers_team_with_three_scripted_failures() -> N
         "partial_failure",
         "complete_failure",
     ]
+
+
+def test_a_hang_with_robots_as_tasks_is_refused_before_the_run(tmp_path: Path) -> None:
+    """A task cannot be SIGSTOPped: said at once (nothing started), not at the breakpoint."""
+    from deploy.driver import RunError, RunOptions, run_sync
+
+    text = '[[failures]]\nkind = "hang"\nrobot = "d3"\nat_s = 10\n'
+    opts = RunOptions(scenario=parse_scenario(text, source="t.toml"), out=tmp_path / "run",
+                      seed=1, hosting="tasks", draw_map=False)  # fmt: skip
+    with pytest.raises(RunError, match=r"hang of d3 at 10 s: SIGSTOP and SIGCONT need "
+                                       r"--hosting processes"):  # fmt: skip
+        run_sync(opts)
+    assert not (tmp_path / "run" / "agents.json").exists()  # no agent was started
