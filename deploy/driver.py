@@ -362,13 +362,17 @@ async def _deployed(
         last_progress = 0.0
         side = asyncio.create_task(_beside(d, opts.during)) if opts.during else None
         while True:
-            try:
-                async with asyncio.timeout(max(0.1, deadline - time.monotonic())):
+            try:  # (a dead world sends no status: it is looked for between them too)
+                async with asyncio.timeout(min(WORLD_LOOK_S,
+                                               max(0.1, deadline - time.monotonic()))):
                     st = await driver.status.get()
             except TimeoutError:
-                raise RunError(
-                    f"run did not finish within {opts.wall_limit_s:.0f} wall seconds"
-                ) from None
+                _world_alive(d, out)
+                if time.monotonic() >= deadline:
+                    raise RunError(
+                        f"run did not finish within {opts.wall_limit_s:.0f} wall seconds"
+                    ) from None
+                continue
             driver.last = st
             if st.state == "finished":
                 break
@@ -382,10 +386,7 @@ async def _deployed(
             if paused:
                 assert st.breakpoint is not None, "the world pauses only at a breakpoint"
                 await driver.breakpoint(st.breakpoint)
-            for name in ("world", *(r.name for r in team.robots if r.tier == "grandmother")):
-                child = d.children.get(name)
-                if child is not None and child.poll() is not None and name == "world":
-                    raise RunError(f"the world process died: see {out / 'logs' / 'world.log'}")
+            _world_alive(d, out)
         wall_run = time.monotonic() - t_run
         if side is not None:
             side.cancel()
@@ -395,6 +396,23 @@ async def _deployed(
         if opts.hosting == "processes":
             await asyncio.sleep(0.2)  # the manager process's last events reach its file
     return setup_s, wall_run, driver.injected
+
+
+WORLD_LOOK_S = 0.5  # wall seconds without a world status before the driver looks for it
+
+
+def _world_alive(d: Deployment, out: Path) -> None:
+    """Raise :class:`RunError` if the world has exited: its state is the run, so the run
+    cannot go on (a router that dies is restarted; robots' deaths are the run's subject)."""
+    child = d.children.get("world")
+    code = child.poll() if child is not None else None
+    if code is not None:
+        how = f"exit code {code}"
+        if code < 0:
+            with contextlib.suppress(ValueError):
+                how = f"killed by {signal.Signals(-code).name}"
+        raise RunError(f"the world process died ({how}); the run cannot go on without it: "
+                       f"see {out / 'logs' / 'world.log'}")  # fmt: skip
 
 
 # --- seeing the run (deploy.viz) ---------------------------------------------------------------

@@ -63,3 +63,29 @@ def test_operator_facing_a_dead_router_says_so_in_one_line(tmp_path: Path) -> No
     assert done.returncode == 2
     assert "Traceback" not in done.stderr
     assert done.stderr.startswith("fcoord: error: cannot reach the team's Zenoh router")
+
+
+def test_a_run_whose_world_is_sigkilled_ends_at_once_naming_it(tmp_path: Path) -> None:
+    """The world's state is the run, so it is not restarted; a dead world sends no status,
+    and the driver, which used to wait for the next one until the run's wall limit, looks
+    for the world between statuses and ends the run with an error that says what died."""
+    from deploy.driver import RunError, RunOptions, run_sync
+    from deploy.scenario import parse_scenario
+    from tests.integration.conftest import small_scenario
+
+    killed: list[float] = []
+
+    async def kill_world(d: Deployment) -> None:
+        await d.wait_event(lambda e: e.event == "devolved", within=60.0)
+        await asyncio.sleep(0.5)
+        d.signal("world", signal.SIGKILL)
+        killed.append(time.monotonic())
+        await asyncio.sleep(60.0)  # the driver must end the run long before this
+
+    text = small_scenario(timeout=100_000).replace("[run]\n", '[run]\nspeed = 2.0\n')
+    opts = RunOptions(scenario=parse_scenario(text, source="test"), out=tmp_path / "run",
+                      seed=3, hosting="processes", draw_map=False, during=kill_world,
+                      wall_limit_s=120)  # fmt: skip
+    with pytest.raises(RunError, match=r"the world process died \(killed by SIGKILL\)"):
+        run_sync(opts)
+    assert killed and time.monotonic() - killed[0] < 10
