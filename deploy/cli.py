@@ -97,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CliError as exc:
         print(f"fcoord: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # the agents were stopped on the way out (launcher.stop)
+        print("fcoord: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # e.g. `fcoord status | head`: the reader left; so do we
         with contextlib.suppress(OSError):

@@ -89,3 +89,44 @@ def test_a_run_whose_world_is_sigkilled_ends_at_once_naming_it(tmp_path: Path) -
     with pytest.raises(RunError, match=r"the world process died \(killed by SIGKILL\)"):
         run_sync(opts)
     assert killed and time.monotonic() - killed[0] < 10
+
+
+def test_ctrl_c_on_a_run_stops_every_agent_and_says_so(tmp_path: Path) -> None:
+    """SIGINT to ``fcoord run`` (a user's Ctrl-C): exit 130, one line, and no agent process
+    of the run left behind (each is found by its pid in agents.json)."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.integration.conftest import reap, small_scenario
+
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario(timeout=100_000).replace("[run]\n",
+                                                                '[run]\nspeed = 2.0\n'))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(scenario),
+                             "--out", str(out), "--no-map"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        t0 = time.monotonic()
+        while not (out / "events.jsonl").exists() or b"devolved" not in (
+                out / "events.jsonl").read_bytes():  # fmt: skip
+            assert time.monotonic() - t0 < 60 and proc.poll() is None, "the run never started"
+            time.sleep(0.2)
+        pids = [a["pid"] for a in json.loads((out / "agents.json").read_text())["agents"].values()]
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        reap(proc)
+    assert proc.returncode == 130
+    assert "fcoord: interrupted" in err
+
+    def alive(pid: int) -> bool:  # a zombie (exited, not yet reaped by init) is not
+        try:
+            os.kill(pid, 0)
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (ProcessLookupError, FileNotFoundError):
+            return False
+        return state != "Z"
+
+    assert len(pids) > 5 and not [p for p in pids if alive(p)]
