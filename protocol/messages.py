@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 10
+SCHEMA_VERSION = 11
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -178,13 +178,17 @@ class RobotObs(BaseModel):
 class Tick(_Message):
     """World → agent: superstep ``step`` at ``sim_time``.  ``expect``: per sender, the seq
     after the last mail it had numbered for this agent when the release was made — take
-    every mail of that sender up to it first (:class:`protocol.superstep.StepBook`)."""
+    every mail of that sender up to it first (:class:`protocol.superstep.StepBook`).
+    ``term``: the manager epoch in force as the world knows it (the handover's, or its
+    latest takeover's; 0 before the handover), so that fencing at a release does not hang
+    on when a new manager's pulse happened to arrive."""
 
     kind: Literal["tick"] = "tick"
     step: Count
     sim_time: SimTime
     expect: dict[Name, Count] = Field(default_factory=dict)
     obs: RobotObs | None = None
+    term: Annotated[int, Field(ge=0, le=2**62)] = 0
 
 
 class FollowPath(BaseModel):

@@ -19,10 +19,13 @@ what to hand the brain and what to publish.  The rules it keeps:
   counts per recipient the mails sent and those that need not wake it
   (:func:`protocol.bodies.wakes`); the active manager's mails also carry its epoch.
 * Fencing (DESIGN.md, "Manager failover"): mail stamped with a manager epoch older than
-  the highest this agent has seen (on any mail, or a manager's pulse) is dropped when
-  taken, and counted; the first acceptance of each (epoch, manager) is kept in
-  :attr:`StepBook.accepted`, the history a checker reads (two managers accepted in one
-  epoch would be a split brain).
+  the highest this agent has seen (on any mail, a manager's pulse, or the release itself:
+  the world's tick names the epoch it knows) is dropped when taken, and counted.  The world
+  holds sim time while no manager lives and learns the takeover before it releases anyone,
+  so every release after it fences the same mails, whenever the new manager's pulses
+  arrived; pulses still fence a stale manager the world has not heard about.  The first
+  acceptance of each (epoch, manager) is kept in :attr:`StepBook.accepted`, the history a
+  checker reads (two managers accepted in one epoch would be a split brain).
 """
 
 from __future__ import annotations
@@ -91,6 +94,7 @@ class StepBook:
         if tick.step <= self.step:
             return TickVerdict.STALE
         self.step = tick.step
+        self.see_term(tick.term)  # before this release's mails are taken (module docstring)
         return TickVerdict.RELEASE
 
     def wanted(self, expect: dict[str, int]) -> dict[str, range]:

@@ -427,6 +427,7 @@ class SteppedWorld:
                 sim_time=self.sim.now,
                 expect=expect,
                 obs=self._observe(name),
+                term=self.term,
             )
             rt.publish(rt.keys.obs(name), ticks[name])
             trace.point("w_tick", self.step, name)

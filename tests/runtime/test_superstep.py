@@ -95,6 +95,22 @@ def test_manager_mail_of_an_older_epoch_is_fenced_and_the_acceptances_recorded()
     assert [m.sender for m in book.take({"d1": 1})] == ["d1"]
 
 
+def test_a_release_naming_a_newer_epoch_fences_without_any_pulse() -> None:
+    """The old manager's last mails, sent before it died and taken at the first release
+    after the takeover, are fenced whether or not the new manager's pulse came first: the
+    world's tick names the epoch it knows, so every run fences the same mails."""
+    book = StepBook("me")
+    assert book.on_tick(Tick(sender="world", step=1, sim_time=1.0, term=1)) is TickVerdict.RELEASE
+    book.on_mail(manager_mail("gm", 0, term=1))  # sent at step 1, before gm was killed
+    assert book.term_seen == 1  # no pulse of gm2 has come
+    assert book.on_tick(Tick(sender="world", step=2, sim_time=2.0, expect={"gm": 1},
+                             term=2)) is TickVerdict.RELEASE  # fmt: skip
+    assert book.take({"gm": 1}) == [] and book.fenced == 1 and book.term_seen == 2
+    # an older epoch on a later tick lowers nothing (a world that has not heard yet)
+    book.on_tick(Tick(sender="world", step=3, sim_time=3.0, term=1))
+    assert book.term_seen == 2
+
+
 def test_the_active_manager_stamps_its_epoch() -> None:
     book = StepBook("gm2", term=2)
     t = tick(3)
