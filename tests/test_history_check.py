@@ -72,9 +72,9 @@ def test_two_managers_in_one_epoch_is_split_brain(tmp_path: Path) -> None:
 
 def test_a_run_into_a_reused_directory_starts_with_no_history(tmp_path: Path) -> None:
     """Robots append to their history files, so a deployment clears the previous run's
-    history/, acked/ and events.jsonl first (a rerun into one --out was checked against
-    both runs' acknowledgements: cells only the first run's map had counted as lost);
-    what else is in the directory stays."""
+    history/, acked/, events.jsonl and final map first (a rerun into one --out was checked
+    against both runs' acknowledgements: cells only the first run's map had counted as
+    lost); what else is in the directory stays."""
     from deploy.launcher import fresh_run_dir
 
     out = tmp_path / "run"
@@ -85,8 +85,13 @@ def test_a_run_into_a_reused_directory_starts_with_no_history(tmp_path: Path) ->
     np.save(out / "acked" / "d9.npy", np.arange(3))
     (out / "input.toml").write_text("kept", encoding="utf-8")
     (out / "events.jsonl").write_text("{}\n", encoding="utf-8")
+    # a failover run's final map, written in epoch 2: kept, it would keep this run's
+    # epoch-1 manager from writing its own (Manager.write_final)
+    (out / "final.json").write_text('{"manager": "gm2", "term": 2}\n', encoding="utf-8")
+    np.save(out / "global_map.npy", np.zeros((2, 2), np.int8))
     fresh_run_dir(out)
-    assert not any((out / n).exists() for n in ("history", "acked", "events.jsonl"))
+    assert not any((out / n).exists() for n in ("history", "acked", "events.jsonl",
+                                                  "final.json", "global_map.npy"))
     assert (out / "input.toml").read_text(encoding="utf-8") == "kept"
     new = History(out / "history" / "d1.jsonl")
     new.record("acked", cells=[7])
