@@ -18,7 +18,7 @@ from deploy.agent import register_agent
 from deploy.argtypes import CliError, add_timing, positive
 from deploy.experiments.stats import percentile
 from deploy.launcher import DeployError, Deployment, DeployOptions, load_run, pid_alive
-from deploy.operator import ask_health, complete_failure_of, send
+from deploy.operator import ask_health, complete_failure_of, gone_of, send
 from deploy.toml_out import to_toml
 from deploy.viz.flags import add_viz_flags
 from protocol.messages import Command, Event, Fault, HealthTable, WorldControl
@@ -364,6 +364,7 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
         opts = _options(args, run, team)
         kill_ms: list[float] = []
         hang_ms: list[float] = []
+        gone_ms: dict[signal.Signals, list[float]] = {signal.SIGKILL: [], signal.SIGSTOP: []}
         async with Deployment(opts) as d:
             workers = sorted(c.name for c in d.children.values() if c.tier == "daughter")
             touched: set[str] = set()
@@ -371,10 +372,13 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
             for i, robot in enumerate(workers):
                 sig = signal.SIGKILL if i < n else signal.SIGSTOP
                 touched.add(robot)
+                since = len(d.events)
                 t0 = time.time()
                 d.signal(robot, sig)
-                ev = await d.wait_event(complete_failure_of(robot), within=15.0)
+                ev = await d.wait_event(complete_failure_of(robot), 15.0, since)
                 (kill_ms if sig == signal.SIGKILL else hang_ms).append((ev.wall_time - t0) * 1000)
+                ev = await d.wait_event(gone_of(robot), 15.0, since)  # coordination acts
+                gone_ms[sig].append((ev.wall_time - t0) * 1000)
                 await asyncio.sleep(0.3)
             await asyncio.sleep(1.0)
             false_cf = sum(
@@ -390,6 +394,12 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
         "kill_to_cf_ms_p95": round(percentile(kill_ms, 0.95), 2),
         "hang_to_cf_ms_p50": round(percentile(hang_ms, 0.5), 2),
         "hang_to_cf_ms_p95": round(percentile(hang_ms, 0.95), 2),
+        # when the manager's coordination treats the robot as failed (its ``gone`` event):
+        # a lost token at once; a hung robot's token outlives it by its session's lease
+        "kill_to_gone_ms_p50": round(percentile(gone_ms[signal.SIGKILL], 0.5), 2),
+        "hang_to_gone_ms_p50": round(percentile(gone_ms[signal.SIGSTOP], 0.5), 2),
+        "hang_to_gone_ms_p95": round(percentile(gone_ms[signal.SIGSTOP], 0.95), 2),
+        "lease_ms": args.lease_ms,
         "false_cf": false_cf,
         "cf_causes": causes,
         "goal_kill_p95_ms": 50,

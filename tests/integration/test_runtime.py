@@ -105,6 +105,9 @@ async def test_blocked_event_loop_fails_by_pulse_timeout(deployment: Deployment)
     ev = await d.wait_event(_cf("d3"), within=5.0)  # type: ignore[arg-type]
     assert ev.cause == "pulse-timeout"  # the token stayed: only the pulses showed it
     await d.wait_event(lambda e: e.event == "readmitted" and e.robot == "d3", within=10.0)
+    # 1.5 s, under the manager's hang_grace (2 s) with the token kept: coordination never
+    # treated d3 as failed (no ``gone``), as a hang's lost token would have made it
+    assert not [e for e in d.events if e.event == "gone" and e.robot == "d3"]
 
 
 async def test_malformed_and_foreign_messages_are_counted_and_dropped(
