@@ -361,6 +361,7 @@ async def _deployed(
         deadline = t_run + opts.wall_limit_s
         last_progress = 0.0
         side = asyncio.create_task(_beside(d, opts.during)) if opts.during else None
+        heard, told = time.monotonic(), False  # the last world status; silence reported
         while True:
             try:  # (a dead world sends no status: it is looked for between them too)
                 async with asyncio.timeout(min(WORLD_LOOK_S,
@@ -372,7 +373,14 @@ async def _deployed(
                     raise RunError(
                         f"run did not finish within {opts.wall_limit_s:.0f} wall seconds"
                     ) from None
+                if not told and time.monotonic() - heard > WORLD_SILENT_S:
+                    told = True
+                    print(f"fcoord: no status from the world for {WORLD_SILENT_S:g} s "
+                          f"({_world_state(d)}); waiting", file=sys.stderr, flush=True)
                 continue
+            if told:
+                print("fcoord: the world is back", file=sys.stderr, flush=True)
+            heard, told = time.monotonic(), False
             driver.last = st
             if st.state == "finished":
                 break
@@ -399,6 +407,22 @@ async def _deployed(
 
 
 WORLD_LOOK_S = 0.5  # wall seconds without a world status before the driver looks for it
+WORLD_SILENT_S = 15.0  # ... and before it says so (past the world's 10 s wait for a takeover)
+
+
+def _world_state(d: Deployment) -> str:
+    """What the world's process is doing, for a user waiting on a silent run."""
+    child = d.children.get("world")
+    if child is None or child.task is not None:
+        return "hosted as a task"
+    try:
+        stat = Path(f"/proc/{child.pid}/stat").read_text(encoding="ascii")
+        state = stat.rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return f"pid {child.pid}"
+    if state in ("T", "t"):
+        return f"its process, pid {child.pid}, is stopped: SIGCONT resumes it"
+    return f"its process, pid {child.pid}, is alive; see {d.run_dir / 'logs' / 'world.log'}"
 
 
 def _world_alive(d: Deployment, out: Path) -> None:

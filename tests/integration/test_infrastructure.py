@@ -130,3 +130,37 @@ def test_ctrl_c_on_a_run_stops_every_agent_and_says_so(tmp_path: Path) -> None:
         return state != "Z"
 
     assert len(pids) > 5 and not [p for p in pids if alive(p)]
+
+
+def test_a_stopped_world_is_reported_and_the_run_goes_on_when_it_is_resumed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SIGSTOP the world: no status comes, the driver says so once (naming the stopped
+    process and the cure), and when SIGCONT brings the world back the run carries on."""
+    import deploy.driver
+    from deploy.driver import RunOptions, run_sync
+    from deploy.scenario import parse_scenario
+    from tests.integration.conftest import small_scenario
+
+    monkeypatch.setattr(deploy.driver, "WORLD_SILENT_S", 1.0)  # (15 s in a real run)
+    alive_after: list[bool] = []
+
+    async def stop_world(d: Deployment) -> None:
+        await d.wait_event(lambda e: e.event == "devolved", within=60.0)
+        await asyncio.sleep(0.5)
+        d.signal("world", signal.SIGSTOP)
+        await asyncio.sleep(2.5)
+        d.signal("world", signal.SIGCONT)
+        await asyncio.sleep(1.0)  # statuses again, then the run is finished by the driver
+        alive_after.append(d.children["world"].poll() is None)
+
+    text = small_scenario(timeout=100_000).replace("[run]\n", '[run]\nspeed = 2.0\n')
+    opts = RunOptions(scenario=parse_scenario(text, source="test"), out=tmp_path / "run",
+                      seed=3, hosting="processes", draw_map=False, during=stop_world,
+                      wall_limit_s=120)  # fmt: skip
+    r = run_sync(opts)
+    err = capsys.readouterr().err
+    assert alive_after == [True]  # the world process lived through it
+    assert err.count("no status from the world for 1 s") == 1, err
+    assert "is stopped: SIGCONT resumes it" in err and "the world is back" in err
+    assert r["explored_fraction"] > 0  # the run went on to its end and wrote its results
