@@ -37,6 +37,13 @@ Decisions the paper leaves open, taken here:
   stopped growing when the manager dismissed it, and what the manager acknowledged
   meanwhile was lost when the link healed (chaos, a cut standby).  The price: a team that
   loses its manager together with half its robots stays without one.
+* A standby that loses the majority is a candidate again, as a deaf one is: the manager,
+  if it lives, cannot reach it either, dismisses it and acknowledges without it.  Kept a
+  standby, it took over the moment the link healed, its peers' pulses back before the
+  manager's first one, with a log that had stopped growing at the cut: what the manager
+  acknowledged meanwhile was lost (chaos, a cut standby, 176 cells).  Back in the majority
+  it is a standby again once the manager replicates to it, and the shell gives a rejoined
+  robot a miss window to hear the manager before it acts on the manager's failure at all.
 * When the manager fails and none of the standbys its last pulse named is alive, the first
   live candidate in devolution order takes over anyway (``TakeOver.complete`` False): a
   team with a capable robot left is never headless.  It holds no log, so the new manager
@@ -150,6 +157,9 @@ class Failover:
         if self.active and robot in self.appointed:
             self.appointed.remove(robot)
             return [Dismiss(robot), *self._fill()]
+        if self.role is Role.STANDBY and not self._majority():
+            self.deaf()  # cut off with a minority: see the module docstring
+            return []
         if (
             self.role is Role.STANDBY
             and robot == self.manager
@@ -253,6 +263,10 @@ class Failover:
         self.named = ()
         self.settled = True  # everyone alive has long been seen
         return [TakeOver(self.term, failed, complete), *self._fill()]
+
+    def has_majority(self) -> bool:
+        """More than half of ``team`` alive in our view (us included): we can hear the team."""
+        return self._majority()
 
     def _majority(self) -> bool:
         if not self.team:

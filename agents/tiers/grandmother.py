@@ -224,6 +224,7 @@ class Manager:
         assert self.tracker is not None and self.failover is not None
         last = self.clock()
         settle_at = last + self.settle_after
+        majority_since: float | None = None  # since when we have heard most of the team
         while True:
             now = self.clock()
             lag = now - last - self.check_period
@@ -247,7 +248,19 @@ class Manager:
             fo = self.failover
             if not fo.settled and now >= settle_at:
                 self._apply(fo.settle())
-            if fo.role is Role.STANDBY and fo.manager in self.tracker.gone(
+            # Back in the majority (a healed cut): the manager judged failed while we could
+            # not hear it may be alive; its pulses come within the miss window, so it is
+            # not acted on before.  (Its peers' pulses came back first in a chaos run, and
+            # the standby took over from a live manager.)
+            if fo.has_majority():
+                majority_since = now if majority_since is None else majority_since
+            else:
+                majority_since = None
+            heard = (majority_since is not None
+                     and now - majority_since > self.miss_limit * self.pulse_period)
+            if not heard:
+                pass
+            elif fo.role is Role.STANDBY and fo.manager in self.tracker.gone(
                 now, self.takeover_grace
             ):
                 self._apply(fo.health(fo.manager, False))

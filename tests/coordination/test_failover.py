@@ -155,11 +155,34 @@ def test_a_takeover_needs_a_majority_of_the_team_alive() -> None:
     f.caught(True)
     for r in ("d1", "d2", "d3"):  # cut off: everyone fails at once, the manager too
         f.health(r, False)
-    assert f.health("gm", False) == [] and f.role is Role.STANDBY  # a partition of one
+    assert f.health("gm", False) == []  # a partition of one
+    # ... and the replica has stopped growing: gm dismissed us and acknowledges without us
+    assert f.role is Role.CANDIDATE and not f.caught_up
     f.health("d1", True)
     f.health("d2", True)  # back: gm2, d1, d2 are 3 of 5
     f.health("gm", True)
-    assert f.health("gm", False) == [TakeOver(2, "gm")]
+    # gm fails before it replicated to us again: we take over, but without the log (every
+    # worker sends its whole map again), never with the one that stopped at the cut
+    assert f.health("gm", False) == [TakeOver(2, "gm", complete=False)]
+
+
+def test_a_standby_back_from_a_minority_stands_by_again_once_the_manager_replicates() -> None:
+    team = ("gm", "gm2", "d1", "d2", "d3")
+    f = Failover("gm2", ("gm", "gm2"), team=team)
+    f.handover("gm")
+    for r in team:
+        f.health(r, True)
+    f.replica_offered(1, "gm", ("gm2",))
+    f.caught(True)
+    for r in ("d1", "d2", "d3", "gm"):
+        f.health(r, False)
+    assert f.role is Role.CANDIDATE
+    for r in ("d1", "d2", "gm"):
+        f.health(r, True)
+    assert f.replica_offered(1, "gm", ("gm2",))  # gm appoints us again: its whole log
+    f.caught(True)
+    assert f.role is Role.STANDBY and f.caught_up
+    assert f.health("gm", False) == [TakeOver(2, "gm")]  # now with the log
 
 
 def test_replica_progress_names_who_lacks_what() -> None:

@@ -109,6 +109,32 @@ def test_cut_manager_host_standby_takes_over_and_old_manager_steps_down(
     assert not h["split_brain"], h["split_brain"]  # gm, back, obeyed epoch 2 and stepped down
 
 
+def test_a_standby_cut_off_and_healed_stands_by_again_and_never_takes_over(
+    tmp_path: Path,
+) -> None:
+    """The loss chaos found: gm2, the standby, alone on host b, is cut off; gm dismisses it
+    and acknowledges without it.  At the heal its peers' pulses came back before gm's, and
+    gm2 took over from a live gm with the log it held at the cut: what gm acknowledged
+    meanwhile was lost.  Now gm2 is a candidate while it cannot hear the majority, gives
+    the manager a miss window once it can, and is appointed again by gm."""
+    got: dict[str, Any] = {}
+
+    async def during(d: Deployment) -> None:
+        hosts = d.options.hosts
+        assert hosts is not None
+        await _cut_heal(d, "b", complete_failure_of("gm2"),
+                        lambda e: e.event == "readmitted" and e.robot == "gm2", got, hosts)
+
+    r = _run(tmp_path, {"gm2": "b"}, during)
+    evs: list[Event] = got["events"]
+    assert not [e for e in evs if e.event in ("takeover", "manager_failed")], r["takeovers"]
+    assert r["takeovers"] == [] and r["history"]["epochs"] == {"1": ["gm"]}
+    h = r["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0, h
+    log = (tmp_path / "run" / "logs" / "gm.log").read_text()
+    assert log.count("gm2 appointed standby") >= 2  # at the start, and again after the heal
+
+
 @pytest.mark.timeout(300)  # two whole chaos runs, each a team over processes
 def test_chaos_with_link_cuts_of_a_worker_and_a_manager_says_what_held(tmp_path: Path) -> None:
     scenario = tmp_path / "small.toml"
