@@ -9,13 +9,16 @@ deployment, with the machines made here.  :meth:`Hosts.cut` takes a host's link 
 (``ip link set … down`` on ``a``'s end), :meth:`Hosts.heal` brings it up again.
 
 Needs root and iproute2's ``ip``: :func:`unavailable` says what is missing.  Everything is
-made under a name unique to the process and removed by :meth:`Hosts.close` (deleting a
-namespace deletes its end of the veth, and with it ``a``'s end).  Traffic only ever goes
+made under a name unique to the :meth:`Hosts.create` call and removed by
+:meth:`Hosts.close` (deleting a namespace deletes its end of the veth, and with it ``a``'s
+end; a cut link is healed first, so that the namespace's dead sockets are answered and it
+goes at once).  Traffic only ever goes
 between namespaces made here.
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import shutil
@@ -44,6 +47,9 @@ def unavailable() -> str | None:
         return f"cannot create a network namespace: {exc}"
     _ip("netns", "delete", probe, check=False)
     return None
+
+
+_SERIAL = itertools.count()  # Hosts.create calls in this process
 
 
 def _base36(n: int) -> str:
@@ -85,7 +91,11 @@ class Hosts:
     @classmethod
     def create(cls, names: Sequence[str], tag: str | None = None) -> Hosts:
         """Host ``a`` plus one namespace per other name (``a`` is implied)."""
-        tag = tag or _base36(os.getpid())
+        # Unique per call, not only per process: a namespace deleted while its link was cut
+        # can outlive its deletion by minutes (orphaned TCP sockets in it still retransmit
+        # their FINs, and hold it), and a chaos run's next hosts, made by the same process
+        # under the same names, failed with "File exists".
+        tag = tag or _base36(os.getpid()) + _base36(next(_SERIAL) % 1296).rjust(2, "0")
         out = cls({"a": Host("a", None, "127.0.0.1")})
         others = [n for n in dict.fromkeys(names) if n != "a"]
         taken = {int(m) for m in re.findall(rf"inet {SUBNET}\.(\d+)\.", _ip("-o", "-4", "addr"))}
@@ -140,6 +150,8 @@ class Hosts:
         every link: a namespace some process still holds would keep its link alive)."""
         for host in self.hosts.values():
             if host.netns is not None:
+                if host.name in self.cut_now:  # heal first: its dead sockets' FINs are
+                    _ip("link", "set", host.veth, "up", check=False)  # answered, and go
                 for pid in _ip("netns", "pids", host.netns, check=False).split():
                     try:
                         os.kill(int(pid), signal.SIGKILL)
