@@ -357,7 +357,8 @@ class ManagerBrain:
             return
         progress = self._merged_progress(a)
         idle = self._idle_trigger(a, progress, failed)
-        if not failures and not idle:
+        vacant = not failures and not idle and self._vacancy_trigger(a, progress, failed)
+        if not failures and not idle and not vacant:
             return
         needs = {"explorer": "tracked"} if progress and progress.bog_local_worlds else {}
         remaining = {"explorer": progress.unexplored_local_worlds} if progress else {}
@@ -371,7 +372,7 @@ class ManagerBrain:
             detail = f"{ch.outcome.value}: {'; '.join(ch.reasons)}"
             why[ch.robot] = detail
             cause = _KIND.get(ch.verdict, "") if ch.verdict is not None else (
-                "idle" if idle else "")
+                "idle" if idle else "vacant" if vacant else "")
             records.append(Record("reallocation", ch.robot, cause=cause, detail=detail[:4000]))
         self._send_links(result.allocation, "reallocation", mails, only=why)
 
@@ -413,6 +414,24 @@ class ManagerBrain:
             finished=all(p.finished for p in got),
             stalled=any(p.stalled for p in got) and all(p.finished or p.stalled for p in got),
         )
+
+    def _vacancy_trigger(self, a: Allocation, progress: Progress | None,
+                         failed: frozenset[str]) -> bool:
+        """A task the group task still needs that nobody holds, and a live spare able to do
+        it: rule 1 found no spare when the task's last holder failed, and one is back now
+        (readmitted).  Not a trigger of the paper's (§6.2 reallocates on failures and idle
+        explorers), which never sees a robot come back; without it a chaos run with both
+        planners down at once, both back as spares within a minute, left the team without a
+        planner, and so without local worlds, until its timeout 14 000 sim s later."""
+        held = {r for rs in a.assignment.values() for r in rs}
+        spares = [j for j, r in enumerate(a.robots) if r not in held and r not in failed]
+        for i, task in enumerate(a.tasks):
+            want = a.quantity.get(task, 0)
+            if task == "explorer" and progress is not None:
+                want = min(want, progress.unexplored_local_worlds)  # rule 6's limit
+            if want > 0 and not a.assignment.get(task) and any(a.capable[i, j] for j in spares):
+                return True
+        return False
 
     def _idle_trigger(self, a: Allocation, progress: Progress | None,
                       failed: frozenset[str]) -> bool:

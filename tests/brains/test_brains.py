@@ -125,6 +125,31 @@ def test_manager_complete_failure_then_readmission() -> None:
     assert [r.event for r in out.records if r.robot == "d1"] == ["readmitted"]
 
 
+def test_a_task_left_without_anyone_is_filled_when_a_capable_spare_is_back() -> None:
+    """Both mothers fail at once: rule 1 finds nobody for the planner task.  When they are
+    readmitted as spares, the next feedback step gives the task to one of them (before, the
+    team sat without a planner, and so without local worlds, until its timeout)."""
+    mgr = ManagerBrain("gm", TEAM, task())
+    mgr.step(StepInput(0, 0.0))
+    assert mgr.allocation is not None and mgr.allocation.assignment["planner"] == ("m1",)
+    both = frozenset({"m1", "m2"})
+    mgr.step(StepInput(1, 10.5, failed=both))
+    assert mgr.allocation.assignment.get("planner", ()) == ()  # nobody left to plan
+    mgr.step(StepInput(2, 20.5, failed=both))
+    assert mgr.allocation.assignment.get("planner", ()) == ()
+    out = mgr.step(StepInput(3, 21.0, readmitted=both))  # back: spares
+    assert mails_to(out, Assign)["m1"].tasks == () and mails_to(out, Assign)["m2"].tasks == ()
+    out = mgr.step(StepInput(4, 30.5))  # the next feedback step
+    [planner] = mgr.allocation.assignment["planner"]
+    assert "planner" in mails_to(out, Assign)[planner].tasks
+    assert [(r.robot, r.cause) for r in out.records if r.event == "reallocation"
+            and r.robot == planner] == [(planner, "vacant")]  # fmt: skip
+    # Filled: the steps after change nothing.
+    epoch = mgr.epoch
+    mgr.step(StepInput(5, 40.5))
+    assert mgr.allocation.assignment["planner"] == (planner,) and mgr.epoch == epoch
+
+
 def test_manager_ignores_a_readmission_it_never_saw_fail() -> None:
     """A pulse gap shorter than the grace makes the runtime record a CF and a readmission,
     but the brain was never told the robot failed: it keeps its task."""
