@@ -110,6 +110,12 @@ def make_world(scenario: Scenario, seed: int, base: Path | None) -> World:
     )
 
 
+# Wall seconds a breakpoint waits for the manager's ``gone`` after a robot's complete
+# failure: a lost token makes it at once, a hung robot's token outlives it by its session's
+# lease (1 s), a token kept by a hang inside Python by ``hang_grace`` (2 s).
+GONE_WITHIN_S = 5.0
+
+
 @dataclass(slots=True)
 class _Driver:
     d: Deployment
@@ -175,10 +181,12 @@ class _Driver:
                     # any earlier, the manager would act on it at whichever of its releases
                     # came after the lease, a different one from run to run.
                     try:
-                        await self.d.wait_event(gone_of(f.robot), 15.0, since)
-                    except TimeoutError:
-                        raise RunError(f"the manager saw {f.robot} fail after {how} but "
-                                       "never treated it as failed") from None  # fmt: skip
+                        await self.d.wait_event(gone_of(f.robot), GONE_WITHIN_S, since)
+                    except TimeoutError:  # (lost on the way: a router stalled, chaos saw)
+                        print(f"fcoord: warning: no word that coordination treats {f.robot} "
+                              f"as failed {GONE_WITHIN_S:g} s after {how}; resuming anyway "
+                              "(the run may differ from a rerun)", file=sys.stderr,
+                              flush=True)  # fmt: skip
                 if f.kind == "complete_failure":
                     killed.append(f.robot)
                 self.injected.append(
