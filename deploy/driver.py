@@ -41,7 +41,7 @@ import numpy as np
 
 from deploy import evloop
 from deploy.history import check_run
-from deploy.launcher import DeployError, Deployment, DeployOptions
+from deploy.launcher import DeployError, Deployment, DeployOptions, process_state
 from deploy.netns import Hosts, NetnsError, unavailable
 from deploy.operator import complete_failure_of, gone_of, takeover_from
 from deploy.scenario import (
@@ -163,18 +163,18 @@ class _Driver:
                         self.d.signal(f.robot, sig)
                 except (DeployError, NetnsError) as exc:
                     raise RunError(f"failures: {f.kind} of {f.robot}: {exc}") from None
+                how = "its link was cut" if f.kind == "cut" else sig.name
                 if f.robot == manager:
                     seen = await self._takeover_after(f.robot, epoch)
-                    detect_ms = round((time.time() - t0) * 1000, 1)
                 else:
-                    how = "its link was cut" if f.kind == "cut" else sig.name
                     try:
                         await self.d.wait_event(complete_failure_of(f.robot), 15.0, since)
                         seen = True
                     except TimeoutError:
                         raise RunError(f"the manager never saw {f.robot} fail after {how}"
                                        ) from None  # fmt: skip
-                    detect_ms = round((time.time() - t0) * 1000, 1)
+                detect_ms = round((time.time() - t0) * 1000, 1)
+                if f.robot != manager:
                     # Sim time holds until coordination treats the robot as failed too:
                     # at once for a lost token, a session lease later (in wall time) for a
                     # hung robot or a cut link, whose token outlives its pulses.  Resumed
@@ -423,10 +423,8 @@ def _world_state(d: Deployment) -> str:
     child = d.children.get("world")
     if child is None or child.task is not None:
         return "hosted as a task"
-    try:
-        stat = Path(f"/proc/{child.pid}/stat").read_text(encoding="ascii")
-        state = stat.rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
+    state = process_state(child.pid)
+    if state is None:
         return f"pid {child.pid}"
     if state in ("T", "t"):
         return f"its process, pid {child.pid}, is stopped: SIGCONT resumes it"

@@ -357,8 +357,8 @@ class ManagerBrain:
             return
         progress = self._merged_progress(a)
         idle = self._idle_trigger(a, progress, failed)
-        vacant = not failures and not idle and self._vacancy_trigger(a, progress, failed)
-        if not failures and not idle and not vacant:
+        vacant = not (failures or idle) and self._vacancy_trigger(a, progress, failed)
+        if not (failures or idle or vacant):
             return
         needs = {"explorer": "tracked"} if progress and progress.bog_local_worlds else {}
         remaining = {"explorer": progress.unexplored_local_worlds} if progress else {}

@@ -157,7 +157,7 @@ class Failover:
         if self.active and robot in self.appointed:
             self.appointed.remove(robot)
             return [Dismiss(robot), *self._fill()]
-        if self.role is Role.STANDBY and not self._majority():
+        if self.role is Role.STANDBY and not self.has_majority():
             self.deaf()  # cut off with a minority: see the module docstring
             return []
         if (
@@ -165,7 +165,7 @@ class Failover:
             and robot == self.manager
             and self.caught_up
             and self._first_live_standby()
-            and self._majority()
+            and self.has_majority()
         ):
             return self._take_over(complete=True)
         if self.role is Role.STANDBY and robot in self.peers:
@@ -177,7 +177,7 @@ class Failover:
             and self.me in self.candidates
             and not any(s in self.alive for s in self.named if s != self.me)
             and self._first_live_candidate()
-            and self._majority()
+            and self.has_majority()
         ):
             return self._take_over(complete=False)
         return []
@@ -266,9 +266,6 @@ class Failover:
 
     def has_majority(self) -> bool:
         """More than half of ``team`` alive in our view (us included): we can hear the team."""
-        return self._majority()
-
-    def _majority(self) -> bool:
         if not self.team:
             return True
         alive = len(self.alive & set(self.team) - {self.me}) + (self.me in self.team)

@@ -145,7 +145,8 @@ def test_a_stale_offer_is_refused() -> None:
     assert not active.replica_offered(1, "gm", ())  # never two managers of one epoch
 
 
-def test_a_takeover_needs_a_majority_of_the_team_alive() -> None:
+def _caught_up_standby() -> Failover:
+    """gm2, gm's caught-up standby in a team of five, everyone alive."""
     team = ("gm", "gm2", "d1", "d2", "d3")
     f = Failover("gm2", ("gm", "gm2"), team=team)
     f.handover("gm")
@@ -153,6 +154,11 @@ def test_a_takeover_needs_a_majority_of_the_team_alive() -> None:
         f.health(r, True)
     f.replica_offered(1, "gm", ("gm2",))
     f.caught(True)
+    return f
+
+
+def test_a_takeover_needs_a_majority_of_the_team_alive() -> None:
+    f = _caught_up_standby()
     for r in ("d1", "d2", "d3"):  # cut off: everyone fails at once, the manager too
         f.health(r, False)
     assert f.health("gm", False) == []  # a partition of one
@@ -167,13 +173,7 @@ def test_a_takeover_needs_a_majority_of_the_team_alive() -> None:
 
 
 def test_a_standby_back_from_a_minority_stands_by_again_once_the_manager_replicates() -> None:
-    team = ("gm", "gm2", "d1", "d2", "d3")
-    f = Failover("gm2", ("gm", "gm2"), team=team)
-    f.handover("gm")
-    for r in team:
-        f.health(r, True)
-    f.replica_offered(1, "gm", ("gm2",))
-    f.caught(True)
+    f = _caught_up_standby()
     for r in ("d1", "d2", "d3", "gm"):
         f.health(r, False)
     assert f.role is Role.CANDIDATE

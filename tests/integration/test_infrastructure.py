@@ -94,10 +94,10 @@ def test_a_run_whose_world_is_sigkilled_ends_at_once_naming_it(tmp_path: Path) -
 def test_ctrl_c_on_a_run_stops_every_agent_and_says_so(tmp_path: Path) -> None:
     """SIGINT to ``fcoord run`` (a user's Ctrl-C): exit 130, one line, and no agent process
     of the run left behind (each is found by its pid in agents.json)."""
-    import os
     import subprocess
     import sys
 
+    from deploy.launcher import pid_alive
     from tests.integration.conftest import reap, small_scenario
 
     scenario = tmp_path / "s.toml"
@@ -120,16 +120,7 @@ def test_ctrl_c_on_a_run_stops_every_agent_and_says_so(tmp_path: Path) -> None:
         reap(proc)
     assert proc.returncode == 130
     assert "fcoord: interrupted" in err
-
-    def alive(pid: int) -> bool:  # a zombie (exited, not yet reaped by init) is not
-        try:
-            os.kill(pid, 0)
-            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        except (ProcessLookupError, FileNotFoundError):
-            return False
-        return state != "Z"
-
-    assert len(pids) > 5 and not [p for p in pids if alive(p)]
+    assert len(pids) > 5 and not [p for p in pids if pid_alive(p)]  # (a zombie is not)
 
 
 def test_a_stopped_world_is_reported_and_the_run_goes_on_when_it_is_resumed(

@@ -57,17 +57,24 @@ async def _cut_heal(d: Deployment, host: str, gone: Any, back: Any, got: dict[st
     got["events"] = list(d.events)
 
 
-def test_cut_worker_host_is_a_complete_failure_and_rejoins_as_spare(tmp_path: Path) -> None:
+def _cut_heal_run(tmp_path: Path, robot: str, gone: Any, back: Any) -> tuple[dict[str, Any],
+                                                                            dict[str, Any]]:
+    """A run with ``robot`` alone on host b, cut off once the team works and healed: the
+    run's results, and what :func:`_cut_heal` measured (``cut_ms``, ``heal_ms``, ``events``)."""
     got: dict[str, Any] = {}
 
     async def during(d: Deployment) -> None:
         hosts = d.options.hosts
         assert hosts is not None
-        await _cut_heal(d, "b", complete_failure_of("d1"),
-                        lambda e: e.event in ("alive", "recovered", "readmitted")
-                        and e.robot == "d1", got, hosts)  # fmt: skip
+        await _cut_heal(d, "b", gone, back, got, hosts)
 
-    r = _run(tmp_path, {"d1": "b"}, during)
+    return _run(tmp_path, {robot: "b"}, during), got
+
+
+def test_cut_worker_host_is_a_complete_failure_and_rejoins_as_spare(tmp_path: Path) -> None:
+    r, got = _cut_heal_run(tmp_path, "d1", complete_failure_of("d1"),
+                           lambda e: e.event in ("alive", "recovered", "readmitted")
+                           and e.robot == "d1")  # fmt: skip
     evs: list[Event] = got["events"]
     # d1 (an explorer, alone on host b) was declared completely failed, by lost pulses or
     # its token going with the router link, and its explorer task given to another robot.
@@ -90,15 +97,8 @@ def test_cut_worker_host_is_a_complete_failure_and_rejoins_as_spare(tmp_path: Pa
 def test_cut_manager_host_standby_takes_over_and_old_manager_steps_down(
     tmp_path: Path,
 ) -> None:
-    got: dict[str, Any] = {}
-
-    async def during(d: Deployment) -> None:
-        hosts = d.options.hosts
-        assert hosts is not None
-        await _cut_heal(d, "b", takeover_from("gm"),
-                        lambda e: e.event == "step_down" and e.robot == "gm", got, hosts)
-
-    r = _run(tmp_path, {"gm": "b"}, during)
+    r, got = _cut_heal_run(tmp_path, "gm", takeover_from("gm"),
+                           lambda e: e.event == "step_down" and e.robot == "gm")
     evs: list[Event] = got["events"]
     take = [e for e in evs if e.event == "takeover"]
     assert take and take[0].robot == "gm2" and take[0].term == 2
@@ -117,15 +117,8 @@ def test_a_standby_cut_off_and_healed_stands_by_again_and_never_takes_over(
     gm2 took over from a live gm with the log it held at the cut: what gm acknowledged
     meanwhile was lost.  Now gm2 is a candidate while it cannot hear the majority, gives
     the manager a miss window once it can, and is appointed again by gm."""
-    got: dict[str, Any] = {}
-
-    async def during(d: Deployment) -> None:
-        hosts = d.options.hosts
-        assert hosts is not None
-        await _cut_heal(d, "b", complete_failure_of("gm2"),
-                        lambda e: e.event == "readmitted" and e.robot == "gm2", got, hosts)
-
-    r = _run(tmp_path, {"gm2": "b"}, during)
+    r, got = _cut_heal_run(tmp_path, "gm2", complete_failure_of("gm2"),
+                           lambda e: e.event == "readmitted" and e.robot == "gm2")
     evs: list[Event] = got["events"]
     assert not [e for e in evs if e.event in ("takeover", "manager_failed")], r["takeovers"]
     assert r["takeovers"] == [] and r["history"]["epochs"] == {"1": ["gm"]}
