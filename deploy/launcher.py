@@ -36,7 +36,7 @@ from deploy.agent import AgentOptions, build
 from deploy.forking import Forked, start_server
 from deploy.netns import Hosts
 from deploy.operator import Operator
-from deploy.router import router_config
+from deploy.router import RX_THREADS, router_config
 from deploy.secrets import HOST, OPERATOR, Secrets, credentials, load_signing, make_secrets
 from protocol.keys import Keys
 from protocol.messages import Event, HealthTable, Message
@@ -271,7 +271,10 @@ class Deployment:
                 for h in opts.hosts.hosts.values():
                     if h.netns is not None:
                         cmd += ["--listen", f"tcp/{h.address}:{port}"]
-                cmd += ["--lease-ms", str(opts.lease_ms)]
+                # a thread for each link that may go silent at once, and two to spare
+                # (deploy.router.receiving_threads: each blocks one as it is closed)
+                rx = max(RX_THREADS, len(opts.hosts.hosts) + 2)
+                cmd += ["--lease-ms", str(opts.lease_ms), "--rx-threads", str(rx)]
             self._spawn("router", "router", "router", cmd)
         deadline = time.monotonic() + 10
         while not port_open(port):

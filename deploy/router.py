@@ -18,6 +18,32 @@ import zenoh
 
 from protocol.runtime.session import SHARED_MEMORY, no_scouting_wait, zenoh_config
 
+RX_THREADS = 8
+"""Receiving threads of a router's Zenoh runtime (Zenoh's default is 2); see
+:func:`receiving_threads`."""
+
+
+def receiving_threads(threads: int) -> str | None:
+    """Give this process's Zenoh runtime ``threads`` receiving threads; call it before the
+    first session opens.  Returns the ``ZENOH_RUNTIME`` it set, or ``None`` when the user's
+    own ``ZENOH_RUNTIME`` is left as it is.
+
+    Why: Zenoh sets SO_LINGER to 10 s on every TCP link (``TCP_LINGER_TIMEOUT``, fixed at
+    its build), and drops an expired link on the receiving thread that ran it.  When the
+    peer has gone silent with data still unsent to it (a cut cable, a dead host, a stopped
+    process whose window is full), that ``close()`` blocks the thread for up to 10 s.  With
+    Zenoh's 2 receiving threads, two links expiring within 10 s of each other stopped every
+    link of the router, the healthy ones too: in a chaos run two hosts cut 1.2 s apart left
+    the whole team on host a without each other's pulses for 8.8 s, every robot was failed
+    and readmitted, and the run's result changed from one rerun to the next (a thread dump
+    showed both threads in ``close``; upstream eclipse-zenoh/zenoh#2718 and #1101, open).
+    With ``threads`` threads it takes that many silent links at once.  Idle threads cost
+    nothing measurable (``fcoord bench team``, docs/results/kernels.md)."""
+    if "ZENOH_RUNTIME" in os.environ:
+        return None
+    os.environ["ZENOH_RUNTIME"] = f"(rx: (worker_threads: {int(threads)}))"
+    return os.environ["ZENOH_RUNTIME"]
+
 
 def router_config(
     path: Path, listen: tuple[str, ...] = (), connect: tuple[str, ...] = (),
@@ -52,10 +78,20 @@ def main(argv: list[str] | None = None) -> int:
         help="lease of this router's links (Zenoh's default 10 s if not given): a router "
         "linked to another notices a cut link after about this long",
     )
+    parser.add_argument(
+        "--rx-threads", type=int, default=RX_THREADS, metavar="N",
+        help=f"receiving threads (default {RX_THREADS}; Zenoh's own default is 2): each link "
+        "whose peer went silent blocks one for up to 10 s as Zenoh closes it, and with all "
+        "of them blocked the router forwards nothing. A ZENOH_RUNTIME in the environment "
+        "wins over this",
+    )
     parser.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if not args.listen and args.config is None:
         parser.error("give --listen ENDPOINT (or --config FILE)")
+    if args.rx_threads < 1:
+        parser.error(f"--rx-threads must be at least 1, got {args.rx_threads}")
+    receiving_threads(args.rx_threads)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

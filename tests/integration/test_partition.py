@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import itertools
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -147,3 +149,115 @@ def test_chaos_with_link_cuts_of_a_worker_and_a_manager_says_what_held(tmp_path:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["acked_cells_lost"] == 0 and summary["split_brain"] == 0
     assert summary["false_cf"] == 0
+
+
+
+_LISTENER = """
+import sys, time
+import zenoh
+from protocol.runtime.session import zenoh_config
+session = zenoh.open(zenoh_config("client", connect=(sys.argv[1],), lease_ms=1000))
+subscriber = session.declare_subscriber("fcoordtest/far/**", lambda sample: None)
+print("ready", flush=True)
+time.sleep(3600)
+"""
+
+_TALKER = """
+import sys, time
+import zenoh
+from protocol.runtime.session import zenoh_config
+session = zenoh.open(zenoh_config("client", connect=(sys.argv[1],), lease_ms=1000))
+near = session.declare_publisher("fcoordtest/near")
+far = session.declare_publisher("fcoordtest/far/x")
+i = 0
+while True:
+    near.put(bytes(2048))
+    if i % 8 == 0:
+        far.put(bytes(200))
+    i += 1
+    time.sleep(0.0025)
+"""
+
+
+def _silence_after_cuts(rx_threads: int, n_hosts: int = 6) -> float:
+    """Host a's router with ``rx_threads`` receiving threads, and ``n_hosts`` other hosts,
+    each with its router and a listener to ``fcoordtest/far/**``.  On host a, a talker
+    process publishes 2 kB to ``fcoordtest/near`` at about 400 Hz (and a little to the
+    far hosts, so data for them is always in flight) and this process subscribes to it.
+    Every other host's link is cut at once and left cut: the longest silence (s) heard on
+    host a, from one of its processes to another, over the 12 s in which the links expire
+    and are closed."""
+    import subprocess
+    import sys
+
+    import zenoh
+
+    from deploy.launcher import free_port, port_open
+    from protocol.runtime.session import zenoh_config
+
+    names = "bcdefghij"[:n_hosts]
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def start(cmd: list[str], *, pipe: bool = False) -> subprocess.Popen[bytes]:
+        procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE if pipe
+                                      else subprocess.DEVNULL))  # fmt: skip
+        return procs[-1]
+
+    try:
+        with Hosts.create(list(names)) as hosts:
+            port = free_port()
+            router = [sys.executable, "-m", "deploy.router", "--lease-ms", "1000",
+                      "--rx-threads", str(rx_threads)]  # fmt: skip
+            start([*router, "--listen", f"tcp/127.0.0.1:{port}",
+                   *(x for n in names for x in ("--listen", f"tcp/{hosts[n].address}:{port}"))])
+            deadline = time.monotonic() + 10
+            while not port_open(port):
+                assert time.monotonic() < deadline, "host a's router did not start"
+                time.sleep(0.05)
+            for n in names:
+                here = f"tcp/127.0.0.1:{free_port()}"
+                prefix = hosts[n].prefix()
+                start([*prefix, *router, "--listen", here,
+                       "--connect", f"tcp/{hosts[n].address}:{port}"])  # fmt: skip
+                time.sleep(0.3)
+                listener = start([*prefix, sys.executable, "-c", _LISTENER, here], pipe=True)
+                assert listener.stdout is not None
+                assert listener.stdout.readline().strip() == b"ready", f"listener on {n}"
+                listener.stdout.close()
+            session = zenoh.open(zenoh_config("client", connect=(f"tcp/127.0.0.1:{port}",),
+                                              lease_ms=1000))  # fmt: skip
+            heard: list[float] = []
+            sub = session.declare_subscriber("fcoordtest/near",
+                                             lambda _s: heard.append(time.monotonic()))
+            start([sys.executable, "-c", _TALKER, f"tcp/127.0.0.1:{port}"])
+            time.sleep(2.0)  # the far hosts' subscriptions have reached host a
+            assert heard, "host a heard nothing from its own talker before the cuts"
+            t0 = time.monotonic()
+            for n in names:
+                hosts.cut(n)
+            time.sleep(12.0)
+            times = [t0, *(t for t in heard if t >= t0), time.monotonic()]
+            sub.undeclare()
+            session.close()  # type: ignore[no-untyped-call]
+            return max(b - a for a, b in itertools.pairwise(times))
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def test_links_dying_together_do_not_stop_the_routers_other_links() -> None:
+    # Each link whose peer went silent blocks one of the router's receiving threads for up
+    # to 10 s as Zenoh closes it (SO_LINGER; deploy.router.receiving_threads): with Zenoh's
+    # 2 threads, six hosts cut at once silenced host a's own processes to each other too.
+    # The control shows the fault is real here; deploy.router's default is the cure.
+    from deploy.router import RX_THREADS
+
+    stalled = _silence_after_cuts(rx_threads=2)
+    assert stalled > 5.0, (
+        f"with 2 receiving threads host a went silent for only {stalled:.2f} s: has Zenoh "
+        "stopped blocking in close (eclipse-zenoh/zenoh#2718)? Then deploy.router's "
+        "RX_THREADS is no longer needed")
+    silent = _silence_after_cuts(rx_threads=RX_THREADS)
+    assert silent < 1.0, f"host a's router forwarded nothing for {silent:.2f} s after six cuts"
