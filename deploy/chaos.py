@@ -120,15 +120,13 @@ def judge(
     unhealed = [f["robot"] for f in results.get("failures_injected", [])
                 if f.get("kind") == "heal" and f.get("rejoin_ms") is None]  # fmt: skip
     # A plan that kills every grandmother leaves the team without a manager: the run must
-    # say so.  One that also hangs or cuts some off leaves them away for a while only (a
-    # fenced or readmitted grandmother may stand by again), so the team may come through
-    # it or end without a manager — either is right, as long as it says which.
+    # say so.  One that hangs or cuts the last of them only sends it away for a while: the
+    # driver brings it back at once (a team with no manager holds sim time, so its planned
+    # return would never come), and the team must come through.
     all_killed = bool(managers) and set(managers) <= set(plan.killed)
-    no_capable_left = bool(managers) and set(managers) <= (
-        set(plan.killed) | set(plan.hung) | set(plan.cut))
     outcome = results.get("outcome", "complete" if not results.get("timed_out") else "timeout")
     why: list[str] = []
-    if outcome == "no_manager" and not no_capable_left:
+    if outcome == "no_manager" and not all_killed:
         why.append("ended without a manager although one was left: "
                    + results.get("ended_because", ""))  # fmt: skip
     if outcome != "no_manager" and all_killed:
@@ -137,7 +135,7 @@ def judge(
         why.append("timed out")
     if outcome == "stalled":
         why.append("stalled: open local worlds left that nobody explores (not repaired)")
-    if h.get("acked_cells_lost") and not (outcome == "no_manager" and no_capable_left):
+    if h.get("acked_cells_lost") and not (outcome == "no_manager" and all_killed):
         # (with every manager gone, nobody holds the map: that loss is the fault's, not ours)
         why.append(f"{h['acked_cells_lost']} acknowledged cells lost")
     if h.get("split_brain"):

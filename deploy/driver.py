@@ -124,6 +124,9 @@ class _Driver:
     last: WorldStatus | None = None
     injected: list[dict[str, Any]] = field(default_factory=list)
     resumes: dict[float, WorldControl] = field(default_factory=dict)
+    away: set[str] = field(default_factory=set)  # hung or cut now, back at a resume or heal
+    dead: set[str] = field(default_factory=set)  # killed
+    early: set[int] = field(default_factory=set)  # indices of returns made ahead of time
 
     def _hosts(self) -> Hosts:
         if self.d.options.hosts is None:
@@ -147,11 +150,13 @@ class _Driver:
         if bp in self.resumes:
             self.d.publish(self.d.keys.world_control, self.resumes[bp])
             return
-        due = [f for f in self.failures if abs(f.at_s - bp) < 1e-6]
+        due = [f for i, f in enumerate(self.failures)
+               if abs(f.at_s - bp) < 1e-6 and i not in self.early]  # fmt: skip
         faults: list[Fault] = []
         killed: list[str] = []  # dropped at bp by the world, not when it judges their tokens
         for f in due:
             if f.kind in ("complete_failure", "hang", "cut"):
+                (self.dead if f.kind == "complete_failure" else self.away).add(f.robot)
                 sig = signal.SIGKILL if f.kind == "complete_failure" else signal.SIGSTOP
                 t0 = time.time()
                 manager, epoch = self.d.manager, self.d.term
@@ -165,7 +170,7 @@ class _Driver:
                     raise RunError(f"failures: {f.kind} of {f.robot}: {exc}") from None
                 how = "its link was cut" if f.kind == "cut" else sig.name
                 if f.robot == manager:
-                    seen = await self._takeover_after(f.robot, epoch)
+                    seen = self._capable_left() and await self._takeover_after(f.robot, epoch)
                 else:
                     try:
                         await self.d.wait_event(complete_failure_of(f.robot), 15.0, since)
@@ -198,26 +203,8 @@ class _Driver:
                         "detect_ms": detect_ms if seen else None,
                     }
                 )
-            elif f.kind == "heal":
-                t0 = time.time()
-                try:
-                    self._hosts().heal(self._host_of(f.robot))
-                except NetnsError as exc:
-                    raise RunError(f"failures: heal of {f.robot}: {exc}") from None
-                try:  # back: readmitted as a spare, or (an old manager) stepped down
-                    await self.d.wait_event(_back(f.robot), within=15.0)
-                    rejoin: float | None = round((time.time() - t0) * 1000, 1)
-                except TimeoutError:
-                    rejoin = None
-                self.injected.append({"robot": f.robot, "kind": "heal", "sim_time_s": bp,
-                                      "rejoin_ms": rejoin})  # fmt: skip
-            elif f.kind == "resume":
-                try:
-                    self.d.signal(f.robot, signal.SIGCONT)
-                except DeployError as exc:
-                    raise RunError(f"failures: resume of {f.robot}: {exc}") from None
-                await asyncio.sleep(0.5)  # the resumed robot hears the news (a newer epoch)
-                self.injected.append({"robot": f.robot, "kind": "resume", "sim_time_s": bp})
+            elif f.kind in ("heal", "resume"):
+                await self._back_again(f, bp)
             elif f.kind == "poor_performance":
                 faults.append(Fault(robot=f.robot, fault="degrade", factor=f.factor))
                 self.injected.append(
@@ -230,6 +217,7 @@ class _Driver:
                 self.injected.append(
                     {"robot": f.robot, "kind": "PF", "sim_time_s": bp, "mode": f.mode}
                 )
+        await self._return_a_manager(bp)
         resume = WorldControl(
             sender="operator", action="resume", breakpoint=bp, faults=tuple(faults),
             killed=tuple(killed),
@@ -237,6 +225,73 @@ class _Driver:
         self.resumes[bp] = resume
         self.d.publish(self.d.keys.world_control, resume)
 
+    def _capable_left(self) -> bool:
+        """Whether a manager-capable robot is neither killed nor away (hung or cut)."""
+        return any(m not in self.dead and m not in self.away for m in self.d.managers)
+
+    async def _return_a_manager(self, bp: float) -> None:
+        """With every manager-capable robot killed or away, bring back now the first away
+        one that the schedule brings back later.
+
+        A team without a live manager holds sim time (the world waits for a takeover, and
+        ends the run when none can come), so a heal or resume due later in sim time would
+        never come: chaos runs that cut or hung the last grandmother ended ``no_manager``
+        although it was only away, and never showed it come back.  Its return is made here,
+        at ``bp``: the outage took no sim time, because no sim time passed."""
+        if self._capable_left():
+            return
+        later = [(f.at_s, i) for i, f in enumerate(self.failures)
+                 if f.kind in ("heal", "resume") and f.at_s > bp + 1e-6 and i not in self.early
+                 and f.robot in self.away and f.robot in self.d.managers]  # fmt: skip
+        if not later:
+            return
+        planned, i = min(later)
+        self.early.add(i)
+        robot = self.failures[i].robot
+        for _ in range(int(GONE_WITHIN_S / 0.05)):  # gone first: the team sees the outage
+            if robot not in self.d.live:
+                break
+            await asyncio.sleep(0.05)
+        await self._back_again(self.failures[i], bp, planned=planned)
+
+    async def _rejoined(self, robot: str, since: int, within: float) -> bool:
+        """Whether a healed robot came back within ``within`` s: readmitted as a spare,
+        stepped down (an old manager), or, the manager of a team that had no other, its
+        liveliness token present again (nobody is there to readmit it)."""
+        deadline = time.monotonic() + within
+        while True:
+            if self.d.manager == robot and robot in self.d.live:
+                return True
+            try:
+                await self.d.wait_event(_back(robot), within=0.1, since=since)
+                return True
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    return False
+
+    async def _back_again(self, f: Failure, bp: float, planned: float | None = None) -> None:
+        """A heal of a cut robot's link, or a SIGCONT of a hung one, at ``bp`` (``planned``:
+        the sim time the schedule gave it, when made ahead of it)."""
+        self.away.discard(f.robot)
+        early = {} if planned is None else {"planned_s": planned}
+        if f.kind == "heal":
+            t0, since = time.time(), len(self.d.events)  # (not an earlier cut's return)
+            try:
+                self._hosts().heal(self._host_of(f.robot))
+            except NetnsError as exc:
+                raise RunError(f"failures: heal of {f.robot}: {exc}") from None
+            rejoin = (round((time.time() - t0) * 1000, 1)
+                      if await self._rejoined(f.robot, since, within=15.0) else None)
+            self.injected.append({"robot": f.robot, "kind": "heal", "sim_time_s": bp,
+                                  "rejoin_ms": rejoin, **early})  # fmt: skip
+        else:
+            try:
+                self.d.signal(f.robot, signal.SIGCONT)
+            except DeployError as exc:
+                raise RunError(f"failures: resume of {f.robot}: {exc}") from None
+            await asyncio.sleep(0.5)  # the resumed robot hears the news (a newer epoch)
+            self.injected.append({"robot": f.robot, "kind": "resume", "sim_time_s": bp,
+                                  **early})  # fmt: skip
 
     async def _takeover_after(self, manager: str, epoch: int, within: float = 5.0) -> bool:
         """Wait for a standby to take over from ``manager`` past ``epoch`` (False: none did

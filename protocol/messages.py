@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 11
+SCHEMA_VERSION = 12
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
@@ -281,7 +281,11 @@ class WorldStatus(_Message):
     """World → driver: running (with progress), paused at ``breakpoint``, or finished
     (``outcome`` says how: ``complete``, ``stalled``, ``timeout`` or ``no_manager``).
     ``coverage`` is the ground-truth fraction of the explorable area seen (0–1), ``live``
-    the robots the world waits for."""
+    the robots the world waits for.  ``term`` and ``manager``: the newest manager epoch the
+    world knows, and its manager.  A grandmother that missed a takeover learns it from
+    them and steps down.  That happens to one stopped while its standby took over, when the
+    standby has died by the time it is resumed: nobody else would tell it, and the team
+    would have no manager."""
 
     kind: Literal["world_status"] = "world_status"
     state: Literal["running", "paused", "finished"]
@@ -291,6 +295,8 @@ class WorldStatus(_Message):
     outcome: Literal["", "complete", "stalled", "timeout", "no_manager"] = ""
     coverage: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
     live: Count | None = None
+    term: Term | None = None
+    manager: Name | None = None
 
 
 class Rejected(_Message):

@@ -60,13 +60,15 @@ def test_judge_allows_no_manager_only_when_none_was_left() -> None:
     assert not bad["ok"] and "although one was left" in bad["why"]
     silent = judge(plan("gm", "gm2"), results(), managers)
     assert not silent["ok"] and "did not say so" in silent["why"]
-    # gm hung, gm2 killed: nobody is left while gm is stopped, and nobody holds the map
+    # gm hung, gm2 killed: gm is only away, and the driver brings it back at once (sim time
+    # stands still without a manager), so the team must come through, holding its map
     faults = (FailureSpec(kind="hang", robot="gm", at_s=20.0),
               FailureSpec(kind="complete_failure", robot="gm2", at_s=30.0))  # fmt: skip
     hung = ChaosPlan(0, 1, faults)
-    assert judge(hung, results("no_manager", lost=50), managers)["ok"]
-    # ... but gm comes back when it is resumed: a team that came through is right too
     assert judge(hung, results(), managers)["ok"]
+    ended = judge(hung, results("no_manager", lost=50), managers)
+    assert not ended["ok"] and "although one was left" in ended["why"]
+    assert "50 acknowledged cells lost" in ended["why"]
 
 
 def test_judge_fails_a_run_that_lost_cells_or_saw_a_failure_nobody_caused() -> None:

@@ -322,6 +322,9 @@ class SteppedWorld:
                 await self._pause(self._bp.pop(0))
                 continue
             if self._headless_since is not None:
+                if time.monotonic() - last_status > self.status_period:
+                    last_status = time.monotonic()  # (a stale manager learns the epoch)
+                    self._status(rt, "running")
                 await self._wait_takeover()
                 continue
             due = self.sched.due(now)
@@ -734,6 +737,8 @@ class SteppedWorld:
                 sim_time=self.sim.now,
                 breakpoint=breakpoint,
                 outcome=self.finished if state == "finished" else "",
+                term=self.term or None,
+                manager=self.manager or None,
                 **progress,
             ),
         )

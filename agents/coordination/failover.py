@@ -51,6 +51,12 @@ Decisions the paper leaves open, taken here:
   acknowledged survives in the workers' maps (a planner holds its explorers' cells too).
   The shell gives a candidate longer than a standby before it acts, so a live standby's
   takeover (a newer epoch) reaches it first.
+* A fenced manager is such a candidate too.  It stepped down for a newer epoch and holds
+  none of its log, and until the new manager appoints it, it is nobody's standby.  When that
+  manager fails first, the fenced one takes over without the log, as any candidate does.
+  Kept out of it, a grandmother hung while its standby took over, and resumed after that
+  standby had died, stood fenced beside a team with no manager.  The run ended
+  ``no_manager`` (chaos, seed 4).
 """
 
 from __future__ import annotations
@@ -171,7 +177,7 @@ class Failover:
         if self.role is Role.STANDBY and robot in self.peers:
             return self.health(self.manager, False) if self.manager not in self.alive else []
         if (
-            self.role is Role.CANDIDATE
+            self.role in (Role.CANDIDATE, Role.FENCED)
             and robot == self.manager
             and self.term >= 1
             and self.me in self.candidates

@@ -265,7 +265,7 @@ class Manager:
             ):
                 self._apply(fo.health(fo.manager, False))
             elif (
-                fo.role is Role.CANDIDATE
+                fo.role in (Role.CANDIDATE, Role.FENCED)
                 and fo.term >= 1
                 and fo.manager in self.tracker.gone(now, self.takeover_grace)
                 and now - self.tracker.last_pulse(fo.manager) > self.candidate_delay
@@ -759,9 +759,12 @@ class Manager:
             self._apply(self.failover.saw_term(message.term, message.sender))
 
     def on_world_status(self, key: str, message: Message) -> None:
-        """The world's sim time (a standby is rarely released: its events need the time)."""
+        """The world's sim time (a standby is rarely released: its events need the time),
+        and the newest manager epoch it knows (a takeover we missed fences us)."""
         if self._rt is not None and isinstance(message, WorldStatus):
             self._rt.sim_time = max(self._rt.sim_time, message.sim_time)
+            if message.term is not None and message.manager and self.failover is not None:
+                self._apply(self.failover.saw_term(message.term, message.manager))
             if message.state == "finished" and not self._map_final:
                 self._map_final = True  # once: a finished world repeats its status
                 self.publish_map(message.sim_time, final=True)
@@ -872,7 +875,7 @@ class Manager:
             if ev.event in ("alive", "recovered", "readmitted"):
                 self._apply(fo.health(ev.robot, True))
             elif ev.event == "complete_failure" and not (
-                fo.role in (Role.STANDBY, Role.CANDIDATE) and ev.robot == fo.manager
+                fo.role in (Role.STANDBY, Role.CANDIDATE, Role.FENCED) and ev.robot == fo.manager
             ):  # the manager's own failure: the check loop judges it (takeover_grace,
                 # candidate_delay)
                 self._apply(fo.health(ev.robot, False))

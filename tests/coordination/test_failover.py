@@ -81,16 +81,42 @@ def test_a_slow_standby_is_appointed_again_until_it_has_missed_three_times() -> 
     assert f.unresponsive("gm2") == [Dismiss("gm2"), Appoint("gm3")]  # three strikes
 
 
-def test_a_manager_that_sees_a_newer_epoch_steps_down_and_stays_out() -> None:
+def test_a_manager_that_sees_a_newer_epoch_steps_down_and_stands_by_for_it() -> None:
     f = Failover("gm", G)
     f.handover("gm")
     assert f.saw_term(1, "gm2") == []  # not newer
     assert f.saw_term(2, "gm2") == [StepDown(2, "gm2")]
     assert f.role is Role.FENCED and not f.active
     assert not f.replica_offered(2, "gm3", ("gm",))  # not the manager that fenced it
-    assert f.health("gm2", False) == []  # fenced: never takes over on its own
     assert f.replica_offered(2, "gm2", ("gm",))  # ... but stands by for the new one
     assert f.role is Role.STANDBY and f.term == 2
+
+
+def test_a_fenced_manager_whose_successor_dies_takes_over_as_a_candidate() -> None:
+    # gm hung, gm2 took over (epoch 2) and died before gm was resumed: gm, fenced, holds
+    # none of epoch 2's log and is nobody's standby; a team with it left is not headless
+    f = Failover("gm", G, team=("gm", "gm2", "gm3", "d1", "d2"))
+    f.handover("gm")
+    for r in ("gm", "gm2", "d1", "d2"):
+        f.health(r, True)
+    assert f.saw_term(2, "gm2") == [StepDown(2, "gm2")]
+    f.health("gm3", True)  # gm3 ranks after gm: it leaves the takeover to gm
+    took = f.health("gm2", False)
+    assert took[0] == TakeOver(3, "gm2", complete=False) and Appoint("gm3") in took
+    assert f.active and f.term == 3 and f.manager == "gm"
+    # ... but only as the first live candidate, and heard by most of the team
+    g = Failover("gm3", G, team=("gm", "gm2", "gm3", "d1", "d2"))
+    g.handover("gm")
+    g.replica_offered(1, "gm", ("gm3",))
+    for r in ("gm", "gm2", "gm3", "d1", "d2"):
+        g.health(r, True)
+    g.saw_term(2, "gm2")
+    assert g.health("gm2", False) == []  # gm, ahead of it, is alive
+    h = Failover("gm", G, team=("gm", "gm2", "gm3", "d1", "d2"))
+    h.handover("gm")
+    h.health("gm2", True)
+    h.saw_term(2, "gm2")
+    assert h.health("gm2", False) == []  # it hears 1 robot of 5: cut off, it must not
 
 
 def test_a_standby_its_manager_no_longer_names_is_a_candidate_again() -> None:
@@ -241,16 +267,22 @@ class Net:
                     self.apply(active.me, active.unresponsive(s))
 
     def fact(self, robot: str, alive: bool) -> None:
-        for m in self.listeners():
+        for m in self.in_shell_order():
             if m.me != robot:
                 self.apply(m.me, m.health(robot, alive))
         self.replicate()
+
+    def in_shell_order(self) -> list[Failover]:
+        """Standbys first: the shell gives a candidate (or a fenced manager) longer than a
+        standby before it acts on the manager's failure, so a standby's takeover reaches
+        it first."""
+        return sorted(self.listeners(), key=lambda m: m.role is not Role.STANDBY)
 
 
 @settings(max_examples=300, deadline=None)
 @given(
     st.lists(
-        st.tuples(st.sampled_from(["kill", "hang", "resume"]), st.integers(0, 3)),
+        st.tuples(st.sampled_from(["kill", "hang", "resume", "look"]), st.integers(0, 3)),
         max_size=8,
     ),
     st.integers(1, 2),
@@ -282,6 +314,10 @@ def test_never_two_managers_in_one_epoch(ops: list[tuple[str, int]], standbys: i
             holder = next(w for t, w in net.history if t == newest)
             net.apply(robot, m.saw_term(newest, holder))  # it hears the newest epoch
             net.fact(robot, True)
+        elif op == "look":  # the shells' check loops: a manager not heard from has failed
+            for m in net.in_shell_order():
+                if m.term >= 1 and not m.active and m.manager not in net.up - net.hung:
+                    net.apply(m.me, m.health(m.manager, False))
     epochs: dict[int, set[str]] = {}
     for term, who in net.history:
         epochs.setdefault(term, set()).add(who)

@@ -187,6 +187,46 @@ def test_with_no_manager_capable_robot_left_the_run_ends_saying_so(tmp_path: Pat
     assert r["history"]["acked_cells_lost"] == 0  # gm2 held all gm had acknowledged
 
 
+def test_the_last_grandmother_hung_is_resumed_at_once_and_the_team_goes_on(
+    tmp_path: Path,
+) -> None:
+    # gm2 killed, then gm hung: no manager is live, so sim time stands still and gm's
+    # resume, due at 60 s, would never come (the run ended no_manager); it comes at once.
+    text = small_scenario(failure("complete_failure", "gm2", 20) + failure("hang", "gm", 30)
+                          + failure("resume", "gm", 60), timeout=600)  # fmt: skip
+    r, out = run(tmp_path, text, "processes")
+    assert r["outcome"] == "complete", r.get("ended_because")
+    back = [f for f in r["failures_injected"] if f["kind"] == "resume"]
+    assert back == [{"robot": "gm", "kind": "resume", "sim_time_s": 30.0, "planned_s": 60.0}]
+    assert r["takeovers"] == []  # nobody could take over: gm goes on in its epoch
+    h = r["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0
+    assert h["split_brain"] == 0 and h["epochs"] == {"1": ["gm"]}
+    assert any(e["event"] == "exploration_complete" and e["sender"] == "gm"
+               for e in events(out))  # fmt: skip
+
+
+def test_a_manager_resumed_after_its_successor_died_steps_down_and_takes_over_again(
+    tmp_path: Path,
+) -> None:
+    # gm hung, gm2 took over (epoch 2), gm2 killed: gm, resumed at once (the driver: nobody
+    # else can manage), missed the takeover, and learns epoch 2 from the world's status;
+    # fenced, it takes over as a candidate (epoch 3) and the workers resync its map.
+    text = small_scenario(failure("hang", "gm", 20) + failure("complete_failure", "gm2", 35)
+                          + failure("resume", "gm", 60), timeout=600)  # fmt: skip
+    r, out = run(tmp_path, text, "processes")
+    assert r["outcome"] == "complete", r.get("ended_because")
+    assert [(t["epoch"], t["manager"], t["from"]) for t in r["takeovers"]] == [
+        (2, "gm2", "gm"), (3, "gm", "gm2")]
+    h = r["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0 and h["split_brain"] == 0
+    assert h["epochs"] == {"1": ["gm"], "2": ["gm2"], "3": ["gm"]}
+    ev = events(out)
+    assert [e["robot"] for e in ev if e["event"] == "step_down"] == ["gm"]
+    [took] = [e for e in ev if e["event"] == "takeover" and e["term"] == 3]
+    assert json.loads(took["detail"])["complete"] is False  # no log: the workers resync
+
+
 def test_one_percent_of_mail_dropped_gives_the_same_results(tmp_path: Path) -> None:
     text = small_scenario(timeout=600, size=19.2)  # enough mail that 1 % is a few
     clean, _ = run(tmp_path, text, "tasks", name="-clean")
