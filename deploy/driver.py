@@ -154,6 +154,7 @@ class _Driver:
                if abs(f.at_s - bp) < 1e-6 and i not in self.early]  # fmt: skip
         faults: list[Fault] = []
         killed: list[str] = []  # dropped at bp by the world, not when it judges their tokens
+        headless = False  # the manager failed here and nobody took over
         for f in due:
             if f.kind in ("complete_failure", "hang", "cut"):
                 (self.dead if f.kind == "complete_failure" else self.away).add(f.robot)
@@ -171,6 +172,7 @@ class _Driver:
                 how = "its link was cut" if f.kind == "cut" else sig.name
                 if f.robot == manager:
                     seen = self._capable_left() and await self._takeover_after(f.robot, epoch)
+                    headless = not seen
                 else:
                     try:
                         await self.d.wait_event(complete_failure_of(f.robot), 15.0, since)
@@ -217,7 +219,7 @@ class _Driver:
                 self.injected.append(
                     {"robot": f.robot, "kind": "PF", "sim_time_s": bp, "mode": f.mode}
                 )
-        await self._return_a_manager(bp)
+        await self._end_headless(bp, headless)
         resume = WorldControl(
             sender="operator", action="resume", breakpoint=bp, faults=tuple(faults),
             killed=tuple(killed),
@@ -229,38 +231,44 @@ class _Driver:
         """Whether a manager-capable robot is neither killed nor away (hung or cut)."""
         return any(m not in self.dead and m not in self.away for m in self.d.managers)
 
-    async def _return_a_manager(self, bp: float) -> None:
-        """With every manager-capable robot killed or away, bring back now the first away
-        one that the schedule brings back later.
+    async def _end_headless(self, bp: float, headless: bool) -> None:
+        """Bring back now, ahead of the schedule, what a team without a manager waits for.
 
         A team without a live manager holds sim time (the world waits for a takeover, and
         ends the run when none can come), so a heal or resume due later in sim time would
-        never come: chaos runs that cut or hung the last grandmother ended ``no_manager``
-        although it was only away, and never showed it come back.  Its return is made here,
-        at ``bp``: the outage took no sim time, because no sim time passed."""
-        if self._capable_left():
+        never come.  Chaos runs ended ``no_manager`` for it, although nobody was lost for
+        good. With every manager-capable robot killed or away, the first away one comes
+        back.  When the manager failed here, a capable robot is left, and none took over
+        (it hears too few robots for the majority a takeover needs, the rest hung or cut),
+        every away robot comes back.  These returns happen at ``bp``: the outage took no sim
+        time, because no sim time passed (``planned_s`` records the schedule's time)."""
+        if self._capable_left() and not headless:
             return
-        later = [(f.at_s, i) for i, f in enumerate(self.failures)
-                 if f.kind in ("heal", "resume") and f.at_s > bp + 1e-6 and i not in self.early
-                 and f.robot in self.away and f.robot in self.d.managers]  # fmt: skip
-        if not later:
-            return
-        planned, i = min(later)
-        self.early.add(i)
-        robot = self.failures[i].robot
-        for _ in range(int(GONE_WITHIN_S / 0.05)):  # gone first: the team sees the outage
-            if robot not in self.d.live:
+        later = sorted((f.at_s, i) for i, f in enumerate(self.failures)
+                       if f.kind in ("heal", "resume") and f.at_s > bp + 1e-6
+                       and i not in self.early and f.robot in self.away)  # fmt: skip
+        if not self._capable_left():
+            later = [(t, i) for t, i in later if self.failures[i].robot in self.d.managers][:1]
+        for _ in range(int(GONE_WITHIN_S / 0.05)):  # gone first: the team sees them go
+            if not any(self.failures[i].robot in self.d.live for _, i in later):
                 break
             await asyncio.sleep(0.05)
-        await self._back_again(self.failures[i], bp, planned=planned)
+        back = []
+        for planned, i in later:  # all at once: the readmissions wait for the takeover
+            self.early.add(i)
+            back.append((self.failures[i], planned, *self._bring_back(self.failures[i])))
+        for f, planned, t0, since in back:
+            await self._say_back(f, bp, t0, since, planned)
 
-    async def _rejoined(self, robot: str, since: int, within: float) -> bool:
+    async def _rejoined(self, robot: str, since: int, within: float,
+                        headless: bool = False) -> bool:  # fmt: skip
         """Whether a healed robot came back within ``within`` s: readmitted as a spare,
-        stepped down (an old manager), or, the manager of a team that had no other, its
-        liveliness token present again (nobody is there to readmit it)."""
+        stepped down (an old manager), or, healed while the team had no manager (or as
+        the manager of a team that had no other), its liveliness token present again:
+        nobody was there to readmit it."""
         deadline = time.monotonic() + within
         while True:
-            if self.d.manager == robot and robot in self.d.live:
+            if (headless or self.d.manager == robot) and robot in self.d.live:
                 return True
             try:
                 await self.d.wait_event(_back(robot), within=0.1, since=since)
@@ -269,26 +277,35 @@ class _Driver:
                 if time.monotonic() > deadline:
                     return False
 
-    async def _back_again(self, f: Failure, bp: float, planned: float | None = None) -> None:
-        """A heal of a cut robot's link, or a SIGCONT of a hung one, at ``bp`` (``planned``:
-        the sim time the schedule gave it, when made ahead of it)."""
+    async def _back_again(self, f: Failure, bp: float) -> None:
+        """A heal of a cut robot's link, or a SIGCONT of a hung one, at ``bp``."""
+        await self._say_back(f, bp, *self._bring_back(f))
+
+    def _bring_back(self, f: Failure) -> tuple[float, int]:
+        """Heal ``f.robot``'s link or SIGCONT it; returns the wall time and the events'
+        count then (its return is judged only from later events)."""
         self.away.discard(f.robot)
+        t0, since = time.time(), len(self.d.events)
+        try:
+            if f.kind == "heal":
+                self._hosts().heal(self._host_of(f.robot))
+            else:
+                self.d.signal(f.robot, signal.SIGCONT)
+        except (NetnsError, DeployError) as exc:
+            raise RunError(f"failures: {f.kind} of {f.robot}: {exc}") from None
+        return t0, since
+
+    async def _say_back(self, f: Failure, bp: float, t0: float, since: int,
+                        planned: float | None = None) -> None:  # fmt: skip
+        """Wait for a robot brought back to be back, and record it (``planned``: the sim
+        time the schedule gave its return, when it was made ahead of it)."""
         early = {} if planned is None else {"planned_s": planned}
         if f.kind == "heal":
-            t0, since = time.time(), len(self.d.events)  # (not an earlier cut's return)
-            try:
-                self._hosts().heal(self._host_of(f.robot))
-            except NetnsError as exc:
-                raise RunError(f"failures: heal of {f.robot}: {exc}") from None
-            rejoin = (round((time.time() - t0) * 1000, 1)
-                      if await self._rejoined(f.robot, since, within=15.0) else None)
+            back = await self._rejoined(f.robot, since, 15.0, headless=planned is not None)
+            rejoin = round((time.time() - t0) * 1000, 1) if back else None
             self.injected.append({"robot": f.robot, "kind": "heal", "sim_time_s": bp,
                                   "rejoin_ms": rejoin, **early})  # fmt: skip
         else:
-            try:
-                self.d.signal(f.robot, signal.SIGCONT)
-            except DeployError as exc:
-                raise RunError(f"failures: resume of {f.robot}: {exc}") from None
             await asyncio.sleep(0.5)  # the resumed robot hears the news (a newer epoch)
             self.injected.append({"robot": f.robot, "kind": "resume", "sim_time_s": bp,
                                   **early})  # fmt: skip

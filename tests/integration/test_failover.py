@@ -227,6 +227,26 @@ def test_a_manager_resumed_after_its_successor_died_steps_down_and_takes_over_ag
     assert json.loads(took["detail"])["complete"] is False  # no log: the workers resync
 
 
+def test_a_standby_short_of_a_majority_takes_over_once_the_hung_robots_are_back(
+    tmp_path: Path,
+) -> None:
+    # d1-d4 hung, then gm killed: gm2 hears 5 robots of 10, too few for a takeover, and
+    # sim time stands still without a manager, so the resumes due at 60 s would never come;
+    # they come at once, and gm2 takes over with its whole log.
+    hangs = "".join(failure("hang", f"d{i}", 20) + failure("resume", f"d{i}", 60)
+                    for i in range(1, 5))  # fmt: skip
+    text = small_scenario(hangs + failure("complete_failure", "gm", 30), timeout=600)
+    r, _ = run(tmp_path, text, "processes")
+    assert r["outcome"] == "complete", r.get("ended_because")
+    back = sorted((f["robot"], f["sim_time_s"], f.get("planned_s"))
+                  for f in r["failures_injected"] if f["kind"] == "resume")  # fmt: skip
+    assert back == [(f"d{i}", 30.0, 60.0) for i in range(1, 5)]
+    assert [(t["manager"], t["from"], t["sim_time_s"]) for t in r["takeovers"]] == [
+        ("gm2", "gm", 30.0)]
+    h = r["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0 and h["split_brain"] == 0
+
+
 def test_one_percent_of_mail_dropped_gives_the_same_results(tmp_path: Path) -> None:
     text = small_scenario(timeout=600, size=19.2)  # enough mail that 1 % is a few
     clean, _ = run(tmp_path, text, "tasks", name="-clean")
