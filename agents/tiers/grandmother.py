@@ -381,7 +381,7 @@ class Manager:
         """Primary–backup: our standbys hold this release before anything goes out."""
         fo = self.failover
         if fo is None or fo.role is Role.FENCED:
-            return False  # a stale manager publishes nothing
+            return False  # a stale manager answers with nothing (only its Done)
         if not fo.active:
             return True  # a standby's idle answer (its Done keeps the world's barrier)
         if not fo.settled:

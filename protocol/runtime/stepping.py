@@ -74,8 +74,9 @@ class Stepper:
     inline_under: float = 0.02
     peers: tuple[str, ...] = ()  # whose mail keys are declared early (see Runtime.declare)
     # Awaited after the brain stepped and before anything is published (the manager waits
-    # here until its standby holds the release: primary-backup); False: publish nothing
-    # (a manager fenced by a newer epoch).
+    # here until its standby holds the release: primary-backup); False: answer with nothing
+    # (a manager fenced by a newer epoch: no mail, no command, only the Done the world's
+    # barrier waits for; with no Done a chaos run stood 30 s until the world dropped it).
     before_publish: Callable[[StepInput, StepOutput], Awaitable[bool]] | None = None
     term: int | None = None  # stamped on our mails while we are the active manager
     recover_after: float = 0.05  # wall seconds before asking a sender for missing mail
@@ -233,7 +234,7 @@ class Stepper:
         if self.on_output is not None:
             self.on_output(inp, out)
         if self.before_publish is not None and not await self.before_publish(inp, out):
-            return
+            out = StepOutput()
         trace.point("a_ready", tick.step, rt.name)
         book.term = self.term
         book.answer(tick, out)

@@ -209,3 +209,29 @@ def test_a_stepper_told_not_to_use_the_thread_steps_inline_always() -> None:
     _release_all(stepper, 3)
     assert brain.threads == [True, True, True]
     assert stepper.threaded == 0
+
+
+class _Mailer(Brain):
+    def step(self, inp: StepInput) -> StepOutput:
+        return StepOutput(mails=(("d1", PatchAck(seq=1)),))
+
+
+def test_a_fenced_manager_answers_its_release_with_a_done_and_nothing_else() -> None:
+    # before_publish False (fenced by a newer epoch): no mail goes out, but the Done does,
+    # or the world's barrier waits 30 s for it before dropping the robot (a chaos run)
+    async def fenced(inp: StepInput, out: StepOutput) -> bool:
+        return False
+
+    async def go() -> list[tuple[str, Message, int]]:
+        stepper = Stepper(_Mailer(), before_publish=fenced)
+        book = stepper.book = StepBook("gm")
+        rt = _Recorder(stepper)
+        tick = Tick(sender="world", step=1, sim_time=1.0)
+        book.on_tick(tick)
+        await stepper._release(rt, book, tick)  # type: ignore[arg-type]
+        return rt.puts
+
+    puts = asyncio.run(go())
+    assert [type(m) for _, m, _ in puts] == [Done]
+    done = puts[0][1]
+    assert isinstance(done, Done) and not done.commands
