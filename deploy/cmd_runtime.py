@@ -362,8 +362,8 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
         team = run / "bench_team.toml"
         team.write_text(_bench_team(2 * n), encoding="utf-8")
         opts = _options(args, run, team)
-        kill_ms: list[float] = []
-        hang_ms: list[float] = []
+        # from the signal to the runtime's verdict (cf) and to coordination acting (gone)
+        cf_ms: dict[signal.Signals, list[float]] = {signal.SIGKILL: [], signal.SIGSTOP: []}
         gone_ms: dict[signal.Signals, list[float]] = {signal.SIGKILL: [], signal.SIGSTOP: []}
         async with Deployment(opts) as d:
             workers = sorted(c.name for c in d.children.values() if c.tier == "daughter")
@@ -376,7 +376,7 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
                 t0 = time.time()
                 d.signal(robot, sig)
                 ev = await d.wait_event(complete_failure_of(robot), 15.0, since)
-                (kill_ms if sig == signal.SIGKILL else hang_ms).append((ev.wall_time - t0) * 1000)
+                cf_ms[sig].append((ev.wall_time - t0) * 1000)
                 ev = await d.wait_event(gone_of(robot), 15.0, since)  # coordination acts
                 gone_ms[sig].append((ev.wall_time - t0) * 1000)
                 await asyncio.sleep(0.3)
@@ -390,10 +390,10 @@ async def _bench_detection(n: int, args: argparse.Namespace) -> dict[str, Any]:
         "hangs": n,
         "pulse_period_s": args.pulse_period,
         "miss_limit": args.miss_limit,
-        "kill_to_cf_ms_p50": round(percentile(kill_ms, 0.5), 2),
-        "kill_to_cf_ms_p95": round(percentile(kill_ms, 0.95), 2),
-        "hang_to_cf_ms_p50": round(percentile(hang_ms, 0.5), 2),
-        "hang_to_cf_ms_p95": round(percentile(hang_ms, 0.95), 2),
+        "kill_to_cf_ms_p50": round(percentile(cf_ms[signal.SIGKILL], 0.5), 2),
+        "kill_to_cf_ms_p95": round(percentile(cf_ms[signal.SIGKILL], 0.95), 2),
+        "hang_to_cf_ms_p50": round(percentile(cf_ms[signal.SIGSTOP], 0.5), 2),
+        "hang_to_cf_ms_p95": round(percentile(cf_ms[signal.SIGSTOP], 0.95), 2),
         # when the manager's coordination treats the robot as failed (its ``gone`` event):
         # a lost token at once; a hung robot's token outlives it by its session's lease
         "kill_to_gone_ms_p50": round(percentile(gone_ms[signal.SIGKILL], 0.5), 2),

@@ -145,6 +145,7 @@ class SteppedWorld:
     term: int = 0  # its epoch: events of older epochs are ignored (fencing)
     takeovers: list[dict[str, object]] = field(default_factory=list)
     _headless_since: float | None = None
+    _last_status: float = 0.0  # wall (monotonic) time of the last running status
     _tokens: set[str] = field(default_factory=set)  # agents whose liveliness token is up
     _killed: set[str] = field(default_factory=set)  # dead for good: a fault, a SIGKILL at a bp
     dropped: dict[str, float] = field(default_factory=dict)  # sim time each first left the barrier
@@ -312,7 +313,6 @@ class SteppedWorld:
             rt.declare(rt.keys.obs(name))  # see Runtime.declare
         await self._wait_ready()
         pacer = Pacer(self.speed, time.monotonic)
-        last_status = 0.0
         while not self.finished:
             now = self.sim.now
             self._apply_controls(resume_only=False)
@@ -322,9 +322,7 @@ class SteppedWorld:
                 await self._pause(self._bp.pop(0))
                 continue
             if self._headless_since is not None:
-                if time.monotonic() - last_status > self.status_period:
-                    last_status = time.monotonic()  # (a stale manager learns the epoch)
-                    self._status(rt, "running")
+                self._running_status(rt)  # (a stale manager learns the epoch from it)
                 await self._wait_takeover()
                 continue
             due = self.sched.due(now)
@@ -338,9 +336,7 @@ class SteppedWorld:
                 break
             if self._headless_since is not None:
                 continue  # the manager died in that release: hold sim time here
-            if time.monotonic() - last_status > self.status_period:
-                last_status = time.monotonic()
-                self._status(rt, "running")
+            self._running_status(rt)
             t_next = min(self.sched.next_time(now), self.timeout_s)
             if self._bp:
                 t_next = min(t_next, self._bp[0])
@@ -717,6 +713,12 @@ class SteppedWorld:
                     await self._changed.wait()
             except TimeoutError:
                 pass
+
+    def _running_status(self, rt: Runtime) -> None:
+        """A ``running`` status, at most once per ``status_period`` wall seconds."""
+        if time.monotonic() - self._last_status > self.status_period:
+            self._last_status = time.monotonic()
+            self._status(rt, "running")
 
     def _status(
         self,

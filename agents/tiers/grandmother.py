@@ -874,10 +874,9 @@ class Manager:
         if fo is not None:
             if ev.event in ("alive", "recovered", "readmitted"):
                 self._apply(fo.health(ev.robot, True))
-            elif ev.event == "complete_failure" and not (
-                fo.role in (Role.STANDBY, Role.CANDIDATE, Role.FENCED) and ev.robot == fo.manager
-            ):  # the manager's own failure: the check loop judges it (takeover_grace,
-                # candidate_delay)
+            elif ev.event == "complete_failure" and (fo.active or ev.robot != fo.manager):
+                # (the manager's own failure, as another grandmother sees it, is the check
+                # loop's to judge, with takeover_grace and candidate_delay)
                 self._apply(fo.health(ev.robot, False))
         if ev.event == "complete_failure":
             self.ever_failed.add(ev.robot)

@@ -187,21 +187,27 @@ def test_with_no_manager_capable_robot_left_the_run_ends_saying_so(tmp_path: Pat
     assert r["history"]["acked_cells_lost"] == 0  # gm2 held all gm had acknowledged
 
 
+def run_through(tmp_path: Path, failures: str) -> tuple[dict[str, Any], Path]:
+    """The small scenario with ``failures``, hosted as processes (the faults are real
+    signals): it must complete, with cells acknowledged, none lost and no split brain."""
+    r, out = run(tmp_path, small_scenario(failures, timeout=600), "processes")
+    assert r["outcome"] == "complete", r.get("ended_because")
+    h = r["history"]
+    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0 and h["split_brain"] == 0
+    return r, out
+
+
 def test_the_last_grandmother_hung_is_resumed_at_once_and_the_team_goes_on(
     tmp_path: Path,
 ) -> None:
     # gm2 killed, then gm hung: no manager is live, so sim time stands still and gm's
     # resume, due at 60 s, would never come (the run ended no_manager); it comes at once.
-    text = small_scenario(failure("complete_failure", "gm2", 20) + failure("hang", "gm", 30)
-                          + failure("resume", "gm", 60), timeout=600)  # fmt: skip
-    r, out = run(tmp_path, text, "processes")
-    assert r["outcome"] == "complete", r.get("ended_because")
+    r, out = run_through(tmp_path, failure("complete_failure", "gm2", 20)
+                         + failure("hang", "gm", 30) + failure("resume", "gm", 60))
     back = [f for f in r["failures_injected"] if f["kind"] == "resume"]
     assert back == [{"robot": "gm", "kind": "resume", "sim_time_s": 30.0, "planned_s": 60.0}]
     assert r["takeovers"] == []  # nobody could take over: gm goes on in its epoch
-    h = r["history"]
-    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0
-    assert h["split_brain"] == 0 and h["epochs"] == {"1": ["gm"]}
+    assert r["history"]["epochs"] == {"1": ["gm"]}
     assert any(e["event"] == "exploration_complete" and e["sender"] == "gm"
                for e in events(out))  # fmt: skip
 
@@ -212,15 +218,11 @@ def test_a_manager_resumed_after_its_successor_died_steps_down_and_takes_over_ag
     # gm hung, gm2 took over (epoch 2), gm2 killed: gm, resumed at once (the driver: nobody
     # else can manage), missed the takeover, and learns epoch 2 from the world's status;
     # fenced, it takes over as a candidate (epoch 3) and the workers resync its map.
-    text = small_scenario(failure("hang", "gm", 20) + failure("complete_failure", "gm2", 35)
-                          + failure("resume", "gm", 60), timeout=600)  # fmt: skip
-    r, out = run(tmp_path, text, "processes")
-    assert r["outcome"] == "complete", r.get("ended_because")
+    r, out = run_through(tmp_path, failure("hang", "gm", 20)
+                         + failure("complete_failure", "gm2", 35) + failure("resume", "gm", 60))
     assert [(t["epoch"], t["manager"], t["from"]) for t in r["takeovers"]] == [
         (2, "gm2", "gm"), (3, "gm", "gm2")]
-    h = r["history"]
-    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0 and h["split_brain"] == 0
-    assert h["epochs"] == {"1": ["gm"], "2": ["gm2"], "3": ["gm"]}
+    assert r["history"]["epochs"] == {"1": ["gm"], "2": ["gm2"], "3": ["gm"]}
     ev = events(out)
     assert [e["robot"] for e in ev if e["event"] == "step_down"] == ["gm"]
     [took] = [e for e in ev if e["event"] == "takeover" and e["term"] == 3]
@@ -235,16 +237,12 @@ def test_a_standby_short_of_a_majority_takes_over_once_the_hung_robots_are_back(
     # they come at once, and gm2 takes over with its whole log.
     hangs = "".join(failure("hang", f"d{i}", 20) + failure("resume", f"d{i}", 60)
                     for i in range(1, 5))  # fmt: skip
-    text = small_scenario(hangs + failure("complete_failure", "gm", 30), timeout=600)
-    r, _ = run(tmp_path, text, "processes")
-    assert r["outcome"] == "complete", r.get("ended_because")
+    r, _ = run_through(tmp_path, hangs + failure("complete_failure", "gm", 30))
     back = sorted((f["robot"], f["sim_time_s"], f.get("planned_s"))
                   for f in r["failures_injected"] if f["kind"] == "resume")  # fmt: skip
     assert back == [(f"d{i}", 30.0, 60.0) for i in range(1, 5)]
     assert [(t["manager"], t["from"], t["sim_time_s"]) for t in r["takeovers"]] == [
         ("gm2", "gm", 30.0)]
-    h = r["history"]
-    assert h["acked_cells"] > 0 and h["acked_cells_lost"] == 0 and h["split_brain"] == 0
 
 
 def test_one_percent_of_mail_dropped_gives_the_same_results(tmp_path: Path) -> None:
