@@ -341,12 +341,17 @@ def collect_rays(
                 d = dflat[b]
                 if o >= 0:
                     m = at[o]
+                    # ``cover`` only under the row's test: a cell already set in an
+                    # owner's row was covered when it was set (here, or by the batch's
+                    # listing or coverage read that took its ``mark``), and ``cover`` is
+                    # never cleared.  One store a cell fewer: the kernel 8.3–8.9 against
+                    # 9.3–9.6 ms per 100 sim s of ``bench world`` (3 pairs alternating).
                     for k in range(k0, li + 1):
                         cell = p + d[k]
-                        if mark:
-                            cover[cell] = True
                         if not row[cell]:
                             row[cell] = True
+                            if mark:
+                                cover[cell] = True
                             out[m] = cell
                             m += 1
                     at[o] = m
