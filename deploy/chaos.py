@@ -50,17 +50,26 @@ def draw(
     cuts: int = 0,
     window_s: tuple[float, float] = (20.0, 300.0),
     hang_s: float = 30.0,
+    scripted: tuple[FailureSpec, ...] = (),
 ) -> list[ChaosPlan]:
     """``runs`` schedules: ``kills`` SIGKILLs, ``hangs`` SIGSTOP/SIGCONT pairs and ``cuts``
     link cut/heal pairs of distinct robots (workers and grandmothers alike), at times
     uniform in ``window_s`` rounded to 0.5 s, from ``numpy.random.default_rng([seed, run])``
-    (with no cuts, the same schedules as before cuts existed)."""
+    (with no cuts, the same schedules as before cuts existed).
+
+    ``scripted``: failures every run keeps (a scenario's own: the paper's poor performance,
+    partial and complete failures); the chaos is then drawn among the robots they do not
+    name, so that no robot is, say, resumed after it was killed."""
     if kills < 0 or hangs < 0 or cuts < 0 or runs < 1:
         raise ValueError(f"runs must be >= 1, kills, hangs and cuts >= 0, got {runs}, "
                          f"{kills}, {hangs}, {cuts}")  # fmt: skip
+    named = {f.robot for f in scripted}
+    robots = tuple(r for r in robots if r not in named)
     if kills + hangs + cuts > len(robots):
+        spare = f" not named in the scenario's failures ({', '.join(sorted(named))})"
+        spare = spare if named else ""
         raise ValueError(f"{kills} kills, {hangs} hangs and {cuts} cuts but only "
-                         f"{len(robots)} robots")  # fmt: skip
+                         f"{len(robots)} robots{spare}")  # fmt: skip
     lo, hi = window_s
     if not 0 <= lo < hi:
         raise ValueError(f"window_s must be 0 <= lo < hi, got {window_s}")
@@ -69,7 +78,7 @@ def draw(
         rng = np.random.default_rng([seed, i])
         victims = [robots[j] for j in rng.permutation(len(robots))[: kills + hangs]]
         times = np.round(rng.uniform(lo, hi, size=kills + hangs) * 2) / 2
-        failures: list[FailureSpec] = []
+        failures: list[FailureSpec] = list(scripted)
         for k, (robot, t) in enumerate(zip(victims, times, strict=True)):
             if k < kills:
                 failures.append(FailureSpec(kind="complete_failure", robot=robot, at_s=float(t)))

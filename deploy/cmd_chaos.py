@@ -26,8 +26,9 @@ def register(sub: Any, bench_sub: Any) -> None:
         "chaos",
         help="runs with random kills, hangs and link cuts of workers and managers; a table "
         "of what held",
-        description="Run SCENARIO (default: the embedded one, its own failures dropped) "
-        "--runs times, each with --kills SIGKILLs, --hangs SIGSTOP/SIGCONT pairs and --cuts "
+        description="Run SCENARIO (default: the embedded one) --runs times, its own "
+        "[[failures]] dropped unless --keep-failures, each with --kills SIGKILLs, --hangs "
+        "SIGSTOP/SIGCONT pairs and --cuts "
         "link cut/heal pairs (the robot alone on a host in a network namespace of its own, "
         "its link taken down, up again --hold sim s later; needs root and `ip`) of "
         "distinct robots — workers and grandmothers alike — at sim times drawn from --seed. "
@@ -48,6 +49,10 @@ def register(sub: Any, bench_sub: Any) -> None:
     p.add_argument("--hold", type=float, default=30.0, metavar="S",
                    help="sim seconds a hang or a cut lasts before SIGCONT or the heal "
                    "(default 30)")  # fmt: skip
+    p.add_argument("--keep-failures", action="store_true",
+                   help="keep the scenario's own [[failures]] in every run (the default "
+                   "scenario's poor performer d2, sensor failure d1 and SIGKILL of d3) and "
+                   "draw the chaos among the robots they do not name")  # fmt: skip
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true",
                    help="no line per run and no progress bar (there is no bar either when "
@@ -75,7 +80,8 @@ def cmd_chaos(args: argparse.Namespace) -> int:
         _, team = resolve_team(scenario, base, out)
         plans = draw(tuple(r.name for r in team.robots), runs=args.runs, seed=args.seed,
                      kills=args.kills, hangs=args.hangs, cuts=args.cuts,
-                     window_s=tuple(args.window), hang_s=args.hold)  # fmt: skip
+                     window_s=tuple(args.window), hang_s=args.hold,
+                     scripted=tuple(scenario.failures) if args.keep_failures else ())  # fmt: skip
     except (ScenarioError, ValueError) as exc:
         raise CliError(str(exc)) from exc
     managers = managing_robots(team)
@@ -127,6 +133,7 @@ def _write(out: Path, rows: list[dict[str, Any]], args: argparse.Namespace, wall
         "hangs_per_run": args.hangs,
         "cuts_per_run": args.cuts,
         "seed": args.seed,
+        "keep_failures": args.keep_failures,
         "wall_s": round(wall, 1),
         # cells lost where a manager was left (with none left, nobody holds the map)
         "acked_cells_lost": sum(r.get("acked_cells_lost") or 0 for r in rows

@@ -41,6 +41,21 @@ def test_cuts_pair_with_heals_on_other_victims_and_leave_kills_and_hangs_as_draw
         draw(ROBOTS, runs=1, seed=1, kills=3, hangs=2, cuts=2)
 
 
+def test_kept_failures_stay_in_every_run_and_the_chaos_spares_the_robots_they_name() -> None:
+    scripted = (FailureSpec(kind="poor_performance", robot="d2", at_s=200.0, factor=0.3),
+                FailureSpec(kind="complete_failure", robot="d3", at_s=600.0))  # fmt: skip
+    plans = draw(ROBOTS, runs=4, seed=3, kills=1, hangs=1, cuts=2, window_s=(10, 700),
+                 scripted=scripted)  # fmt: skip
+    for p in plans:
+        assert set(scripted) <= set(p.failures)
+        drawn = [f for f in p.failures if f not in scripted]
+        assert len(drawn) == 1 + 2 + 4 and not {f.robot for f in drawn} & {"d2", "d3"}
+        assert [f.at_s for f in p.failures] == sorted(f.at_s for f in p.failures)
+        assert "d3" in p.killed and len(p.killed) == 2
+    with pytest.raises(ValueError, match=r"only 4 robots not named .*\(d2, d3\)"):
+        draw(ROBOTS, runs=1, seed=1, kills=3, hangs=2, scripted=scripted)
+
+
 def plan(*kills: str) -> ChaosPlan:
     return ChaosPlan(0, 1, tuple(FailureSpec(kind="complete_failure", robot=r, at_s=50.0)
                                  for r in kills))  # fmt: skip
