@@ -149,6 +149,20 @@ class HealthTracker:
                 out.add(robot)
         return frozenset(out)
 
+    def hearing(self, wall: float) -> frozenset[str]:
+        """Robots heard within the miss window at wall time ``wall``: a pulse no older than
+        ``miss_limit`` periods.  Unlike ``gone``, a burst's grace does not count as hearing a
+        robot: cut off from the team, an observer times out the robots whose last pulses
+        came first one by one (too few at once for a burst, so they fail outright) and
+        gives the rest the grace.  Counted as heard, those were a majority for a cut
+        standby: it took over from a live manager inside its partition (chaos, seed 16)."""
+        window = self.miss_limit * self.pulse_period
+        return frozenset(
+            r for r, e in self._entries.items()
+            if e.health in (Health.ALIVE, Health.SUSPECT) and e.last_pulse_wall >= 0
+            and wall - e.last_pulse_wall <= window  # (forgive() may put it ahead of wall)
+        )  # fmt: skip
+
     def snapshot(self) -> dict[str, Health]:
         return {r: e.health for r, e in self._entries.items()}
 

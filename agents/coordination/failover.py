@@ -35,8 +35,11 @@ Decisions the paper leaves open, taken here:
   one included) alive in this robot's view.  A standby cut off from the rest sees everyone
   fail at once; without this rule it took over inside its partition with a replica that
   stopped growing when the manager dismissed it, and what the manager acknowledged
-  meanwhile was lost when the link healed (chaos, a cut standby).  The price: a team that
-  loses its manager together with half its robots stays without one.
+  meanwhile was lost when the link healed (chaos, a cut standby).  The shell counts only
+  the robots it hears now (``has_majority(hearing)``): cut off, a standby fails the first
+  robots to fall silent outright and gives the rest a burst's grace, and counted while in
+  it they made its majority (chaos, seed 16).  The price: a team that loses its manager
+  together with half its robots stays without one.
 * A standby that loses the majority is a candidate again, as a deaf one is: the manager,
   if it lives, cannot reach it either, dismisses it and acknowledges without it.  Kept a
   standby, it took over the moment the link healed, its peers' pulses back before the
@@ -62,6 +65,7 @@ Decisions the paper leaves open, taken here:
 from __future__ import annotations
 
 import enum
+from collections.abc import Collection
 from dataclasses import dataclass, field
 
 
@@ -270,12 +274,15 @@ class Failover:
         self.settled = True  # everyone alive has long been seen
         return [TakeOver(self.term, failed, complete), *self._fill()]
 
-    def has_majority(self) -> bool:
-        """More than half of ``team`` alive in our view (us included): we can hear the team."""
+    def has_majority(self, hearing: Collection[str] | None = None) -> bool:
+        """More than half of ``team`` alive in our view (us included): we can hear the team.
+        With ``hearing`` (the robots whose pulses are fresh now), only those of them count:
+        a robot not yet judged failed is not one we hear (see ``HealthTracker.hearing``)."""
         if not self.team:
             return True
-        alive = len(self.alive & set(self.team) - {self.me}) + (self.me in self.team)
-        return 2 * alive > len(self.team)
+        alive = self.alive if hearing is None else self.alive & set(hearing)
+        n = len(alive & set(self.team) - {self.me}) + (self.me in self.team)
+        return 2 * n > len(self.team)
 
     def _first_live_candidate(self) -> bool:
         for c in self.candidates:

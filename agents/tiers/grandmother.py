@@ -251,8 +251,11 @@ class Manager:
             # Back in the majority (a healed cut): the manager judged failed while we could
             # not hear it may be alive; its pulses come within the miss window, so it is
             # not acted on before.  (Its peers' pulses came back first in a chaos run, and
-            # the standby took over from a live manager.)
-            if fo.has_majority():
+            # the standby took over from a live manager.)  Only robots heard now count:
+            # cut off, a standby fails the first few robots to fall silent outright and
+            # gives the rest a burst's grace; counting those, it took over from a live
+            # manager inside its partition (chaos, seed 16).
+            if fo.has_majority(self.tracker.hearing(now)):
                 majority_since = now if majority_since is None else majority_since
             else:
                 majority_since = None

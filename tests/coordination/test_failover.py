@@ -20,6 +20,7 @@ from agents.coordination.failover import (
     StepDown,
     TakeOver,
 )
+from protocol.health import HealthTracker
 
 G = ("gm", "gm2", "gm3")
 
@@ -196,6 +197,32 @@ def test_a_takeover_needs_a_majority_of_the_team_alive() -> None:
     # gm fails before it replicated to us again: we take over, but without the log (every
     # worker sends its whole map again), never with the one that stopped at the cut
     assert f.health("gm", False) == [TakeOver(2, "gm", complete=False)]
+
+
+def test_a_cut_standby_counts_only_the_robots_it_hears_for_its_majority() -> None:
+    """Chaos seed 16: gm2, cut off, timed gm out alone (its last pulse came first, too few
+    at once for a burst) and gave the rest a burst's grace; not yet judged failed, they
+    made a majority, and gm2 took over inside its partition.  Heard now, they do not."""
+    workers = ("d1", "d2", "d3", "d4", "d5", "d6", "d7")
+    team = ("gm", "gm2", *workers)
+    f = Failover("gm2", ("gm", "gm2"), team=team)
+    f.handover("gm")
+    t = HealthTracker(("gm", *workers), pulse_period=0.1, miss_limit=3, burst=3)
+    for r in ("gm", *workers):
+        f.health(r, True)
+        t.on_pulse(r, 0.95 if r == "gm" else 1.0, 0.0)
+    assert f.has_majority(t.hearing(1.2))  # everyone heard
+    # The cut: gm's silence passes the miss window first, alone, and fails it outright...
+    assert [(e.robot, e.event) for e in t.check(1.26, 0.0) if e.event != "suspect"] == [
+        ("gm", "complete_failure")]  # fmt: skip
+    # ... the other seven time out together: a burst, graced (suspects, not failures)
+    assert all(e.event == "suspect" for e in t.check(1.31, 0.0)) and t.bursts == 1
+    assert "gm" in t.gone(1.9, 0.5) and not t.gone(1.9, 0.5) - {"gm"}
+    assert f.has_majority()  # in the failover's view nobody but gm has failed...
+    assert not f.has_majority(t.hearing(1.9))  # ... but gm2 hears none of them
+    for r in workers[:4]:  # healed: gm2, d1..d4 heard are 5 of 9
+        t.on_pulse(r, 2.0, 0.0)
+    assert f.has_majority(t.hearing(2.1))
 
 
 def test_a_standby_back_from_a_minority_stands_by_again_once_the_manager_replicates() -> None:
