@@ -29,6 +29,9 @@ Decisions:
 * **Blocked.**  When the world stops the robot (another robot or an obstacle it had not
   mapped), the spot ahead is avoided for :data:`AVOID_S` s and it replans after a short,
   name-dependent pause (so two robots facing each other do not retry in lock-step).
+  Stopped again before moving at all, after its escapes, on a first step its footprint
+  only cleared for itself, it keeps that step out of its plans from there (see
+  ``_refused_step``: a robot wedged in a pocket as narrow as itself replanned it forever).
 * **Dead sensor.**  A release whose scans returned no cell at all (a working line
   scanner always sees at least its own cell) means the laser is dead: the explorer halts
   and holds, still reporting; its achievement then falls to ≈ 0 (PF, eq 13).
@@ -170,6 +173,9 @@ class ExplorerBrain:
     _bog: BoolArray = field(init=False)
     _offsets: tuple[Cell, ...] = field(init=False)
     _avoid: list[_Avoid] = field(default_factory=list)
+    # First steps the world refused (a stop before any progress) through cells the robot's
+    # own footprint had cleared from its plans (see _refused_step): cell → until (sim s).
+    _refused: dict[Cell, float] = field(default_factory=dict)
     _resume_at: float = -1.0
     _blind_scans: int = 0
     _escapes: int = 0
@@ -381,12 +387,15 @@ class ExplorerBrain:
             self._stuck = self._stuck + 1 if obs.distance < STUCK_M else 1
             pause = PROBE_PAUSE_S
             if self._path is not None:
+                if self._stuck >= STUCK_AFTER and self._escapes >= MAX_ESCAPES:
+                    self._refused_step()  # stopped again where escapes did not help
                 self._avoid_ahead()
                 pause = self.pause_s + self._stagger()
             self._resume_at = self._last_or(0.0) + pause
             self._path = None
         elif obs.distance >= STUCK_M:
             self._stuck = 0
+            self._refused.clear()  # refused from where it stood: it stands elsewhere now
         if self._blind_scans >= 2 and self.mode in ("route", "cover"):
             self._set_mode("blind")
             commands.append(Halt())
@@ -400,6 +409,26 @@ class ExplorerBrain:
 
     def _stagger(self) -> float:
         return (sum(map(ord, self.name)) % 7) * 0.25
+
+    def _refused_step(self) -> None:
+        """The world stopped the robot before it moved at all, on a path whose first step
+        goes through a cell its footprint is too close to an obstacle for (in its plans
+        only because the robot's own footprint is never blocked; see
+        _blocked_for_planning): keep that cell out of its plans from here for
+        :data:`AVOID_S` s.  Without this, a robot wedged in a pocket as narrow as itself
+        (every cell around it grown, probes impossible) planned the same refused first step
+        again each time its avoided spot was forgotten, for good (chaos, seed 16: the only
+        tracked explorer, judged partially failed, and the run stalled)."""
+        path = self._path
+        if path is None:
+            return
+        here = cell_of(*self._pose, self.task.cell_size, self.shape)
+        first = next((c for c in path.cells if c != here), None)
+        if first is None:
+            return
+        grown = self._inflater(self._states() == GRID_OCCUPIED)
+        if grown[first]:
+            self._refused[first] = self._last_or(0.0) + AVOID_S
 
     def _avoid_ahead(self) -> None:
         """Keep out of the spot just ahead of where the robot was stopped, for a while: what
@@ -498,13 +527,16 @@ class ExplorerBrain:
             tile = self._worlds.worlds[self.local_world]
             if not self._bog[tile.row0:tile.row1, tile.col0:tile.col1].any():
                 extra |= self._bog
-        # The robot stands here: never block its own footprint.
+        # The robot stands here: never block its own footprint (but the first steps the
+        # world refused from here, see _refused_step).
         rows, cols = self.shape
         here = cell_of(*self._pose, self.task.cell_size, (rows, cols))
         for dr, dc in self._offsets:
             r, c = here[0] + dr, here[1] + dc
             if 0 <= r < rows and 0 <= c < cols:
                 extra[r, c] = False
+        for cell in self._refused:
+            extra[cell] = True
         return extra
 
     def _escape(self, states: np.ndarray) -> tuple[float, float] | None:
@@ -579,6 +611,7 @@ class ExplorerBrain:
                 return
         here = cell_of(*self._pose, self.task.cell_size, self.shape)
         self._avoid = [a for a in self._avoid if a.until > now]
+        self._refused = {c: t for c, t in self._refused.items() if t > now}
         extra_at: list[BoolArray] = []
 
         def extra() -> BoolArray:
@@ -598,7 +631,7 @@ class ExplorerBrain:
         # polling until something happens (see _wake).
         near = self._near_world(here)
         key = (self.map.revision, here, self.local_world, self._worlds.side_cells,
-               tuple(a.until for a in self._avoid), near)
+               tuple(a.until for a in self._avoid), tuple(sorted(self._refused)), near)
         self._unchanged = self._decided is not None and self._decided[0] == key
         if not near:
             travel: GridPath | NoPath | None

@@ -630,3 +630,45 @@ def test_map_patch_keeps_each_cell_once_with_its_first_delta() -> None:
     ordered = Patch(seq=2, cells=encode_cells([1, 4, 8]), states=b"", deltas=deltas[:3])
     q = map_patch("d1", ordered, (3, 3))
     assert q.indices.tolist() == [1, 4, 8] and q.deltas.tolist() == [-1, 2, -1]
+
+
+def test_a_wedged_explorer_keeps_a_refused_first_step_out_of_its_plans() -> None:
+    """Chaos seed 16: d6 (its plans grow obstacles by 0.3 m, the world's body is 0.25 m)
+    stood in a pocket where every cell around it was grown.  Its own footprint is never
+    blocked in its plans, so it planned a first step the world refused (a corner 0.16 m
+    away), avoided the spot ahead, found itself hemmed in, forgot the spot and planned the
+    same step again, for good.  Refused after its escapes, that step stays out."""
+    from agents.brains.common import cell_of, inflate
+    from agents.brains.explorer import MAX_ESCAPES, STUCK_AFTER
+
+    occ = np.zeros((80, 80), np.bool_)
+    occ[34:38, 35:41] = True  # above the robot; it stands at (40, 40), 0.25 m below
+    occ[44:46, 40:44] = True
+    e = ExplorerBrain("d6", TEAM.robot("d6"), task(80), "gm", "m1")
+    x, y = 4.055, 4.05
+    e.step(StepInput(0, 0.0, obs=RobotObs(
+        x=x, y=y, heading=0.0, moving=False, free_cells=encode_cells(np.flatnonzero(~occ)),
+        hit_cells=encode_cells(np.flatnonzero(occ)), scans=1)))
+    e._escapes = MAX_ESCAPES  # its escapes did not help (they moved it 0.08 m, twice)
+    out = e.step(StepInput(1, 0.5, mails=(("m1", AreaAssign(epoch=1, local_world=3,
+                                                            side_cells=20)),),
+                           obs=RobotObs(x=x, y=y, heading=0.0, moving=False)))
+    assert e._path is not None and any(isinstance(c, FollowPath) for c in out.commands)
+    here = cell_of(x, y, 0.1, (80, 80))
+    first = next(c for c in e._path.cells if c != here)
+    grown = inflate(occ, e._offsets)
+    assert grown[here] and grown[first]  # wedged: planned only through its own footprint
+    e._stuck = STUCK_AFTER - 1  # and it was stopped once already
+    e.step(StepInput(2, 0.5, obs=RobotObs(x=x, y=y, heading=0.0, moving=False, blocked=True)))
+    assert first in e._refused and e._refused[first] > 0.5
+    assert e._blocked_for_planning(e._states())[first]
+    e._hemmed_in(1.0)  # the avoided spot forgotten: the refused step is not
+    assert first in e._refused
+    for k in range(3, 12):  # whatever it plans next starts elsewhere
+        e.step(StepInput(k, 0.5 * k, obs=RobotObs(x=x, y=y, heading=0.0, moving=False)))
+        if e._path is not None:
+            assert next(c for c in e._path.cells if c != here) != first
+    # moved on: what was refused from there no longer applies
+    e.step(StepInput(20, 10.0, obs=RobotObs(x=x + 0.1, y=y, heading=0.0, moving=True,
+                                            distance=0.1)))
+    assert not e._refused
