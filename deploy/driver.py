@@ -736,7 +736,10 @@ def render_map(out: Path, world: World, results: dict[str, Any]) -> None:
             xytext=(4, 4),
             textcoords="offset points",
         )
-    status = "timed out" if results["timed_out"] else "complete"
+    # (a stalled run's map said "complete" until chaos drew one)
+    outcome = results.get("outcome") or ("timeout" if results["timed_out"] else "complete")
+    status = {"timeout": "timed out", "no_manager": "ended without a manager"}.get(outcome,
+                                                                                   outcome)
     ax.set_title(
         f"{results['scenario']} seed {results['seed']}: {status} at "
         f"{results['exploration_time_s']:.0f} s, "
