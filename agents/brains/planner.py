@@ -114,6 +114,7 @@ class _Explorer:
     world: int = -1  # assigned local world (−1: none)
     asking: bool = False  # wants a local world
     told_none: bool = False  # was answered −1 and waits
+    bog_tried: bool = False  # the −1 came after its bog wait: not even a bog world was left
     answered: bool = True  # acknowledged the last AreaAssign
     heard: bool = False  # has reported to this planner (where it is, what it holds)
     idle_since: float = 0.0  # sim seconds: when it last lost (or never had) a local world
@@ -398,9 +399,12 @@ class PlannerBrain:
             if e is None:
                 # A free open world stops the stall only while some idle explorer may still
                 # be given it: one not told "nothing suitable" (a world reserved by ECT for
-                # a failed explorer, or bog for wheeled ones, is suitable for nobody).
-                if any(x.world < 0 and not x.told_none and not self._silent(x, now)
-                       for x in self._info.values()):
+                # a failed explorer is suitable for nobody), or, for a bog world, a wheeled
+                # one told so before its bog wait was over (it is sent in after the wait:
+                # chaos once declared a stall at 99.6 % with a wheeled explorer 0 s into it).
+                if any(x.world < 0 and not self._silent(x, now)
+                       and (not x.told_none or (self._special[w] and self._bog_pending(n, x)))
+                       for n, x in self._info.items()):
                     return False
                 continue
             if not self._silent(e, now) and now - max(e.moved_at, e.assigned_at) < window - 1e-9:
@@ -412,6 +416,16 @@ class PlannerBrain:
         # (one not heard from for a while is doing neither).
         return all(e.world < 0 or e.world in opened or self._silent(e, now)
                    for e in self._info.values())
+
+    def _bog_waited(self, e: _Explorer, now: float) -> bool:
+        """A wheeled explorer idle for :data:`BOG_WAIT_PERIODS` · T_m may take a bog world."""
+        return now - e.idle_since >= BOG_WAIT_PERIODS * self.task.period_s
+
+    def _bog_pending(self, name: str, e: _Explorer) -> bool:
+        """``e`` was told −1 but will be offered bog worlds once its wait is over (the
+        ``paper`` policy's fallback in :meth:`_choose`; tracked explorers never wait)."""
+        return (self.task.policy == "paper" and not e.bog_tried
+                and self._robot(name).drive != "tracked")
 
     def _candidates(self) -> list[Candidate]:
         out = []
@@ -462,7 +476,7 @@ class PlannerBrain:
         # Bog worlds nobody rated for bog took: wheeled explorers that have waited long
         # enough for the manager to bring a tracked one in (rule 5) may take them after all.
         late = [c for c in idle if out[c.name] < 0 and not c.special_drive
-                and now - self._info[c.name].idle_since >= BOG_WAIT_PERIODS * self.task.period_s]
+                and self._bog_waited(self._info[c.name], now)]
         taken = set(result.assigned_worlds()) | {w for w, _ in result.reserved}
         left = [a if (w not in taken and self._special[w]) else 0.0 for w, a in enumerate(area)]
         if late and any(left):
@@ -529,6 +543,7 @@ class PlannerBrain:
             was_asking = e.asking
             e.asking = False
             if w < 0:
+                e.bog_tried = self._bog_waited(e, now)
                 if e.told_none and not was_asking:
                     continue
                 e.told_none = True

@@ -287,6 +287,26 @@ def test_planner_sends_wheeled_explorers_into_bog_only_after_waiting() -> None:
     assert mails_to(out, AreaAssign)["d1"].local_world >= 0
 
 
+def test_a_bog_world_a_wheeled_explorer_waits_for_is_not_a_stall() -> None:
+    """Only a bog world is left and the last explorer is wheeled: it is told −1 and sent in
+    after its bog wait, so until it has been offered the bog the planner has not stalled
+    (chaos once declared a stall at 99.6 % with one bog world left, 0 s into the wait).
+    Where no such fallback exists (Burgard's policy keeps wheeled explorers out of bog), it
+    has."""
+    bog = np.ones((80, 80), dtype=np.bool_)
+    for policy, stalls in (("paper", False), ("frontier-coordinated", True)):
+        p = planner(task(80, bog, policy=policy), ("d1",))
+        out = p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+        assert mails_to(out, AreaAssign)["d1"].local_world == -1
+        now = 35.0  # past the stall window, and the map has not grown
+        p._info["d1"].last_heard = now
+        p._grew_at = 0.0
+        assert p._stalled(p.open_worlds(), now) is stalls, policy
+        if policy == "paper":  # and the wait does end in the bog (at the next boundary)
+            out = p.step(StepInput(1, 40.0))
+            assert mails_to(out, AreaAssign)["d1"].local_world >= 0
+
+
 @pytest.mark.parametrize("policy", ["frontier-nearest", "frontier-coordinated"])
 def test_planner_policies(policy: str) -> None:
     p = planner(task(120, policy=policy), ("d1", "d2"))
