@@ -19,8 +19,10 @@ from __future__ import annotations
 import contextlib
 import importlib
 import multiprocessing
+import multiprocessing.connection
 import multiprocessing.context
 import multiprocessing.forkserver
+import multiprocessing.process
 import os
 import sys
 import threading
@@ -100,7 +102,17 @@ def _drop_server_alive_fd() -> None:
 
 class Forked:
     """A forked child with the face of :class:`subprocess.Popen` that callers use: ``pid``,
-    ``poll()``, ``wait(timeout)``, ``kill()``."""
+    ``poll()``, ``wait(timeout)``, ``kill()``; any of them from any thread.
+
+    The fork server tells the caller a child's exit code by writing it once into a pipe,
+    and ``multiprocessing`` reads it whenever anyone polls the child.  Two threads polling
+    at the moment the child ends both find the pipe readable; one reads the code, the other
+    reads the end of the pipe and records 255 over it.  That happens without our asking:
+    every ``Process.start()`` polls each child in ``multiprocessing``'s own list, from the
+    thread that starts it, so a Table 1 run that ended while the other job started its next
+    run was reported failed with code 255 (1 run in 240, c14-d05-s3, having written its
+    results).  So a child here leaves that list once started, its polls take a lock, and a
+    wait blocks on the child's sentinel outside the lock, then polls."""
 
     def __init__(self, entry: str, argv: list[str], log_path: Path, *,
                  new_session: bool = False) -> None:  # fmt: skip
@@ -109,16 +121,20 @@ class Forked:
         self._proc = context().Process(
             target=run_forked, args=(entry, list(argv), str(log_path), os.getcwd(), new_session),
             daemon=False)  # fmt: skip
+        self._lock = threading.Lock()
         self._proc.start()
+        multiprocessing.process._children.discard(self._proc)  # type: ignore[attr-defined]
         assert self._proc.pid is not None
         self.pid: int = self._proc.pid
 
     def poll(self) -> int | None:
-        return self._proc.exitcode
+        with self._lock:
+            return self._proc.exitcode  # (a poll that does not block)
 
     def wait(self, timeout: float | None = None) -> int | None:
-        self._proc.join(timeout)
-        return self._proc.exitcode
+        if self.poll() is None:
+            multiprocessing.connection.wait([self._proc.sentinel], timeout)
+        return self.poll()
 
     def kill(self) -> None:
         self._proc.kill()
