@@ -9,13 +9,23 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
 Count = Annotated[int, Field(ge=0, le=2**62)]
 Real = Annotated[float, Field(ge=-1e9, le=1e9, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0.0, le=1e12, allow_inf_nan=False)]
 Blob = Annotated[bytes, Field(max_length=4 * 1024 * 1024)]
+
+
+def _whole_areas(blob: bytes) -> bytes:
+    if len(blob) % 16:
+        raise ValueError(f"{len(blob)} bytes: not whole int32 quadruples (row0, row1, col0, col1)")
+    return blob
+
+
+Areas = Annotated[bytes, Field(max_length=1024 * 1024), AfterValidator(_whole_areas)]
+"""Grid rectangles as little-endian int32 quadruples ``(row0, row1, col0, col1)``."""
 
 
 class _Body(BaseModel):
@@ -73,6 +83,9 @@ class Assign(_Body):
     # A manager that took over without its predecessor's log: send me your whole map again
     # (agents.coordination.failover, "When the manager fails and none of the standbys…").
     resync: bool = False
+    # To a worker that becomes a planner: the areas earlier planners' explorers closed
+    # (Progress.done_areas, merged), so it does not send its explorers to them again.
+    done_areas: Areas = b""
 
 
 class TaskScores(_Body):
@@ -169,6 +182,11 @@ class Progress(_Body):
     idle_explorers: tuple[Name, ...] = ()
     finished: bool = False
     stalled: bool = False  # open worlds remain, nobody explores them (the planner's docstring)
+    # The cells the planner counts as explored although some are unknown: the local worlds
+    # its explorers reported done (no unknown cell they can reach), and those it inherited,
+    # as int32 quadruples (row0, row1, col0, col1), end exclusive.  The manager hands them to
+    # the next planner, whose own tiling may differ.
+    done_areas: Areas = b""
 
 
 TeamBody = Annotated[

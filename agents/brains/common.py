@@ -9,7 +9,7 @@ deltas as int8 (clipped to ±127, which loses nothing: a map clamps at ±8).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -39,6 +39,19 @@ def encode_cells(flat: npt.ArrayLike) -> bytes:
 def decode_cells(blob: bytes) -> IntArray:
     """Little-endian int32 bytes → flat indices (int64)."""
     return np.frombuffer(blob, dtype="<i4").astype(np.int64)
+
+
+def encode_areas(areas: Iterable[tuple[int, int, int, int]]) -> bytes:
+    """Grid rectangles ``(row0, row1, col0, col1)`` → little-endian int32 quadruples."""
+    return np.asarray(list(areas), dtype="<i4").reshape(-1).tobytes()
+
+
+def decode_areas(blob: bytes) -> list[tuple[int, int, int, int]]:
+    """Inverse of :func:`encode_areas`; a length that is no whole quadruple is refused."""
+    if len(blob) % 16:
+        raise ValueError(f"areas of {len(blob)} bytes: not a whole number of quadruples")
+    q = np.frombuffer(blob, dtype="<i4").reshape(-1, 4)
+    return [(int(a), int(b), int(c), int(d)) for a, b, c, d in q]
 
 
 def decode_int8(blob: bytes) -> npt.NDArray[np.int32]:

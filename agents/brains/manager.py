@@ -26,7 +26,9 @@ with for the re-ranking (a poor performer that left its task does not get its fu
 back).  A
 readmitted robot (pulse back after a complete failure) is told it holds no
 task and becomes a spare again: its column of the capability matrix is restored (minus
-tasks it partially failed).  A new planner is sent the global map as one patch.
+tasks it partially failed).  A new planner is sent the global map as one patch, and the
+areas earlier planners' explorers reported done (``Assign.done_areas``): it does not know
+them from the map, where some of their cells stay unknown, and its tiling may differ.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.brains.common import encode_cells, map_patch
+from agents.brains.common import decode_areas, encode_areas, encode_cells, map_patch
 from agents.coordination import Allocation, Monitor, MonitorState, Report, devolve, reallocate
 from agents.coordination.monitoring import Assessment, TaskBatch, Verdict
 from agents.coordination.team import MonitoringConfig, TeamConfig
@@ -108,6 +110,8 @@ class ManagerBrain:
     _links: dict[str, _Link] = field(default_factory=dict)
     _reports: dict[int, dict[str, Achievement]] = field(default_factory=dict)
     _progress: dict[str, Progress] = field(default_factory=dict)
+    # Areas any planner's explorers closed (Progress.done_areas), for the next planner.
+    _done_areas: set[tuple[int, int, int, int]] = field(default_factory=set)
     _detected: set[tuple[str, str, str]] = field(default_factory=set)
     _pf: set[tuple[str, str]] = field(default_factory=set)
     # Robots this brain was told had failed completely and that have not been readmitted
@@ -175,6 +179,8 @@ class ManagerBrain:
                 self._reports.setdefault(body.interval, {})[sender] = body
             elif isinstance(body, Progress):
                 self._progress[sender] = body
+                if body.done_areas:
+                    self._done_areas.update(decode_areas(body.done_areas))
                 if ((body.finished or body.stalled) and not self.complete
                         and self._is_planner(sender)):
                     self.complete = True
@@ -240,8 +246,10 @@ class ManagerBrain:
         for r in changed:
             link = links[r]
             old = self._links.get(r)
+            inherit = b""
             if "planner" in link.tasks and (old is None or "planner" not in old.tasks):
                 self._send_map(r, mails)
+                inherit = encode_areas(sorted(self._done_areas))
             util = a.utilisation.get(r, {})
             why = (only or {}).get(r, reason)
             mails.append((r, Assign(
@@ -254,6 +262,7 @@ class ManagerBrain:
                 reason=why[:512],
                 task=self.task,
                 resync=self._resync,
+                done_areas=inherit,
             )))
             for t in link.tasks:
                 self.workers_employed.setdefault(t, set()).add(r)

@@ -56,6 +56,8 @@ from agents.brains.common import (
     bog_mask,
     cell_of,
     clearance_cells,
+    decode_areas,
+    encode_areas,
     encode_cells,
     inflate,
     map_patch,
@@ -133,6 +135,7 @@ class PlannerBrain:
     task: GroupTask
     manager: str
     explorers: tuple[str, ...] = ()
+    inherited: bytes = b""  # Assign.done_areas: areas earlier planners' explorers closed
     map: OccupancyMap = field(init=False)
     worlds: LocalWorlds = field(init=False)
     tally: PlannerTally = field(default_factory=PlannerTally)
@@ -141,6 +144,8 @@ class PlannerBrain:
     _info: dict[str, _Explorer] = field(default_factory=dict)
     _early: dict[str, ExplorerState] = field(default_factory=dict)
     _closed: set[int] = field(default_factory=set)
+    _inherited_mask: BoolArray | None = None  # the cells of ``inherited``
+    _done_areas: tuple[int, bytes] = (-1, b"")  # (len(_closed), Progress.done_areas) cached
     _special: tuple[bool, ...] = ()
     _min_area: tuple[float, ...] = ()  # per local world, the m² below which it is done
     _bog: BoolArray = field(init=False)
@@ -175,6 +180,8 @@ class PlannerBrain:
         # (once: open_worlds asks for every world's at each of the planner's steps)
         self._min_area = tuple(MIN_UNEXPLORED_FRACTION * w.area_m2(self.task.cell_size)
                                for w in self.worlds.worlds)  # fmt: skip
+        blob, self.inherited = self.inherited, b""
+        self.inherit(blob)
         self.set_explorers(self.explorers)
 
     # -- the public face --------------------------------------------------------------------
@@ -185,6 +192,24 @@ class PlannerBrain:
 
     def _robot(self, name: str) -> RobotConfig:
         return self.team.robot(name)
+
+    def inherit(self, blob: bytes) -> None:
+        """Count the areas in ``blob`` (``Assign.done_areas``: what earlier planners'
+        explorers closed) as explored; a planner that keeps its brain across a new Assign
+        (it was hung while another held the task) adds them to its own."""
+        held = set(decode_areas(self.inherited))
+        areas = [a for a in decode_areas(blob) if a not in held]
+        if not areas:
+            return
+        mask = (self._inherited_mask if self._inherited_mask is not None
+                else np.zeros(self.shape, dtype=np.bool_))
+        for r0, r1, c0, c1 in areas:
+            mask[max(r0, 0):max(r1, 0), max(c0, 0):max(c1, 0)] = True
+        self._inherited_mask = mask
+        self.inherited += encode_areas(areas)
+        self._done_areas = (-1, b"")
+        self._stale = True
+        self._progress_dirty = True
 
     def set_explorers(self, explorers: Sequence[str]) -> None:
         """The manager changed the team this planner supervises."""
@@ -367,7 +392,8 @@ class PlannerBrain:
             seeds = tuple(sorted({e.cell for e in self._info.values()}))
             start = cell_of(self.task.start_x, self.task.start_y, self.task.cell_size,
                             self.shape)
-            raw = self.worlds.unexplored_area_m2(self.map.states(), (*seeds, start))
+            raw = self.worlds.unexplored_area_m2(self.map.states(), (*seeds, start),
+                                                 exclude=self._inherited_mask)
             self._unexplored = tuple(0.0 if w in self._closed else a
                                      for w, a in enumerate(raw))
             self._stale = False
@@ -386,7 +412,18 @@ class PlannerBrain:
             idle_explorers=idle,
             finished=not opened,
             stalled=bool(opened) and self._stalled(opened, now),
+            done_areas=self._done_blob(),
         )
+
+    def _done_blob(self) -> bytes:
+        """:attr:`Progress.done_areas`: the worlds closed here, then those inherited (a
+        world is closed for good, so the count of closed worlds says when to rebuild)."""
+        if self._done_areas[0] != len(self._closed):
+            own = [(t.row0, t.row1, t.col0, t.col1)
+                   for t in (self.worlds.worlds[w] for w in sorted(self._closed))]
+            self._done_areas = (len(self._closed),
+                                encode_areas(own) + self.inherited)
+        return self._done_areas[1]
 
     def _stalled(self, opened: Sequence[int], now: float) -> bool:
         """Nobody is exploring and nothing is left to give out (module docstring)."""

@@ -135,10 +135,11 @@ class WorkerBrain:
         if "planner" in self.tasks and task is not None:
             if self.planner is None:
                 self.planner = PlannerBrain(self.name, self.team, task, sender,
-                                            tuple(body.explorers))
+                                            tuple(body.explorers), body.done_areas)
             else:
                 self.planner.manager = sender
                 self.planner.set_explorers(body.explorers)
+                self.planner.inherit(body.done_areas)
         elif self.planner is not None:
             self.planner = None
         if "explorer" in self.tasks and task is not None:

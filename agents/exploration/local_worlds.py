@@ -185,18 +185,28 @@ class LocalWorlds:
         return b in self.neighbours[a]
 
     def unexplored_area_m2(
-        self, states: npt.ArrayLike, seeds: tuple[Cell, ...] = ()
+        self,
+        states: npt.ArrayLike,
+        seeds: tuple[Cell, ...] = (),
+        exclude: npt.NDArray[np.bool_] | None = None,
     ) -> tuple[float, ...]:
         """Per local world, the unexplored area in m²: reachable unknown cells × cell area.
 
         ``states`` are :class:`~agents.exploration.occupancy.CellState` values for the whole
         grid; "reachable" is :func:`~agents.exploration.occupancy.reachable_unknown`
-        (``seeds``: robot poses), so sealed pockets count as explored.
+        (``seeds``: robot poses), so sealed pockets count as explored.  Cells set in
+        ``exclude`` (whole grid) are not counted, though unknown cells beyond them may be
+        reached through them.
         """
         s = np.asarray(states)
         if s.shape != self.shape:
             raise ValueError(f"states has shape {s.shape}, expected {self.shape}")
-        return self._per_world_m2(reachable_unknown(s, seeds))
+        mask = reachable_unknown(s, seeds)
+        if exclude is not None:
+            if exclude.shape != self.shape:
+                raise ValueError(f"exclude has shape {exclude.shape}, expected {self.shape}")
+            mask = mask & ~exclude
+        return self._per_world_m2(mask)
 
     def needs_special_drive(
         self, bog: npt.ArrayLike, *, min_fraction: float = 0.0

@@ -8,7 +8,15 @@ import json
 import numpy as np
 import pytest
 
-from agents.brains.common import decode_cells, encode_cells, map_patch, pack_bog, patch_body
+from agents.brains.common import (
+    decode_areas,
+    decode_cells,
+    encode_areas,
+    encode_cells,
+    map_patch,
+    pack_bog,
+    patch_body,
+)
 from agents.brains.explorer import RESEND_PERIODS, ExplorerBrain
 from agents.brains.manager import ManagerBrain
 from agents.brains.planner import PlannerBrain
@@ -174,6 +182,23 @@ def test_manager_records_completion_once() -> None:
     assert not out.records
 
 
+def test_a_new_planner_is_handed_the_areas_its_predecessors_closed() -> None:
+    """m1's Progress names the areas its explorers reported done; when m1 fails, m2's Assign
+    as planner carries them (with m1's, any it had inherited), and nobody else's does."""
+    mgr = ManagerBrain("gm", TEAM, task())
+    mgr.step(StepInput(0, 0.0))
+    closed = [(0, 40, 0, 40), (40, 80, 0, 40)]
+    progress = Progress(unexplored_local_worlds=2, bog_local_worlds=0,
+                        done_areas=encode_areas(closed))
+    mgr.step(StepInput(1, 5.0, mails=(("m1", progress),)))
+    out = mgr.step(StepInput(2, 10.5, failed=frozenset({"m1"})))
+    assigns = mails_to(out, Assign)
+    [heir] = [r for r, a in assigns.items() if "planner" in a.tasks]
+    assert heir == "m2"
+    assert decode_areas(assigns["m2"].done_areas) == sorted(closed)
+    assert all(a.done_areas == b"" for r, a in assigns.items() if r != "m2")
+
+
 # -- planner ---------------------------------------------------------------------------------
 
 
@@ -285,6 +310,37 @@ def test_planner_sends_wheeled_explorers_into_bog_only_after_waiting() -> None:
     assert "d1" not in mails_to(out, AreaAssign)
     out = p.step(StepInput(2, 20.0))  # waited 2 T_m: into the bog after all
     assert mails_to(out, AreaAssign)["d1"].local_world >= 0
+
+
+def test_a_planner_does_not_count_the_unknown_cells_of_areas_it_inherited() -> None:
+    """Inherited done areas (Assign.done_areas) are explored for this planner, whatever its
+    tiling, and its Progress passes them on after the worlds its own explorers close."""
+    t = task(80)
+    fresh = planner(t, ("d1",))
+    assert fresh.open_worlds() == list(range(len(fresh.worlds)))  # all unknown: all open
+    w0 = fresh.worlds.worlds[0]
+    inherited = encode_areas([(w0.row0, w0.row1, w0.col0, w0.col1 + 3)])
+    p = PlannerBrain("m2", TEAM, t, "gm", ("d1",), inherited)
+    assert 0 not in p.open_worlds() and len(p.open_worlds()) == len(p.worlds) - 1
+    # the 3 columns beyond world 0 are not counted in its neighbour either
+    assert p.unexplored()[1] == pytest.approx(fresh.unexplored()[1] - 3 * w0.n_cells / (
+        w0.col1 - w0.col0) * 0.01)
+    out = p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    world = mails_to(out, AreaAssign)["d1"].local_world
+    assert world != 0
+    done = ExplorerState(local_world=world, done=True, x=4.0, y=4.0)
+    out = p.step(StepInput(1, 3.0, mails=(("d1", done),)))
+    w = p.worlds.worlds[world]
+    assert decode_areas(mails_to(out, Progress)["gm"].done_areas) == [
+        (w.row0, w.row1, w.col0, w.col1), *decode_areas(inherited)]
+    # A planner that keeps its brain across a new Assign (hung while another held the task)
+    # adds what it is handed to its own; what it already holds is not added twice.
+    w2 = p.worlds.worlds[2]
+    p.inherit(encode_areas([(w2.row0, w2.row1, w2.col0, w2.col1), *decode_areas(inherited)]))
+    assert 2 not in p.open_worlds()
+    assert decode_areas(p._progress(3.0).done_areas) == [
+        (w.row0, w.row1, w.col0, w.col1), *decode_areas(inherited),
+        (w2.row0, w2.row1, w2.col0, w2.col1)]
 
 
 def test_a_bog_world_a_wheeled_explorer_waits_for_is_not_a_stall() -> None:

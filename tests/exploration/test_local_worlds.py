@@ -71,6 +71,15 @@ def test_unexplored_area_counts_reachable_unknown_only() -> None:
     assert lw.unexplored_area_m2(s) == (0.0, 0.5, 0.0, 0.0)
     with pytest.raises(ValueError, match="shape"):
         lw.unexplored_area_m2(np.zeros((3, 3), dtype=np.int8))
+    # Excluded cells are not counted, but unknown cells are still reached through them.
+    s[1, :] = CellState.UNKNOWN  # a corridor of unknown from tile 0 into tile 1
+    s[0, :2] = CellState.OCCUPIED
+    excl = np.zeros((4, 4), dtype=np.bool_)
+    excl[1, :] = True
+    assert lw.unexplored_area_m2(s) == (0.5, 1.0, 0.0, 0.0)
+    assert lw.unexplored_area_m2(s, exclude=excl) == (0.0, 0.5, 0.0, 0.0)
+    with pytest.raises(ValueError, match="exclude has shape"):
+        lw.unexplored_area_m2(s, exclude=np.zeros((2, 2), dtype=np.bool_))
 
 
 def test_needs_special_drive_from_bog_mask() -> None:

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from protocol.bodies import Progress
 from protocol.codec import MAX_PAYLOAD_BYTES, decode, encode
 from protocol.errors import LocalProtocolError, RemoteProtocolError
 from protocol.keys import Keys
@@ -14,6 +15,7 @@ from protocol.messages import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     Clock,
+    Mail,
     Pulse,
 )
 from tests.strategies import message_strategy
@@ -123,3 +125,16 @@ def test_decode_refuses_any_garbage_with_a_reason_code(payload: bytes, cut: int)
             decode(data, team="alpha", key=KEYS.pulse("d1"), key_sender="d1")
         except RemoteProtocolError as exc:
             assert exc.code in REJECT_CODES
+
+
+def test_done_areas_that_are_no_whole_quadruples_are_refused_on_decode() -> None:
+    """A planner's done areas travel as int32 quadruples: 15 bytes is a malformed mail,
+    refused with the field named (the receiver counts and drops it), 16 bytes decodes."""
+    good = Mail(sender="m1", to="gm", step=3, seq=1,
+                body=Progress(unexplored_local_worlds=1, bog_local_worlds=0,
+                              done_areas=bytes(16)))
+    assert decode(encode(good, "alpha"), team="alpha") == good
+    raw = msgpack.unpackb(encode(good, "alpha"))
+    raw["body"]["done_areas"] = bytes(15)
+    with pytest.raises(RemoteProtocolError, match="done_areas"):
+        decode(msgpack.packb(raw), team="alpha")
