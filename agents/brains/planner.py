@@ -211,15 +211,21 @@ class PlannerBrain:
         self._stale = True
         self._progress_dirty = True
 
-    def set_explorers(self, explorers: Sequence[str]) -> None:
-        """The manager changed the team this planner supervises."""
+    def set_explorers(self, explorers: Sequence[str], now: float | None = None) -> None:
+        """The manager changed the team this planner supervises (at sim time ``now``).
+
+        A newcomer counts as heard from when it joined: it has had no chance to report, and
+        an explorer that rejoined must not be judged silent by the report it sent long
+        before, while it was not ours (chaos once declared a stall 0.5 s after the only
+        explorer rejoined, by its report of 80 s before)."""
         self.explorers = tuple(sorted(explorers))
         start = cell_of(self.task.start_x, self.task.start_y, self.task.cell_size, self.shape)
+        joined = now if now is not None else (self._last if self._last is not None else 0.0)
         for gone in sorted(set(self._info) - set(self.explorers)):
             del self._info[gone]
         for new in self.explorers:
             if new not in self._info:
-                self._info[new] = _Explorer(cell=start)
+                self._info[new] = _Explorer(cell=start, last_heard=joined)
                 early = self._early.pop(new, None)
                 if early is not None:
                     self._on_state(new, early)
@@ -444,10 +450,13 @@ class PlannerBrain:
                        for n, x in self._info.items()):
                     return False
                 continue
-            if not self._silent(e, now) and now - max(e.moved_at, e.assigned_at) < window - 1e-9:
+            if (not self._silent(e, now)
+                    and e.last_heard - max(e.moved_at, e.assigned_at) < window - 1e-9):
                 # Its holder is on the move, or was given the world within the window (it
                 # reports its way there only every T_m: chaos once declared a stall 10 s
-                # after sending the last explorer on a 28-waypoint route).
+                # after sending the last explorer on a 28-waypoint route).  Only its reports
+                # say it stood still, so they must span the window: chaos once declared a
+                # stall on reports covering 20 s, as the holder moved on 1.5 m.
                 return False
         # Everyone else idle: no explorer is between worlds or finishing an explored one
         # (one not heard from for a while is doing neither).

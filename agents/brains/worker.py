@@ -138,7 +138,7 @@ class WorkerBrain:
                                             tuple(body.explorers), body.done_areas)
             else:
                 self.planner.manager = sender
-                self.planner.set_explorers(body.explorers)
+                self.planner.set_explorers(body.explorers, now)
                 self.planner.inherit(body.done_areas)
         elif self.planner is not None:
             self.planner = None

@@ -285,6 +285,39 @@ def test_a_world_just_given_out_is_not_a_stall() -> None:
     assert p._stalled([0], now)
 
 
+def test_a_holder_s_reports_must_span_the_stall_window() -> None:
+    """The last holder reports every T_m: at a boundary the planner knows its moves only up
+    to its report before.  Reports covering 20 s of standing still are no stall of 30 s
+    (chaos declared one so, as the holder moved on 1.5 m); reports covering 30 s are."""
+    t = task(80)
+    p = planner(t, ("d6",))
+    p.step(StepInput(0, 0.0, mails=ask(("d6",))))
+    e = p._info["d6"]
+    e.world, e.assigned_at, e.moved_at, p._grew_at = 0, 900.0, 900.0, 0.0
+    e.last_heard = 920.0
+    assert not p._stalled([0], 930.0)
+    e.last_heard = 930.0
+    assert p._stalled([0], 930.0)
+
+
+def test_an_explorer_that_rejoins_is_not_judged_silent_by_its_old_report() -> None:
+    """An explorer that left (rule 6) reported while it was not ours; when it rejoins, that
+    old report must not make it silent (chaos declared a stall 0.5 s after the only
+    explorer rejoined, by its report of 80 s before): it is heard from as of joining."""
+    t = task(80)
+    p = planner(t, ("d1",))
+    p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    p.set_explorers((), now=5.0)  # it leaves
+    old = ExplorerState(local_world=-1, done=False, x=4.0, y=4.0, sent_at=10.0)
+    p.step(StepInput(1, 10.0, mails=(("d1", old),)))  # kept until it is ours again
+    p.set_explorers(("d1",), now=90.0)  # it rejoins
+    e = p._info["d1"]
+    assert e.last_heard == 90.0 and not p._silent(e, 91.0)
+    p._grew_at = 0.0
+    assert not p._stalled(p.open_worlds(), 91.0)
+    assert p._silent(e, 111.0)  # and unheard for 2 T_m after joining, it is silent
+
+
 def test_planner_keeps_bog_worlds_for_tracked_explorers() -> None:
     bog = np.zeros((80, 80), dtype=np.bool_)
     bog[40:, 40:] = True  # local world 3 is all bog
