@@ -18,7 +18,7 @@ it from the start and stop at the last whole chunk (the session flushes one ever
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -179,7 +179,17 @@ def iter_messages(
     protobuf objects, JSON as bytes)."""
     wanted = None if topics is None else set(topics)
     factory = DecoderFactory()
-    decoders: dict[int, Any] = {}
+    decoders: dict[int, Callable[[bytes], Any]] = {}
+
+    def decode(schema: Any, channel: Any, data: bytes) -> Any:
+        # The protobuf factory has no decoder for JSON channels; those stay bytes (mcap's
+        # own iter_decoded_messages raises DecoderNotFoundError for them instead).
+        fn = decoders.get(channel.id)
+        if fn is None:
+            fn = factory.decoder_for(channel.message_encoding, schema) or bytes
+            decoders[channel.id] = fn
+        return fn(data)
+
     with _open(path) as f:
         reader = SeekingReader(f, decoder_factories=[factory])
         try:
@@ -188,10 +198,10 @@ def iter_messages(
             summary = None
         if summary is not None:
             try:
-                for _schema, channel, message, decoded in reader.iter_decoded_messages(
+                for schema, channel, message in reader.iter_messages(
                     topics=list(wanted) if wanted is not None else None, log_time_order=True
                 ):
-                    yield channel.topic, message.log_time, decoded
+                    yield channel.topic, message.log_time, decode(schema, channel, message.data)
             except McapError as exc:
                 raise RecordingError(f"{path}: {exc}") from exc
             return
@@ -200,12 +210,7 @@ def iter_messages(
     found = [(m.log_time, i, s, c, m) for i, (s, c, m) in enumerate(_scan(path))
              if wanted is None or c.topic in wanted]  # fmt: skip
     for _, _, schema, channel, message in sorted(found, key=lambda x: x[:2]):
-        decode = decoders.get(channel.id)
-        if decode is None:
-            decode = factory.decoder_for(channel.message_encoding, schema)
-            decoders[channel.id] = decode or (lambda data: data)
-            decode = decoders[channel.id]
-        yield channel.topic, message.log_time, decode(message.data)
+        yield channel.topic, message.log_time, decode(schema, channel, message.data)
 
 
 @dataclass(frozen=True, slots=True)

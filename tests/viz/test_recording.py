@@ -4,6 +4,7 @@ channels and counts, worked out by hand."""
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import time
 from pathlib import Path
@@ -138,6 +139,21 @@ def test_recording_holds_every_channel_with_its_schema_and_count(
     assert poses[3] == (3_000_000_000, 4.0, ROWS * RES - 2.0)  # y up in the map frame
     logs = [(msg.name, msg.message) for _, _, msg in iter_messages(path, ["/events"])]
     assert logs == [("d2", "failure_detected CF: explorer")]
+
+
+def test_every_channel_reads_back_json_ones_as_bytes(
+    recording: tuple[Path, np.ndarray],
+) -> None:
+    """All topics at once, from a file with a summary: the JSON ``/team`` channel comes
+    back as bytes beside the protobuf ones (mcap's decoded reader raised
+    DecoderNotFoundError on it)."""
+    path, _ = recording
+    msgs = list(iter_messages(path, None))
+    assert len(msgs) == sum(read_summary(path).counts.values())
+    team = [m for topic, _, m in msgs if topic == "/team"]
+    assert len(team) == 1 and isinstance(team[0], bytes) and "robots" in json.loads(team[0])
+    times = [t for _, t, _ in msgs]
+    assert times == sorted(times)
 
 
 def test_recorded_world_is_the_final_map_with_unknown_blocked(
