@@ -7,7 +7,9 @@ or a real link cut: the robot alone on a host in a network namespace of its own,
 host's link taken down and brought up again ``hang_s`` later (:mod:`deploy.netns`), and the
 run is as deterministic as any other.  :func:`judge` reads one run's results and
 says whether it did what a fault-tolerant team must: complete, or end with the clear
-``no_manager`` result exactly when no manager-capable robot was left; lose no acknowledged
+``no_manager`` result exactly when no manager-capable robot was left (``stalled`` with
+``ended_because`` "no planner-capable robot alive" exactly when no planner-capable one
+was); lose no acknowledged
 cell; accept no stale manager; detect no failure that was not injected.
 """
 
@@ -18,7 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from agents.coordination import devolve
+from agents.coordination.team import TeamConfig
 from deploy.scenario import FailureSpec, Scenario
+from protocol.messages import NO_PLANNER
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,10 +105,28 @@ def with_failures(scenario: Scenario, plan: ChaosPlan) -> Scenario:
     return scenario.model_copy(update={"failures": plan.failures})
 
 
+def planner_capable(team: TeamConfig) -> tuple[str, ...]:
+    """The workers able to hold the planner task (the capability test of devolution)."""
+    a = devolve(team)
+    if "planner" not in a.tasks:
+        return ()
+    i = a.tasks.index("planner")
+    return tuple(r for j, r in enumerate(a.robots) if a.capable[i, j])
+
+
 def judge(
-    plan: ChaosPlan, results: dict[str, Any] | None, managers: tuple[str, ...], error: str = ""
+    plan: ChaosPlan,
+    results: dict[str, Any] | None,
+    managers: tuple[str, ...],
+    error: str = "",
+    planners: tuple[str, ...] = (),
 ) -> dict[str, Any]:
-    """One chaos run, as a row of ``chaos.csv``: what happened and whether it was right."""
+    """One chaos run, as a row of ``chaos.csv``: what happened and whether it was right.
+
+    ``planners``: the robots able to plan; a run whose every one of them was killed must
+    end ``stalled`` with ``ended_because`` :data:`~protocol.messages.NO_PLANNER`, and only
+    such a run may.  "Killed" counts the kills the driver did (``failures_injected``): a
+    run that completed before a planned kill was never without that robot."""
     row: dict[str, Any] = {
         "run": plan.run,
         "kills": " ".join(f"{f.robot}@{f.at_s:g}" for f in plan.failures
@@ -132,9 +155,18 @@ def judge(
     # say so.  One that hangs or cuts the last of them only sends it away for a while: the
     # driver brings it back at once (a team with no manager holds sim time, so its planned
     # return would never come), and the team must come through.
-    all_killed = bool(managers) and set(managers) <= set(plan.killed)
+    injected_kills = results.get("failures_injected")
+    killed = set(plan.killed) if injected_kills is None else {
+        f["robot"] for f in injected_kills if f.get("signal") == "SIGKILL"}
+    all_killed = bool(managers) and set(managers) <= killed
+    planners_killed = bool(planners) and set(planners) <= killed
     outcome = results.get("outcome", "complete" if not results.get("timed_out") else "timeout")
+    no_planner = outcome == "stalled" and results.get("ended_because") == NO_PLANNER
     why: list[str] = []
+    if no_planner and not planners_killed:
+        why.append("ended without a planner although one was left")
+    if planners_killed and not all_killed and outcome not in ("complete", "stalled"):
+        why.append("every planner-capable robot was killed, yet the run did not say so")
     if outcome == "no_manager" and not all_killed:
         why.append("ended without a manager although one was left: "
                    + results.get("ended_because", ""))  # fmt: skip
@@ -142,7 +174,7 @@ def judge(
         why.append("every manager-capable robot was killed, yet the run did not say so")
     if outcome == "timeout":
         why.append("timed out")
-    if outcome == "stalled":
+    if outcome == "stalled" and not no_planner:
         why.append("stalled: open local worlds left that nobody explores (not repaired)")
     if h.get("acked_cells_lost") and not (outcome == "no_manager" and all_killed):
         # (with every manager gone, nobody holds the map: that loss is the fault's, not ours)
@@ -158,7 +190,9 @@ def judge(
         "outcome": outcome,
         "ok": not why,
         "why": "; ".join(why) or ("no manager-capable robot left: said so"
-                                  if outcome == "no_manager" else "completed"),
+                                  if outcome == "no_manager" else
+                                  "no planner-capable robot left: said so"
+                                  if no_planner else "completed"),
         "exploration_time_s": results.get("exploration_time_s"),
         "explored_fraction": results.get("explored_fraction"),
         "acked_cells": h.get("acked_cells"),

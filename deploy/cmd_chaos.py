@@ -13,7 +13,7 @@ from typing import Any
 
 from agents.coordination.team import managing_robots
 from deploy.argtypes import CliError
-from deploy.chaos import draw, judge, with_failures
+from deploy.chaos import draw, judge, planner_capable, with_failures
 from deploy.driver import RunError, RunOptions, run_sync
 from deploy.netns import unavailable
 from deploy.progress import RunBar, wanted
@@ -85,6 +85,7 @@ def cmd_chaos(args: argparse.Namespace) -> int:
     except (ScenarioError, ValueError) as exc:
         raise CliError(str(exc)) from exc
     managers = managing_robots(team)
+    planners = planner_capable(team)
     rows: list[dict[str, Any]] = []
     t0 = time.monotonic()
     with RunBar(len(plans), "chaos", enabled=wanted(args.quiet)) as bar:
@@ -99,7 +100,7 @@ def cmd_chaos(args: argparse.Namespace) -> int:
                     draw_map=False))  # fmt: skip
             except RunError as exc:
                 error = str(exc)
-            row = judge(plan, results, managers, error)
+            row = judge(plan, results, managers, error, planners)
             rows.append(row)
             bar.advance(failed=not row["ok"])
             if not args.quiet:

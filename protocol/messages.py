@@ -103,6 +103,11 @@ class Clock(_Message):
     speed: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]  # 0 means "as fast as possible"
 
 
+#: ``Event.cause`` of the manager's ``exploration_stalled`` when no live robot can plan: the
+#: world puts it in the run's ``ended_because``.
+NO_PLANNER = "no planner-capable robot alive"
+
+
 class Event(_Message):
     """A manager event: ``complete_failure``, ``readmitted``, ``alive``, ``handover``, …"""
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from deploy.chaos import ChaosPlan, draw, judge
+from agents.coordination.team import default_team_path, load_team
+from deploy.chaos import ChaosPlan, draw, judge, planner_capable
 from deploy.scenario import FailureSpec
+from protocol.messages import NO_PLANNER
 
 ROBOTS = ("gm", "gm2", "m1", "d1", "d2", "d3")
 
@@ -61,27 +63,36 @@ def plan(*kills: str) -> ChaosPlan:
                                  for r in kills))  # fmt: skip
 
 
-def results(outcome: str = "complete", lost: int = 0, **extra: object) -> dict[str, object]:
+def results(outcome: str = "complete", lost: int = 0, kills: tuple[str, ...] = (),
+            **extra: object) -> dict[str, object]:
+    """A run's results.json, its driver having SIGKILLed ``kills``."""
+    injected = [{"robot": r, "kind": "CF", "signal": "SIGKILL", "sim_time_s": 50.0}
+                for r in kills]  # fmt: skip
     return {"outcome": outcome, "timed_out": outcome == "timeout",
             "history": {"acked_cells": 10, "acked_cells_lost": lost, "split_brain": 0},
-            "failures_detected": [], "failures_injected": [], "takeovers": [], **extra}  # fmt: skip
+            "failures_detected": [], "failures_injected": injected, "takeovers": [],
+            **extra}  # fmt: skip
 
 
 def test_judge_allows_no_manager_only_when_none_was_left() -> None:
     managers = ("gm", "gm2")
-    assert judge(plan("gm"), results(), managers)["ok"]
-    assert judge(plan("gm", "gm2"), results("no_manager"), managers)["ok"]
-    bad = judge(plan("gm"), results("no_manager", ended_because="nobody took over"), managers)
+    assert judge(plan("gm"), results(kills=("gm",)), managers)["ok"]
+    assert judge(plan("gm", "gm2"), results("no_manager", kills=("gm", "gm2")), managers)["ok"]
+    bad = judge(plan("gm"), results("no_manager", kills=("gm",),
+                                    ended_because="nobody took over"), managers)  # fmt: skip
     assert not bad["ok"] and "although one was left" in bad["why"]
-    silent = judge(plan("gm", "gm2"), results(), managers)
+    silent = judge(plan("gm", "gm2"), results(kills=("gm", "gm2")), managers)
     assert not silent["ok"] and "did not say so" in silent["why"]
+    # gm2's kill was planned after the run had completed, so it never happened (chaos seed
+    # 21 run 0: complete at 981.5 s, gm2 due at 986.5 s, judged "did not say so")
+    assert judge(plan("gm", "gm2"), results(kills=("gm",)), managers)["ok"]
     # gm hung, gm2 killed: gm is only away, and the driver brings it back at once (sim time
     # stands still without a manager), so the team must come through, holding its map
     faults = (FailureSpec(kind="hang", robot="gm", at_s=20.0),
               FailureSpec(kind="complete_failure", robot="gm2", at_s=30.0))  # fmt: skip
     hung = ChaosPlan(0, 1, faults)
-    assert judge(hung, results(), managers)["ok"]
-    ended = judge(hung, results("no_manager", lost=50), managers)
+    assert judge(hung, results(kills=("gm2",)), managers)["ok"]
+    ended = judge(hung, results("no_manager", lost=50, kills=("gm2",)), managers)
     assert not ended["ok"] and "although one was left" in ended["why"]
     assert "50 acknowledged cells lost" in ended["why"]
 
@@ -93,3 +104,25 @@ def test_judge_fails_a_run_that_lost_cells_or_saw_a_failure_nobody_caused() -> N
     r = judge(plan("d1"), false, managers)
     assert not r["ok"] and r["false_cf"] == 1
     assert judge(plan("d1"), None, managers, "the world died")["why"] == "the world died"
+
+
+def test_judge_allows_a_stall_for_want_of_a_planner_only_when_none_was_left() -> None:
+    managers, planners = ("gm", "gm2"), ("m1", "m2")
+    both = results("stalled", kills=("m1", "m2"), ended_because=NO_PLANNER)
+    r = judge(plan("m1", "m2"), both, managers, planners=planners)
+    assert r["ok"] and r["why"] == "no planner-capable robot left: said so"
+    one = judge(plan("m1"), results("stalled", kills=("m1",), ended_because=NO_PLANNER),
+                managers, planners=planners)  # fmt: skip
+    assert not one["ok"] and "although one was left" in one["why"]
+    # both killed, and the run went on to its timeout (chaos seed 19 run 2 before the fix)
+    late = judge(plan("m1", "m2"), results("timeout", kills=("m1", "m2")), managers,
+                 planners=planners)  # fmt: skip
+    assert not late["ok"] and "did not say so" in late["why"]
+    # a planner's own stall (not for want of a planner) stays a failure
+    plain = judge(plan("m1", "m2"), results("stalled", kills=("m1", "m2")), managers,
+                  planners=planners)  # fmt: skip
+    assert not plain["ok"] and "nobody explores" in plain["why"]
+
+
+def test_the_default_team_s_planners_are_its_mothers() -> None:
+    assert planner_capable(load_team(default_team_path())) == ("m1", "m2")

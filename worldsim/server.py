@@ -36,6 +36,7 @@ import numpy.typing as npt
 from protocol.errors import RemoteProtocolError
 from protocol.health import TokenLosses
 from protocol.messages import (
+    NO_PLANNER,
     Clock,
     Done,
     Event,
@@ -295,6 +296,8 @@ class SteppedWorld:
             self._changed.set()
         elif message.event in ("exploration_complete", "exploration_stalled"):
             self._complete = "complete" if message.event == "exploration_complete" else "stalled"
+            if message.cause == NO_PLANNER:  # (a planner's own stall names the planner)
+                self.ended_because = NO_PLANNER
 
     def on_control(self, key: str, message: Message) -> None:
         if isinstance(message, WorldControl):

@@ -57,6 +57,7 @@ from protocol.bodies import (
     TeamBody,
 )
 from protocol.brain import Record, StepInput, StepOutput
+from protocol.messages import NO_PLANNER
 
 OTES_WINDOW = 3
 """Monitoring intervals that ORA/ORA′ (eq 8–9), hence OTES and TS, integrate over."""
@@ -124,6 +125,7 @@ class ManagerBrain:
     _explored: dict[str, float] = field(default_factory=dict)
     _work: dict[str, float] = field(default_factory=dict)
     _map_seq: int = 0
+    _headless_since: float | None = None  # sim time since which nobody can plan
     _announce: bool = False  # a takeover: tell every worker who manages now
     _resync: bool = False  # ... and ask each for its whole map (see take_over)
 
@@ -362,6 +364,8 @@ class ManagerBrain:
             )
             for p in sorted(a.assignment.get("planner", ())):
                 mails.append((p, body))
+        if not self.complete:
+            self._watch_planners(now, a, failed, records)
         if not self.task.tr_feedback or self.complete:
             return
         progress = self._merged_progress(a)
@@ -423,6 +427,32 @@ class ManagerBrain:
             finished=all(p.finished for p in got),
             stalled=any(p.stalled for p in got) and all(p.finished or p.stalled for p in got),
         )
+
+    def _watch_planners(self, now: float, a: Allocation, failed: frozenset[str],
+                        records: list[Record]) -> None:
+        """End the run stalled once nobody can plan for ``planner_vacancy_s``: no live robot
+        holds the planner task and none can be given it (TR feedback off, which never
+        replaces a planner, or no live robot capable of it).  Without a planner no local
+        world is given out and only a planner declares exploration over, so the run went
+        on to its timeout (chaos seed 19 run 2: both mothers killed at 419 and 925.5 s,
+        then 14 000 sim s of idle explorers).  The wait lets a hung or cut planner come
+        back (readmitted, the vacancy trigger gives it the task again)."""
+        if "planner" not in a.tasks:
+            return
+        if any(r not in failed for r in a.assignment.get("planner", ())):
+            self._headless_since = None
+            return
+        i = a.tasks.index("planner")
+        if self.task.tr_feedback and any(a.capable[i, j] and r not in failed
+                                         for j, r in enumerate(a.robots)):
+            self._headless_since = None
+            return
+        if self._headless_since is None:
+            self._headless_since = now
+        if now - self._headless_since >= self.team.manager.planner_vacancy_s - 1e-9:
+            self.complete = True
+            records.append(Record("exploration_stalled", self.name, cause=NO_PLANNER,
+                                  detail=json.dumps(self.employed_counts())))
 
     def _vacancy_trigger(self, a: Allocation, progress: Progress | None,
                          failed: frozenset[str]) -> bool:

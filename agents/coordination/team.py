@@ -225,6 +225,11 @@ class ManagerConfig(_Frozen):
     requires: Resources = Resources()
     weights: Resources = Resources()
     standbys: Annotated[int, Field(ge=0, le=16)] = 1
+    # Sim seconds the manager waits, with no live robot holding the planner task and none
+    # able to take it, before it ends the run stalled ("no planner-capable robot alive"):
+    # longer than a hung or cut robot usually stays away, since one back in time is given
+    # the task again (the manager's vacancy trigger).
+    planner_vacancy_s: Annotated[float, Field(gt=0)] = 300.0
 
 
 AchievementWeights = dict[Category, dict[Name, NonNeg]]

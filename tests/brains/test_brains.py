@@ -36,7 +36,7 @@ from protocol.bodies import (
     TeamBody,
 )
 from protocol.brain import StepInput, StepOutput
-from protocol.messages import FollowPath, Halt, RobotObs
+from protocol.messages import NO_PLANNER, FollowPath, Halt, RobotObs
 from tests.brains.harness import finished, team_harness
 
 TEAM = load_default_team()
@@ -131,6 +131,35 @@ def test_manager_complete_failure_then_readmission() -> None:
     mgr.step(StepInput(5, 22.0, failed=frozenset({"d1"})))
     out = mgr.step(StepInput(6, 22.5, readmitted=frozenset({"d1"})))
     assert [r.event for r in out.records if r.robot == "d1"] == ["readmitted"]
+
+
+def test_the_run_ends_stalled_once_nobody_can_plan_for_the_vacancy_wait() -> None:
+    """Both mothers killed: no live robot can plan, so no local world is given out and no
+    planner will ever declare exploration over (chaos seed 19 run 2 ran on to its timeout).
+    The manager waits ``planner_vacancy_s`` (300 s) for one to come back, then ends the run
+    stalled, saying why; one back within the wait is given the task instead."""
+    wait = TEAM.manager.planner_vacancy_s
+    mgr = ManagerBrain("gm", TEAM, task())
+    mgr.step(StepInput(0, 0.0))
+    both = frozenset({"m1", "m2"})
+    t, seq, stalls = 10.5, 1, []
+    while t < 10.5 + wait + 25:
+        out = mgr.step(StepInput(seq, t, failed=both))
+        stalls += [(t, r.cause) for r in out.records if r.event == "exploration_stalled"]
+        t, seq = t + 10.0, seq + 1
+    assert stalls == [(10.5 + wait, NO_PLANNER)] and mgr.complete
+    # One of them back after 200 s: a planner again, and no stall after the wait
+    mgr = ManagerBrain("gm", TEAM, task())
+    mgr.step(StepInput(0, 0.0))
+    t, seq, events = 10.5, 1, []
+    while t < 10.5 + wait + 25:
+        back = t >= 210.0
+        out = mgr.step(StepInput(seq, t, failed=frozenset({"m2"}) if back else both,
+                                 readmitted=frozenset({"m1"}) if back else frozenset()))
+        events += [r.event for r in out.records]
+        t, seq = t + 10.0, seq + 1
+    assert "exploration_stalled" not in events and not mgr.complete
+    assert mgr.allocation is not None and mgr.allocation.assignment["planner"] == ("m1",)
 
 
 def test_a_task_left_without_anyone_is_filled_when_a_capable_spare_is_back() -> None:
