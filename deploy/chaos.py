@@ -114,6 +114,19 @@ def planner_capable(team: TeamConfig) -> tuple[str, ...]:
     return tuple(r for j, r in enumerate(a.robots) if a.capable[i, j])
 
 
+def no_planner_reasons(ended_because: str) -> dict[str, str] | None:
+    """``{robot: why it cannot plan}`` from an ``ended_because`` of a run that ended for
+    want of a planner (:data:`~protocol.messages.NO_PLANNER`), else None."""
+    if not ended_because.startswith(NO_PLANNER):
+        return None
+    out: dict[str, str] = {}
+    for part in ended_because[len(NO_PLANNER):].lstrip(": ").split("; "):
+        robot, sep, why = part.partition(": ")
+        if sep:
+            out[robot] = why
+    return out
+
+
 def judge(
     plan: ChaosPlan,
     results: dict[str, Any] | None,
@@ -161,10 +174,16 @@ def judge(
     all_killed = bool(managers) and set(managers) <= killed
     planners_killed = bool(planners) and set(planners) <= killed
     outcome = results.get("outcome", "complete" if not results.get("timed_out") else "timeout")
-    no_planner = outcome == "stalled" and results.get("ended_because") == NO_PLANNER
+    reasons = no_planner_reasons(str(results.get("ended_because", "")))
+    no_planner = outcome == "stalled" and reasons is not None
     why: list[str] = []
-    if no_planner and not planners_killed:
-        why.append("ended without a planner although one was left")
+    # A robot the manager names as unable for another reason than a failure (rule 2 keeps
+    # one judged partially failed as planner out of the task for good) is its judgement
+    # to make; one it names as failed must have been killed, not merely hung or cut.
+    unable = {r for r, w in (reasons or {}).items() if w != "failed"}
+    if no_planner and not set(planners) <= killed | unable:
+        left = ", ".join(sorted(set(planners) - killed - unable))
+        why.append(f"ended without a planner although one was left ({left})")
     if planners_killed and not all_killed and outcome not in ("complete", "stalled"):
         why.append("every planner-capable robot was killed, yet the run did not say so")
     if outcome == "no_manager" and not all_killed:

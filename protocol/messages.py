@@ -104,7 +104,8 @@ class Clock(_Message):
 
 
 #: ``Event.cause`` of the manager's ``exploration_stalled`` when no live robot can plan: the
-#: world puts it in the run's ``ended_because``.
+#: world puts it, with the event's detail (``"m1: failed; m2: partial failure in planner"``:
+#: each robot that could plan, and why it cannot), in the run's ``ended_because``.
 NO_PLANNER = "no planner-capable robot alive"
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from agents.coordination.team import default_team_path, load_team
-from deploy.chaos import ChaosPlan, draw, judge, planner_capable
+from deploy.chaos import ChaosPlan, draw, judge, no_planner_reasons, planner_capable
 from deploy.scenario import FailureSpec
 from protocol.messages import NO_PLANNER
 
@@ -108,12 +108,19 @@ def test_judge_fails_a_run_that_lost_cells_or_saw_a_failure_nobody_caused() -> N
 
 def test_judge_allows_a_stall_for_want_of_a_planner_only_when_none_was_left() -> None:
     managers, planners = ("gm", "gm2"), ("m1", "m2")
-    both = results("stalled", kills=("m1", "m2"), ended_because=NO_PLANNER)
+    said = f"{NO_PLANNER}: m1: failed; m2: failed"
+    both = results("stalled", kills=("m1", "m2"), ended_because=said)
     r = judge(plan("m1", "m2"), both, managers, planners=planners)
     assert r["ok"] and r["why"] == "no planner-capable robot left: said so"
-    one = judge(plan("m1"), results("stalled", kills=("m1",), ended_because=NO_PLANNER),
+    # m2 only hung: it should have come back and been given the task
+    one = judge(plan("m1"), results("stalled", kills=("m1",), ended_because=said),
                 managers, planners=planners)  # fmt: skip
-    assert not one["ok"] and "although one was left" in one["why"]
+    assert not one["ok"] and "although one was left (m2)" in one["why"]
+    # m1 judged partially failed as planner before m2's kill (chaos seed 23 run 5): rule 2
+    # keeps it out of the task, so nobody is left
+    pf = f"{NO_PLANNER}: m1: partial failure in planner; m2: failed"
+    assert judge(plan("m2"), results("stalled", kills=("m2",), ended_because=pf), managers,
+                 planners=planners)["ok"]  # fmt: skip
     # both killed, and the run went on to its timeout (chaos seed 19 run 2 before the fix)
     late = judge(plan("m1", "m2"), results("timeout", kills=("m1", "m2")), managers,
                  planners=planners)  # fmt: skip
@@ -126,3 +133,10 @@ def test_judge_allows_a_stall_for_want_of_a_planner_only_when_none_was_left() ->
 
 def test_the_default_team_s_planners_are_its_mothers() -> None:
     assert planner_capable(load_team(default_team_path())) == ("m1", "m2")
+
+
+def test_no_planner_reasons_read_back_what_the_world_wrote() -> None:
+    assert no_planner_reasons(f"{NO_PLANNER}: m1: failed; m2: partial failure in planner") == {
+        "m1": "failed", "m2": "partial failure in planner"}
+    assert no_planner_reasons(NO_PLANNER) == {}
+    assert no_planner_reasons("no manager-capable robot alive") is None

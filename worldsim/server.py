@@ -297,7 +297,7 @@ class SteppedWorld:
         elif message.event in ("exploration_complete", "exploration_stalled"):
             self._complete = "complete" if message.event == "exploration_complete" else "stalled"
             if message.cause == NO_PLANNER:  # (a planner's own stall names the planner)
-                self.ended_because = NO_PLANNER
+                self.ended_because = f"{NO_PLANNER}: {message.detail}"
 
     def on_control(self, key: str, message: Message) -> None:
         if isinstance(message, WorldControl):

@@ -452,7 +452,25 @@ class ManagerBrain:
         if now - self._headless_since >= self.team.manager.planner_vacancy_s - 1e-9:
             self.complete = True
             records.append(Record("exploration_stalled", self.name, cause=NO_PLANNER,
-                                  detail=json.dumps(self.employed_counts())))
+                                  detail=self._why_no_planner(a, failed)))
+
+    def _why_no_planner(self, a: Allocation, failed: frozenset[str]) -> str:
+        """Each robot that could plan at the start, and why it cannot now, in words: the
+        world puts them in the run's ``ended_because`` (rule 2 keeps a robot judged
+        partially failed in a task out of it for good, even with nobody else left)."""
+        i = a.tasks.index("planner")
+        first = self._initial if self._initial is not None else a
+        why: list[str] = []
+        for j, r in enumerate(a.robots):
+            if not first.capable[i, j]:
+                continue
+            if r in failed:
+                why.append(f"{r}: failed")
+            elif (r, "planner") in self._pf:
+                why.append(f"{r}: partial failure in planner")
+            else:
+                why.append(f"{r}: not given the task (TR feedback off)")
+        return "; ".join(why)
 
     def _vacancy_trigger(self, a: Allocation, progress: Progress | None,
                          failed: frozenset[str]) -> bool:

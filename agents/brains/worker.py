@@ -74,9 +74,14 @@ class WorkerBrain:
         for sender, body in inp.mails:
             if isinstance(body, Assign):
                 if body.epoch > self.epoch:
-                    self._apply(sender, body, now, commands, records)
                     if body.resync:
+                        # Before the new tasks: an Assign that takes the planner or explorer
+                        # task away drops that brain, and its map with it (chaos seed 22 run
+                        # 5: a fresh manager's devolution moved m2 off the planner task in
+                        # its resync Assign, and 106 945 acknowledged cells went with m2's
+                        # map).  The patch goes to the new manager (resent until acked).
                         self._resync(records)
+                    self._apply(sender, body, now, commands, records)
             elif isinstance(body, ExplorerState | TaskScores | Patch | Progress):
                 to_planner.append((sender, body))
             elif isinstance(body, PatchAck):

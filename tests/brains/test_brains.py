@@ -145,9 +145,10 @@ def test_the_run_ends_stalled_once_nobody_can_plan_for_the_vacancy_wait() -> Non
     t, seq, stalls = 10.5, 1, []
     while t < 10.5 + wait + 25:
         out = mgr.step(StepInput(seq, t, failed=both))
-        stalls += [(t, r.cause) for r in out.records if r.event == "exploration_stalled"]
+        stalls += [(t, r.cause, r.detail) for r in out.records
+                   if r.event == "exploration_stalled"]  # fmt: skip
         t, seq = t + 10.0, seq + 1
-    assert stalls == [(10.5 + wait, NO_PLANNER)] and mgr.complete
+    assert stalls == [(10.5 + wait, NO_PLANNER, "m1: failed; m2: failed")] and mgr.complete
     # One of them back after 200 s: a planner again, and no stall after the wait
     mgr = ManagerBrain("gm", TEAM, task())
     mgr.step(StepInput(0, 0.0))
@@ -615,6 +616,30 @@ def test_a_resync_sends_the_whole_map_to_a_manager_that_took_over_without_the_lo
         free_cells=encode_cells(np.array([20], dtype=np.int64)))))
     after = [(to, b.seq) for to, b in out.mails if isinstance(b, Patch)]
     assert [to for to, _ in after] == ["gm2", "m1"] and all(q > body.seq for _, q in after)
+
+
+def test_a_resync_that_takes_the_task_away_still_sends_that_task_s_map() -> None:
+    """The new manager's first Assign both asks for the map and, from a fresh devolution,
+    may move the worker off its task: the map of the brain it drops goes first (chaos seed
+    22 run 5 lost 106 945 acknowledged cells with a planner's map so dropped)."""
+    t = task(80, period_s=10.0)
+    w = WorkerBrain("d1", TEAM)
+    obs = RobotObs(x=0.45, y=0.45, heading=0.0, moving=False, scans=1,
+                   free_cells=encode_cells(np.array([10, 11], dtype=np.int64)),
+                   hit_cells=encode_cells(np.array([12], dtype=np.int64)))
+    w.step(StepInput(0, 0.0, mails=(("gm", Assign(epoch=1, tasks=("explorer",), planner="m1",
+                                                  task=t)),), obs=obs))
+    w.step(StepInput(1, 1.0, mails=(("gm", PatchAck(seq=1)),)))
+    out = w.step(StepInput(2, 2.0, mails=(("gm2", Assign(epoch=2, tasks=(), task=t,
+                                                         resync=True)),)))
+    assert w.explorer is None
+    [(to, body)] = [(to, b) for to, b in out.mails if isinstance(b, Patch)]
+    states = dict(zip(decode_cells(body.cells).tolist(),
+                      np.frombuffer(body.states, np.int8).tolist(), strict=True))
+    assert to == "gm2" and states == {10: 0, 11: 0, 12: 100}
+    # A spare now: the worker re-sends it until gm2 acknowledges it
+    out = w.step(StepInput(3, 2.0 + RESEND_PERIODS * 10.0))
+    assert [b.seq for _, b in out.mails if isinstance(b, Patch)] == [body.seq]
 
 
 def test_explorer_hands_the_world_what_would_change_its_mind() -> None:
