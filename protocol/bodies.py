@@ -171,6 +171,9 @@ class ExplorerState(_Body):
     y: Real
     periodic: bool = False
     sent_at: Real | None = None
+    # The tiling ``local_world`` is of (AreaAssign.side_cells of the planner that gave it;
+    # 0: none yet): another planner's tiling may differ, and its numbers mean other tiles.
+    side_cells: Annotated[int, Field(ge=0, le=100_000)] = 0
 
 
 class Progress(_Body):

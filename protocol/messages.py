@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from protocol.bodies import GroupTask, TeamBody
 
-SCHEMA_VERSION = 13
+SCHEMA_VERSION = 14
 """Version of the wire schema.  A message with another ``v`` is rejected."""
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]

@@ -322,7 +322,8 @@ class ExplorerBrain:
             x, y = self._pose
             mails.append((self.planner, ExplorerState(
                 local_world=self.local_world, done=self.mode == "done", x=x, y=y,
-                periodic=not self._state_dirty, sent_at=now)))
+                periodic=not self._state_dirty, sent_at=now,
+                side_cells=self._worlds.side_cells if self._worlds is not None else 0)))
             self._state_dirty = False
         watch = self._watch()
         return StepOutput(mails=tuple(mails), commands=tuple(commands),

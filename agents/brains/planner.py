@@ -124,6 +124,9 @@ class _Explorer:
     last_heard: float = 0.0  # sim seconds: its last ExplorerState
     anchor: tuple[float, float] | None = None  # where it was when it last moved STALL_MOVE_M
     moved_at: float = 0.0  # sim seconds: when it did
+    # Local worlds this planner gave it: a "done" for any other names a world of another
+    # planner's tiling (the one that gave it its current world), not one of ours.
+    given: set[int] = field(default_factory=set)
 
 
 @dataclass(slots=True)
@@ -307,7 +310,10 @@ class PlannerBrain:
         if e.anchor is None or math.dist(e.anchor, (body.x, body.y)) >= STALL_MOVE_M:
             e.anchor, e.moved_at = (body.x, body.y), e.last_heard
         if body.done:
-            if body.local_world >= 0:
+            if body.local_world in e.given:
+                # (chaos seed 30 runs 0 and 1: a planner back after a cut was sent "done"
+                # for a world of its predecessor's finer tiling, past its own last one,
+                # and crashed on it)
                 self._closed.add(body.local_world)
                 self._stale = True
                 self._progress_dirty = True
@@ -337,8 +343,12 @@ class PlannerBrain:
                 if self._awaiting.pop(name, None) is not None:
                     self.tally.sent += 1
                     self.tally.answered += 1
-        elif e.world < 0 and not e.asking and self._holder(body.local_world) is None:
-            # Taken over from another planner: keep the world it is exploring.
+        elif (e.world < 0 and not e.asking and body.side_cells == self.worlds.side_cells
+              and body.local_world < len(self.worlds.worlds)
+              and self._holder(body.local_world) is None):
+            # Taken over from another planner with the same tiling: keep the world it is
+            # exploring (with another tiling its number names another tile, or none: chaos
+            # seed 30 run 0 adopted one past the last and both mothers crashed on it).
             e.world = body.local_world
             e.answered = True
 
@@ -597,6 +607,7 @@ class PlannerBrain:
                                   side_cells=self.worlds.side_cells)
             else:
                 e.world = w
+                e.given.add(w)
                 e.assigned_at = now
                 e.told_none = False
                 e.answered = False

@@ -348,6 +348,28 @@ def test_an_explorer_that_rejoins_is_not_judged_silent_by_its_old_report() -> No
     assert p._silent(e, 111.0)  # and unheard for 2 T_m after joining, it is silent
 
 
+def test_a_done_for_a_world_another_planner_gave_closes_nothing_here() -> None:
+    """An explorer's "done" names a world of the tiling of the planner that gave it; a new
+    planner with another tiling must not close its own world of that number, nor crash on
+    a number past its last world (chaos seed 30: both mothers died of the IndexError)."""
+    t = task(80)
+    p = planner(t, ("d1", "d2"))
+    out = p.step(StepInput(0, 0.0, mails=ask(("d1",))))
+    given = mails_to(out, AreaAssign)["d1"].local_world
+    n = len(p.worlds.worlds)
+    other = next(w for w in range(n) if w != given)
+    for k, w in enumerate((n + 5, other)):  # d2 was given these by another planner
+        p.step(StepInput(1 + k, 1.0 + k, mails=(("d2", ExplorerState(
+            local_world=w, done=True, x=4.0, y=4.0)),)))  # fmt: skip
+    assert other not in p._closed and other in p.open_worlds()
+    prog = p.step(StepInput(3, 10.0))
+    assert mails_to(prog, Progress)["gm"].unexplored_local_worlds == n
+    # d1's own world, when it reports it done, is closed
+    p.step(StepInput(4, 11.0, mails=(("d1", ExplorerState(local_world=given, done=True,
+                                                            x=4.0, y=4.0)),)))  # fmt: skip
+    assert given in p._closed
+
+
 def test_planner_keeps_bog_worlds_for_tracked_explorers() -> None:
     bog = np.zeros((80, 80), dtype=np.bool_)
     bog[40:, 40:] = True  # local world 3 is all bog
@@ -439,12 +461,34 @@ def test_planner_policies(policy: str) -> None:
 
 def test_planner_adopts_the_worlds_explorers_hold_when_it_takes_over() -> None:
     p = planner(task(80), ("d1", "d2"))
-    held = (("d1", ExplorerState(local_world=2, done=False, x=2.0, y=6.0)),
+    side = p.worlds.side_cells
+    held = (("d1", ExplorerState(local_world=2, done=False, x=2.0, y=6.0, side_cells=side)),
             ("d2", ExplorerState(local_world=-1, done=False, x=4.0, y=4.0)))
     out = p.step(StepInput(0, 0.0, mails=held))
     areas = mails_to(out, AreaAssign)
     assert "d1" not in areas  # keeps exploring its world
     assert areas["d2"].local_world not in (2, -1)
+
+
+def test_planner_adopts_no_world_of_another_tiling() -> None:
+    """A world number of a planner with another tile side names another tile (or none: one
+    past the last crashed both mothers of chaos seed 30 run 0): not adopted, not closed,
+    and the explorer, done with it, is given one of this planner's worlds."""
+    p = planner(task(80), ("d1",))
+    n, side = len(p.worlds.worlds), p.worlds.side_cells
+
+    def state(w: int, s: int, done: bool = False) -> tuple[tuple[str, ExplorerState], ...]:
+        return (("d1", ExplorerState(local_world=w, done=done, x=2.0, y=6.0, side_cells=s)),)
+
+    # (the same report with this planner's side is adopted: no AreaAssign, see above)
+    out = p.step(StepInput(0, 0.0, mails=state(2, side // 2)))
+    assert mails_to(out, AreaAssign)["d1"].local_world in range(n)  # given one of ours
+    q = planner(task(80), ("d1",))
+    out = q.step(StepInput(0, 0.0, mails=state(n + 3, side)))  # past our last world
+    assert mails_to(out, AreaAssign)["d1"].local_world in range(n)
+    q.step(StepInput(1, 1.0, mails=state(n + 3, side // 2, done=True)))
+    assert not q._closed
+    q.step(StepInput(2, 10.0))  # its Progress, done areas and all
 
 
 def test_planner_dates_a_late_read_report_by_when_it_was_sent() -> None:
