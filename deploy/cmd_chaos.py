@@ -34,7 +34,9 @@ def register(sub: Any, bench_sub: Any) -> None:
         "distinct robots — workers and grandmothers alike — at sim times drawn from --seed. "
         "Writes OUT/chaos.csv, OUT/summary.json and OUT/latencies.png, prints a table, and "
         "exits 1 if a run went wrong (it may end without a manager only when every "
-        "manager-capable robot was killed, and must say so). Hangs need one process per "
+        "manager-capable robot was killed, and must say so; likewise it may end stalled "
+        "for want of a planner only when every planner-capable robot was killed or "
+        "judged partially failed as planner). Hangs need one process per "
         "robot, so runs are hosted as processes.",
     )
     p.add_argument("scenario", nargs="?", type=Path, help="scenario file (TOML)")
