@@ -115,10 +115,11 @@ def test_ctrl_c_on_a_run_stops_every_agent_and_says_so(tmp_path: Path) -> None:
             time.sleep(0.2)
         pids = [a["pid"] for a in json.loads((out / "agents.json").read_text())["agents"].values()]
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        stdout, err = proc.communicate(timeout=30)
     finally:
         reap(proc)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, f"exit {proc.returncode}; stdout:\n{stdout[-2000:]}\n" \
+        f"stderr:\n{err[-3000:]}"
     assert "fcoord: interrupted" in err
     assert len(pids) > 5 and not [p for p in pids if pid_alive(p)]  # (a zombie is not)
 
