@@ -104,9 +104,16 @@ def test_ctrl_c_on_a_run_stops_every_agent_and_says_so(tmp_path: Path) -> None:
     scenario.write_text(small_scenario(timeout=100_000).replace("[run]\n",
                                                                 '[run]\nspeed = 2.0\n'))
     out = tmp_path / "run"
+    # A user's shell gives the run SIGINT's default action; a test runner started as a
+    # background job (`cmd &` without job control) has SIGINT ignored, and an ignored
+    # signal stays ignored across exec, so the run would never see the Ctrl-C.
+    def default_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(scenario),
                              "--out", str(out), "--no-map"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)  # fmt: skip
     try:
         t0 = time.monotonic()
         while not (out / "events.jsonl").exists() or b"devolved" not in (
