@@ -108,10 +108,7 @@ def with_failures(scenario: Scenario, plan: ChaosPlan) -> Scenario:
 def planner_capable(team: TeamConfig) -> tuple[str, ...]:
     """The workers able to hold the planner task (the capability test of devolution)."""
     a = devolve(team)
-    if "planner" not in a.tasks:
-        return ()
-    i = a.tasks.index("planner")
-    return tuple(r for j, r in enumerate(a.robots) if a.capable[i, j])
+    return tuple(sorted(r.robot for r in a.ranked("planner"))) if "planner" in a.tasks else ()
 
 
 def no_planner_reasons(ended_because: str) -> dict[str, str] | None:

@@ -452,13 +452,12 @@ class ManagerBrain:
         if now - self._headless_since >= self.team.manager.planner_vacancy_s - 1e-9:
             self.complete = True
             records.append(Record("exploration_stalled", self.name, cause=NO_PLANNER,
-                                  detail=self._why_no_planner(a, failed)))
+                                  detail=self._why_no_planner(a, i, failed)))
 
-    def _why_no_planner(self, a: Allocation, failed: frozenset[str]) -> str:
-        """Each robot that could plan at the start, and why it cannot now, in words: the
-        world puts them in the run's ``ended_because`` (rule 2 keeps a robot judged
-        partially failed in a task out of it for good, even with nobody else left)."""
-        i = a.tasks.index("planner")
+    def _why_no_planner(self, a: Allocation, i: int, failed: frozenset[str]) -> str:
+        """Each robot that could plan (task ``i``) at the start, and why it cannot now, in
+        words: the world puts them in the run's ``ended_because`` (rule 2 keeps a robot
+        judged partially failed in a task out of it for good, even with nobody else left)."""
         first = self._initial if self._initial is not None else a
         why: list[str] = []
         for j, r in enumerate(a.robots):
