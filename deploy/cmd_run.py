@@ -136,7 +136,9 @@ def register(sub: Any, bench_sub: Any) -> None:
         "and physics; medians in µs, from trace points every process of the run writes), "
         "those that released several split along the robot answering last, and cpu: each "
         "process's CPU seconds over the supersteps and its wait for a core (from /proc), "
-        "with the rate the cores allow for that much work (cores_bound_sim_s_per_wall_s).",
+        "with the rate the cores allow for that much work (cores_bound_sim_s_per_wall_s) "
+        "and each process's CPU split between its Python and Zenoh's own threads "
+        "(core_s_by_thread).",
     )
     _add_hosting(b)
     b.add_argument(
@@ -454,7 +456,8 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     if sampler is not None and window is not None:
         cpu_use = cpu.summary(cpu.window_use(sampler.samples, *window), sampler.labels,
                               (window[1] - window[0]) / 1e9, r["timing"]["sim_s"],
-                              len(args.cpus or allowed))  # fmt: skip
+                              len(args.cpus or allowed),
+                              cpu.use_by_kind(sampler.samples, *window, sampler.kinds))  # fmt: skip
         cpu_use["sampler_cpu_s"] = round(sampler.sampler_cpu_s, 3)
     secure = (tmp / "secrets").is_dir()  # what the run did: it made credentials
     shutil.rmtree(tmp, ignore_errors=True)

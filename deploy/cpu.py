@@ -17,6 +17,12 @@ arranged, unless the work itself shrinks.  (Part of the work grows with the wall
 pulses and Zenoh's own timers, so the bound is slightly above what a faster run could
 reach.)
 
+Each thread is also put down as Zenoh's or Python's, by the name Zenoh's runtime gives
+its threads (``rx-0``, ``tx-0``, ``net-0``, ``acc-0``, ``app-0``; Python 3.11 names no
+thread of its own at the OS): what a process's routing and transport cost beside its
+Python.  On two cores, 24 Dec: the router's 0.75 core-s all Zenoh's, the world's 2.26 of
+which 1.94 Python, a robot's Zenoh threads 0.1–0.38 core-s (docs/results/kernels.md).
+
 Reading ``/proc`` costs a few microseconds a file; at 5 Hz over a dozen processes of eight
 to ten threads (and the process list, to find them) the sampler used 0.04 s of one core
 in a 3-second team run.  Its own thread is left out of the bench process's account and
@@ -26,6 +32,7 @@ reported on its own.
 from __future__ import annotations
 
 import os
+import re
 import threading
 import time
 from bisect import bisect_left
@@ -35,6 +42,22 @@ from pathlib import Path
 
 Counters = dict[int, tuple[int, int]]
 """Per thread id: (ns run on a core, ns runnable and waiting for a core)."""
+
+ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+")
+"""The names Zenoh's runtime gives its worker threads (one pool per kind, numbered)."""
+
+
+def thread_kind(comm: str) -> str:
+    """``zenoh`` for a thread of Zenoh's runtime (by its name), else ``python``."""
+    return "zenoh" if ZENOH_THREAD.fullmatch(comm) else "python"
+
+
+def thread_comm(pid: int, tid: int, proc: str = "/proc") -> str | None:
+    """The OS name of thread ``tid`` of ``pid`` (``/proc/<pid>/task/<tid>/comm``)."""
+    try:
+        return _read(f"{proc}/{pid}/task/{tid}/comm").decode("utf-8", "replace").strip()
+    except OSError:
+        return None
 
 
 def available() -> bool:
@@ -141,6 +164,7 @@ class CpuSampler:
     period: float = 0.2
     samples: list[Sample] = field(default_factory=list)
     labels: dict[int, str] = field(default_factory=dict)
+    kinds: dict[tuple[int, int], str] = field(default_factory=dict)  # (pid, tid) → kind
     sampler_cpu_s: float = 0.0
     _tid: int = 0
     _stop: threading.Event = field(default_factory=threading.Event)
@@ -154,6 +178,12 @@ class CpuSampler:
                 if name is not None:
                     self.labels[pid] = name
         threads = {pid: read_threads(pid) for pid in pids}
+        for pid, counters in threads.items():
+            for tid in counters:
+                if (pid, tid) not in self.kinds:
+                    comm = thread_comm(pid, tid)  # (a thread is named as it starts)
+                    if comm is not None:
+                        self.kinds[(pid, tid)] = thread_kind(comm)
         if self._tid and self.root in threads:
             threads[self.root].pop(self._tid, None)  # not the sampler's own work
         self.samples.append(Sample(time.monotonic_ns(), threads))
@@ -200,30 +230,52 @@ def _at(samples: list[Sample], times: list[int], ns: int, pid: int,
     return r0 + f * (r1 - r0), w0 + f * (w1 - w0)
 
 
+def thread_use(samples: list[Sample], start_ns: int,
+               end_ns: int) -> dict[tuple[int, int], tuple[float, float]]:  # fmt: skip
+    """Per (pid, tid), (CPU seconds, seconds waiting for a core) between ``start_ns`` and
+    ``end_ns``."""
+    times = [s.ns for s in samples]
+    threads: set[tuple[int, int]] = set()
+    for s in samples:
+        for pid, counters in s.threads.items():
+            threads.update((pid, tid) for tid in counters)
+    out: dict[tuple[int, int], tuple[float, float]] = {}
+    for pid, tid in threads:
+        r0, w0 = _at(samples, times, start_ns, pid, tid)
+        r1, w1 = _at(samples, times, end_ns, pid, tid)
+        out[(pid, tid)] = ((r1 - r0) / 1e9, (w1 - w0) / 1e9)
+    return out
+
+
 def window_use(samples: list[Sample], start_ns: int, end_ns: int) -> dict[int, tuple[float, float]]:
     """Per pid, (CPU seconds, seconds waiting for a core) between ``start_ns`` and
     ``end_ns``, summed over its threads."""
-    times = [s.ns for s in samples]
-    threads: dict[int, set[int]] = {}
-    for s in samples:
-        for pid, counters in s.threads.items():
-            threads.setdefault(pid, set()).update(counters)
     out: dict[int, tuple[float, float]] = {}
-    for pid, tids in threads.items():
-        run = wait = 0.0
-        for tid in tids:
-            r0, w0 = _at(samples, times, start_ns, pid, tid)
-            r1, w1 = _at(samples, times, end_ns, pid, tid)
-            run += r1 - r0
-            wait += w1 - w0
-        out[pid] = (run / 1e9, wait / 1e9)
+    for (pid, _), (run, wait) in thread_use(samples, start_ns, end_ns).items():
+        r, w = out.get(pid, (0.0, 0.0))
+        out[pid] = (r + run, w + wait)
+    return out
+
+
+def use_by_kind(samples: list[Sample], start_ns: int, end_ns: int,
+                kinds: Mapping[tuple[int, int], str]) -> dict[int, dict[str, float]]:  # fmt: skip
+    """Per pid, CPU seconds between ``start_ns`` and ``end_ns`` per kind of thread
+    (:func:`thread_kind`; a thread whose name was never read is ``python``)."""
+    out: dict[int, dict[str, float]] = {}
+    for (pid, tid), (run, _) in thread_use(samples, start_ns, end_ns).items():
+        kind = kinds.get((pid, tid), "python")
+        per = out.setdefault(pid, {})
+        per[kind] = per.get(kind, 0.0) + run
     return out
 
 
 def summary(use: Mapping[int, tuple[float, float]], labels: Mapping[int, str],
-            window_s: float, sim_s: float, cores: int) -> dict[str, object]:  # fmt: skip
+            window_s: float, sim_s: float, cores: int,
+            by_kind: Mapping[int, Mapping[str, float]] | None = None,
+            ) -> dict[str, object]:  # fmt: skip
     """The JSON block ``fcoord bench team`` prints: per process (by label; unnamed ones are
-    ``other``), the totals, and the bound the cores set."""
+    ``other``), the totals, the bound the cores set, and (given ``by_kind``, from
+    :func:`use_by_kind`) each process's CPU split between its Python and Zenoh's threads."""
     core_s: dict[str, float] = {}
     waiting_s: dict[str, float] = {}
     for pid, (run, wait) in use.items():
@@ -240,7 +292,26 @@ def summary(use: Mapping[int, tuple[float, float]], labels: Mapping[int, str],
         "busy_cores": round(total / window_s, 2) if window_s > 0 else None,
         # no arrangement of the hops can do this much work faster on this many cores
         "cores_bound_sim_s_per_wall_s": round(sim_s * cores / total, 1) if total > 0 else None,
+        **({"core_s_by_thread": _by_kind(by_kind, labels)} if by_kind is not None else {}),
     }
+
+
+def _by_kind(by_kind: Mapping[int, Mapping[str, float]],
+             labels: Mapping[int, str]) -> dict[str, dict[str, float]]:  # fmt: skip
+    """Per label (``other`` for the unnamed), CPU seconds per kind of thread, and the
+    kinds' totals under ``all``."""
+    named: dict[str, dict[str, float]] = {}
+    for pid, kinds in by_kind.items():
+        per = named.setdefault(labels.get(pid, "other"), {})
+        for kind, s in kinds.items():
+            per[kind] = per.get(kind, 0.0) + s
+    totals: dict[str, float] = {}
+    for kinds in named.values():
+        for kind, s in kinds.items():
+            totals[kind] = totals.get(kind, 0.0) + s
+    named["all"] = totals
+    return {name: {k: round(v, 3) for k, v in sorted(kinds.items())}
+            for name, kinds in sorted(named.items())}
 
 
 def trace_window(points: Mapping[tuple[str, int, str], int]) -> tuple[int, int] | None:

@@ -124,3 +124,50 @@ def test_cpu_lists_parse_as_taskset_takes_them() -> None:
         with pytest.raises(argparse.ArgumentTypeError, match=says):
             cpu_list(bad)
 
+
+
+def test_threads_are_zenohs_by_the_names_its_runtime_gives_them() -> None:
+    for name in ("rx-0", "tx-12", "net-1", "acc-0", "app-3"):
+        assert cpu.thread_kind(name) == "zenoh", name
+    for name in ("python3", "fcoord", "rx-", "rx-0a", "mx-0", "ThreadPoolExecu"):
+        assert cpu.thread_kind(name) == "python", name
+
+
+def test_the_split_by_thread_sums_each_process_by_kind() -> None:
+    # pid 10: thread 10 is Python, thread 11 Zenoh's; pid 20's only thread was never named
+    kinds = {(10, 10): "python", (10, 11): "zenoh"}
+    by = cpu.use_by_kind(_samples(), 5 * MS, 35 * MS, kinds)
+    assert by[10]["python"] == pytest.approx(0.030)
+    assert by[10]["zenoh"] == pytest.approx(0.005)
+    assert by[20] == {"python": pytest.approx(0.0045)}
+    s = cpu.summary(cpu.window_use(_samples(), 5 * MS, 35 * MS), {10: "world"}, 1.0, 500.0, 2,
+                    by)  # fmt: skip
+    split = s["core_s_by_thread"]
+    assert split == {"world": {"python": 0.03, "zenoh": 0.005}, "other": {"python": 0.004},
+                     "all": {"python": 0.034, "zenoh": 0.005}}  # fmt: skip
+
+
+@pytest.mark.skipif(not cpu.available(), reason="this kernel has no per-thread schedstat")
+def test_the_sampler_names_the_threads_of_a_zenoh_session(tmp_path: Path) -> None:
+    # a real child with a Zenoh session open (peer mode, listening on 127.0.0.1 only):
+    # Zenoh's runtime threads are put down as zenoh, the main thread as python
+    code = ("import sys, zenoh\n"
+            "c = zenoh.Config()\n"
+            "c.insert_json5('mode', '\"peer\"')\n"
+            "c.insert_json5('listen/endpoints', '[\"tcp/127.0.0.1:0\"]')\n"
+            "c.insert_json5('scouting/multicast/enabled', 'false')\n"
+            "s = zenoh.open(c)\n"
+            "print('open', flush=True)\n"
+            "sys.stdin.readline()\n")  # fmt: skip
+    child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert child.stdin is not None and child.stdout is not None
+    sampler = cpu.CpuSampler(logs=tmp_path, period=0.05)
+    try:
+        assert child.stdout.readline() == "open\n"
+        sampler.sample()
+    finally:
+        child.communicate("bye\n", timeout=10)
+    kinds = {tid: k for (pid, tid), k in sampler.kinds.items() if pid == child.pid}
+    assert kinds[child.pid] == "python"  # the main thread's tid is the pid
+    assert "zenoh" in kinds.values()

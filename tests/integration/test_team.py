@@ -224,6 +224,16 @@ def test_bench_team_accounts_for_each_process_cpu() -> None:
     assert 0 < c["total_core_s"] <= c["cores"] * c["window_s"] * 1.05
     assert c["cores_bound_sim_s_per_wall_s"] == pytest.approx(
         r["sim_s"] * c["cores"] / c["total_core_s"], rel=0.01)
+    # each process's CPU split between its Python and Zenoh's threads, by thread name:
+    # the router is a Zenoh session and nothing else; the world runs Python of its own
+    by = c["core_s_by_thread"]
+    assert set(by) == set(c["core_s"]) | {"all"}
+    for name, total in c["core_s"].items():
+        assert sum(by[name].values()) == pytest.approx(total, abs=0.01), name
+    assert by["router"]["zenoh"] > 0 and by["router"].get("python", 0.0) < 0.1 * by[
+        "router"]["zenoh"]  # fmt: skip
+    assert by["world"]["python"] > 0 and by["world"]["zenoh"] > 0
+    assert sum(by["all"].values()) == pytest.approx(c["total_core_s"], abs=0.02)
 
 
 def test_bench_team_on_one_cpu_runs_every_process_there() -> None:
