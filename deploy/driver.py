@@ -237,10 +237,11 @@ class _Driver:
         A team without a live manager holds sim time (the world waits for a takeover, and
         ends the run when none can come), so a heal or resume due later in sim time would
         never come.  Chaos runs ended ``no_manager`` for it, although nobody was lost for
-        good. With every manager-capable robot killed or away, the first away one comes
-        back.  When the manager failed here, a capable robot is left, and none took over
-        (it hears too few robots for the majority a takeover needs, the rest hung or cut),
-        every away robot comes back.  These returns happen at ``bp``: the outage took no sim
+        good. With every manager-capable robot killed or away, one comes back: the
+        manager of the latest epoch if it is away, else the first due.  When the manager
+        failed here, a capable robot is left, and none took over (it hears too few robots
+        for the majority a takeover needs, the rest hung or cut), every away robot comes
+        back.  These returns happen at ``bp``: the outage took no sim
         time, because no sim time passed (``planned_s`` records the schedule's time)."""
         if self._capable_left() and not headless:
             return
@@ -248,7 +249,14 @@ class _Driver:
                        if f.kind in ("heal", "resume") and f.at_s > bp + 1e-6
                        and i not in self.early and f.robot in self.away)  # fmt: skip
         if not self._capable_left():
-            later = [(t, i) for t, i in later if self.failures[i].robot in self.d.managers][:1]
+            # The manager of the latest epoch first: it holds the log and goes on in its
+            # epoch.  An older one back first could only step down before it, standing by
+            # for nobody, and with too few robots heard for a takeover of its own the run
+            # ended no_manager (chaos seed 29 run 1: gm hung, gm2 took over, gm2 cut).
+            current = self.d.manager
+            later = sorted((t, i) for t, i in later if self.failures[i].robot in self.d.managers)
+            later.sort(key=lambda ti: self.failures[ti[1]].robot != current)  # (stable)
+            later = later[:1]
         for _ in range(int(GONE_WITHIN_S / 0.05)):  # gone first: the team sees them go
             if not any(self.failures[i].robot in self.d.live for _, i in later):
                 break

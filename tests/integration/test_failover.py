@@ -229,6 +229,26 @@ def test_a_manager_resumed_after_its_successor_died_steps_down_and_takes_over_ag
     assert json.loads(took["detail"])["complete"] is False  # no log: the workers resync
 
 
+def test_with_both_grandmothers_away_the_newer_manager_comes_back_first(
+    tmp_path: Path,
+) -> None:
+    # gm hung, gm2 took over (epoch 2), then gm2 hung too: no manager is live and sim time
+    # stands still.  gm2, whose epoch is the latest and who holds the log, is resumed at
+    # once and goes on; gm comes back when planned, steps down and stands by.  (Resuming gm
+    # first, it stepped down to nobody, and a team too thin to hear a majority then ended
+    # no_manager: chaos seed 29 run 1.)
+    # (the run completes at about 50 s: gm's resume comes before that)
+    r, out = run_through(tmp_path, failure("hang", "gm", 15) + failure("hang", "gm2", 25)
+                         + failure("resume", "gm", 40) + failure("resume", "gm2", 70))
+    back = sorted((f["robot"], f["sim_time_s"], f.get("planned_s"))
+                  for f in r["failures_injected"] if f["kind"] == "resume")  # fmt: skip
+    assert back == [("gm", 40.0, None), ("gm2", 25.0, 70.0)]
+    assert [(t["epoch"], t["manager"], t["from"]) for t in r["takeovers"]] == [
+        (2, "gm2", "gm")]
+    assert r["history"]["epochs"] == {"1": ["gm"], "2": ["gm2"]}
+    assert [e["robot"] for e in events(out) if e["event"] == "step_down"] == ["gm"]
+
+
 def test_a_standby_short_of_a_majority_takes_over_once_the_hung_robots_are_back(
     tmp_path: Path,
 ) -> None:
