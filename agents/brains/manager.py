@@ -457,16 +457,18 @@ class ManagerBrain:
     def _why_no_planner(self, a: Allocation, i: int, failed: frozenset[str]) -> str:
         """Each robot that could plan (task ``i``) at the start, and why it cannot now, in
         words: the world puts them in the run's ``ended_because`` (rule 2 keeps a robot
-        judged partially failed in a task out of it for good, even with nobody else left)."""
+        judged partially failed in a task out of it for good, even with nobody else left,
+        so a robot judged so and failed since is named for the partial failure: back, it
+        could still not plan; chaos seed 32 run 5)."""
         first = self._initial if self._initial is not None else a
         why: list[str] = []
         for j, r in enumerate(a.robots):
             if not first.capable[i, j]:
                 continue
-            if r in failed:
-                why.append(f"{r}: failed")
-            elif (r, "planner") in self._pf:
+            if (r, "planner") in self._pf:  # (first: a failure since would not free it)
                 why.append(f"{r}: partial failure in planner")
+            elif r in failed:
+                why.append(f"{r}: failed")
             else:
                 why.append(f"{r}: not given the task (TR feedback off)")
         return "; ".join(why)

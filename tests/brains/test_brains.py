@@ -25,6 +25,7 @@ from agents.coordination import load_default_team
 from agents.exploration import OccupancyMap
 from protocol.bodies import (
     Achievement,
+    AchievementEntry,
     AreaAssign,
     Assign,
     ExplorerState,
@@ -161,6 +162,30 @@ def test_the_run_ends_stalled_once_nobody_can_plan_for_the_vacancy_wait() -> Non
         t, seq = t + 10.0, seq + 1
     assert "exploration_stalled" not in events and not mgr.complete
     assert mgr.allocation is not None and mgr.allocation.assignment["planner"] == ("m1",)
+
+
+def test_a_planner_partially_failed_then_failed_is_named_for_the_partial_failure() -> None:
+    """Rule 2 keeps a robot judged PF as planner out of that task for good, so when it then
+    fails too, what keeps the team from planning is the PF: the stall names that, not
+    "failed" (chaos seed 32 run 5: m2, judged PF as planner, was later cut; the stall
+    called it failed, and the chaos judge, seeing it was not killed, called the run wrong)."""
+    wait = TEAM.manager.planner_vacancy_s
+    mgr = ManagerBrain("gm", TEAM, task())
+    mgr.step(StepInput(0, 0.0))
+    nothing = Achievement(interval=1, t0=0.0, t1=10.0, entries=(
+        AchievementEntry(task="planner", category="plan", sub="plans", value=0.0, expected=5.0),
+        AchievementEntry(task="planner", category="comm", sub="acked", value=0.0, expected=5.0),
+    ))  # fmt: skip
+    out = mgr.step(StepInput(1, 10.5, mails=(("m1", nothing),), failed=frozenset({"m2"})))
+    assert ("m1", "PF", "planner") in [(r.robot, r.cause, r.detail) for r in out.records
+                                       if r.event == "failure_detected"]  # fmt: skip
+    t, seq, stalls = 20.5, 2, []
+    while t < 10.5 + wait + 25:  # m1 fails as well
+        out = mgr.step(StepInput(seq, t, failed=frozenset({"m1", "m2"})))
+        stalls += [(t, r.detail) for r in out.records if r.event == "exploration_stalled"]
+        t, seq = t + 10.0, seq + 1
+    # (the vacancy counts from 20.5 s: at 10.5 s m1 still held the task as it was judged)
+    assert stalls == [(20.5 + wait, "m1: partial failure in planner; m2: failed")]
 
 
 def test_a_task_left_without_anyone_is_filled_when_a_capable_spare_is_back() -> None:
