@@ -226,6 +226,12 @@ class PlannerBrain:
         joined = now if now is not None else (self._last if self._last is not None else 0.0)
         for gone in sorted(set(self._info) - set(self.explorers)):
             del self._info[gone]
+            # An assignment it had not answered is withdrawn with it, not lost: the manager
+            # took the explorer away (it failed, or went to another planner).  Counted as
+            # sent and unanswered, it made the planner's comm achievement 0 of 1 and the
+            # planner was judged PF for its explorer's death — for good, by rule 2 (chaos
+            # seed 32 run 5: both mothers so, and the team could not plan again).
+            self._awaiting.pop(gone, None)
         for new in self.explorers:
             if new not in self._info:
                 self._info[new] = _Explorer(cell=start, last_heard=joined)

@@ -289,6 +289,29 @@ def test_planner_gives_each_explorer_its_own_local_world_with_a_route() -> None:
     assert p.tally.sent == 3 and p.tally.answered == 3
 
 
+def test_an_assignment_to_an_explorer_taken_away_is_withdrawn_not_lost() -> None:
+    """The manager takes d2 from this planner (it died) before d2 answered its assignment:
+    that assignment is neither sent nor answered in the planner's comm achievement, which
+    stays 1 of 1 (counted as lost, it was 1 of 2, and with a lone explorer 0 of 1: a PF
+    of the planner for its explorer's death)."""
+    t = task(120)
+    p = planner(t, ("d1", "d2"))
+    out = p.step(StepInput(0, 0.5, mails=ask(("d1", "d2"), 6.0, 6.0)))
+    areas = mails_to(out, AreaAssign)
+    assert sorted(areas) == ["d1", "d2"]
+    answer = (("d1", ExplorerState(local_world=areas["d1"].local_world, done=False,
+                                   x=6.0, y=6.0)),)  # fmt: skip
+    p.step(StepInput(1, 1.0, mails=answer))
+    p.set_explorers(("d1",), now=2.0)  # d2 taken away, never having answered
+    p.step(StepInput(2, 0.5 + t.period_s + 1.0))  # past a whole T_m since d2's assignment
+    assert (p.tally.sent, p.tally.answered) == (1, 1)
+    # one that simply never answers, still ours, is counted as lost after a whole T_m
+    q = planner(t, ("d1",))
+    q.step(StepInput(0, 0.5, mails=ask(("d1",), 6.0, 6.0)))
+    q.step(StepInput(1, 0.5 + t.period_s + 1.0))
+    assert (q.tally.sent, q.tally.answered) == (1, 0)
+
+
 def test_planner_reassigns_when_done_and_reports_progress() -> None:
     t = task(80)
     p = planner(t, ("d1",))
