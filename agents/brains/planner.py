@@ -316,6 +316,16 @@ class PlannerBrain:
         if e.anchor is None or math.dist(e.anchor, (body.x, body.y)) >= STALL_MOVE_M:
             e.anchor, e.moved_at = (body.x, body.y), e.last_heard
         if body.done:
+            if e.world == body.local_world >= 0 and not e.answered:
+                # "Done" with the world just given is an answer too (the explorer found
+                # nothing left in it that it can reach).  Left waiting, it was counted as
+                # unanswered after a whole T_m: the planner's comm achievement 0 of 1, a
+                # PF of the planner, for good by rule 2 (chaos seed 32 run 5: m1, then
+                # m2, each giving worlds to m2 that it reported done at once).
+                e.answered = True
+                if self._awaiting.pop(name, None) is not None:
+                    self.tally.sent += 1
+                    self.tally.answered += 1
             if body.local_world in e.given:
                 # (chaos seed 30 runs 0 and 1: a planner back after a cut was sent "done"
                 # for a world of its predecessor's finer tiling, past its own last one,

@@ -312,6 +312,25 @@ def test_an_assignment_to_an_explorer_taken_away_is_withdrawn_not_lost() -> None
     assert (q.tally.sent, q.tally.answered) == (1, 0)
 
 
+def test_done_at_once_with_the_world_just_given_is_an_answer() -> None:
+    """An explorer that finds nothing it can reach in the world it was given says "done"
+    with it straight away: that acknowledges the assignment (sent 1, answered 1), and the
+    explorer asks for the next.  Counted as unanswered after a whole T_m, it made the
+    planner's comm achievement 0 of 1 and the planner was judged PF (chaos seed 32 run 5)."""
+    t = task(120)
+    p = planner(t, ("d1",))
+    out = p.step(StepInput(0, 0.5, mails=ask(("d1",), 6.0, 6.0)))
+    w = mails_to(out, AreaAssign)["d1"].local_world
+    done = (("d1", ExplorerState(local_world=w, done=True, x=6.0, y=6.0)),)
+    out = p.step(StepInput(1, 1.0, mails=done))
+    assert (p.tally.sent, p.tally.answered) == (1, 1)
+    again = mails_to(out, AreaAssign)["d1"].local_world  # it asked again, and was given one
+    assert again >= 0 and again != w
+    # a whole T_m on: the second, never answered, is counted as lost; the first not again
+    p.step(StepInput(2, 1.0 + t.period_s + 1.0))
+    assert (p.tally.sent, p.tally.answered) == (2, 1)
+
+
 def test_planner_reassigns_when_done_and_reports_progress() -> None:
     t = task(80)
     p = planner(t, ("d1",))
