@@ -110,6 +110,10 @@ PROBE_M = 0.15
 """Length of a probing move, metres."""
 PROBE_PAUSE_S = 0.5
 """Sim seconds between probing moves (and after any stop that was not on a planned path)."""
+HEMMED_GIVE_UP_S = 2 * AVOID_S
+"""Sim seconds an explorer goes on forgetting the spots it avoids to reach what is left of
+its local world, mapping nothing, before it takes that rest as out of reach (see
+_hemmed_in)."""
 _FAN = tuple(math.radians(d) for d in (0, 45, -45, 90, -90, 135, -135, 22.5, -22.5, 67.5,
                                        -67.5, 112.5, -112.5, 157.5, -157.5, 180))
 """Escape moves in a row before it plans from where it stands regardless."""
@@ -177,6 +181,7 @@ class ExplorerBrain:
     # own footprint had cleared from its plans (see _refused_step): cell → until (sim s).
     _refused: dict[Cell, float] = field(default_factory=dict)
     _resume_at: float = -1.0
+    _hemmed: tuple[float, int] | None = None  # (since, fewest unknown cells): _hemmed_in
     _blind_scans: int = 0
     _escapes: int = 0
     _stuck: int = 0
@@ -483,6 +488,7 @@ class ExplorerBrain:
             self._state_dirty = True
             return
         self.local_world = body.local_world
+        self._hemmed = None
         self._route = tuple((p.x, p.y) for p in body.route)
         self._path = None
         self._goal = None
@@ -660,8 +666,10 @@ class ExplorerBrain:
                 step = next_goal(states, self._worlds, self.local_world, here,
                                  extra_blocked=extra())
                 if isinstance(step, CoverageDone) and self._avoid:
-                    self._hemmed_in(now)
-                    return
+                    unknown = int(np.count_nonzero(states == CellState.UNKNOWN))
+                    if not self._hemmed_in(now, unknown):
+                        return
+                    step = CoverageDone(world=self.local_world, unreachable=0)
             self._decided = (key, step)
         if isinstance(step, CoverageDone):
             self._finish(commands)
@@ -675,11 +683,27 @@ class ExplorerBrain:
         commands.append(follow(to_metres(pts, self.task.cell_size)))
         self._moving = True
 
-    def _hemmed_in(self, now: float) -> None:
+    def _hemmed_in(self, now: float, unknown: int | None = None) -> bool:
         """No way on but through spots it avoids: the robots there may move, so forget the
-        oldest spot and try again shortly (nothing is declared done while spots remain)."""
+        oldest spot and try again shortly (nothing is declared done while spots remain).
+
+        A robot that never moves (one the manager left without a task, parked where it
+        stood) makes that a loop: d6 drove 0.15 m into such a robot and back every 2.5 s
+        for 240 sim s, the only explorer left, for the same goal cell, until its planner
+        declared a stall (chaos seed 38 run 1).  So, given ``unknown`` (the unknown cells
+        of its map now), once it has gone round so for :data:`HEMMED_GIVE_UP_S` with no
+        fewer unknown cells than ever before in the spell (its scans may turn a cell or two
+        back and forth as it sways), it gives up: True, the rest of the local world is out
+        of its reach, and it reports the world done."""
+        if unknown is not None:
+            if self._hemmed is None or unknown < self._hemmed[1]:
+                self._hemmed = (now, unknown)  # (a first spell, or it mapped something)
+            elif now - self._hemmed[0] >= HEMMED_GIVE_UP_S - 1e-9:
+                self._hemmed = None
+                return True
         self._avoid.pop(0)
         self._resume_at = now + PROBE_PAUSE_S
+        return False
 
     def _near_world(self, cell: Cell) -> bool:
         """Within half a local-world side of its local world (where coverage plans)."""

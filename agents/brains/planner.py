@@ -366,6 +366,7 @@ class PlannerBrain:
             # exploring (with another tiling its number names another tile, or none: chaos
             # seed 30 run 0 adopted one past the last and both mothers crashed on it).
             e.world = body.local_world
+            e.given.add(body.local_world)  # ours now: its "done" closes it (same tiling)
             e.answered = True
 
     def _silent(self, e: _Explorer, now: float) -> bool:

@@ -558,6 +558,43 @@ def test_planner_adopts_no_world_of_another_tiling() -> None:
     q.step(StepInput(2, 10.0))  # its Progress, done areas and all
 
 
+def test_a_world_adopted_from_a_predecessor_is_closed_by_its_done() -> None:
+    """A planner that takes over keeps the world an explorer was exploring (same tiling);
+    it is this planner's now, so the explorer's "done" with it closes it.  Before, only
+    worlds the planner had given out closed, so an adopted world stayed open, and a new
+    planner whose only explorer finished it judged the team stalled (chaos seed 38 run 1)."""
+    p = planner(task(80), ("d1",))
+    side = p.worlds.side_cells
+    here = (("d1", ExplorerState(local_world=2, done=False, x=2.0, y=6.0, side_cells=side)),)
+    out = p.step(StepInput(0, 0.0, mails=here))
+    assert "d1" not in mails_to(out, AreaAssign)  # adopted: nothing given
+    done = (("d1", ExplorerState(local_world=2, done=True, x=2.0, y=6.0, side_cells=side)),)
+    p.step(StepInput(1, 1.0, mails=done))
+    assert 2 in p._closed
+
+
+def test_a_hemmed_in_explorer_gives_up_after_a_spell_that_maps_nothing() -> None:
+    """Forgetting the spots it avoids, again and again, to reach what is left of its world
+    through a robot that never moves (one parked without a task): after
+    ``HEMMED_GIVE_UP_S`` with no fewer unknown cells than at any time in the spell, the
+    explorer gives up and takes the rest as out of reach (chaos seed 38 run 1: 240 sim s
+    of it, d6 swaying 0.15 m into a parked d2).  A cell mapped starts the spell again."""
+    from agents.brains.explorer import HEMMED_GIVE_UP_S, _Avoid
+
+    e = ExplorerBrain("d6", TEAM.robot("d6"), task(80), "gm", "m1")
+    spot = np.zeros((80, 80), np.bool_)
+    e._avoid = [_Avoid(spot, 1e9) for _ in range(20)]
+    g = HEMMED_GIVE_UP_S
+    assert e._hemmed_in(0.0, 100) is False  # the spell begins
+    assert e._hemmed_in(0.5 * g, 100) is False
+    assert e._hemmed_in(0.6 * g, 99) is False  # a cell mapped: it begins again here
+    assert e._hemmed_in(1.5 * g, 100) is False  # swaying back: not fewer, the spell runs on
+    assert e._hemmed_in(0.6 * g + g, 99) is True  # a whole spell with nothing mapped
+    assert e._hemmed_in(3.0 * g, 99) is False  # and a new spell after giving up
+    # without a count (travelling to its world) it never gives up
+    assert e._hemmed_in(10.0 * g) is False
+
+
 def test_planner_dates_a_late_read_report_by_when_it_was_sent() -> None:
     """A periodic report does not wake the planner, so it may be read a T_m late; the
     explorer counts as heard from when it sent it, not when the planner read it."""
