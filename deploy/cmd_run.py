@@ -454,10 +454,11 @@ def cmd_bench_team(args: argparse.Namespace) -> int:
     window = cpu.trace_window(points)
     cpu_use: dict[str, Any] | None = None
     if sampler is not None and window is not None:
-        cpu_use = cpu.summary(cpu.window_use(sampler.samples, *window), sampler.labels,
+        threads = cpu.thread_use(sampler.samples, *window)  # (interpolated once, for both)
+        cpu_use = cpu.summary(cpu.by_process(threads), sampler.labels,
                               (window[1] - window[0]) / 1e9, r["timing"]["sim_s"],
                               len(args.cpus or allowed),
-                              cpu.use_by_kind(sampler.samples, *window, sampler.kinds))  # fmt: skip
+                              cpu.use_by_kind(threads, sampler.kinds))  # fmt: skip
         cpu_use["sampler_cpu_s"] = round(sampler.sampler_cpu_s, 3)
     secure = (tmp / "secrets").is_dir()  # what the run did: it made credentials
     shutil.rmtree(tmp, ignore_errors=True)

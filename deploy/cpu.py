@@ -42,6 +42,8 @@ from pathlib import Path
 
 Counters = dict[int, tuple[int, int]]
 """Per thread id: (ns run on a core, ns runnable and waiting for a core)."""
+ThreadUse = dict[tuple[int, int], tuple[float, float]]
+"""Per (pid, tid): (CPU seconds, seconds waiting for a core) over a window."""
 
 ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+")
 """The names Zenoh's runtime gives its worker threads (one pool per kind, numbered)."""
@@ -230,8 +232,7 @@ def _at(samples: list[Sample], times: list[int], ns: int, pid: int,
     return r0 + f * (r1 - r0), w0 + f * (w1 - w0)
 
 
-def thread_use(samples: list[Sample], start_ns: int,
-               end_ns: int) -> dict[tuple[int, int], tuple[float, float]]:  # fmt: skip
+def thread_use(samples: list[Sample], start_ns: int, end_ns: int) -> ThreadUse:
     """Per (pid, tid), (CPU seconds, seconds waiting for a core) between ``start_ns`` and
     ``end_ns``."""
     times = [s.ns for s in samples]
@@ -239,7 +240,7 @@ def thread_use(samples: list[Sample], start_ns: int,
     for s in samples:
         for pid, counters in s.threads.items():
             threads.update((pid, tid) for tid in counters)
-    out: dict[tuple[int, int], tuple[float, float]] = {}
+    out: ThreadUse = {}
     for pid, tid in threads:
         r0, w0 = _at(samples, times, start_ns, pid, tid)
         r1, w1 = _at(samples, times, end_ns, pid, tid)
@@ -247,22 +248,27 @@ def thread_use(samples: list[Sample], start_ns: int,
     return out
 
 
-def window_use(samples: list[Sample], start_ns: int, end_ns: int) -> dict[int, tuple[float, float]]:
-    """Per pid, (CPU seconds, seconds waiting for a core) between ``start_ns`` and
-    ``end_ns``, summed over its threads."""
+def by_process(threads: ThreadUse) -> dict[int, tuple[float, float]]:
+    """Per pid, :func:`thread_use`'s figures summed over its threads."""
     out: dict[int, tuple[float, float]] = {}
-    for (pid, _), (run, wait) in thread_use(samples, start_ns, end_ns).items():
+    for (pid, _), (run, wait) in threads.items():
         r, w = out.get(pid, (0.0, 0.0))
         out[pid] = (r + run, w + wait)
     return out
 
 
-def use_by_kind(samples: list[Sample], start_ns: int, end_ns: int,
+def window_use(samples: list[Sample], start_ns: int, end_ns: int) -> dict[int, tuple[float, float]]:
+    """Per pid, (CPU seconds, seconds waiting for a core) between ``start_ns`` and
+    ``end_ns``, summed over its threads."""
+    return by_process(thread_use(samples, start_ns, end_ns))
+
+
+def use_by_kind(threads: ThreadUse,
                 kinds: Mapping[tuple[int, int], str]) -> dict[int, dict[str, float]]:  # fmt: skip
-    """Per pid, CPU seconds between ``start_ns`` and ``end_ns`` per kind of thread
+    """Per pid, the CPU seconds of :func:`thread_use` per kind of thread
     (:func:`thread_kind`; a thread whose name was never read is ``python``)."""
     out: dict[int, dict[str, float]] = {}
-    for (pid, tid), (run, _) in thread_use(samples, start_ns, end_ns).items():
+    for (pid, tid), (run, _) in threads.items():
         kind = kinds.get((pid, tid), "python")
         per = out.setdefault(pid, {})
         per[kind] = per.get(kind, 0.0) + run

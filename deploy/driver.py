@@ -254,9 +254,8 @@ class _Driver:
             # for nobody, and with too few robots heard for a takeover of its own the run
             # ended no_manager (chaos seed 29 run 1: gm hung, gm2 took over, gm2 cut).
             current = self.d.manager
-            later = sorted((t, i) for t, i in later if self.failures[i].robot in self.d.managers)
-            later.sort(key=lambda ti: self.failures[ti[1]].robot != current)  # (stable)
-            later = later[:1]
+            later = sorted(((t, i) for t, i in later if self.failures[i].robot in self.d.managers),
+                           key=lambda ti: (self.failures[ti[1]].robot != current, ti))[:1]
         for _ in range(int(GONE_WITHIN_S / 0.05)):  # gone first: the team sees them go
             if not any(self.failures[i].robot in self.d.live for _, i in later):
                 break

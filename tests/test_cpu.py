@@ -78,6 +78,14 @@ def test_descendants_are_the_tree_below_the_root_breadth_first(tmp_path: Path) -
     assert order[0] == 5 and order[-1] == 12  # each parent before its children
 
 
+def _python_child(code: str) -> subprocess.Popen[str]:
+    """``python -c code`` with its stdin and stdout piped (text)."""
+    child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert child.stdin is not None and child.stdout is not None
+    return child
+
+
 def test_the_sampler_measures_a_child_burning_a_known_amount(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -88,8 +96,7 @@ def test_the_sampler_measures_a_child_burning_a_known_amount(tmp_path: Path) -> 
             "while time.thread_time() < end: pass\n"
             "print('done', flush=True)\n"
             "sys.stdin.readline()\n")  # fmt: skip
-    child = subprocess.Popen([sys.executable, "-c", burn], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    child = _python_child(burn)
     assert child.stdin is not None and child.stdout is not None
     sampler = cpu.CpuSampler(logs=logs, period=0.05).start()
     try:
@@ -136,7 +143,7 @@ def test_threads_are_zenohs_by_the_names_its_runtime_gives_them() -> None:
 def test_the_split_by_thread_sums_each_process_by_kind() -> None:
     # pid 10: thread 10 is Python, thread 11 Zenoh's; pid 20's only thread was never named
     kinds = {(10, 10): "python", (10, 11): "zenoh"}
-    by = cpu.use_by_kind(_samples(), 5 * MS, 35 * MS, kinds)
+    by = cpu.use_by_kind(cpu.thread_use(_samples(), 5 * MS, 35 * MS), kinds)
     assert by[10]["python"] == pytest.approx(0.030)
     assert by[10]["zenoh"] == pytest.approx(0.005)
     assert by[20] == {"python": pytest.approx(0.0045)}
@@ -152,16 +159,12 @@ def test_the_sampler_names_the_threads_of_a_zenoh_session(tmp_path: Path) -> Non
     # a real child with a Zenoh session open (peer mode, listening on 127.0.0.1 only):
     # Zenoh's runtime threads are put down as zenoh, the main thread as python
     code = ("import sys, zenoh\n"
-            "c = zenoh.Config()\n"
-            "c.insert_json5('mode', '\"peer\"')\n"
-            "c.insert_json5('listen/endpoints', '[\"tcp/127.0.0.1:0\"]')\n"
-            "c.insert_json5('scouting/multicast/enabled', 'false')\n"
-            "s = zenoh.open(c)\n"
+            "from protocol.runtime.session import zenoh_config\n"
+            "s = zenoh.open(zenoh_config('peer', listen=('tcp/127.0.0.1:0',)))\n"
             "print('open', flush=True)\n"
             "sys.stdin.readline()\n")  # fmt: skip
-    child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True)  # fmt: skip
-    assert child.stdin is not None and child.stdout is not None
+    child = _python_child(code)
+    assert child.stdout is not None
     sampler = cpu.CpuSampler(logs=tmp_path, period=0.05)
     try:
         assert child.stdout.readline() == "open\n"

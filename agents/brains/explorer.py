@@ -668,8 +668,7 @@ class ExplorerBrain:
                 if isinstance(step, CoverageDone) and self._avoid:
                     unknown = int(np.count_nonzero(states == CellState.UNKNOWN))
                     if not self._hemmed_in(now, unknown):
-                        return
-                    step = CoverageDone(world=self.local_world, unreachable=0)
+                        return  # (else it gave up: the CoverageDone stands)
             self._decided = (key, step)
         if isinstance(step, CoverageDone):
             self._finish(commands)

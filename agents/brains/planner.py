@@ -322,10 +322,7 @@ class PlannerBrain:
                 # unanswered after a whole T_m: the planner's comm achievement 0 of 1, a
                 # PF of the planner, for good by rule 2 (chaos seed 32 run 5: m1, then
                 # m2, each giving worlds to m2 that it reported done at once).
-                e.answered = True
-                if self._awaiting.pop(name, None) is not None:
-                    self.tally.sent += 1
-                    self.tally.answered += 1
+                self._answered(name, e)
             if body.local_world in e.given:
                 # (chaos seed 30 runs 0 and 1: a planner back after a cut was sent "done"
                 # for a world of its predecessor's finer tiling, past its own last one,
@@ -355,10 +352,7 @@ class PlannerBrain:
             return
         if e.world == body.local_world:
             if not e.answered:
-                e.answered = True
-                if self._awaiting.pop(name, None) is not None:
-                    self.tally.sent += 1
-                    self.tally.answered += 1
+                self._answered(name, e)
         elif (e.world < 0 and not e.asking and body.side_cells == self.worlds.side_cells
               and body.local_world < len(self.worlds.worlds)
               and self._holder(body.local_world) is None):
@@ -368,6 +362,14 @@ class PlannerBrain:
             e.world = body.local_world
             e.given.add(body.local_world)  # ours now: its "done" closes it (same tiling)
             e.answered = True
+
+    def _answered(self, name: str, e: _Explorer) -> None:
+        """The explorer answered the world it was given: counted sent and answered in the
+        comm achievement (if it was still awaited, not already counted as lost)."""
+        e.answered = True
+        if self._awaiting.pop(name, None) is not None:
+            self.tally.sent += 1
+            self.tally.answered += 1
 
     def _silent(self, e: _Explorer, now: float) -> bool:
         """Not heard from for :data:`SILENT_PERIODS` · T_m (explorers report every T_m): not
